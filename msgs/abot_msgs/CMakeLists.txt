@@ -1,0 +1,17 @@
+cmake_minimum_required(VERSION 3.8)
+project(abot_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(std_msgs REQUIRED)
+find_package(geometry_msgs REQUIRED)
+
+file(GLOB _msg_files RELATIVE "${CMAKE_CURRENT_SOURCE_DIR}" "msg/*.msg")
+rosidl_generate_interfaces(${PROJECT_NAME}
+  ${_msg_files}
+  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

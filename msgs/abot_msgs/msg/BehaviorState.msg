@@ -1,0 +1,10 @@
+# The arbiter's state, published at 10 Hz and on every change.
+std_msgs/Header header
+string state            # current state of the state graph
+string previous_state
+string active_runner    # whose targets reach /arbiter/command
+float64 time_in_state   # s
+bool estop_latched
+string last_command     # skill of the newest /behavior/command
+bool last_command_accepted
+string reason           # why the newest command was rejected, or why the state last changed

@@ -1,0 +1,101 @@
+//! DDS context creation pinned by configuration.
+//!
+//! RustDDS sends discovery to every interface unless told otherwise, and this machine's `lo` has no
+//! multicast, so the network is always chosen explicitly: loopback unless a robot config names its
+//! interfaces (ARCHITECTURE.md, "Transport facts").
+
+use std::net::{IpAddr, Ipv4Addr};
+
+use ros2_client::{Context, Node, NodeName, NodeOptions};
+use rustdds::DomainParticipantBuilder;
+use serde::Deserialize;
+
+use crate::RuntimeError;
+
+/// RustDDS announces itself by unicast only to participant indices 0..=11 on a host, so a graph on
+/// one host can hold at most this many DDS participants.
+pub const MAX_PARTICIPANTS_PER_HOST: usize = 12;
+
+/// Which networks DDS may use: from the launch config's `dds:` section.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DdsConfig {
+    /// `loopback` (default: nothing leaves the machine) or a list of interface addresses.
+    #[serde(default)]
+    pub networks: Networks,
+}
+
+/// `loopback`, or the list of interface addresses of a robot's internal network.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum Networks {
+    Named(String),
+    Addresses(Vec<IpAddr>),
+}
+
+impl Default for Networks {
+    fn default() -> Self {
+        Networks::Named("loopback".into())
+    }
+}
+
+impl Default for DdsConfig {
+    fn default() -> Self {
+        DdsConfig { networks: Networks::default() }
+    }
+}
+
+impl DdsConfig {
+    pub fn loopback() -> Self {
+        Self::default()
+    }
+
+    /// The addresses DDS binds and announces on.
+    pub fn addresses(&self) -> Result<Vec<IpAddr>, RuntimeError> {
+        match &self.networks {
+            Networks::Named(name) if name == "loopback" => Ok(vec![IpAddr::V4(Ipv4Addr::LOCALHOST)]),
+            Networks::Named(other) => Err(RuntimeError::Config(format!(
+                "dds.networks: `{other}` is not `loopback` or a list of interface addresses"
+            ))),
+            Networks::Addresses(list) if list.is_empty() => {
+                Err(RuntimeError::Config("dds.networks: the address list is empty".into()))
+            }
+            Networks::Addresses(list) => Ok(list.clone()),
+        }
+    }
+
+    pub fn is_loopback_only(&self) -> bool {
+        self.addresses().is_ok_and(|a| a.iter().all(|ip| ip.is_loopback()))
+    }
+}
+
+/// The DDS domain: `ROS_DOMAIN_ID` (ros2-client does not read it itself), 0 when unset.
+pub fn domain_id_from_env() -> Result<u16, RuntimeError> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Err(_) => Ok(0),
+        Ok(text) if text.trim().is_empty() => Ok(0),
+        Ok(text) => match text.trim().parse::<u16>() {
+            Ok(id) if id <= 232 => Ok(id),
+            _ => Err(RuntimeError::Config(format!("ROS_DOMAIN_ID=`{text}` is not a domain id in 0..=232"))),
+        },
+    }
+}
+
+/// A ros2-client context on `domain` that uses only the configured networks.
+pub fn create_context(config: &DdsConfig, domain: u16) -> Result<Context, RuntimeError> {
+    let participant = DomainParticipantBuilder::new(domain)
+        .with_only_networks(config.addresses()?)
+        .build()
+        .map_err(|e| RuntimeError::Dds(format!("creating the DDS participant on domain {domain}: {e}")))?;
+    Context::from_domain_participant(participant)
+        .map_err(|e| RuntimeError::Dds(format!("creating the ROS context: {e}")))
+}
+
+/// A ROS node named `name` (optionally under `/namespace`) in a pinned context.
+pub fn create_node(context: &Context, namespace: &str, name: &str) -> Result<Node, RuntimeError> {
+    let node_name =
+        NodeName::new(namespace, name).map_err(|e| RuntimeError::Config(format!("node name `{name}`: {e:?}")))?;
+    context
+        .new_node(node_name, NodeOptions::new().enable_rosout(false))
+        .map_err(|e| RuntimeError::Dds(format!("creating node `{name}`: {e:?}")))
+}

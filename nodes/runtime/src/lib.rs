@@ -1,0 +1,32 @@
+//! The node shell every ABot-C0 node stands on: a DDS context pinned to the configured networks,
+//! QoS presets, typed publishers and subscriptions that survive bad input, validated parameters,
+//! wall or sim clock, a rate loop on absolute deadlines, and structured logs.
+//!
+//! Node logic lives in pure cores elsewhere; this crate is the I/O around them.
+
+pub mod dds;
+pub mod logging;
+pub mod node;
+pub mod params;
+pub mod pubsub;
+pub mod qos;
+pub mod rate;
+pub mod time;
+
+pub use dds::{DdsConfig, MAX_PARTICIPANTS_PER_HOST};
+pub use node::{NodeFile, NodeSetup, Shell};
+pub use params::Parameters;
+pub use pubsub::{Publisher, Subscription};
+pub use rate::{RateLoop, Tick};
+pub use time::{Clock, Nanos};
+
+/// Why the shell could not start or go on.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    #[error("configuration: {0}")]
+    Config(String),
+    #[error("parameter: {0}")]
+    Parameter(String),
+    #[error("DDS: {0}")]
+    Dds(String),
+}

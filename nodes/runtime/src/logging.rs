@@ -1,0 +1,52 @@
+//! Structured logs: one line per record, `time level node target: message`, to stderr.
+//! `ABOT_LOG` sets the level (error, warn, info, debug, trace); DDS internals log warnings only.
+
+use std::io::Write;
+use std::sync::OnceLock;
+
+struct Logger {
+    node: String,
+    level: log::LevelFilter,
+}
+
+impl log::Log for Logger {
+    fn enabled(&self, metadata: &log::Metadata) -> bool {
+        let target = metadata.target();
+        let quiet_dependency =
+            target.starts_with("rustdds") || target.starts_with("ros2_client") || target.starts_with("mio");
+        let limit = if quiet_dependency { self.level.min(log::LevelFilter::Warn) } else { self.level };
+        metadata.level() <= limit
+    }
+
+    fn log(&self, record: &log::Record) {
+        if !self.enabled(record.metadata()) {
+            return;
+        }
+        let now = crate::time::to_ros_time(
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64),
+        );
+        let line = format!(
+            "{}.{:06} {:<5} {} {}: {}\n",
+            now.sec,
+            now.nanosec / 1000,
+            record.level(),
+            self.node,
+            record.target(),
+            record.args()
+        );
+        let _ = std::io::stderr().lock().write_all(line.as_bytes());
+    }
+
+    fn flush(&self) {}
+}
+
+static LOGGER: OnceLock<Logger> = OnceLock::new();
+
+/// Installs the logger for this process (once; later calls are ignored).
+pub fn init(node: &str) {
+    let level = std::env::var("ABOT_LOG").ok().and_then(|l| l.parse().ok()).unwrap_or(log::LevelFilter::Info);
+    let logger = LOGGER.get_or_init(|| Logger { node: node.to_string(), level });
+    if log::set_logger(logger).is_ok() {
+        log::set_max_level(logger.level);
+    }
+}

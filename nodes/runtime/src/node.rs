@@ -1,0 +1,164 @@
+//! What a node binary gets at start: its name, clock choice, DDS networks and parameters, from the
+//! params file that `abot launch` writes (`--params FILE`), and the DDS shell built from them.
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use abot_msgs::rosgraph_msgs::msg::Clock as ClockMsg;
+use ros2_client::{Context, Node};
+use serde::Deserialize;
+
+use crate::dds::{create_context, create_node, domain_id_from_env, DdsConfig};
+use crate::params::Parameters;
+use crate::pubsub::Subscription;
+use crate::time::{from_ros_time, Clock};
+use crate::{qos, RuntimeError};
+
+/// The per-node file written by the launcher.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeFile {
+    pub name: String,
+    #[serde(default)]
+    pub namespace: String,
+    #[serde(default)]
+    pub use_sim_time: bool,
+    #[serde(default)]
+    pub dds: DdsConfig,
+    #[serde(default)]
+    pub params: serde_yaml::Value,
+}
+
+/// A node's start-up settings.
+pub struct NodeSetup {
+    pub name: String,
+    pub namespace: String,
+    pub use_sim_time: bool,
+    pub dds: DdsConfig,
+    pub domain: u16,
+    /// Declare each parameter from here, then call `finish()`.
+    pub params: Parameters,
+}
+
+impl NodeSetup {
+    /// From the process arguments: `--params FILE` (written by `abot launch`), or defaults when
+    /// run by hand without one. `default_name` names the node when no file is given.
+    pub fn from_args(default_name: &str) -> Result<NodeSetup, RuntimeError> {
+        let args: Vec<String> = std::env::args().skip(1).collect();
+        let file = match args.as_slice() {
+            [] => None,
+            [flag, path] if flag == "--params" => Some(path.clone()),
+            _ => return Err(RuntimeError::Config(format!("usage: {default_name} [--params FILE], got {args:?}"))),
+        };
+        let node_file = match file {
+            Some(path) => Self::read_file(Path::new(&path))?,
+            None => NodeFile {
+                name: default_name.into(),
+                namespace: String::new(),
+                use_sim_time: false,
+                dds: DdsConfig::loopback(),
+                params: serde_yaml::Value::Null,
+            },
+        };
+        Self::from_node_file(node_file)
+    }
+
+    pub fn read_file(path: &Path) -> Result<NodeFile, RuntimeError> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| RuntimeError::Config(format!("{}: {e}", path.display())))?;
+        serde_yaml::from_str(&text).map_err(|e| RuntimeError::Config(format!("{}: {e}", path.display())))
+    }
+
+    pub fn from_node_file(file: NodeFile) -> Result<NodeSetup, RuntimeError> {
+        crate::logging::init(&file.name);
+        Ok(NodeSetup {
+            params: Parameters::new(&file.name, &file.params)?,
+            name: file.name,
+            namespace: if file.namespace.is_empty() { "/".into() } else { file.namespace },
+            use_sim_time: file.use_sim_time,
+            dds: file.dds,
+            domain: domain_id_from_env()?,
+        })
+    }
+}
+
+/// The I/O shell of a running node: DDS context, ROS node, clock, and the shutdown flag that
+/// SIGINT/SIGTERM set.
+pub struct Shell {
+    pub context: Context,
+    pub node: Node,
+    pub clock: Clock,
+    shutdown: Arc<AtomicBool>,
+}
+
+impl Shell {
+    pub fn start(setup: &NodeSetup) -> Result<Shell, RuntimeError> {
+        let context = create_context(&setup.dds, setup.domain)?;
+        let mut node = create_node(&context, &setup.namespace, &setup.name)?;
+        let clock = if setup.use_sim_time {
+            let clock = Clock::sim();
+            let mut sub = Subscription::<ClockMsg>::new(&mut node, "/clock", qos::sensor())?;
+            let feed = clock.clone();
+            std::thread::Builder::new()
+                .name("sim-clock".into())
+                .spawn(move || {
+                    smol::block_on(async {
+                        while let Ok(message) = sub.next().await {
+                            feed.set_sim_time(from_ros_time(&message.clock));
+                        }
+                    })
+                })
+                .map_err(|e| RuntimeError::Config(format!("clock thread: {e}")))?;
+            clock
+        } else {
+            Clock::wall()
+        };
+        // The spinner answers ROS graph queries (ros2 node list) and discovery bookkeeping.
+        let spinner = node.spinner().map_err(|e| RuntimeError::Dds(format!("spinner: {e:?}")))?;
+        std::thread::Builder::new()
+            .name("ros-spinner".into())
+            .spawn(move || {
+                let _ = smol::block_on(spinner.spin());
+            })
+            .map_err(|e| RuntimeError::Config(format!("spinner thread: {e}")))?;
+        let shutdown = Arc::new(AtomicBool::new(false));
+        for signal in [signal_hook_consts::SIGINT, signal_hook_consts::SIGTERM] {
+            install_flag(signal, shutdown.clone());
+        }
+        log::info!(
+            "started on ROS_DOMAIN_ID {} ({}), {} clock",
+            setup.domain,
+            if setup.dds.is_loopback_only() { "loopback only" } else { "robot networks" },
+            if setup.use_sim_time { "sim" } else { "wall" }
+        );
+        Ok(Shell { context, node, clock, shutdown })
+    }
+
+    /// True once SIGINT or SIGTERM arrived.
+    pub fn should_stop(&self) -> bool {
+        self.shutdown.load(Ordering::Relaxed)
+    }
+}
+
+mod signal_hook_consts {
+    pub const SIGINT: i32 = libc::SIGINT;
+    pub const SIGTERM: i32 = libc::SIGTERM;
+}
+
+static FLAGS: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+
+extern "C" fn on_signal(_: libc::c_int) {
+    if let Some(flag) = FLAGS.get() {
+        flag.store(true, Ordering::Relaxed);
+    }
+}
+
+fn install_flag(signal: i32, flag: Arc<AtomicBool>) {
+    let flag = FLAGS.get_or_init(|| flag);
+    let _ = flag;
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(signal, on_signal as *const () as libc::sighandler_t);
+    }
+}

@@ -1,0 +1,51 @@
+//! QoS presets. ros2-client's own defaults are not ROS 2's, so every topic names one of these.
+
+use std::time::Duration;
+
+use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
+
+/// How long a reliable publish may wait for send-window space before it fails: short, because a
+/// control loop must never stall on a slow subscriber.
+const PUBLISH_WAIT: Duration = Duration::from_millis(2);
+
+fn reliable() -> Reliability {
+    Reliability::Reliable { when_full: WhenFull::Wait(PUBLISH_WAIT) }
+}
+
+/// ROS 2's default profile: reliable, volatile, keep last 10.
+pub fn ros_default() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability(reliable())
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 10 })
+}
+
+/// Sensor data (ROS 2 `SensorDataQoS`, depth 1): best effort, volatile, keep last 1.
+pub fn sensor() -> QosProfile {
+    QosProfile::subscription_default()
+        .reliability(Reliability::BestEffort)
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 1 })
+}
+
+/// Control commands: reliable, volatile, keep last 1 (only the newest command matters).
+pub fn command() -> QosProfile {
+    ros_default().history(History::KeepLast { depth: 1 })
+}
+
+/// Latched state (e-stop, behavior state): reliable, transient local, keep last 1, so a late
+/// subscriber sees the current value.
+pub fn latched() -> QosProfile {
+    command().durability(Durability::TransientLocal)
+}
+
+/// A preset by its launch-config name.
+pub fn by_name(name: &str) -> Option<QosProfile> {
+    Some(match name {
+        "default" => ros_default(),
+        "sensor" => sensor(),
+        "command" => command(),
+        "latched" => latched(),
+        _ => return None,
+    })
+}
