@@ -1,1 +1,478 @@
+//! The Tutu robot model, read from `urdf/tutu.urdf` (the one source of robot geometry): joint table
+//! by name with limits, the nominal standing pose, forward kinematics of every link, foot Jacobians,
+//! analytic leg IK and gravity-compensation torques for a given set of stance feet.
+//!
+//! All poses are in the base frame unless a function says otherwise.
 
+use std::collections::HashMap;
+use std::path::Path;
+
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+
+mod leg_ik;
+
+pub use leg_ik::LegGeometry;
+
+/// Standard gravity, m/s².
+pub const GRAVITY: f64 = 9.81;
+
+/// Leg names in the model's leg order.
+pub const LEG_NAMES: [&str; 4] = ["FL", "FR", "RL", "RR"];
+
+/// Nominal standing pose per joint kind (rad): a configuration choice for a Go2-class leg (the
+/// report does not give one), about 0.33 m of base height on flat ground (urdf/README.md).
+pub const NOMINAL_HIP: f64 = 0.0;
+pub const NOMINAL_THIGH: f64 = 0.8;
+pub const NOMINAL_CALF: f64 = -1.5;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ModelError {
+    #[error("URDF: {0}")]
+    Urdf(String),
+    #[error("unknown joint `{0}`")]
+    UnknownJoint(String),
+    #[error("unknown link `{0}`")]
+    UnknownLink(String),
+    #[error("expected {expected} joint values, got {got}")]
+    WrongLength { expected: usize, got: usize },
+    #[error("leg {leg}: target ({x:.4}, {y:.4}, {z:.4}) is out of reach: {why}")]
+    Unreachable { leg: String, x: f64, y: f64, z: f64, why: &'static str },
+    #[error("leg {leg}: IK solution puts `{joint}` at {value:.4} rad, outside [{lower:.4}, {upper:.4}]")]
+    OutsideLimits { leg: String, joint: String, value: f64, lower: f64, upper: f64 },
+    #[error("non-finite input: {0}")]
+    NonFinite(&'static str),
+}
+
+/// Limits of an actuated joint, from the URDF.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointLimits {
+    pub lower: f64,
+    pub upper: f64,
+    /// Nm
+    pub effort: f64,
+    /// rad/s
+    pub velocity: f64,
+}
+
+#[derive(Debug, Clone)]
+enum JointKind {
+    Revolute { axis: Vector3<f64>, actuated_index: usize },
+    Fixed,
+}
+
+/// One URDF joint: the link it hangs from, its fixed origin and its motion.
+#[derive(Debug, Clone)]
+struct TreeJoint {
+    parent_link: usize,
+    origin: Isometry3<f64>,
+    kind: JointKind,
+}
+
+#[derive(Debug, Clone)]
+struct Link {
+    name: String,
+    /// The joint that connects this link to its parent; None for the root.
+    parent_joint: Option<usize>,
+    mass: f64,
+    /// Centre of mass in the link frame.
+    com: Vector3<f64>,
+}
+
+/// One leg: its joint indices in the actuated order, the foot link and its analytic geometry.
+#[derive(Debug, Clone)]
+pub struct Leg {
+    pub name: &'static str,
+    /// hip, thigh, calf indices into [`RobotModel::joint_names`].
+    pub joints: [usize; 3],
+    pub foot_link: usize,
+    pub geometry: LegGeometry,
+}
+
+/// The kinematic and inertial model of the robot.
+#[derive(Debug, Clone)]
+pub struct RobotModel {
+    name: String,
+    links: Vec<Link>,
+    joints: Vec<TreeJoint>,
+    /// Links in an order where every parent comes before its children.
+    topological: Vec<usize>,
+    link_index: HashMap<String, usize>,
+    joint_names: Vec<String>,
+    joint_index: HashMap<String, usize>,
+    limits: Vec<JointLimits>,
+    /// For each actuated joint, the tree joint it is.
+    actuated_tree_joint: Vec<usize>,
+    legs: Vec<Leg>,
+    total_mass: f64,
+}
+
+/// Link poses from one FK evaluation, in the base frame.
+#[derive(Debug, Clone)]
+pub struct LinkPoses(Vec<Isometry3<f64>>);
+
+impl LinkPoses {
+    pub fn get(&self, link: usize) -> &Isometry3<f64> {
+        &self.0[link]
+    }
+}
+
+fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
+    let rotation = UnitQuaternion::from_euler_angles(p.rpy[0], p.rpy[1], p.rpy[2]);
+    Isometry3::from_parts(Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]), rotation)
+}
+
+impl RobotModel {
+    pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Self, ModelError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| ModelError::Urdf(format!("{}: {e}", path.display())))?;
+        Self::from_urdf_str(&text)
+    }
+
+    /// The repository's `urdf/tutu.urdf`.
+    pub fn tutu() -> Self {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../urdf/tutu.urdf");
+        Self::from_urdf_file(path).expect("urdf/tutu.urdf is a valid Tutu model")
+    }
+
+    pub fn from_urdf_str(text: &str) -> Result<Self, ModelError> {
+        let urdf = urdf_rs::read_from_string(text).map_err(|e| ModelError::Urdf(e.to_string()))?;
+        let link_index: HashMap<String, usize> =
+            urdf.links.iter().enumerate().map(|(i, l)| (l.name.clone(), i)).collect();
+        let mut links: Vec<Link> = urdf
+            .links
+            .iter()
+            .map(|l| Link {
+                name: l.name.clone(),
+                parent_joint: None,
+                mass: l.inertial.mass.value,
+                com: pose(&l.inertial.origin).translation.vector,
+            })
+            .collect();
+        let mut joints = Vec::new();
+        let mut joint_names = Vec::new();
+        let mut limits = Vec::new();
+        let mut actuated_tree_joint = Vec::new();
+        for j in &urdf.joints {
+            let parent =
+                *link_index.get(&j.parent.link).ok_or_else(|| ModelError::UnknownLink(j.parent.link.clone()))?;
+            let child = *link_index.get(&j.child.link).ok_or_else(|| ModelError::UnknownLink(j.child.link.clone()))?;
+            if links[child].parent_joint.is_some() {
+                return Err(ModelError::Urdf(format!("link `{}` has two parent joints", j.child.link)));
+            }
+            let kind = match j.joint_type {
+                urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
+                    let axis = Vector3::new(j.axis.xyz[0], j.axis.xyz[1], j.axis.xyz[2]);
+                    if axis.norm() < 1e-9 {
+                        return Err(ModelError::Urdf(format!("joint `{}` has a zero axis", j.name)));
+                    }
+                    let actuated_index = joint_names.len();
+                    joint_names.push(j.name.clone());
+                    let (lower, upper) = if matches!(j.joint_type, urdf_rs::JointType::Continuous) {
+                        (f64::NEG_INFINITY, f64::INFINITY)
+                    } else {
+                        (j.limit.lower, j.limit.upper)
+                    };
+                    limits.push(JointLimits { lower, upper, effort: j.limit.effort, velocity: j.limit.velocity });
+                    actuated_tree_joint.push(joints.len());
+                    JointKind::Revolute { axis: axis.normalize(), actuated_index }
+                }
+                urdf_rs::JointType::Fixed => JointKind::Fixed,
+                ref other => {
+                    return Err(ModelError::Urdf(format!("joint `{}`: type {other:?} is not supported", j.name)))
+                }
+            };
+            links[child].parent_joint = Some(joints.len());
+            joints.push(TreeJoint { parent_link: parent, origin: pose(&j.origin), kind });
+        }
+        let roots: Vec<usize> = (0..links.len()).filter(|&i| links[i].parent_joint.is_none()).collect();
+        if roots.len() != 1 {
+            return Err(ModelError::Urdf(format!("expected one root link, found {}", roots.len())));
+        }
+        // Parents before children; a cycle leaves links unplaced.
+        let mut topological = roots.clone();
+        let mut cursor = 0;
+        while cursor < topological.len() {
+            let parent = topological[cursor];
+            for (i, link) in links.iter().enumerate() {
+                if link.parent_joint.is_some_and(|j| joints[j].parent_link == parent) {
+                    topological.push(i);
+                }
+            }
+            cursor += 1;
+        }
+        if topological.len() != links.len() {
+            return Err(ModelError::Urdf("the link tree has a cycle".into()));
+        }
+        let joint_index = joint_names.iter().enumerate().map(|(i, n)| (n.clone(), i)).collect();
+        let total_mass = links.iter().map(|l| l.mass).sum();
+        let mut model = RobotModel {
+            name: urdf.name.clone(),
+            links,
+            joints,
+            topological,
+            link_index,
+            joint_names,
+            joint_index,
+            limits,
+            actuated_tree_joint,
+            legs: Vec::new(),
+            total_mass,
+        };
+        model.legs = LEG_NAMES.iter().map(|leg| model.find_leg(leg)).collect::<Result<_, _>>()?;
+        Ok(model)
+    }
+
+    fn find_leg(&self, leg: &'static str) -> Result<Leg, ModelError> {
+        let joint = |part: &str| self.joint_index(&format!("{leg}_{part}_joint"));
+        let joints = [joint("hip")?, joint("thigh")?, joint("calf")?];
+        let foot_name = format!("{leg}_foot");
+        let foot_link = self.link_index(&foot_name)?;
+        let origins = joints.map(|j| self.joints[self.actuated_tree_joint[j]].origin);
+        let axes = joints.map(|j| match self.joints[self.actuated_tree_joint[j]].kind {
+            JointKind::Revolute { axis, .. } => axis,
+            JointKind::Fixed => unreachable!("actuated joints are revolute"),
+        });
+        let foot_joint =
+            self.links[foot_link].parent_joint.ok_or_else(|| ModelError::Urdf(format!("{foot_name} has no parent")))?;
+        let foot_origin = self.joints[foot_joint].origin;
+        let geometry = LegGeometry::from_chain(leg, origins, axes, foot_origin)?;
+        Ok(Leg { name: leg, joints, foot_link, geometry })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Actuated joint names in URDF order: the order of every joint vector in this crate.
+    pub fn joint_names(&self) -> &[String] {
+        &self.joint_names
+    }
+
+    pub fn num_joints(&self) -> usize {
+        self.joint_names.len()
+    }
+
+    pub fn joint_index(&self, name: &str) -> Result<usize, ModelError> {
+        self.joint_index.get(name).copied().ok_or_else(|| ModelError::UnknownJoint(name.to_string()))
+    }
+
+    pub fn link_index(&self, name: &str) -> Result<usize, ModelError> {
+        self.link_index.get(name).copied().ok_or_else(|| ModelError::UnknownLink(name.to_string()))
+    }
+
+    pub fn link_names(&self) -> impl Iterator<Item = &str> {
+        self.links.iter().map(|l| l.name.as_str())
+    }
+
+    pub fn limits(&self, joint: usize) -> &JointLimits {
+        &self.limits[joint]
+    }
+
+    pub fn legs(&self) -> &[Leg] {
+        &self.legs
+    }
+
+    pub fn total_mass(&self) -> f64 {
+        self.total_mass
+    }
+
+    /// Maps values given in another joint order (by name) into this model's order. Every model
+    /// joint must be named exactly once.
+    pub fn reorder_from(&self, names: &[String], values: &[f64]) -> Result<Vec<f64>, ModelError> {
+        if names.len() != values.len() || names.len() != self.num_joints() {
+            return Err(ModelError::WrongLength { expected: self.num_joints(), got: names.len().min(values.len()) });
+        }
+        let mut out = vec![f64::NAN; self.num_joints()];
+        for (name, value) in names.iter().zip(values) {
+            out[self.joint_index(name)?] = *value;
+        }
+        if let Some(missing) = out.iter().position(|v| v.is_nan()) {
+            return Err(ModelError::UnknownJoint(format!("{} (not given)", self.joint_names[missing])));
+        }
+        Ok(out)
+    }
+
+    /// The nominal standing pose, in joint order.
+    pub fn nominal_pose(&self) -> Vec<f64> {
+        let mut q = vec![0.0; self.num_joints()];
+        for leg in &self.legs {
+            q[leg.joints[0]] = NOMINAL_HIP;
+            q[leg.joints[1]] = NOMINAL_THIGH;
+            q[leg.joints[2]] = NOMINAL_CALF;
+        }
+        q
+    }
+
+    fn check_q(&self, q: &[f64]) -> Result<(), ModelError> {
+        if q.len() != self.num_joints() {
+            return Err(ModelError::WrongLength { expected: self.num_joints(), got: q.len() });
+        }
+        if q.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::NonFinite("joint positions"));
+        }
+        Ok(())
+    }
+
+    /// Pose of every link in the base (root) frame.
+    pub fn forward_kinematics(&self, q: &[f64]) -> Result<LinkPoses, ModelError> {
+        self.check_q(q)?;
+        let mut poses = vec![Isometry3::identity(); self.links.len()];
+        for &link in &self.topological {
+            let Some(j) = self.links[link].parent_joint else { continue };
+            let joint = &self.joints[j];
+            let motion = match joint.kind {
+                JointKind::Revolute { axis, actuated_index } => Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_scaled_axis(axis * q[actuated_index]),
+                ),
+                JointKind::Fixed => Isometry3::identity(),
+            };
+            poses[link] = poses[joint.parent_link] * joint.origin * motion;
+        }
+        Ok(LinkPoses(poses))
+    }
+
+    /// Pose of one link by name, in the base frame.
+    pub fn link_pose(&self, q: &[f64], link: &str) -> Result<Isometry3<f64>, ModelError> {
+        let index = self.link_index(link)?;
+        Ok(*self.forward_kinematics(q)?.get(index))
+    }
+
+    /// Foot position of a leg in the base frame.
+    pub fn foot_position(&self, q: &[f64], leg: usize) -> Result<Vector3<f64>, ModelError> {
+        Ok(self.forward_kinematics(q)?.get(self.legs[leg].foot_link).translation.vector)
+    }
+
+    /// Axis and origin of an actuated joint in the base frame, for these link poses.
+    fn joint_axis_in_base(&self, poses: &LinkPoses, joint: usize) -> (Vector3<f64>, Vector3<f64>) {
+        let tree_joint = &self.joints[self.actuated_tree_joint[joint]];
+        let JointKind::Revolute { axis, .. } = tree_joint.kind else { unreachable!("actuated joints are revolute") };
+        let frame = poses.get(tree_joint.parent_link) * tree_joint.origin;
+        (frame.rotation * axis, frame.translation.vector)
+    }
+
+    /// d(foot position in base)/d(hip, thigh, calf) of one leg: columns axis × (foot − joint origin).
+    pub fn foot_jacobian(&self, q: &[f64], leg: usize) -> Result<Matrix3<f64>, ModelError> {
+        let poses = self.forward_kinematics(q)?;
+        Ok(self.foot_jacobian_at(&poses, leg))
+    }
+
+    fn foot_jacobian_at(&self, poses: &LinkPoses, leg: usize) -> Matrix3<f64> {
+        let leg = &self.legs[leg];
+        let foot = poses.get(leg.foot_link).translation.vector;
+        let mut jacobian = Matrix3::zeros();
+        for (column, &joint) in leg.joints.iter().enumerate() {
+            let (axis, origin) = self.joint_axis_in_base(poses, joint);
+            jacobian.set_column(column, &axis.cross(&(foot - origin)));
+        }
+        jacobian
+    }
+
+    /// Analytic IK of one leg: the (hip, thigh, calf) angles that put the foot at `target` (base
+    /// frame), knee bent backwards. Unreachable targets and solutions outside the joint limits are
+    /// errors, never NaN.
+    pub fn leg_ik(&self, leg: usize, target: &Vector3<f64>) -> Result<[f64; 3], ModelError> {
+        let l = &self.legs[leg];
+        let angles = l.geometry.solve(target)?;
+        for (k, &joint) in l.joints.iter().enumerate() {
+            let lim = &self.limits[joint];
+            if angles[k] < lim.lower || angles[k] > lim.upper {
+                return Err(ModelError::OutsideLimits {
+                    leg: l.name.to_string(),
+                    joint: self.joint_names[joint].clone(),
+                    value: angles[k],
+                    lower: lim.lower,
+                    upper: lim.upper,
+                });
+            }
+        }
+        Ok(angles)
+    }
+
+    /// Centre of mass of the whole robot in the base frame.
+    pub fn center_of_mass(&self, q: &[f64]) -> Result<Vector3<f64>, ModelError> {
+        let poses = self.forward_kinematics(q)?;
+        Ok(self.com_at(&poses))
+    }
+
+    fn com_at(&self, poses: &LinkPoses) -> Vector3<f64> {
+        let weighted: Vector3<f64> =
+            self.links.iter().enumerate().map(|(i, l)| (poses.get(i) * Point3::from(l.com)).coords * l.mass).sum();
+        weighted / self.total_mass
+    }
+
+    /// Joint torques that hold the robot still against gravity with the weight carried by the
+    /// `stance` feet. `base_orientation` is world ← base (from the IMU). Ground forces are vertical
+    /// and distributed so the moments about the CoM balance (least norm); swing legs only hold
+    /// their own links. Returns (torques in joint order, vertical force per foot in N).
+    pub fn gravity_compensation(
+        &self,
+        q: &[f64],
+        base_orientation: &UnitQuaternion<f64>,
+        stance: [bool; 4],
+    ) -> Result<(Vec<f64>, [f64; 4]), ModelError> {
+        let poses = self.forward_kinematics(q)?;
+        let to_base = base_orientation.inverse();
+        let gravity_base = to_base * Vector3::new(0.0, 0.0, -GRAVITY);
+        let up_base = to_base * Vector3::z();
+        let forces = self.stance_forces(&poses, base_orientation, stance);
+        let mut tau = vec![0.0; self.num_joints()];
+        // Gravity on each link acts on every actuated joint between it and the base.
+        for (i, link) in self.links.iter().enumerate() {
+            let weight = gravity_base * link.mass;
+            let com = (poses.get(i) * Point3::from(link.com)).coords;
+            for joint in self.actuated_ancestors(i) {
+                let (axis, origin) = self.joint_axis_in_base(&poses, joint);
+                tau[joint] -= axis.dot(&(com - origin).cross(&weight));
+            }
+        }
+        for (leg_index, leg) in self.legs.iter().enumerate() {
+            let ground = up_base * forces[leg_index];
+            let contribution = self.foot_jacobian_at(&poses, leg_index).transpose() * ground;
+            for (k, &joint) in leg.joints.iter().enumerate() {
+                tau[joint] -= contribution[k];
+            }
+        }
+        Ok((tau, forces))
+    }
+
+    fn actuated_ancestors(&self, mut link: usize) -> Vec<usize> {
+        let mut out = Vec::new();
+        while let Some(j) = self.links[link].parent_joint {
+            if let JointKind::Revolute { actuated_index, .. } = self.joints[j].kind {
+                out.push(actuated_index);
+            }
+            link = self.joints[j].parent_link;
+        }
+        out
+    }
+
+    /// Vertical ground force per foot: exactly Σf = m·g, and the moment about the CoM as small as
+    /// the stance allows (zero when the CoM is inside the support), least norm among the rest.
+    fn stance_forces(&self, poses: &LinkPoses, base_orientation: &UnitQuaternion<f64>, stance: [bool; 4]) -> [f64; 4] {
+        let com = base_orientation * self.com_at(poses);
+        let feet: Vec<(usize, Vector3<f64>)> = (0..self.legs.len())
+            .filter(|&l| stance[l])
+            .map(|l| (l, base_orientation * poses.get(self.legs[l].foot_link).translation.vector))
+            .collect();
+        let mut out = [0.0; 4];
+        if feet.is_empty() {
+            return out;
+        }
+        // Least squares of [w·1ᵀ; moment x; moment y] f = [w·m·g; 0; 0]: exact when the CoM is over
+        // the support, and with the large w the weight is always carried in full.
+        const SUM_WEIGHT: f64 = 1e6;
+        let mut a = DMatrix::zeros(3, feet.len());
+        for (column, (_, p)) in feet.iter().enumerate() {
+            a[(0, column)] = SUM_WEIGHT;
+            a[(1, column)] = p.x - com.x;
+            a[(2, column)] = p.y - com.y;
+        }
+        let b = DVector::from_vec(vec![SUM_WEIGHT * self.total_mass * GRAVITY, 0.0, 0.0]);
+        let f = a.svd(true, true).solve(&b, 1e-12).unwrap_or_else(|_| DVector::zeros(feet.len()));
+        for (k, (leg, _)) in feet.iter().enumerate() {
+            out[*leg] = f[k];
+        }
+        out
+    }
+}
