@@ -8,7 +8,7 @@ use std::net::{IpAddr, Ipv4Addr};
 
 use ros2_client::{Context, Node, NodeName, NodeOptions};
 use rustdds::DomainParticipantBuilder;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::RuntimeError;
 
@@ -17,7 +17,7 @@ use crate::RuntimeError;
 pub const MAX_PARTICIPANTS_PER_HOST: usize = 12;
 
 /// Which networks DDS may use: from the launch config's `dds:` section.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DdsConfig {
     /// `loopback` (default: nothing leaves the machine) or a list of interface addresses.
@@ -26,7 +26,7 @@ pub struct DdsConfig {
 }
 
 /// `loopback`, or the list of interface addresses of a robot's internal network.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Networks {
     Named(String),
@@ -98,4 +98,33 @@ pub fn create_node(context: &Context, namespace: &str, name: &str) -> Result<Nod
     context
         .new_node(node_name, NodeOptions::new().enable_rosout(false))
         .map_err(|e| RuntimeError::Dds(format!("creating node `{name}`: {e:?}")))
+}
+
+/// An exclusive claim on a DDS domain id on this host, for tests and benchmarks that must not meet
+/// each other's traffic (or depend on fixed ports being free). Held until dropped.
+pub struct DomainLease {
+    pub domain: u16,
+    _lock: std::fs::File,
+}
+
+impl DomainLease {
+    /// Claims a free domain in 100..=230, starting from a point derived from the process id.
+    pub fn acquire() -> Result<DomainLease, RuntimeError> {
+        let start = std::process::id() as u16 % 131;
+        for k in 0..131u16 {
+            let domain = 100 + (start + k) % 131;
+            let path = std::env::temp_dir().join(format!("abot-ros-domain-{domain}.lock"));
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(&path)
+                .map_err(|e| RuntimeError::Config(format!("{}: {e}", path.display())))?;
+            // SAFETY: flock on a descriptor we own; the lock goes when the file is closed.
+            if unsafe { libc::flock(std::os::fd::AsRawFd::as_raw_fd(&file), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
+                return Ok(DomainLease { domain, _lock: file });
+            }
+        }
+        Err(RuntimeError::Config("no free DDS domain id in 100..=230".into()))
+    }
 }

@@ -1,5 +1,5 @@
 //! Structured logs: one line per record, `time level node target: message`, to stderr.
-//! `ABOT_LOG` sets the level (error, warn, info, debug, trace); DDS internals log warnings only.
+//! `ABOT_LOG` sets the level (error, warn, info, debug, trace); DDS internals log errors only.
 
 use std::io::Write;
 use std::sync::OnceLock;
@@ -14,7 +14,8 @@ impl log::Log for Logger {
         let target = metadata.target();
         let quiet_dependency =
             target.starts_with("rustdds") || target.starts_with("ros2_client") || target.starts_with("mio");
-        let limit = if quiet_dependency { self.level.min(log::LevelFilter::Warn) } else { self.level };
+        // RustDDS warns on every send to a peer that has just left: errors only from it.
+        let limit = if quiet_dependency { self.level.min(log::LevelFilter::Error) } else { self.level };
         metadata.level() <= limit
     }
 

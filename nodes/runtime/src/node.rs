@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use abot_msgs::rosgraph_msgs::msg::Clock as ClockMsg;
 use ros2_client::{Context, Node};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::dds::{create_context, create_node, domain_id_from_env, DdsConfig};
 use crate::params::Parameters;
@@ -16,7 +16,7 @@ use crate::time::{from_ros_time, Clock};
 use crate::{qos, RuntimeError};
 
 /// The per-node file written by the launcher.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NodeFile {
     pub name: String,

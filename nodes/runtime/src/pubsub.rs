@@ -114,6 +114,14 @@ impl<M: RosMessage> Subscription<M> {
         }
     }
 
+    /// Waits up to `timeout` for the next well-formed sample (so a loop can check for shutdown).
+    pub fn next_within(&mut self, timeout: std::time::Duration) -> Option<M> {
+        smol::block_on(smol::future::or(async { self.next().await.ok() }, async {
+            smol::Timer::after(timeout).await;
+            None
+        }))
+    }
+
     fn reject(&mut self, error: &ros2_client::ReadError) {
         self.malformed += 1;
         log::warn!(

@@ -1,0 +1,310 @@
+//! `abot launch`: starts every process of a graph from its launch config, prefixes their logs,
+//! stops them all on Ctrl-C or when a required node exits, and fails when the graph failed.
+//!
+//! The launch YAML is the one place where wiring and parameters live. Each node gets a params file
+//! (`<run dir>/params/<node>.yaml`) with its name, clock choice, DDS networks and parameters, and is
+//! started as `<exec...> --params <file>`.
+
+use std::collections::BTreeSet;
+use std::io::{BufRead, BufReader, Read};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use abot_runtime::{DdsConfig, NodeFile, MAX_PARTICIPANTS_PER_HOST};
+use anyhow::{bail, Context, Result};
+use serde::Deserialize;
+
+/// A launch config.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchConfig {
+    /// Name of the graph (used for the run folder).
+    pub graph: String,
+    #[serde(default)]
+    pub description: String,
+    /// Default clock for every node.
+    #[serde(default)]
+    pub use_sim_time: bool,
+    #[serde(default)]
+    pub dds: DdsConfig,
+    /// Seconds a node gets to exit after SIGINT before it is killed.
+    #[serde(default = "default_shutdown_timeout")]
+    pub shutdown_timeout_s: f64,
+    pub nodes: Vec<NodeEntry>,
+}
+
+fn default_shutdown_timeout() -> f64 {
+    5.0
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_participants() -> usize {
+    1
+}
+
+/// One process of the graph.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeEntry {
+    pub name: String,
+    #[serde(default)]
+    pub namespace: String,
+    /// Program and arguments. `abot` is this binary; `python` the project's venv interpreter; a
+    /// name found beside this binary (target/release) is used from there; anything else from PATH.
+    pub exec: Vec<String>,
+    /// When a required node exits, the graph stops (and fails if the node failed).
+    #[serde(default = "default_true")]
+    pub required: bool,
+    /// Overrides the graph's `use_sim_time` for this node.
+    pub use_sim_time: Option<bool>,
+    /// DDS participants the process creates (RustDDS reaches only 12 per host).
+    #[serde(default = "default_participants")]
+    pub dds_participants: usize,
+    #[serde(default)]
+    pub params: serde_yaml::Value,
+}
+
+impl LaunchConfig {
+    pub fn load(path: &Path) -> Result<LaunchConfig> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let config: LaunchConfig =
+            serde_yaml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        config.validate().with_context(|| format!("checking {}", path.display()))?;
+        Ok(config)
+    }
+
+    fn validate(&self) -> Result<()> {
+        if self.nodes.is_empty() {
+            bail!("the graph has no nodes");
+        }
+        let mut names = BTreeSet::new();
+        for node in &self.nodes {
+            if !names.insert((&node.namespace, &node.name)) {
+                bail!("node `{}` appears twice", node.name);
+            }
+            if node.exec.is_empty() {
+                bail!("node `{}`: `exec` is empty", node.name);
+            }
+            if !node.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+                bail!("node `{}`: names are letters, digits and _", node.name);
+            }
+        }
+        let participants: usize = self.nodes.iter().map(|n| n.dds_participants).sum();
+        if participants > MAX_PARTICIPANTS_PER_HOST {
+            bail!(
+                "the graph needs {participants} DDS participants, but RustDDS discovers only {MAX_PARTICIPANTS_PER_HOST} per host"
+            );
+        }
+        self.dds.addresses().map_err(anyhow::Error::from)?;
+        Ok(())
+    }
+}
+
+/// The project root the nodes run in: the nearest folder above the launch file that holds
+/// `launch_configs/` (nodes find urdf/, motions/ and policies/ relative to it).
+fn repo_root(config_path: &Path) -> Result<PathBuf> {
+    let absolute = std::fs::canonicalize(config_path).with_context(|| format!("{}", config_path.display()))?;
+    absolute
+        .ancestors()
+        .skip(1)
+        .find(|dir| dir.join("launch_configs/cyclonedds-loopback.xml").is_file())
+        .map(Path::to_path_buf)
+        .with_context(|| format!("no folder above {} holds launch_configs/", absolute.display()))
+}
+
+fn resolve_program(program: &str, root: &Path) -> Result<PathBuf> {
+    let this = std::env::current_exe().context("locating the abot binary")?;
+    if program == "abot" {
+        return Ok(this);
+    }
+    if program == "python" {
+        let venv = root.join(".venv/bin/python");
+        return Ok(if venv.exists() { venv } else { PathBuf::from("python3") });
+    }
+    if let Some(beside) = this.parent().map(|d| d.join(program)).filter(|p| p.is_file()) {
+        return Ok(beside);
+    }
+    Ok(PathBuf::from(program))
+}
+
+struct Running {
+    name: String,
+    required: bool,
+    child: Child,
+    status: Option<ExitStatus>,
+}
+
+fn describe(status: &ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(code), _) => format!("exit code {code}"),
+        (None, Some(signal)) => format!("killed by signal {signal}"),
+        _ => "unknown status".into(),
+    }
+}
+
+/// A node stopped on request ended well if it exited 0 or by the SIGINT/SIGTERM it was sent.
+fn clean_after_stop(status: &ExitStatus) -> bool {
+    status.success() || matches!(status.signal(), Some(libc::SIGINT) | Some(libc::SIGTERM))
+}
+
+fn forward_lines(name: String, width: usize, stream: impl Read + Send + 'static, to_stderr: bool) {
+    std::thread::spawn(move || {
+        for line in BufReader::new(stream).lines() {
+            let Ok(line) = line else { break };
+            if to_stderr {
+                eprintln!("[{name:<width$}] {line}");
+            } else {
+                println!("[{name:<width$}] {line}");
+            }
+        }
+    });
+}
+
+pub fn run(config_path: &Path, run_dir: Option<PathBuf>) -> Result<ExitCode> {
+    let config = LaunchConfig::load(config_path)?;
+    let root = repo_root(config_path)?;
+    let run_dir = match run_dir {
+        Some(dir) => dir,
+        None => {
+            let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
+            root.join("runs").join(format!("{}-{stamp}", config.graph))
+        }
+    };
+    let params_dir = run_dir.join("params");
+    std::fs::create_dir_all(&params_dir).with_context(|| format!("creating {}", params_dir.display()))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+    }
+    if !config.description.is_empty() {
+        println!("[launch] {}", config.description.trim());
+    }
+    println!(
+        "[launch] graph `{}`: {} nodes, ROS_DOMAIN_ID={}, DDS {}; run folder {}",
+        config.graph,
+        config.nodes.len(),
+        std::env::var("ROS_DOMAIN_ID").unwrap_or_else(|_| "0".into()),
+        if config.dds.is_loopback_only() { "on loopback only" } else { "on the configured networks" },
+        run_dir.display()
+    );
+    let width = config.nodes.iter().map(|n| n.name.len()).max().unwrap_or(6).max(6);
+    let mut running: Vec<Running> = Vec::new();
+    let mut failure: Option<String> = None;
+    for node in &config.nodes {
+        match start_node(node, &config, &root, &params_dir, width) {
+            Ok(child) => {
+                println!("[launch] started {} pid={}", node.name, child.id());
+                running.push(Running { name: node.name.clone(), required: node.required, child, status: None });
+            }
+            Err(e) => {
+                failure = Some(format!("could not start `{}`: {e:#}", node.name));
+                break;
+            }
+        }
+    }
+    // Supervise until asked to stop, a required node exits, or everything has exited.
+    let mut required_finished_cleanly = false;
+    while failure.is_none() && !stop.load(Ordering::SeqCst) {
+        for r in running.iter_mut().filter(|r| r.status.is_none()) {
+            if let Some(status) = r.child.try_wait()? {
+                r.status = Some(status);
+                println!("[launch] {} exited ({})", r.name, describe(&status));
+                if r.required && !status.success() {
+                    failure = Some(format!("required node `{}` failed ({})", r.name, describe(&status)));
+                } else if r.required {
+                    required_finished_cleanly = true;
+                }
+            }
+        }
+        if required_finished_cleanly || running.iter().all(|r| r.status.is_some()) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let stopping_on_request = stop.load(Ordering::SeqCst);
+    shutdown(&mut running, Duration::from_secs_f64(config.shutdown_timeout_s));
+    let unclean: Vec<String> = running
+        .iter()
+        .filter(|r| r.status.is_some_and(|s| !clean_after_stop(&s)))
+        .map(|r| format!("{} ({})", r.name, describe(&r.status.unwrap())))
+        .collect();
+    if let Some(reason) = failure {
+        eprintln!("[launch] graph failed: {reason}");
+        return Ok(ExitCode::FAILURE);
+    }
+    if !unclean.is_empty() {
+        eprintln!("[launch] graph failed: nodes did not stop cleanly: {}", unclean.join(", "));
+        return Ok(ExitCode::FAILURE);
+    }
+    println!("[launch] graph stopped{}", if stopping_on_request { " on request" } else { "" });
+    Ok(ExitCode::SUCCESS)
+}
+
+fn start_node(node: &NodeEntry, config: &LaunchConfig, root: &Path, params_dir: &Path, width: usize) -> Result<Child> {
+    let file = NodeFile {
+        name: node.name.clone(),
+        namespace: node.namespace.clone(),
+        use_sim_time: node.use_sim_time.unwrap_or(config.use_sim_time),
+        dds: config.dds.clone(),
+        params: node.params.clone(),
+    };
+    let params_path = params_dir.join(format!("{}.yaml", node.name));
+    std::fs::write(&params_path, serde_yaml::to_string(&file)?)
+        .with_context(|| format!("{}", params_path.display()))?;
+    let program = resolve_program(&node.exec[0], root)?;
+    let mut command = Command::new(&program);
+    command.args(&node.exec[1..]).arg("--params").arg(&params_path).current_dir(root);
+    command.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+    if config.dds.is_loopback_only() {
+        // The Python side (cyclonedds) is pinned to loopback by its own config file.
+        let xml = root.join("launch_configs/cyclonedds-loopback.xml");
+        command.env("CYCLONEDDS_URI", format!("file://{}", xml.display()));
+    }
+    command.env("PYTHONUNBUFFERED", "1");
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        command.pre_exec(|| {
+            // Own process group, so a terminal's Ctrl-C reaches the launcher, which stops nodes in order.
+            libc::setpgid(0, 0);
+            // Nodes must not outlive a launcher that was killed.
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    let mut child = command.spawn().with_context(|| format!("running {}", program.display()))?;
+    forward_lines(node.name.clone(), width, child.stdout.take().unwrap(), false);
+    forward_lines(node.name.clone(), width, child.stderr.take().unwrap(), true);
+    Ok(child)
+}
+
+/// SIGINT to every live node (its whole process group), then SIGKILL after the timeout.
+fn shutdown(running: &mut [Running], timeout: Duration) {
+    for r in running.iter().filter(|r| r.status.is_none()) {
+        // SAFETY: plain kill(2) on the group we created for this child.
+        unsafe { libc::kill(-(r.child.id() as i32), libc::SIGINT) };
+    }
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline && running.iter().any(|r| r.status.is_none()) {
+        for r in running.iter_mut().filter(|r| r.status.is_none()) {
+            if let Ok(Some(status)) = r.child.try_wait() {
+                println!("[launch] {} stopped ({})", r.name, describe(&status));
+                r.status = Some(status);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for r in running.iter_mut().filter(|r| r.status.is_none()) {
+        eprintln!("[launch] {} did not stop within {:.1} s: killing it", r.name, timeout.as_secs_f64());
+        // SAFETY: as above.
+        unsafe { libc::kill(-(r.child.id() as i32), libc::SIGKILL) };
+        r.status = r.child.wait().ok();
+    }
+}
