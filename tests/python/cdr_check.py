@@ -41,7 +41,11 @@ def exactly_equal(a: Any, b: Any) -> bool:
     if isinstance(a, dict):
         return isinstance(b, dict) and a.keys() == b.keys() and all(exactly_equal(a[k], b[k]) for k in a)
     if isinstance(a, list):
-        return isinstance(b, list) and len(a) == len(b) and all(exactly_equal(x, y) for x, y in zip(a, b))
+        return (
+            isinstance(b, list)
+            and len(a) == len(b)
+            and all(exactly_equal(x, y) for x, y in zip(a, b, strict=True))
+        )
     return type(a) is type(b) and a == b
 
 
@@ -122,7 +126,7 @@ def main() -> int:
             message = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
             req_type = req.get("type") if isinstance(req, dict) else None
             if isinstance(req, dict) and req.get("expect_error"):
-                # Not a decode rejection (e.g. unknown type): report it without claiming the sample was rejected.
+                # Not a decode rejection (e.g. unknown type): do not claim the sample was rejected.
                 result = {"type": req_type, "rejected": False, "error": message}
             else:
                 result = {

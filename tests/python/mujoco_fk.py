@@ -62,15 +62,10 @@ def load_model(urdf_path: str | Path) -> mujoco.MjModel:
 
 def check_links_are_bodies(model: mujoco.MjModel, links: list[str]) -> None:
     """Every URDF link must be a MuJoCo body (fused fixed-joint links would vanish)."""
-    missing = [
-        name
-        for name in links
-        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) < 0
-    ]
+    missing = [name for name in links if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) < 0]
     if missing:
         raise FkError(
-            "URDF links missing from the compiled MuJoCo model (is fusestatic off?): "
-            + ", ".join(missing)
+            "URDF links missing from the compiled MuJoCo model (is fusestatic off?): " + ", ".join(missing)
         )
 
 
@@ -95,9 +90,7 @@ def body_poses(
     data.qpos[:] = 0.0
     for name, angle in config.items():
         if name not in addresses:
-            raise FkError(
-                f"unknown joint name {name!r} (known: {', '.join(sorted(addresses))})"
-            )
+            raise FkError(f"unknown joint name {name!r} (known: {', '.join(sorted(addresses))})")
         data.qpos[addresses[name]] = angle
     mujoco.mj_kinematics(model, data)
     poses: dict[str, dict[str, list[float]]] = {}

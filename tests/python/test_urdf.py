@@ -51,10 +51,7 @@ def direct_fk(model: mujoco.MjModel, config: dict[str, float]) -> dict[str, tupl
     for name, angle in config.items():
         data.qpos[model.joint(name).qposadr[0]] = angle
     mujoco.mj_kinematics(model, data)
-    return {
-        link: (data.body(link).xpos.copy(), data.body(link).xquat.copy())
-        for link in LINKS
-    }
+    return {link: (data.body(link).xpos.copy(), data.body(link).xquat.copy()) for link in LINKS}
 
 
 def run_tool(request: dict) -> subprocess.CompletedProcess:
@@ -94,9 +91,7 @@ def test_total_mass(model):
 
 
 def test_joint_names_order_and_limits(model, urdf_root):
-    urdf_moving = [
-        j.get("name") for j in urdf_root.findall("joint") if j.get("type") != "fixed"
-    ]
+    urdf_moving = [j.get("name") for j in urdf_root.findall("joint") if j.get("type") != "fixed"]
     assert urdf_moving == JOINTS
     assert [model.joint(j).name for j in range(model.njnt)] == JOINTS
     by_name = {j.get("name"): j for j in urdf_root.findall("joint")}
@@ -148,9 +143,7 @@ def test_hip_abduction_moves_foot_outward(model):
     # Positive roll about +x lifts the left foot outward (+y); mirrored for the right leg.
     assert fk["FL_foot"][0][1] > fk0["FL_foot"][0][1]
     assert fk["FR_foot"][0][1] < fk0["FR_foot"][0][1]
-    np.testing.assert_allclose(
-        fk["FL_foot"][0] * [1, -1, 1], fk["FR_foot"][0], atol=1e-9
-    )
+    np.testing.assert_allclose(fk["FL_foot"][0] * [1, -1, 1], fk["FR_foot"][0], atol=1e-9)
     # The distance from the hip axis is preserved by a rotation about that axis.
     hip = np.array([HIP_X, HIP_Y, 0.0])
     r0 = np.linalg.norm((fk0["FL_foot"][0] - hip)[1:])
@@ -195,9 +188,7 @@ def test_tool_matches_in_process_fk(model):
         for link in LINKS:
             np.testing.assert_allclose(got[link]["pos"], want[link][0], atol=1e-12)
             assert quat_close(got[link]["quat_wxyz"], want[link][1], 1e-12), link
-            assert np.linalg.norm(got[link]["quat_wxyz"]) == pytest.approx(
-                1.0, abs=1e-9
-            )
+            assert np.linalg.norm(got[link]["quat_wxyz"]) == pytest.approx(1.0, abs=1e-9)
     # Base welded at the origin with identity orientation.
     assert bodies[0]["base"] == {
         "pos": [0.0, 0.0, 0.0],
@@ -234,9 +225,7 @@ def test_tool_rejects_malformed_input(request_text):
 
 def test_tool_reports_links_lost_to_fusing(tmp_path):
     fused = tmp_path / "fused.urdf"
-    fused.write_text(
-        URDF.read_text().replace('fusestatic="false"', 'fusestatic="true"')
-    )
+    fused.write_text(URDF.read_text().replace('fusestatic="false"', 'fusestatic="true"'))
     proc = run_tool({"urdf": str(fused), "configs": [{}]})
     assert proc.returncode == 1
     for link in ("FL_foot", "imu", "lidar", "camera_front"):

@@ -25,9 +25,13 @@ cyclonedds does about XCDR1/XCDR2 and padding: see ``_cdr``.
 from __future__ import annotations
 
 import difflib
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
+
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl._support import Endianness
 
 from . import _convert
 from ._build import build_all
@@ -53,6 +57,8 @@ __all__ = [
     "to_dict",
 ]
 
+_LITTLE = sys.byteorder == "little"
+
 MSGS_DIR = Path(__file__).resolve().parent.parent.parent
 """The directory whose ``<pkg>/msg/*.msg`` files define the types (``/work/main/msgs``)."""
 
@@ -62,6 +68,28 @@ _BY_DDS_NAME: dict[str, type] = {cls.__idl_typename__: cls for cls in _TYPES.val
 for _cls in _TYPES.values():
     _cls.__ros_registry__ = _TYPES
 _CODEC = Codec(_TYPES)
+
+
+def _serialize(
+    self: Any, buffer: Any = None, endianness: Any = None, use_version_2: bool | None = None
+) -> bytes:
+    # What cyclonedds' DataWriter calls: XCDR1 little-endian goes through our faster, byte-identical encoder.
+    if buffer is None and not use_version_2 and endianness in (None, Endianness.Little) and _LITTLE:
+        return _CODEC.encode(self)
+    return IdlStruct.serialize(self, buffer=buffer, endianness=endianness, use_version_2=use_version_2)
+
+
+def _deserialize(cls: type, data: bytes, has_header: bool = True, use_version_2: bool | None = None) -> Any:
+    # What cyclonedds' DataReader calls: XCDR1 goes through the strict decoder (ValueError when malformed);
+    # XCDR2, which only a non-ROS peer would send, is left to cyclonedds.
+    if has_header and use_version_2 is None and len(data) >= 2 and data[0] == 0 and data[1] in (0, 1):
+        return _CODEC.decode(cls, data)
+    return cls.__idl__.deserialize(data, has_header=has_header, use_version_2=use_version_2)
+
+
+for _cls in _TYPES.values():
+    _cls.serialize = _serialize
+    _cls.deserialize = classmethod(_deserialize)
 
 # Package namespaces: abot_msgs_py.abot_msgs.LowState, abot_msgs_py.std_msgs.Header, ...
 for _name, _cls in _TYPES.items():
@@ -73,7 +101,7 @@ del _name, _cls, _pkg
 
 
 def get(name: str | type) -> type:
-    """The class of ``pkg/Type``, ``pkg/msg/Type`` or ``pkg::msg::dds_::Type_`` (a class is returned as is)."""
+    """The class of ``pkg/Type``, ``pkg/msg/Type`` or ``pkg::msg::dds_::Type_`` (a class: returned as is)."""
     if isinstance(name, type):
         if _TYPES.get(getattr(name, "__ros_name__", "")) is name:
             return name

@@ -2,13 +2,14 @@
 
 Python representation of the fields:
 
-- ``bool`` -> bool, integers (``byte``, ``char``, ``intN``, ``uintN``) -> int, ``float32``/``float64`` -> float,
-  ``string``/``string<=N`` -> str.
+- ``bool`` -> bool; ``byte``, ``char``, ``intN``, ``uintN`` -> int; ``float32``, ``float64`` -> float;
+  ``string``, ``string<=N`` -> str.
 - nested message -> instance of the nested class.
 - ``T[N]`` -> list of N elements; ``T[]``/``T[<=N]`` -> list.
-- arrays and sequences of ``uint8``/``byte``/``char`` -> ``bytes`` (cyclonedds encodes ``bytes`` exactly like
-  a CDR sequence of octets: uint32 length + raw bytes, and ``array[uint8, N]`` as N raw bytes; this is much
-  faster than a list of ints for point clouds). Lists of ints are accepted when encoding.
+- arrays and sequences of ``uint8``/``byte``/``char`` -> ``bytes`` (much faster than a list of ints for point
+  clouds). The annotation stays ``sequence[uint8]`` / ``array[uint8, N]`` so that cyclonedds builds the right
+  XTypes type object (it cannot build one for a plain ``bytes`` member, and a Topic needs it); our codec
+  (``_cdr``) reads and writes ``bytes``. Lists of ints are accepted when encoding.
 
 Every class is ``@final`` (XCDR1 by default, no DHEADER) and carries ``__ros_spec__`` (the parsed spec),
 ``__ros_name__`` (``pkg/Type``) and ``__ros_constants__`` (dict); each constant is also a class attribute.
@@ -64,10 +65,6 @@ def _annotation(ftype: FieldType, classes: dict[str, type]) -> Any:
     elem = _element_annotation(ftype, classes)
     if ftype.array is None:
         return elem
-    if ftype.is_byte_like:
-        # array[uint8, N] gives cyclonedds' ByteArrayMachine (N raw bytes, value is bytes);
-        # bytes gives BytesMachine (uint32 length + raw bytes). The bound of T[<=N] is checked by encode().
-        return t.array[elem, ftype.length] if ftype.array == "fixed" else bytes
     if ftype.array == "fixed":
         return t.array[elem, ftype.length]
     return t.sequence[elem] if ftype.length is None else t.sequence[elem, ftype.length]
@@ -119,8 +116,8 @@ def build_class(spec: MsgSpec, classes: dict[str, type]) -> type:
             namespace[c.name] = c.value
         namespace["__module__"] = __package__
         namespace["__qualname__"] = spec.name
-        namespace["__doc__"] = f"ROS 2 message {spec.package}/msg/{spec.name} (DDS type {spec.dds_name}).\n\n" + (
-            spec.text
+        namespace["__doc__"] = (
+            f"ROS 2 message {spec.package}/msg/{spec.name} (DDS type {spec.dds_name}).\n\n" + (spec.text)
         )
         namespace["__ros_spec__"] = spec
         namespace["__ros_name__"] = spec.full_name

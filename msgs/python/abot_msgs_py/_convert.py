@@ -54,7 +54,9 @@ def from_dict(cls: type, d: Any, path: str = "") -> Any:
     known = {f.name for f in spec.fields}
     unknown = [k for k in d if k not in known]
     if unknown:
-        raise ValueError(f"{where}: unknown field(s) {unknown} for {spec.full_name} (fields: {sorted(known)})")
+        raise ValueError(
+            f"{where}: unknown field(s) {unknown} for {spec.full_name} (fields: {sorted(known)})"
+        )
     kwargs = {}
     for f in spec.fields:
         if f.name in d:

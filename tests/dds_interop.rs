@@ -1,0 +1,104 @@
+//! DDS on loopback: a Rust → Python → Rust round trip carries every field intact, and a subscriber
+//! rejects malformed samples with an error and keeps receiving good ones.
+
+use std::io::{BufRead, BufReader};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use abot_integration::{loopback_context, python_script, DomainLease};
+use abot_msgs::abot_msgs::msg::LowState;
+use abot_msgs::{RosMessage, Sample};
+use abot_runtime::dds::create_node;
+use abot_runtime::{qos, Publisher, Subscription};
+
+/// Waits for a sample, republishing `probe` until discovery has matched both ends.
+fn round_trip(publisher: &mut Publisher<LowState>, sub: &mut Subscription<LowState>, probe: &LowState) -> LowState {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        publisher.publish(probe.clone());
+        if let Some(reply) = sub.next_within(Duration::from_millis(100)) {
+            return reply;
+        }
+    }
+    panic!("no echo within 30 s");
+}
+
+#[test]
+fn rust_python_rust_round_trip_keeps_every_field() {
+    let lease = DomainLease::acquire().unwrap();
+    let mut echo = python_script("tests/python/dds_echo.py")
+        .args(["--type", "abot_msgs/LowState", "--sub", "/interop/ping", "--pub", "/interop/pong"])
+        .env("ROS_DOMAIN_ID", lease.domain.to_string())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut ready = String::new();
+    BufReader::new(echo.stdout.take().unwrap()).read_line(&mut ready).unwrap();
+    assert_eq!(ready.trim(), "ready");
+
+    let context = loopback_context(lease.domain);
+    let mut node = create_node(&context, "/", "interop_test").unwrap();
+    let mut publisher = Publisher::<LowState>::new(&mut node, "/interop/ping", qos::ros_default()).unwrap();
+    let mut sub = Subscription::<LowState>::new(&mut node, "/interop/pong", qos::ros_default()).unwrap();
+    let sent = LowState::sample(5);
+    let mut reply = round_trip(&mut publisher, &mut sub, &sent);
+    // Discovery probes may come back first; all are the same sample.
+    while let Some(later) = sub.try_take() {
+        reply = later;
+    }
+    assert_eq!(reply, sent);
+    assert_eq!(sub.malformed(), 0);
+    echo.kill().unwrap();
+    echo.wait().unwrap();
+}
+
+/// A LowState cut short (a sender built with 11 motors where the type says 12), published under
+/// LowState's DDS type name.
+#[derive(Debug, serde::Serialize)]
+struct ShortLowState {
+    header: abot_msgs::std_msgs::msg::Header,
+    seq: u32,
+    motor_state: Vec<[f64; 4]>,
+}
+
+#[test]
+fn malformed_samples_are_rejected_and_the_subscriber_keeps_running() {
+    let lease = DomainLease::acquire().unwrap();
+    // Subscriber and publishers in separate participants, as separate nodes would be.
+    let reader_context = loopback_context(lease.domain);
+    let mut reader_node = create_node(&reader_context, "/", "malformed_reader").unwrap();
+    let mut sub = Subscription::<LowState>::new(&mut reader_node, "/malformed", qos::ros_default()).unwrap();
+    let context = loopback_context(lease.domain);
+    let mut node = create_node(&context, "/", "malformed_writer").unwrap();
+    let mut good = Publisher::<LowState>::new(&mut node, "/malformed", qos::ros_default()).unwrap();
+    let topic = node
+        .create_topic(
+            &ros2_client::Name::parse("/malformed").unwrap(),
+            LowState::message_type_name(),
+            &qos::ros_default(),
+        )
+        .unwrap();
+    let bad: ros2_client::Publisher<ShortLowState> = node.create_publisher(&topic, Some(qos::ros_default())).unwrap();
+
+    // Wait until the good publisher is matched, then interleave bad and good samples.
+    let first = round_trip(&mut good, &mut sub, &LowState::sample(1));
+    assert_eq!(first, LowState::sample(1));
+    for k in 0..5u64 {
+        bad.publish(ShortLowState { header: Default::default(), seq: 99, motor_state: vec![[1.0; 4]; 11] }).unwrap();
+        good.publish(LowState::sample(10 + k));
+    }
+    let mut received = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while received.len() < 5 && Instant::now() < deadline {
+        if let Some(m) = sub.next_within(Duration::from_millis(100)) {
+            if m != LowState::sample(1) {
+                received.push(m);
+            }
+        }
+    }
+    // Samples of two writers need not interleave in order: let the rest of the bad ones land.
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(sub.drain().is_empty());
+    assert_eq!(received, (0..5).map(|k| LowState::sample(10 + k)).collect::<Vec<_>>());
+    assert_eq!(sub.malformed(), 5, "every short sample is counted as rejected");
+}

@@ -1,0 +1,36 @@
+//! Helpers for tests that cross a process or language boundary: the project's Python, per-test
+//! DDS domains, loopback-pinned contexts.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+pub use abot_runtime::dds::DomainLease;
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").canonicalize().unwrap()
+}
+
+/// The project's Python interpreter (`.venv`, made by tools/setup-python.sh).
+pub fn python() -> PathBuf {
+    let venv = root().join(".venv/bin/python");
+    assert!(venv.exists(), "{} is missing: run tools/setup-python.sh first", venv.display());
+    venv
+}
+
+/// A command running one of the project's Python scripts with the message module on the path and
+/// cyclonedds pinned to loopback.
+pub fn python_script(script: &str) -> Command {
+    let mut command = Command::new(python());
+    command
+        .arg(root().join(script))
+        .env("PYTHONPATH", root().join("msgs/python"))
+        .env("CYCLONEDDS_URI", format!("file://{}", root().join("launch_configs/cyclonedds-loopback.xml").display()))
+        .env("PYTHONUNBUFFERED", "1");
+    command
+}
+
+/// A ros2-client context on `domain`, loopback only.
+pub fn loopback_context(domain: u16) -> ros2_client::Context {
+    abot_runtime::dds::create_context(&abot_runtime::DdsConfig::loopback(), domain).expect("DDS context on loopback")
+}
