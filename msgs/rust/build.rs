@@ -133,11 +133,13 @@ fn default_expr(field: &Field, context: &str) -> String {
 /// A deterministic, non-default value for a field, different per seed and per field index.
 fn sample_expr(field: &Field, index: usize) -> String {
     let elem = |seed: &str| match &field.base {
-        BaseType::Primitive(Primitive::Bool) => format!("({seed}).wrapping_add({index}) % 2 == 0"),
+        BaseType::Primitive(Primitive::Bool) => format!("({seed}).wrapping_add({index}).is_multiple_of(2)"),
         BaseType::Primitive(Primitive::String) => format!("format!(\"s{{}}_{index}\", {seed})"),
+        BaseType::Primitive(Primitive::Float64) => format!("crate::sample::float({seed}, {index})"),
         BaseType::Primitive(p) if p.is_float() => {
             format!("crate::sample::float({seed}, {index}) as {}", p.rust_type())
         }
+        BaseType::Primitive(Primitive::UInt64) => format!("crate::sample::int({seed}, {index})"),
         BaseType::Primitive(p) => format!("crate::sample::int({seed}, {index}) as {}", p.rust_type()),
         BaseType::Message { package, name } => format!(
             "<crate::{package}::msg::{name} as crate::Sample>::sample(({seed}).wrapping_mul(3).wrapping_add({index}))"
@@ -181,7 +183,8 @@ fn generate_struct(out: &mut String, def: &MessageDef, defs: &Defs) {
     }
     writeln!(out, "}}").unwrap();
 
-    writeln!(out, "impl ::std::default::Default for {name} {{\n    fn default() -> Self {{\n        Self {{").unwrap();
+    // Written out rather than derived: fixed arrays longer than 32 and .msg defaults need it.
+    writeln!(out, "#[allow(clippy::derivable_impls)]\nimpl ::std::default::Default for {name} {{\n    fn default() -> Self {{\n        Self {{").unwrap();
     for field in &def.fields {
         writeln!(out, "            {}: {},", rust_ident(&field.name), default_expr(field, &context)).unwrap();
     }

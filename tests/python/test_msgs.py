@@ -369,10 +369,10 @@ print("ok", len(pairs))
 """
 
 
-def test_every_type_makes_a_dds_topic_and_round_trips_through_cyclonedds():
+def test_every_type_makes_a_dds_topic_and_round_trips_through_cyclonedds(ros_domain):
     env = dict(os.environ, CYCLONEDDS_URI=(ROOT / "launch_configs" / "cyclonedds-loopback.xml").as_uri())
     proc = subprocess.run(
-        [PY, "-c", _DDS_SCRIPT, str(ROOT / "msgs" / "python"), str(random.randint(100, 200))],
+        [PY, "-c", _DDS_SCRIPT, str(ROOT / "msgs" / "python"), str(ros_domain)],
         env=env,
         capture_output=True,
         text=True,
@@ -614,9 +614,9 @@ def test_cdr_check_tool():
 
 
 # ---------------------------------------------------------------------------------------- DDS on loopback
-def test_dds_echo_on_loopback():
-    """An echo process and a ping process (both dds_echo.py) on a random domain, pinned to loopback."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)))
+def test_dds_echo_on_loopback(ros_domain):
+    """An echo process and a ping process (both dds_echo.py) on an exclusive domain, pinned to loopback."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
     env.pop("CYCLONEDDS_URI", None)  # the script must pick the loopback config itself
     script = str(HERE / "dds_echo.py")
     common = ["--type", "abot_msgs/LowState"]
@@ -648,8 +648,8 @@ def test_dds_echo_on_loopback():
             echo.wait()
 
 
-def test_dds_echo_exits_on_sigterm():
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)))
+def test_dds_echo_exits_on_sigterm(ros_domain):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
     echo = subprocess.Popen(
         [PY, str(HERE / "dds_echo.py"), "--type", "std_msgs/Bool", "--sub", "/a", "--pub", "/b"],
         env=env,

@@ -17,7 +17,7 @@ use crate::RuntimeError;
 pub const MAX_PARTICIPANTS_PER_HOST: usize = 12;
 
 /// Which networks DDS may use: from the launch config's `dds:` section.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DdsConfig {
     /// `loopback` (default: nothing leaves the machine) or a list of interface addresses.
@@ -36,12 +36,6 @@ pub enum Networks {
 impl Default for Networks {
     fn default() -> Self {
         Networks::Named("loopback".into())
-    }
-}
-
-impl Default for DdsConfig {
-    fn default() -> Self {
-        DdsConfig { networks: Networks::default() }
     }
 }
 
