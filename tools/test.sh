@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The project's test command (README, .ci/run): installs what it needs, checks formatting and lints,
+# then runs every Rust and Python test. All DDS traffic stays on loopback; each test claims its own
+# ROS_DOMAIN_ID.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+step() { printf '\n==> %s\n' "$*"; }
+
+step "Python environment (.venv)"
+tools/setup-python.sh
+
+step "Formatting and lints"
+cargo fmt --all --check
+.venv/bin/ruff check msgs/python tests/python nodes
+.venv/bin/ruff format --check msgs/python tests/python nodes
+cargo clippy --release --workspace --all-targets --locked -- -D warnings
+
+step "Rust tests"
+cargo test --release --workspace --locked
+
+step "Python tests"
+.venv/bin/python -m pytest -q tests/python
