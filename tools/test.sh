@@ -7,7 +7,11 @@ cd "$(dirname "$0")/.."
 
 step() { printf '\n==> %s\n' "$*"; }
 
-step "Python environment (.venv)"
+step "System libraries and Python environment (.venv)"
+# MuJoCo renders snapshots headless through EGL (mesa); install it where the image lacks it.
+if ! ldconfig -p | grep -q 'libEGL.so.1'; then
+  apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri libgles2 >/dev/null
+fi
 tools/setup-python.sh
 
 step "Formatting and lints"

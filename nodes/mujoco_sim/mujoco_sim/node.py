@@ -1,0 +1,168 @@
+"""DDS shell around ``Sim``: publishes /clock, /sim/ground_truth and /tutu/lowstate each tick,
+subscribes /tutu/lowcmd, and paces ticks by lockstep (the sim is the clock master) or wall clock.
+
+Per tick the order is /clock, then /sim/ground_truth, then /tutu/lowstate, all stamped with the
+tick's sim time, so a node that reacts to LowState already knows the time it belongs to.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+
+from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.pub import DataWriter
+from cyclonedds.qos import Policy, Qos
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+import abot_msgs_py as msgs
+
+from .params import NodeParams
+from .sim import TICK_S, Sim
+
+log = logging.getLogger("mujoco_sim")
+
+# Lockstep needs every LowState and LowCmd delivered: reliable, ROS default depth 10.
+RELIABLE = Qos(
+    Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)),
+    Policy.Durability.Volatile,
+    Policy.History.KeepLast(10),
+)
+# Sensor-style streams: only the newest value matters.
+BEST_EFFORT = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile, Policy.History.KeepLast(1))
+
+Clock = msgs.get("rosgraph_msgs/Clock")
+Odometry = msgs.get("nav_msgs/Odometry")
+LowState = msgs.get("abot_msgs/LowState")
+LowCmd = msgs.get("abot_msgs/LowCmd")
+
+
+class SimNode:
+    def __init__(self, params: NodeParams, sim: Sim) -> None:
+        self.p = params
+        self.sim = sim
+        self.stop = False
+        self.lockstep_timeouts = 0
+        self.overruns = 0
+        domain = int(os.environ.get("ROS_DOMAIN_ID") or 0)
+        self.dp = DomainParticipant(domain)
+        self.w_clock = self._writer("/clock", Clock, BEST_EFFORT)
+        self.w_truth = self._writer("/sim/ground_truth", Odometry, BEST_EFFORT)
+        self.w_state = self._writer("/tutu/lowstate", LowState, RELIABLE)
+        self.r_cmd = DataReader(self.dp, Topic(self.dp, msgs.dds_topic("/tutu/lowcmd"), LowCmd), qos=RELIABLE)
+        self.waitset = WaitSet(self.dp)
+        cond = ReadCondition(self.r_cmd, SampleState.NotRead | ViewState.Any | InstanceState.Any)
+        self.waitset.attach(cond)
+
+    def _writer(self, topic: str, cls: type, qos: Qos) -> DataWriter:
+        return DataWriter(self.dp, Topic(self.dp, msgs.dds_topic(topic), cls), qos=qos)
+
+    # --- I/O --------------------------------------------------------------------------------------
+
+    def publish(self, state) -> None:
+        clock = Clock()
+        clock.clock = state.header.stamp
+        self.w_clock.write(clock)
+        self.w_truth.write(self._odometry(state.header.stamp))
+        self.w_state.write(state)
+
+    def _odometry(self, stamp):
+        gt = self.sim.ground_truth()
+        odo = Odometry()
+        odo.header.stamp, odo.header.frame_id, odo.child_frame_id = stamp, "world", "base"
+        pose, twist = odo.pose.pose, odo.twist.twist
+        pose.position.x, pose.position.y, pose.position.z = (float(v) for v in gt.pos)
+        o = pose.orientation
+        o.w, o.x, o.y, o.z = (float(v) for v in gt.quat_wxyz)
+        twist.linear.x, twist.linear.y, twist.linear.z = (float(v) for v in gt.lin_vel_body)
+        twist.angular.x, twist.angular.y, twist.angular.z = (float(v) for v in gt.ang_vel_body)
+        return odo
+
+    def _take_cmds(self) -> list:
+        return [s for s in self.r_cmd.take(N=64) if s.sample_info.valid_data]
+
+    def _wait_cmd(self, seq: int, timeout_s: float):
+        """The LowCmd answering LowState `seq`, or None after timeout_s. Others are stale: dropped."""
+        deadline = time.monotonic() + timeout_s
+        while not self.stop:
+            for cmd in self._take_cmds():
+                if cmd.seq == seq:
+                    return cmd
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            # A short cap on the wait only bounds how late a stop signal is noticed.
+            self.waitset.wait(duration(seconds=min(left, 0.2)))
+        return None
+
+    def _wait_for_peer(self) -> None:
+        """Before tick 0 in lockstep: wait until someone writes LowCmd and reads LowState, so the
+        first LowState is not sent into the void (volatile QoS keeps nothing for late joiners)."""
+        deadline = time.monotonic() + self.p.wait_for_peer_s
+        while not self.stop and time.monotonic() < deadline:
+            if (
+                self.r_cmd.get_subscription_matched_status().current_count > 0
+                and self.w_state.get_publication_matched_status().current_count > 0
+            ):
+                time.sleep(0.1)  # let the peer's side of the match settle too
+                return
+            time.sleep(0.01)
+        if not self.stop:
+            log.warning("no LowCmd peer after %.1f s; starting anyway", self.p.wait_for_peer_s)
+
+    # --- loops ------------------------------------------------------------------------------------
+
+    def _done(self) -> bool:
+        limit = self.p.tick_limit()
+        return self.stop or (limit is not None and self.sim.tick >= limit)
+
+    def run_lockstep(self) -> None:
+        self._wait_for_peer()
+        state = self.sim.lowstate()
+        self.publish(state)
+        while not self._done():
+            cmd = self._wait_cmd(state.seq, self.p.lockstep_timeout_s)
+            if cmd is None and not self.stop:
+                self.lockstep_timeouts += 1
+                log.warning(
+                    "no LowCmd for seq %d within %.3f s; advancing with the previous command",
+                    state.seq,
+                    self.p.lockstep_timeout_s,
+                )
+            state = self.sim.step_tick(cmd)
+            self.publish(state)
+
+    def run_realtime(self) -> None:
+        """Ticks on absolute deadlines (no drift); newest LowCmd wins. The sim's firmware watchdog
+        (sim.cfg.watchdog_s) damps the motors when commands stop."""
+        next_t = time.monotonic()
+        self.publish(self.sim.lowstate())
+        while not self._done():
+            next_t += TICK_S
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -TICK_S:
+                # More than a tick behind: count it and re-anchor rather than burst to catch up.
+                self.overruns += 1
+                next_t = time.monotonic()
+            cmds = self._take_cmds()
+            self.publish(self.sim.step_tick(cmds[-1] if cmds else None))
+
+    def run(self) -> None:
+        t0, tick0 = time.monotonic(), self.sim.tick
+        (self.run_lockstep if self.p.mode == "lockstep" else self.run_realtime)()
+        wall = time.monotonic() - t0
+        ticks = self.sim.tick - tick0
+        log.info(
+            "stopped at tick %d: %.1f ticks/s (real-time factor %.2f), %d lockstep timeouts, %d overruns",
+            self.sim.tick,
+            ticks / wall if wall > 0 else 0.0,
+            ticks * TICK_S / wall if wall > 0 else 0.0,
+            self.lockstep_timeouts,
+            self.overruns,
+        )

@@ -1,0 +1,204 @@
+"""The simulator core: one 5 ms tick of Tutu's "hardware" per call, no I/O.
+
+``Sim.step_tick(lowcmd_or_None)`` applies the command (or keeps the previous one), advances five
+1 kHz physics steps with the PD evaluated inside MuJoCo, and returns the LowState of the new tick.
+Motors are addressed in the robot's own order (Unitree FR, FL, RR, RL), mapped to MuJoCo by name.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+import abot_msgs_py as msgs
+
+from .model import TIMESTEP_S, ModelConfig, actuator_ids, build_model
+
+LowState = msgs.get("abot_msgs/LowState")
+LowCmd = msgs.get("abot_msgs/LowCmd")
+
+TICK_S = 0.005
+STEPS_PER_TICK = round(TICK_S / TIMESTEP_S)
+
+UNITREE_JOINT_ORDER = [
+    f"{leg}_{part}_joint" for leg in ("FR", "FL", "RR", "RL") for part in ("hip", "thigh", "calf")
+]
+UNITREE_FOOT_NAMES = ["FR_foot", "FL_foot", "RR_foot", "RL_foot"]
+
+# Boot pose: legs folded (thigh forward-up, calf against its limit), like a robot switched off.
+BOOT_THIGH, BOOT_CALF = 1.2, -2.7
+# Passive settling before t = 0, so tick 0 already shows the robot at rest on the floor.
+SETTLE_S = 1.0
+MOTOR_TEMPERATURE_C = 30.0
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    robot_joint_order: list[str] = field(default_factory=lambda: list(UNITREE_JOINT_ORDER))
+    foot_names: list[str] = field(default_factory=lambda: list(UNITREE_FOOT_NAMES))
+    # Firmware watchdog: no new LowCmd for this long -> damping. None disables it (lockstep, where
+    # the clock only moves when commands arrive).
+    watchdog_s: float | None = None
+    damping_kd: float = 1.0  # Nm s/rad of the watchdog's damping mode
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """Base pose and twist: position/quaternion (w, x, y, z) in world, velocities in the base frame."""
+
+    pos: np.ndarray
+    quat_wxyz: np.ndarray
+    lin_vel_body: np.ndarray
+    ang_vel_body: np.ndarray
+
+    def tilt_rad(self) -> float:
+        """Angle between the base z axis and world up."""
+        w, x, y, _ = self.quat_wxyz
+        z_up = 1.0 - 2.0 * (x * x + y * y)  # R[2, 2]
+        return math.acos(max(-1.0, min(1.0, z_up)))
+
+
+class Sim:
+    def __init__(self, cfg: SimConfig = SimConfig()) -> None:
+        self.cfg = cfg
+        self.model = build_model(cfg.model)
+        self.data = mujoco.MjData(self.model)
+        if len(cfg.robot_joint_order) != 12 or len(set(cfg.robot_joint_order)) != 12:
+            raise ValueError("robot_joint_order must name 12 distinct joints")
+        self.act = actuator_ids(self.model, cfg.robot_joint_order)  # robot index -> actuator
+        self.qadr = self.model.jnt_qposadr[self.model.actuator_trnid[self.act, 0]]
+        self.dadr = self.model.jnt_dofadr[self.model.actuator_trnid[self.act, 0]]
+        self.foot_sensors = [self._sensor_adr(f"{foot}_force") for foot in cfg.foot_names]
+        self.imu = {k: self._sensor_adr(f"imu_{k}") for k in ("quat", "gyro", "acc")}
+        self.tick = 0
+        self.rejected_cmds = 0
+        self.watchdog_tripped = False
+        self._last_cmd_tick: int | None = None
+        self._boot()
+
+    def _sensor_adr(self, name: str) -> int:
+        i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, name)
+        if i < 0:
+            raise KeyError(f"no sensor {name!r} (is {name.rsplit('_', 1)[0]!r} a foot of the model?)")
+        return int(self.model.sensor_adr[i])
+
+    @property
+    def time_s(self) -> float:
+        return self.tick * TICK_S
+
+    # --- boot -------------------------------------------------------------------------------------
+
+    def _boot(self) -> None:
+        """Deterministic power-on state: legs folded, dropped from just above the floor, motors off,
+        left to settle passively; then the clock is set to 0."""
+        d = self.data
+        for i, name in enumerate(self.cfg.robot_joint_order):
+            part = name.split("_")[1]
+            d.qpos[self.qadr[i]] = {"hip": 0.0, "thigh": BOOT_THIGH, "calf": BOOT_CALF}.get(part, 0.0)
+        d.qpos[2] = 0.0
+        mujoco.mj_kinematics(self.model, d)
+        # Lift so the lowest bounding sphere of any robot geom just clears the ground.
+        robot = self.model.geom_bodyid > 0
+        lowest = np.min(d.geom_xpos[robot, 2] - self.model.geom_rbound[robot])
+        d.qpos[2] = -lowest + 0.002
+        self._set_passive()
+        for _ in range(round(SETTLE_S / TIMESTEP_S)):
+            mujoco.mj_step(self.model, d)
+        d.time = 0.0
+        mujoco.mj_forward(self.model, d)
+
+    # --- command ----------------------------------------------------------------------------------
+
+    def _set_gains(
+        self, q: np.ndarray, dq: np.ndarray, kp: np.ndarray, kd: np.ndarray, ff: np.ndarray
+    ) -> None:
+        # force = ctrl - kp*q - kd*qdot; see model._add_pd_actuators.
+        self.data.ctrl[self.act] = kp * q + kd * dq + ff
+        self.model.actuator_biasprm[self.act, 1] = -kp
+        self.model.actuator_biasprm[self.act, 2] = -kd
+
+    def _set_passive(self) -> None:
+        z = np.zeros(12)
+        self._set_gains(z, z, z, z, z)
+
+    def _set_damping(self) -> None:
+        z = np.zeros(12)
+        self._set_gains(z, z, z, np.full(12, self.cfg.damping_kd), z)
+
+    def apply(self, cmd) -> None:
+        """Take a LowCmd as the motors' new setpoint. A non-finite one is rejected: damping."""
+        self._last_cmd_tick = self.tick
+        self.watchdog_tripped = False
+        if cmd.mode != LowCmd.MODE_SERVO:
+            self._set_passive()
+            return
+        a = np.array([[m.q, m.dq, m.kp, m.kd, m.tau_ff] for m in cmd.motor_cmd], dtype=float)
+        if not np.all(np.isfinite(a)):
+            self.rejected_cmds += 1
+            self._set_damping()
+            return
+        self._set_gains(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])
+
+    def _check_watchdog(self) -> None:
+        if self.cfg.watchdog_s is None or self._last_cmd_tick is None or self.watchdog_tripped:
+            return
+        if (self.tick - self._last_cmd_tick) * TICK_S >= self.cfg.watchdog_s:
+            self.watchdog_tripped = True
+            self._set_damping()
+
+    # --- step -------------------------------------------------------------------------------------
+
+    def step_tick(self, cmd=None):
+        """Apply cmd (None: keep the previous setpoint), advance one tick, return its LowState."""
+        if cmd is not None:
+            self.apply(cmd)
+        self._check_watchdog()
+        for _ in range(STEPS_PER_TICK):
+            mujoco.mj_step(self.model, self.data)
+        # mj_step evaluates sensors and actuator forces before integrating: recompute them at the
+        # new state so the LowState's IMU, foot forces and tau_est belong to the same instant as q.
+        mujoco.mj_forward(self.model, self.data)
+        self.tick += 1
+        return self.lowstate()
+
+    def lowstate(self):
+        d, s = self.data, self.data.sensordata
+        msg = LowState()
+        sec, nsec = divmod(self.tick * round(TICK_S * 1e9), 1_000_000_000)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+        msg.header.frame_id = "base"
+        msg.seq = self.tick
+        for i, m in enumerate(msg.motor_state):
+            m.q = float(d.qpos[self.qadr[i]])
+            m.dq = float(d.qvel[self.dadr[i]])
+            m.tau_est = float(d.actuator_force[self.act[i]])
+            m.temperature = MOTOR_TEMPERATURE_C
+        qa = self.imu["quat"]
+        o = msg.imu_orientation
+        o.w, o.x, o.y, o.z = (float(v) for v in s[qa : qa + 4])
+        _set_vec(msg.imu_angular_velocity, s, self.imu["gyro"])
+        _set_vec(msg.imu_linear_acceleration, s, self.imu["acc"])
+        msg.foot_force = [float(s[a]) for a in self.foot_sensors]
+        msg.foot_names = list(self.cfg.foot_names)
+        return msg
+
+    def ground_truth(self) -> GroundTruth:
+        d = self.data
+        quat = d.qpos[3:7].copy()
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, quat)
+        # Free joint: qvel[0:3] is the world-frame linear velocity, qvel[3:6] the body-frame angular.
+        lin_body = rot.reshape(3, 3).T @ d.qvel[0:3]
+        return GroundTruth(d.qpos[0:3].copy(), quat, lin_body, d.qvel[3:6].copy())
+
+    def joint_positions(self) -> np.ndarray:
+        """q in the robot's joint order."""
+        return self.data.qpos[self.qadr].copy()
+
+
+def _set_vec(vec, sensordata: np.ndarray, adr: int) -> None:
+    vec.x, vec.y, vec.z = (float(v) for v in sensordata[adr : adr + 3])
