@@ -4,6 +4,8 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+pub mod graph;
+
 pub use abot_runtime::dds::DomainLease;
 
 /// The repository root.

@@ -11,6 +11,7 @@ from pathlib import Path
 from .model import ModelConfig
 from .params import NodeParams, ParamError, load, parse
 from .sim import Sim, SimConfig
+from .terrain import com_offset_step, friction_step, payload_step, scene_step
 
 log = logging.getLogger("mujoco_sim")
 
@@ -19,7 +20,35 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="mujoco_sim", description="MuJoCo simulator node for Tutu")
     p.add_argument("--params", help="node parameter YAML written by the launcher (defaults if left out)")
     p.add_argument("--snapshot", metavar="FILE.png", help="render the boot state to FILE.png and exit")
+    p.add_argument(
+        "--video",
+        metavar="OUT",
+        help="record a passive run (pushes act): OUT.mp4 via ffmpeg on PATH, else PNG frames in OUT_frames/",
+    )
+    p.add_argument("--video-seconds", type=float, default=3.0, metavar="S", help="sim seconds to record (3)")
+    p.add_argument("--video-fps", type=int, default=25, metavar="N", help="frames per sim second (25)")
+    p.add_argument(
+        "--camera",
+        choices=("track", "wide"),
+        help="track: close on the base; wide: robot and terrain (default: by scene)",
+    )
     return p.parse_args(argv)
+
+
+def model_steps(params: NodeParams) -> tuple:
+    """Scene and disturbance steps for ModelConfig.extra_steps; none at all for the defaults, so
+    the default model is exactly the tuned flat one."""
+    steps = []
+    scene = scene_step(params.scene, params.scene_level, params.scene_seed)
+    if scene is not None:
+        steps.append(scene)
+    if params.friction is not None:
+        steps.append(friction_step(params.friction))  # after the scene: covers its geoms too
+    if params.payload_kg > 0:
+        steps.append(payload_step(params.payload_kg))
+    if any(params.com_offset):
+        steps.append(com_offset_step(tuple(params.com_offset)))
+    return tuple(steps)
 
 
 def make_sim(params: NodeParams) -> Sim:
@@ -30,7 +59,10 @@ def make_sim(params: NodeParams) -> Sim:
         # The firmware watchdog runs on sim ticks; only in realtime do those track the wall clock.
         watchdog_s=params.watchdog_s if params.mode == "realtime" else None,
         damping_kd=params.damping_kd,
-        model=ModelConfig(urdf=Path(params.urdf), feet=tuple(params.foot_names)),
+        model=ModelConfig(
+            urdf=Path(params.urdf), feet=tuple(params.foot_names), extra_steps=model_steps(params)
+        ),
+        pushes=params.pushes,
     )
     try:
         return Sim(cfg)
@@ -49,11 +81,19 @@ def main(argv: list[str] | None = None) -> int:
     except ParamError as exc:
         log.error("%s", exc)
         return 2
-    if args.snapshot:
-        from .render import snapshot  # needs an OpenGL context: only load it when asked
+    kind = args.camera or ("track" if params.scene == "flat" else "wide")
+    if args.snapshot or args.video:
+        from . import render  # needs an OpenGL context: only load it when asked
 
-        snapshot(sim, args.snapshot)
-        log.info("wrote %s", args.snapshot)
+        if args.snapshot:
+            render.snapshot(sim, args.snapshot, kind)
+            log.info("wrote %s", args.snapshot)
+        if args.video:
+            if not (args.video_seconds > 0 and args.video_fps > 0):
+                log.error("--video-seconds and --video-fps must be > 0")
+                return 2
+            out = render.video(sim, args.video, args.video_seconds, args.video_fps, kind)
+            log.info("wrote %s", out)
         return 0
     from .node import SimNode  # creates DDS entities: not needed for --snapshot
 

@@ -7,6 +7,7 @@ exits non-zero with that message rather than run with a setting it did not under
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,8 @@ from typing import Any
 import yaml
 
 from .model import DEFAULT_URDF
-from .sim import UNITREE_FOOT_NAMES, UNITREE_JOINT_ORDER
+from .sim import UNITREE_FOOT_NAMES, UNITREE_JOINT_ORDER, Push
+from .terrain import check_scene
 
 MODES = ("lockstep", "realtime")
 
@@ -39,6 +41,14 @@ class NodeParams:
     urdf: str = str(DEFAULT_URDF)
     robot_joint_order: list[str] = field(default_factory=lambda: list(UNITREE_JOINT_ORDER))
     foot_names: list[str] = field(default_factory=lambda: list(UNITREE_FOOT_NAMES))
+    # Scene (terrain.py) and disturbances.
+    scene: str = "flat"
+    scene_level: int = 0
+    scene_seed: int = 0
+    payload_kg: float = 0.0
+    com_offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    friction: float | None = None  # None: the model's default ground friction (1.0)
+    pushes: tuple[Push, ...] = ()
 
     def tick_limit(self) -> int | None:
         """Ticks after which the node exits 0, or None (both limits off)."""
@@ -58,7 +68,18 @@ _PARAM_TYPES: dict[str, tuple[type, ...]] = {
     "urdf": (str,),
     "robot_joint_order": (list,),
     "foot_names": (list,),
+    "scene": (str,),
+    "scene_level": (int,),
+    "scene_seed": (int,),
+    "payload_kg": (int, float),
+    "com_offset": (list,),
+    "friction": (int, float),
+    "pushes": (list,),
 }
+MAX_PAYLOAD_KG = 20.0  # more than the robot's own ~15 kg is not a payload test any more
+MAX_COM_OFFSET_M = 0.2  # inside the trunk
+MAX_FRICTION = 5.0
+MAX_PUSH_N = 2000.0
 _TOP_TYPES: dict[str, tuple[type, ...]] = {
     "name": (str,),
     "namespace": (str,),
@@ -84,6 +105,10 @@ def parse(doc: Any) -> NodeParams:
     params = doc.get("params", {}) or {}
     _check_types(params, _PARAM_TYPES, "params.")
     values = {k: (float(v) if float in _PARAM_TYPES[k] else v) for k, v in params.items()}
+    if "com_offset" in values:
+        values["com_offset"] = _vector(values["com_offset"], "params.com_offset", MAX_COM_OFFSET_M)
+    if "pushes" in values:
+        values["pushes"] = tuple(_push(x, i) for i, x in enumerate(values["pushes"]))
     top = {k: doc[k] for k in ("name", "namespace", "use_sim_time") if k in doc}
     p = NodeParams(**top, networks=networks, **values)
     _check_values(p)
@@ -120,6 +145,24 @@ def _check_values(p: NodeParams) -> None:
     for key in ("max_ticks", "duration_s", "wait_for_peer_s", "damping_kd"):
         if getattr(p, key) < 0:
             raise ParamError(f"parameter params.{key} must be >= 0, got {getattr(p, key)}")
+    for key in (
+        "lockstep_timeout_s",
+        "duration_s",
+        "wait_for_peer_s",
+        "watchdog_s",
+        "damping_kd",
+        "payload_kg",
+    ):
+        if not math.isfinite(getattr(p, key)):
+            raise ParamError(f"parameter params.{key} must be finite, got {getattr(p, key)}")
+    try:
+        check_scene(p.scene, p.scene_level)
+    except ValueError as exc:
+        raise ParamError(str(exc)) from exc
+    if not 0.0 <= p.payload_kg <= MAX_PAYLOAD_KG:
+        raise ParamError(f"parameter params.payload_kg must be in [0, {MAX_PAYLOAD_KG}], got {p.payload_kg}")
+    if p.friction is not None and not (math.isfinite(p.friction) and 0.0 < p.friction <= MAX_FRICTION):
+        raise ParamError(f"parameter params.friction must be in (0, {MAX_FRICTION}], got {p.friction}")
     _check_names(p.robot_joint_order, 12, "robot_joint_order")
     _check_names(p.foot_names, 4, "foot_names")
 
@@ -127,3 +170,31 @@ def _check_values(p: NodeParams) -> None:
 def _check_names(names: list, n: int, key: str) -> None:
     if len(names) != n or not all(isinstance(x, str) for x in names) or len(set(names)) != n:
         raise ParamError(f"parameter params.{key} must be a list of {n} distinct names, got {names!r}")
+
+
+def _number(x: Any, name: str) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        raise ParamError(f"parameter {name} must be a finite number, got {x!r}")
+    return float(x)
+
+
+def _vector(v: Any, name: str, bound: float) -> list[float]:
+    if not isinstance(v, list) or len(v) != 3:
+        raise ParamError(f"parameter {name} must be a list [x, y, z], got {v!r}")
+    out = [_number(x, name) for x in v]
+    if max(abs(x) for x in out) > bound:
+        raise ParamError(f"parameter {name} must be within +-{bound} per axis, got {v!r}")
+    return out
+
+
+def _push(x: Any, i: int) -> Push:
+    """One entry of ``pushes``: ``{t: s, force: [fx, fy, fz] N, duration: s}``."""
+    name = f"params.pushes[{i}]"
+    if not isinstance(x, dict) or set(x) != {"t", "force", "duration"}:
+        raise ParamError(f"parameter {name} must be a mapping with keys t, force, duration, got {x!r}")
+    t, dur = _number(x["t"], f"{name}.t"), _number(x["duration"], f"{name}.duration")
+    if t < 0:
+        raise ParamError(f"parameter {name}.t must be >= 0, got {t}")
+    if not 0 < dur <= 10.0:
+        raise ParamError(f"parameter {name}.duration must be in (0, 10] s, got {dur}")
+    return Push(t_s=t, force=tuple(_vector(x["force"], f"{name}.force", MAX_PUSH_N)), duration_s=dur)

@@ -44,6 +44,22 @@ class SimConfig:
     watchdog_s: float | None = None
     damping_kd: float = 1.0  # Nm s/rad of the watchdog's damping mode
     model: ModelConfig = field(default_factory=ModelConfig)
+    # Scripted pushes on the base (disturbances): applied as xfrc_applied at the base's CoM.
+    pushes: tuple[Push, ...] = ()
+
+
+@dataclass(frozen=True)
+class Push:
+    """External force (N, world frame) on the base from sim time t_s for duration_s."""
+
+    t_s: float
+    force: tuple[float, float, float]
+    duration_s: float
+
+    def steps(self) -> tuple[int, int]:
+        """[first, end) physics step indices (step k integrates from k ms): exact, no float drift."""
+        first = round(self.t_s / TIMESTEP_S)
+        return first, first + max(1, round(self.duration_s / TIMESTEP_S))
 
 
 @dataclass(frozen=True)
@@ -78,6 +94,8 @@ class Sim:
         self.rejected_cmds = 0
         self.watchdog_tripped = False
         self._last_cmd_tick: int | None = None
+        self._base = self.model.body("base").id
+        self._pushes = [(*p.steps(), np.array(p.force, dtype=float)) for p in cfg.pushes]
         self._boot()
 
     def _sensor_adr(self, name: str) -> int:
@@ -104,12 +122,37 @@ class Sim:
         # Lift so the lowest bounding sphere of any robot geom just clears the ground.
         robot = self.model.geom_bodyid > 0
         lowest = np.min(d.geom_xpos[robot, 2] - self.model.geom_rbound[robot])
-        d.qpos[2] = -lowest + 0.002
+        d.qpos[2] = -lowest + 0.002 + self._ground_height()
         self._set_passive()
         for _ in range(round(SETTLE_S / TIMESTEP_S)):
             mujoco.mj_step(self.model, d)
         d.time = 0.0
         mujoco.mj_forward(self.model, d)
+
+    def _ground_height(self) -> float:
+        """Height of the terrain under the boot position (0 on flat ground; raised boot areas of
+        some scenes): a ray straight down from above, cast with the robot moved far below."""
+        if self.model.ngeom == 0 or not np.any(self.model.geom_bodyid == 0):
+            return 0.0
+        d = self.data
+        z = d.qpos[2]
+        d.qpos[2] = -1000.0
+        mujoco.mj_kinematics(self.model, d)
+        geomid = np.zeros(1, dtype=np.int32)
+        top = 100.0
+        dist = mujoco.mj_ray(
+            self.model,
+            d,
+            np.array([d.qpos[0], d.qpos[1], top]),
+            np.array([0.0, 0.0, -1.0]),
+            None,
+            1,
+            -1,
+            geomid,
+        )
+        d.qpos[2] = z
+        mujoco.mj_kinematics(self.model, d)
+        return 0.0 if dist < 0 else top - dist
 
     # --- command ----------------------------------------------------------------------------------
 
@@ -157,13 +200,22 @@ class Sim:
         if cmd is not None:
             self.apply(cmd)
         self._check_watchdog()
-        for _ in range(STEPS_PER_TICK):
+        for i in range(STEPS_PER_TICK):
+            if self._pushes:
+                self._apply_pushes(self.tick * STEPS_PER_TICK + i)
             mujoco.mj_step(self.model, self.data)
         # mj_step evaluates sensors and actuator forces before integrating: recompute them at the
         # new state so the LowState's IMU, foot forces and tau_est belong to the same instant as q.
         mujoco.mj_forward(self.model, self.data)
         self.tick += 1
         return self.lowstate()
+
+    def _apply_pushes(self, step: int) -> None:
+        force = np.zeros(3)
+        for first, end, f in self._pushes:
+            if first <= step < end:
+                force += f
+        self.data.xfrc_applied[self._base, :3] = force
 
     def lowstate(self):
         d, s = self.data, self.data.sensordata

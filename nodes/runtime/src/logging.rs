@@ -14,6 +14,10 @@ impl log::Log for Logger {
         let target = metadata.target();
         let quiet_dependency =
             target.starts_with("rustdds") || target.starts_with("ros2_client") || target.starts_with("mio");
+        // Tearing down DDS after a stop request makes RustDDS report every socket it closes.
+        if quiet_dependency && crate::node::shutting_down() {
+            return false;
+        }
         // RustDDS warns on every send to a peer that has just left: errors only from it.
         let limit = if quiet_dependency { self.level.min(log::LevelFilter::Error) } else { self.level };
         metadata.level() <= limit

@@ -1,0 +1,50 @@
+# The hardware loop in lockstep, for tests: MuJoCo sim (clock master) -> motor_bridge (200 Hz)
+# <- behavior_arbiter (50 Hz). The robot boots lying with motors off and stands on `stand`.
+graph: sim_stand
+description: Tutu boot -> stand -> fail safe, lockstep on sim time, loopback only
+use_sim_time: true
+dds:
+  networks: loopback
+nodes:
+  - name: mujoco_sim
+    exec: [python, nodes/mujoco_sim/run.py]
+    params:
+      mode: lockstep
+      lockstep_timeout_s: 1.0
+      wait_for_peer_s: 20.0
+  - name: motor_bridge
+    exec: [motor_bridge]
+    params: &bridge
+      position_margin: 0.02        # rad inside the URDF limits
+      damping_kd: 2.0              # Nm s/rad when damping
+      hold_after_ms: 50.0          # stale command -> hold last targets
+      damp_after_ms: 200.0         # lost command -> damping
+      lowstate_debounce_ticks: 10  # 50 ms without robot state -> passive
+      sync_period_ms: 20.0         # the arbiter's 50 Hz decision tick (lockstep sync)
+  - name: behavior_arbiter
+    exec: [behavior_arbiter]
+    # Not required: if the arbiter dies the graph must go on, so the bridge's watchdog can hold and
+    # then damp the motors instead of the whole stack going away under a standing robot.
+    required: false
+    params: &arbiter
+      posture_kp: 40.0
+      posture_kd: 1.0
+      damping_kd: 2.0
+      graph:
+        initial: passive
+        estop_state: estop
+        estop_reset_skill: estop_reset
+        poses:
+          lying: {hip: 0.0, thigh: 1.2, calf: -2.7}   # the folded pose the robot boots in
+        states:
+          passive:  {behavior: damping}
+          stand_up: {behavior: move_to, pose: nominal, duration_s: 2.0, next: stand}
+          stand:    {behavior: hold, pose: nominal}
+          lie_down: {behavior: move_to, pose: lying, duration_s: 2.0, next: passive}
+          damp:     {behavior: damping}
+          estop:    {behavior: damping}
+        skills:
+          stand:       {to: stand_up, from: [passive, damp, lie_down]}
+          lie_down:    {to: lie_down, from: [stand, stand_up]}
+          damp:        {to: damp, from: [any]}
+          estop_reset: {to: passive, from: [estop]}

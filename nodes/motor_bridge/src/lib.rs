@@ -1,0 +1,389 @@
+//! The motor bridge's core: the last line of safety between the graph and the motors (report §4.2:
+//! "the latest runner outputs are consumed by the high-rate command loop without blocking command
+//! publication"). Every tick it turns the newest arbiter command into a `LowCmd` for the robot:
+//!
+//! - joints are matched by **name** between the command, the URDF order and the robot's order;
+//! - targets are clamped inside the joint limits with a margin, and moved so the PD torque estimate
+//!   `kp(q* − q) + kd(dq* − dq) + τ_ff` stays inside the URDF effort limit;
+//! - a joint faster than its velocity limit gets no stiffness that tick (damping only);
+//! - a command with NaN/Inf, unknown or missing joints, ragged arrays or negative/excessive gains is
+//!   rejected, counted, and the robot damps until a valid command arrives;
+//! - watchdogs: command older than `hold_after` → hold the last targets; older than `damp_after` →
+//!   damping; robot state missing for `lowstate_debounce_ticks` consecutive ticks → passive;
+//!   e-stop → damping on the next tick, latched until reset.
+//!
+//! No I/O here: the binary feeds it messages and the time.
+
+use abot_msgs::abot_msgs::msg::{BridgeStatus, JointTargets, LowCmd, LowState, MotorCmd};
+use abot_robot::{JointLimits, RobotModel};
+use abot_runtime::time::{to_ros_time, Nanos};
+
+/// Watchdog states, as published in `BridgeStatus.watchdog`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Watchdog {
+    Ok,
+    Hold,
+    Damping,
+    Passive,
+}
+
+impl Watchdog {
+    pub fn code(self) -> u8 {
+        match self {
+            Watchdog::Ok => BridgeStatus::WATCHDOG_OK,
+            Watchdog::Hold => BridgeStatus::WATCHDOG_HOLD,
+            Watchdog::Damping => BridgeStatus::WATCHDOG_DAMPING,
+            Watchdog::Passive => BridgeStatus::WATCHDOG_PASSIVE,
+        }
+    }
+}
+
+/// Bridge settings (launch-config parameters).
+#[derive(Debug, Clone)]
+pub struct BridgeConfig {
+    /// Joint names of the robot's motor slots, in LowState/LowCmd order.
+    pub robot_joint_order: Vec<String>,
+    /// Targets stay this far inside the URDF position limits, rad.
+    pub position_margin: f64,
+    /// A joint faster than this fraction of its URDF velocity limit loses its stiffness.
+    pub velocity_guard_factor: f64,
+    /// Damping gain of the damping mode, Nm·s/rad.
+    pub damping_kd: f64,
+    /// Largest accepted gains.
+    pub max_kp: f64,
+    pub max_kd: f64,
+    /// Command age after which the last targets are held.
+    pub hold_after: Nanos,
+    /// Command age after which the robot damps.
+    pub damp_after: Nanos,
+    /// Consecutive ticks without robot state before the motors go passive.
+    pub lowstate_debounce_ticks: u32,
+}
+
+impl BridgeConfig {
+    /// Defaults of the hardware-loop design: hold after 50 ms, damp after 200 ms, passive after
+    /// 10 missed 5 ms ticks.
+    pub fn with_joint_order(robot_joint_order: Vec<String>) -> Self {
+        BridgeConfig {
+            robot_joint_order,
+            position_margin: 0.02,
+            velocity_guard_factor: 1.0,
+            damping_kd: 2.0,
+            max_kp: 200.0,
+            max_kd: 20.0,
+            hold_after: 50_000_000,
+            damp_after: 200_000_000,
+            lowstate_debounce_ticks: 10,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error("robot_joint_order: {0}")]
+    JointOrder(String),
+}
+
+/// Counters reported in `/motor_bridge/status`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Counters {
+    pub ticks: u64,
+    pub commands_received: u64,
+    pub commands_rejected: u64,
+    pub position_clamps: u64,
+    pub torque_clamps: u64,
+    pub velocity_guard_trips: u64,
+    pub lowstate_misses: u64,
+}
+
+/// Joint targets in URDF order.
+#[derive(Debug, Clone, PartialEq)]
+struct Targets {
+    q: Vec<f64>,
+    dq: Vec<f64>,
+    kp: Vec<f64>,
+    kd: Vec<f64>,
+    tau_ff: Vec<f64>,
+}
+
+/// What one tick produced.
+#[derive(Debug, Clone)]
+pub struct TickOutput {
+    /// The command for the robot, motors in the robot's order.
+    pub lowcmd: LowCmd,
+    /// The newest robot state re-ordered into URDF joint order, when one arrived this tick.
+    pub lowstate_urdf: Option<LowState>,
+    pub watchdog: Watchdog,
+}
+
+#[derive(Debug)]
+pub struct BridgeCore {
+    config: BridgeConfig,
+    /// URDF limits, in URDF order.
+    limits: Vec<JointLimits>,
+    joint_names: Vec<String>,
+    /// For each robot slot, its URDF joint index.
+    slot_to_urdf: Vec<usize>,
+    command: Option<(Targets, Nanos)>,
+    rejected_latch: Option<String>,
+    estop_latched: bool,
+    /// Newest robot state, URDF order.
+    state: Option<LowState>,
+    consecutive_misses: u32,
+    /// Passive because robot state was lost; cleared by a command that arrives after it is back.
+    state_lost: bool,
+    last_seq: u32,
+    counters: Counters,
+    reason: String,
+}
+
+impl BridgeCore {
+    pub fn new(model: &RobotModel, config: BridgeConfig) -> Result<Self, BridgeError> {
+        let n = model.num_joints();
+        if config.robot_joint_order.len() != n {
+            return Err(BridgeError::JointOrder(format!(
+                "{} names given, the robot has {n} joints",
+                config.robot_joint_order.len()
+            )));
+        }
+        let mut slot_to_urdf = Vec::with_capacity(n);
+        for name in &config.robot_joint_order {
+            let index = model.joint_index(name).map_err(|e| BridgeError::JointOrder(e.to_string()))?;
+            if slot_to_urdf.contains(&index) {
+                return Err(BridgeError::JointOrder(format!("`{name}` appears twice")));
+            }
+            slot_to_urdf.push(index);
+        }
+        Ok(BridgeCore {
+            limits: (0..n).map(|j| *model.limits(j)).collect(),
+            joint_names: model.joint_names().to_vec(),
+            slot_to_urdf,
+            config,
+            command: None,
+            rejected_latch: None,
+            estop_latched: false,
+            state: None,
+            consecutive_misses: 0,
+            state_lost: false,
+            last_seq: 0,
+            counters: Counters::default(),
+            reason: "no command yet".into(),
+        })
+    }
+
+    /// Joint names in URDF order (the order of `/lowstate` and of `/joint_states`).
+    pub fn joint_names(&self) -> &[String] {
+        &self.joint_names
+    }
+
+    /// Takes a command from the arbiter. A bad command is rejected with the reason, counted, and
+    /// the robot damps until a valid command arrives.
+    pub fn on_command(&mut self, command: &JointTargets, now: Nanos) -> Result<(), String> {
+        self.counters.commands_received += 1;
+        match self.validate(command) {
+            Ok(targets) => {
+                self.command = Some((targets, now));
+                self.rejected_latch = None;
+                self.state_lost = false;
+                Ok(())
+            }
+            Err(reason) => {
+                self.counters.commands_rejected += 1;
+                self.rejected_latch = Some(reason.clone());
+                Err(reason)
+            }
+        }
+    }
+
+    fn validate(&self, c: &JointTargets) -> Result<Targets, String> {
+        let n = c.joint_names.len();
+        for (field, len) in
+            [("q", c.q.len()), ("dq", c.dq.len()), ("kp", c.kp.len()), ("kd", c.kd.len()), ("tau_ff", c.tau_ff.len())]
+        {
+            if len != n {
+                return Err(format!("{field} has {len} values for {n} joint names"));
+            }
+        }
+        let mut targets = Targets {
+            q: vec![f64::NAN; self.joint_names.len()],
+            dq: vec![0.0; self.joint_names.len()],
+            kp: vec![0.0; self.joint_names.len()],
+            kd: vec![0.0; self.joint_names.len()],
+            tau_ff: vec![0.0; self.joint_names.len()],
+        };
+        for (k, name) in c.joint_names.iter().enumerate() {
+            let Some(j) = self.joint_names.iter().position(|n| n == name) else {
+                return Err(format!("unknown joint `{name}`"));
+            };
+            if !targets.q[j].is_nan() {
+                return Err(format!("joint `{name}` given twice"));
+            }
+            let values = [c.q[k], c.dq[k], c.kp[k], c.kd[k], c.tau_ff[k]];
+            if values.iter().any(|v| !v.is_finite()) {
+                return Err(format!("non-finite target for `{name}`"));
+            }
+            if !(0.0..=self.config.max_kp).contains(&c.kp[k]) || !(0.0..=self.config.max_kd).contains(&c.kd[k]) {
+                return Err(format!(
+                    "gains of `{name}` (kp {}, kd {}) outside [0, {}] / [0, {}]",
+                    c.kp[k], c.kd[k], self.config.max_kp, self.config.max_kd
+                ));
+            }
+            targets.q[j] = c.q[k];
+            targets.dq[j] = c.dq[k];
+            targets.kp[j] = c.kp[k];
+            targets.kd[j] = c.kd[k];
+            targets.tau_ff[j] = c.tau_ff[k];
+        }
+        if let Some(missing) = targets.q.iter().position(|v| v.is_nan()) {
+            return Err(format!("joint `{}` missing", self.joint_names[missing]));
+        }
+        Ok(targets)
+    }
+
+    /// `/estop` true latches damping from the next tick; false does not release it.
+    pub fn on_estop(&mut self, stop: bool) {
+        if stop && !self.estop_latched {
+            self.estop_latched = true;
+        }
+    }
+
+    /// Releases the e-stop latch (`estop_reset` on `/behavior/command`).
+    pub fn on_estop_reset(&mut self) {
+        self.estop_latched = false;
+    }
+
+    pub fn estop_latched(&self) -> bool {
+        self.estop_latched
+    }
+
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Why the watchdog is where it is.
+    pub fn reason(&self) -> &str {
+        &self.reason
+    }
+
+    /// One motor-loop tick at `now` with the robot state that arrived since the last tick.
+    pub fn tick(&mut self, now: Nanos, new_state: Option<&LowState>) -> TickOutput {
+        self.counters.ticks += 1;
+        let lowstate_urdf = new_state.map(|s| self.to_urdf_order(s));
+        match &lowstate_urdf {
+            Some(state) => {
+                self.last_seq = state.seq;
+                self.state = Some(state.clone());
+                self.consecutive_misses = 0;
+            }
+            None => {
+                self.counters.lowstate_misses += 1;
+                self.consecutive_misses += 1;
+                if self.consecutive_misses >= self.config.lowstate_debounce_ticks {
+                    self.state_lost = true;
+                }
+            }
+        }
+        let (watchdog, motors) = self.decide(now);
+        let lowcmd = LowCmd {
+            header: abot_msgs::std_msgs::msg::Header { stamp: to_ros_time(now), frame_id: String::new() },
+            seq: self.last_seq,
+            mode: if watchdog == Watchdog::Passive { LowCmd::MODE_PASSIVE } else { LowCmd::MODE_SERVO },
+            motor_cmd: std::array::from_fn(|slot| motors[self.slot_to_urdf[slot]].clone()),
+        };
+        TickOutput { lowcmd, lowstate_urdf, watchdog }
+    }
+
+    fn decide(&mut self, now: Nanos) -> (Watchdog, Vec<MotorCmd>) {
+        let passive = || vec![MotorCmd::default(); 12];
+        let Some(state) = self.state.clone() else {
+            self.reason = "no robot state yet".into();
+            return (Watchdog::Passive, passive());
+        };
+        if self.state_lost {
+            self.reason = format!(
+                "robot state missing for {} ticks",
+                self.consecutive_misses.max(self.config.lowstate_debounce_ticks)
+            );
+            return (Watchdog::Passive, passive());
+        }
+        let damping = |reason: String, me: &mut Self| {
+            me.reason = reason;
+            (Watchdog::Damping, me.damping(&state))
+        };
+        if self.estop_latched {
+            return damping("e-stop latched".into(), self);
+        }
+        if let Some(reason) = self.rejected_latch.clone() {
+            return damping(format!("rejected command: {reason}"), self);
+        }
+        let Some((targets, received)) = self.command.clone() else {
+            return damping("no command yet".into(), self);
+        };
+        let age = now - received;
+        if age >= self.config.damp_after {
+            return damping(format!("no command for {} ms", age / 1_000_000), self);
+        }
+        let watchdog = if age >= self.config.hold_after {
+            self.reason = format!("holding: no command for {} ms", age / 1_000_000);
+            Watchdog::Hold
+        } else {
+            self.reason = "ok".into();
+            Watchdog::Ok
+        };
+        (watchdog, self.apply_limits(&targets, &state))
+    }
+
+    fn damping(&self, state: &LowState) -> Vec<MotorCmd> {
+        state
+            .motor_state
+            .iter()
+            .map(|m| MotorCmd { q: m.q, dq: 0.0, kp: 0.0, kd: self.config.damping_kd, tau_ff: 0.0 })
+            .collect()
+    }
+
+    /// The final clamps, per joint, against the measured state.
+    fn apply_limits(&mut self, t: &Targets, state: &LowState) -> Vec<MotorCmd> {
+        (0..self.joint_names.len())
+            .map(|j| {
+                let lim = &self.limits[j];
+                let (q, dq) = (state.motor_state[j].q, state.motor_state[j].dq);
+                let mut cmd = MotorCmd { q: t.q[j], dq: t.dq[j], kp: t.kp[j], kd: t.kd[j], tau_ff: t.tau_ff[j] };
+                if cmd.kp == 0.0 {
+                    // Without stiffness the position target does nothing: send the measured one, so
+                    // every damping command looks the same whoever asked for it.
+                    cmd.q = q;
+                }
+                let (lower, upper) = (lim.lower + self.config.position_margin, lim.upper - self.config.position_margin);
+                if cmd.kp > 0.0 && (cmd.q < lower || cmd.q > upper) {
+                    cmd.q = cmd.q.clamp(lower, upper);
+                    self.counters.position_clamps += 1;
+                }
+                if dq.abs() > lim.velocity * self.config.velocity_guard_factor {
+                    self.counters.velocity_guard_trips += 1;
+                    return MotorCmd { q, dq: 0.0, kp: 0.0, kd: self.config.damping_kd.max(cmd.kd), tau_ff: 0.0 };
+                }
+                let tau = cmd.kp * (cmd.q - q) + cmd.kd * (cmd.dq - dq) + cmd.tau_ff;
+                if tau.abs() > lim.effort {
+                    self.counters.torque_clamps += 1;
+                    let wanted = tau.clamp(-lim.effort, lim.effort);
+                    let rest = cmd.kd * (cmd.dq - dq) + cmd.tau_ff;
+                    if cmd.kp > 1e-9 {
+                        // Move q* so that the stiffness term supplies exactly what is left.
+                        cmd.q = q + (wanted - rest) / cmd.kp;
+                    } else {
+                        cmd.tau_ff -= tau - wanted;
+                    }
+                }
+                cmd
+            })
+            .collect()
+    }
+
+    fn to_urdf_order(&self, robot: &LowState) -> LowState {
+        let mut urdf = robot.clone();
+        for (slot, &j) in self.slot_to_urdf.iter().enumerate() {
+            urdf.motor_state[j] = robot.motor_state[slot].clone();
+        }
+        urdf
+    }
+}

@@ -1,0 +1,224 @@
+//! The bridge core against scripted inputs: name mapping, clamps, watchdogs, e-stop, bad input.
+
+use abot_msgs::abot_msgs::msg::{JointTargets, LowCmd, LowState};
+use abot_robot::RobotModel;
+use motor_bridge::{BridgeConfig, BridgeCore, Watchdog};
+
+const TICK: i64 = 5_000_000;
+
+/// The Unitree order the sim uses: FR, FL, RR, RL.
+fn robot_order() -> Vec<String> {
+    ["FR", "FL", "RR", "RL"]
+        .iter()
+        .flat_map(|leg| ["hip", "thigh", "calf"].map(|p| format!("{leg}_{p}_joint")))
+        .collect()
+}
+
+fn bridge() -> (RobotModel, BridgeCore) {
+    let model = RobotModel::tutu();
+    let core = BridgeCore::new(&model, BridgeConfig::with_joint_order(robot_order())).unwrap();
+    (model, core)
+}
+
+/// A robot state at the nominal pose, in the robot's order.
+fn state(model: &RobotModel, seq: u32) -> LowState {
+    let nominal = model.nominal_pose();
+    let mut s = LowState { seq, ..Default::default() };
+    for (slot, name) in robot_order().iter().enumerate() {
+        s.motor_state[slot].q = nominal[model.joint_index(name).unwrap()];
+    }
+    s
+}
+
+fn command(model: &RobotModel, q: &[f64], kp: f64) -> JointTargets {
+    let n = model.num_joints();
+    JointTargets {
+        joint_names: model.joint_names().to_vec(),
+        q: q.to_vec(),
+        dq: vec![0.0; n],
+        kp: vec![kp; n],
+        kd: vec![1.0; n],
+        tau_ff: vec![0.0; n],
+        source: "test".into(),
+        ..Default::default()
+    }
+}
+
+fn slot(name: &str) -> usize {
+    robot_order().iter().position(|n| n == name).unwrap()
+}
+
+#[test]
+fn commands_are_mapped_by_name_into_the_robots_order() {
+    let (model, mut core) = bridge();
+    let mut q = model.nominal_pose();
+    q[model.joint_index("RL_thigh_joint").unwrap()] = 1.1;
+    // Give the command in reversed name order: only names may matter.
+    let mut c = command(&model, &q, 30.0);
+    c.joint_names.reverse();
+    c.q.reverse();
+    core.on_command(&c, 0).unwrap();
+    let out = core.tick(TICK, Some(&state(&model, 7)));
+    assert_eq!(out.watchdog, Watchdog::Ok);
+    assert_eq!(out.lowcmd.mode, LowCmd::MODE_SERVO);
+    assert_eq!(out.lowcmd.seq, 7, "answers the state it was computed with");
+    assert_eq!(out.lowcmd.motor_cmd[slot("RL_thigh_joint")].q, 1.1);
+    assert_eq!(out.lowcmd.motor_cmd[slot("FR_calf_joint")].q, -1.5);
+    // And the relayed state is in URDF order.
+    let relay = out.lowstate_urdf.unwrap();
+    assert_eq!(relay.motor_state[model.joint_index("FR_calf_joint").unwrap()].q, -1.5);
+    assert_eq!(core.counters().position_clamps + core.counters().torque_clamps, 0);
+}
+
+#[test]
+fn targets_beyond_limits_are_clamped_inside_the_margin() {
+    let (model, mut core) = bridge();
+    let mut q = model.nominal_pose();
+    let calf = model.joint_index("FL_calf_joint").unwrap();
+    q[calf] = -3.5; // below the calf limit
+    core.on_command(&command(&model, &q, 5.0), 0).unwrap();
+    let out = core.tick(TICK, Some(&state(&model, 1)));
+    let sent = out.lowcmd.motor_cmd[slot("FL_calf_joint")].q;
+    assert!((sent - (model.limits(calf).lower + 0.02)).abs() < 1e-12, "{sent}");
+    assert_eq!(core.counters().position_clamps, 1);
+}
+
+#[test]
+fn pd_torque_estimate_is_kept_inside_the_effort_limit() {
+    let (model, mut core) = bridge();
+    let mut q = model.nominal_pose();
+    let thigh = model.joint_index("FR_thigh_joint").unwrap();
+    q[thigh] += 1.0; // 1 rad error at kp 100 = 100 Nm > 23.7 Nm
+    core.on_command(&command(&model, &q, 100.0), 0).unwrap();
+    let out = core.tick(TICK, Some(&state(&model, 1)));
+    let m = &out.lowcmd.motor_cmd[slot("FR_thigh_joint")];
+    let torque = m.kp * (m.q - 0.8) + m.tau_ff;
+    assert!((torque - 23.7).abs() < 1e-9, "torque {torque}");
+    assert!(core.counters().torque_clamps >= 1);
+}
+
+#[test]
+fn stale_commands_hold_then_damp() {
+    let (model, mut core) = bridge();
+    core.on_command(&command(&model, &model.nominal_pose(), 30.0), 0).unwrap();
+    let s = state(&model, 1);
+    assert_eq!(core.tick(40_000_000, Some(&s)).watchdog, Watchdog::Ok);
+    let hold = core.tick(60_000_000, Some(&s));
+    assert_eq!(hold.watchdog, Watchdog::Hold);
+    assert_eq!(hold.lowcmd.motor_cmd[0].kp, 30.0, "holding keeps the last targets");
+    let damp = core.tick(205_000_000, Some(&s));
+    assert_eq!(damp.watchdog, Watchdog::Damping);
+    assert!(damp.lowcmd.motor_cmd.iter().all(|m| m.kp == 0.0 && m.kd == 2.0));
+    // A fresh command brings it back.
+    core.on_command(&command(&model, &model.nominal_pose(), 30.0), 210_000_000).unwrap();
+    assert_eq!(core.tick(215_000_000, Some(&s)).watchdog, Watchdog::Ok);
+}
+
+#[test]
+fn missing_robot_state_goes_passive_only_after_the_debounce() {
+    let (model, mut core) = bridge();
+    core.on_command(&command(&model, &model.nominal_pose(), 30.0), 0).unwrap();
+    let s = state(&model, 1);
+    core.tick(TICK, Some(&s));
+    // One or a few misses: still servoing (debounced).
+    for k in 2..11 {
+        core.on_command(&command(&model, &model.nominal_pose(), 30.0), k * TICK).unwrap();
+        assert_eq!(core.tick(k * TICK + 1, None).watchdog, Watchdog::Ok, "tick {k}");
+    }
+    let out = core.tick(11 * TICK, None);
+    assert_eq!(out.watchdog, Watchdog::Passive);
+    assert_eq!(out.lowcmd.mode, LowCmd::MODE_PASSIVE);
+    assert_eq!(core.counters().lowstate_misses, 10);
+    // State back: stays passive until a new command arrives after it.
+    assert_eq!(core.tick(12 * TICK, Some(&s)).watchdog, Watchdog::Passive);
+    core.on_command(&command(&model, &model.nominal_pose(), 30.0), 12 * TICK).unwrap();
+    assert_eq!(core.tick(13 * TICK, Some(&s)).watchdog, Watchdog::Ok);
+}
+
+#[test]
+fn estop_damps_on_the_next_tick_and_stays_latched_until_reset() {
+    let (model, mut core) = bridge();
+    let s = state(&model, 1);
+    let c = command(&model, &model.nominal_pose(), 30.0);
+    core.on_command(&c, 0).unwrap();
+    core.on_estop(true);
+    assert_eq!(core.tick(TICK, Some(&s)).watchdog, Watchdog::Damping);
+    core.on_estop(false);
+    core.on_command(&c, TICK).unwrap();
+    assert_eq!(core.tick(2 * TICK, Some(&s)).watchdog, Watchdog::Damping, "false does not release");
+    core.on_estop_reset();
+    core.on_command(&c, 2 * TICK).unwrap();
+    assert_eq!(core.tick(3 * TICK, Some(&s)).watchdog, Watchdog::Ok);
+}
+
+#[test]
+fn bad_commands_are_rejected_counted_and_damp() {
+    let (model, mut core) = bridge();
+    let s = state(&model, 1);
+    let good = command(&model, &model.nominal_pose(), 30.0);
+    let mut nan = good.clone();
+    nan.q[3] = f64::NAN;
+    let mut unknown = good.clone();
+    unknown.joint_names[0] = "FL_knee_joint".into();
+    let mut ragged = good.clone();
+    ragged.kd.pop();
+    let mut missing = good.clone();
+    for field in [&mut missing.q, &mut missing.dq, &mut missing.kp, &mut missing.kd, &mut missing.tau_ff] {
+        field.pop();
+    }
+    missing.joint_names.pop();
+    let mut wild_gain = good.clone();
+    wild_gain.kp[0] = 1e6;
+    let mut infinite_ff = good.clone();
+    infinite_ff.tau_ff[5] = f64::INFINITY;
+    for (bad, why) in [
+        (nan, "non-finite"),
+        (unknown, "unknown joint"),
+        (ragged, "kd has 11 values"),
+        (missing, "missing"),
+        (wild_gain, "gains"),
+        (infinite_ff, "non-finite"),
+    ] {
+        core.on_command(&good, 0).unwrap();
+        let reason = core.on_command(&bad, 0).unwrap_err();
+        assert!(reason.contains(why), "{reason}");
+        let out = core.tick(TICK, Some(&s));
+        assert_eq!(out.watchdog, Watchdog::Damping, "{why}");
+        assert!(out.lowcmd.motor_cmd.iter().all(|m| m.kp == 0.0 && m.q.is_finite() && m.tau_ff == 0.0));
+    }
+    assert_eq!(core.counters().commands_rejected, 6);
+}
+
+#[test]
+fn a_joint_over_its_velocity_limit_loses_stiffness() {
+    let (model, mut core) = bridge();
+    core.on_command(&command(&model, &model.nominal_pose(), 30.0), 0).unwrap();
+    let mut s = state(&model, 1);
+    s.motor_state[slot("RR_calf_joint")].dq = 20.0; // limit 15.7 rad/s
+    let out = core.tick(TICK, Some(&s));
+    assert_eq!(out.lowcmd.motor_cmd[slot("RR_calf_joint")].kp, 0.0);
+    assert_eq!(out.lowcmd.motor_cmd[slot("RR_thigh_joint")].kp, 30.0);
+    assert_eq!(core.counters().velocity_guard_trips, 1);
+}
+
+#[test]
+fn without_robot_state_the_motors_stay_passive() {
+    let (model, mut core) = bridge();
+    core.on_command(&command(&model, &model.nominal_pose(), 30.0), 0).unwrap();
+    let out = core.tick(TICK, None);
+    assert_eq!((out.watchdog, out.lowcmd.mode), (Watchdog::Passive, LowCmd::MODE_PASSIVE));
+}
+
+#[test]
+fn a_joint_order_that_is_not_the_robots_is_refused() {
+    let model = RobotModel::tutu();
+    let mut order = robot_order();
+    order[3] = order[0].clone();
+    assert!(BridgeCore::new(&model, BridgeConfig::with_joint_order(order)).is_err());
+    let mut order = robot_order();
+    order[0] = "FR_knee_joint".into();
+    assert!(BridgeCore::new(&model, BridgeConfig::with_joint_order(order))
+        .unwrap_err()
+        .to_string()
+        .contains("FR_knee_joint"));
+}

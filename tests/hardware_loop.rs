@@ -1,0 +1,259 @@
+//! The closed loop through DDS in lockstep (launch_configs/sim_stand.yaml): the simulated Tutu
+//! boots lying, stands on command, holds, and goes limp safely when anything upstream fails.
+//! Graded on the sim's ground truth, which no node of the graph reads.
+
+use std::sync::Mutex;
+use std::time::Duration;
+
+use abot_integration::graph::{GraphRun, Observer};
+use abot_msgs::abot_msgs::msg::{JointTargets, LowCmd};
+use abot_robot::RobotModel;
+use abot_runtime::time::Nanos;
+
+const CONFIG: &str = "launch_configs/sim_stand.yaml";
+const SEC: Nanos = 1_000_000_000;
+const TICK: Nanos = 5_000_000;
+/// Foot sphere radius in urdf/tutu.urdf: the base stands this much higher than FK's foot centres.
+const FOOT_RADIUS: f64 = 0.022;
+
+/// Graphs run one at a time: two lockstep sims on two cores would only slow each other down.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn nominal_height() -> f64 {
+    let model = RobotModel::tutu();
+    -model.foot_position(&model.nominal_pose(), 0).unwrap().z + FOOT_RADIUS
+}
+
+fn is_damping(cmd: &LowCmd) -> bool {
+    cmd.mode == LowCmd::MODE_SERVO && cmd.motor_cmd.iter().all(|m| m.kp == 0.0 && m.kd > 0.0)
+}
+
+/// Starts the graph and stands the robot up; returns when it has stood for 1 s.
+fn standing() -> (GraphRun, Observer) {
+    let mut graph = GraphRun::start(CONFIG);
+    let mut obs = Observer::new(graph.lease.domain);
+    obs.wait_sim_time(200_000_000, Duration::from_secs(60));
+    let at = obs.sim_time() + 100_000_000;
+    obs.command("stand", at);
+    obs.wait_sim_time(at + 3 * SEC, Duration::from_secs(60));
+    let h = nominal_height();
+    let last = *obs.truth.last().unwrap();
+    assert!((last.position.z - h).abs() < 0.02 && last.tilt_deg < 3.0, "not standing: {last:?}\n{}", graph.dump());
+    (graph, obs)
+}
+
+/// After a fault the robot must come down without tipping and without crossing a joint limit.
+fn assert_came_down_safely(obs: &Observer, since: Nanos) {
+    let model = RobotModel::tutu();
+    let worst_tilt = obs.truth.iter().filter(|t| t.time >= since).map(|t| t.tilt_deg).fold(0.0, f64::max);
+    assert!(worst_tilt < 30.0, "tipped to {worst_tilt:.1} deg");
+    for state in &obs.lowstates {
+        for (j, m) in state.motor_state.iter().enumerate() {
+            let l = model.limits(j);
+            assert!(m.q >= l.lower - 0.02 && m.q <= l.upper + 0.02, "{} at {:.3} rad", model.joint_names()[j], m.q);
+        }
+    }
+    println!("came down safely: worst tilt {worst_tilt:.1} deg after the fault");
+}
+
+#[test]
+fn boots_lying_stands_within_3_s_and_holds_for_10_s() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut graph = GraphRun::start(CONFIG);
+    let mut obs = Observer::new(graph.lease.domain);
+    obs.wait_sim_time(500_000_000, Duration::from_secs(60));
+    let lying = *obs.truth.last().unwrap();
+    assert!(lying.position.z < 0.15, "boots lying, not at {:.3} m", lying.position.z);
+    assert!(obs.lowcmds.iter().all(|c| c.mode == LowCmd::MODE_PASSIVE || is_damping(c)), "no stiffness before `stand`");
+
+    let at = obs.sim_time() + 100_000_000;
+    obs.command("stand", at);
+    let h = nominal_height();
+    let stood = obs.wait_until(Duration::from_secs(60), |o| {
+        o.truth.last().is_some_and(|t| t.time <= at + 3 * SEC && (t.position.z - h).abs() < 0.02 && t.tilt_deg < 3.0)
+            || o.sim_time() > at + 3 * SEC
+    });
+    let first_up =
+        obs.truth.iter().find(|t| t.time >= at && (t.position.z - h).abs() < 0.02 && t.tilt_deg < 3.0).copied();
+    assert!(stood && first_up.is_some_and(|t| t.time <= at + 3 * SEC), "not standing within 3 s\n{}", graph.dump());
+    let stand_time = (first_up.unwrap().time - at) as f64 / 1e9;
+
+    let hold_from = obs.sim_time().max(at + 3 * SEC);
+    obs.wait_sim_time(hold_from + 10 * SEC, Duration::from_secs(120));
+    let held: Vec<_> = obs.truth.iter().filter(|t| t.time >= hold_from).collect();
+    assert!(held.len() > 100, "too few ground-truth samples: {}", held.len());
+    let worst_height = held.iter().map(|t| (t.position.z - h).abs()).fold(0.0, f64::max);
+    let worst_tilt = held.iter().map(|t| t.tilt_deg).fold(0.0, f64::max);
+    println!(
+        "stood in {stand_time:.2} s (limit 3 s); held 10 s: height error <= {:.1} mm (limit 20), tilt <= {worst_tilt:.2} deg (limit 3)",
+        worst_height * 1e3
+    );
+    assert!(worst_height < 0.02 && worst_tilt < 3.0);
+    obs.wait_until(Duration::from_secs(2), |o| o.status.is_some());
+    let status = obs.status.clone().expect("bridge status");
+    println!(
+        "bridge: {} commands, {} rejected, {} position clamps, {} torque clamps, {} velocity trips",
+        status.commands_received,
+        status.commands_rejected,
+        status.position_clamps,
+        status.torque_clamps,
+        status.velocity_guard_trips
+    );
+    assert_eq!((status.commands_rejected, status.position_clamps, status.torque_clamps), (0, 0, 0));
+    assert!(graph.stop(), "graph did not stop cleanly\n{}", graph.dump());
+}
+
+#[test]
+fn killed_arbiter_leads_to_hold_then_damping_within_200_ms_not_a_fall() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = standing();
+    obs.poll();
+    graph.kill_node("behavior_arbiter");
+    let killed_at = obs.sim_time();
+    assert!(obs.wait_until(Duration::from_secs(60), |o| o
+        .lowcmds
+        .iter()
+        .any(|c| is_damping(c) && c.seq as Nanos * TICK > killed_at)));
+    obs.wait_sim_time(killed_at + 2 * SEC, Duration::from_secs(60));
+    // The bridge takes an arbiter command at the tick after the state it was computed from.
+    let last_command =
+        obs.arbiter_commands.last().map(|c| abot_runtime::time::from_ros_time(&c.input_stamp) + TICK).unwrap();
+    let first_damped = obs.lowcmds.iter().find(|c| c.seq as Nanos * TICK > last_command && is_damping(c)).unwrap();
+    let delay = first_damped.seq as Nanos * TICK - last_command;
+    // Between the last command and damping the bridge held the last targets.
+    let held = obs.lowcmds.iter().filter(|c| {
+        let t = c.seq as Nanos * TICK;
+        t > last_command + 50_000_000 && t < last_command + 200_000_000
+    });
+    assert!(held.clone().count() > 0 && held.clone().all(|c| c.motor_cmd.iter().all(|m| m.kp > 0.0)), "no hold phase");
+    println!("damping {:.0} ms after the last arbiter command reached the bridge (limit 200 ms)", delay as f64 / 1e6);
+    assert!(delay <= 200_000_000, "damping after {} ms", delay / 1_000_000);
+    assert_came_down_safely(&obs, killed_at);
+}
+
+#[test]
+fn estop_damps_within_a_tick_and_latches_until_reset() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = standing();
+    obs.poll();
+    let last_before = obs.lowcmds.last().unwrap().seq;
+    obs.estop();
+    assert!(obs.wait_until(Duration::from_secs(30), |o| o.lowcmds.iter().any(|c| c.seq > last_before && is_damping(c))));
+    let first = obs.lowcmds.iter().find(|c| c.seq > last_before && is_damping(c)).unwrap().seq;
+    println!("e-stop: damping {} tick(s) after the last command sent before it", first - last_before);
+    assert!(first - last_before <= 2, "damping only {} ticks later", first - last_before);
+    let stop_time = first as Nanos * TICK;
+    // `stand` is refused while latched, and the robot stays damped.
+    obs.command("stand", 0);
+    obs.wait_sim_time(stop_time + 2 * SEC, Duration::from_secs(60));
+    let answer = obs.answer_to("stand").expect("an answer to stand");
+    assert!(!answer.last_command_accepted && answer.reason.contains("e-stop"), "{answer:?}");
+    assert!(obs.lowcmds.iter().filter(|c| c.seq > first).all(is_damping), "motors stiffened while latched");
+    assert_came_down_safely(&obs, stop_time);
+    // Reset, then the robot can stand again.
+    obs.command("estop_reset", 0);
+    assert!(obs
+        .wait_until(Duration::from_secs(10), |o| o.answer_to("estop_reset").is_some_and(|s| s.last_command_accepted)));
+    let at = obs.sim_time() + 100_000_000;
+    obs.command("stand", at);
+    obs.wait_sim_time(at + 3 * SEC, Duration::from_secs(60));
+    let last = *obs.truth.last().unwrap();
+    assert!((last.position.z - nominal_height()).abs() < 0.02, "did not stand after reset: {last:?}\n{}", graph.dump());
+    graph.stop();
+}
+
+#[test]
+fn a_nan_command_is_rejected_counted_and_damped() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = standing();
+    let model = RobotModel::tutu();
+    let n = model.num_joints();
+    let mut bad = JointTargets {
+        joint_names: model.joint_names().to_vec(),
+        q: model.nominal_pose(),
+        dq: vec![0.0; n],
+        kp: vec![40.0; n],
+        kd: vec![1.0; n],
+        tau_ff: vec![0.0; n],
+        source: "fault_injection".into(),
+        ..Default::default()
+    };
+    bad.q[4] = f64::NAN;
+    obs.poll();
+    let before = obs.lowcmds.last().unwrap().seq;
+    // Kill the arbiter so its next valid command does not immediately clear the rejection.
+    graph.kill_node("behavior_arbiter");
+    obs.arbiter_pub.publish(bad);
+    assert!(obs.wait_until(Duration::from_secs(30), |o| o.status.as_ref().is_some_and(|s| s.commands_rejected >= 1)));
+    assert!(obs.wait_until(Duration::from_secs(30), |o| o.lowcmds.iter().any(|c| c.seq > before && is_damping(c))));
+    let nan_sent = obs.lowcmds.iter().any(|c| c.motor_cmd.iter().any(|m| !m.q.is_finite() || !m.tau_ff.is_finite()));
+    assert!(!nan_sent, "a non-finite value reached the motors");
+    let since = obs.sim_time();
+    obs.wait_sim_time(since + 2 * SEC, Duration::from_secs(60));
+    assert_came_down_safely(&obs, since);
+    graph.stop();
+}
+
+#[test]
+fn an_unknown_skill_is_rejected_with_a_reason_and_no_motion() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut graph = GraphRun::start(CONFIG);
+    let mut obs = Observer::new(graph.lease.domain);
+    obs.wait_sim_time(300_000_000, Duration::from_secs(60));
+    obs.command("moonwalk", 0);
+    assert!(obs.wait_until(Duration::from_secs(10), |o| o.answer_to("moonwalk").is_some()), "{}", graph.dump());
+    let answer = obs.answer_to("moonwalk").unwrap().clone();
+    assert!(!answer.last_command_accepted && answer.reason.contains("unknown skill `moonwalk`"), "{answer:?}");
+    assert_eq!(answer.state, "passive");
+    let z0 = obs.truth.last().unwrap().position.z;
+    let t0 = obs.sim_time();
+    obs.wait_sim_time(t0 + SEC, Duration::from_secs(30));
+    assert!((obs.truth.last().unwrap().position.z - z0).abs() < 0.005, "the robot moved");
+    assert!(obs.lowcmds.iter().all(|c| c.mode == LowCmd::MODE_PASSIVE || is_damping(c)));
+    graph.stop();
+}
+
+/// The stand scenario, recorded as the LowCmd stream over `window` of sim time.
+fn stand_scenario_lowcmds(window: std::ops::RangeInclusive<Nanos>) -> Vec<LowCmd> {
+    let mut graph = GraphRun::start(CONFIG);
+    let mut obs = Observer::new(graph.lease.domain);
+    // Once the arbiter is up (its latched state arrives), schedule `stand` by stamp: it takes
+    // effect at the same sim instant in every run, however long delivery takes.
+    assert!(obs.wait_until(Duration::from_secs(30), |o| !o.states.is_empty()), "{}", graph.dump());
+    assert!(obs.sim_time() < 1_000_000_000, "the sim ran ahead before the command could be scheduled");
+    obs.command("stand", 1_500_000_000);
+    let end = *window.end();
+    obs.wait_until(Duration::from_secs(120), |o| o.lowcmds.last().is_some_and(|c| c.seq as Nanos * TICK >= end));
+    graph.stop();
+    let mut cmds: Vec<LowCmd> = obs.lowcmds.into_iter().filter(|c| window.contains(&(c.seq as Nanos * TICK))).collect();
+    cmds.sort_by_key(|c| c.seq);
+    cmds
+}
+
+fn hash(cmds: &[LowCmd]) -> u64 {
+    // FNV-1a over the CDR bytes.
+    let mut h: u64 = 0xcbf29ce484222325;
+    for c in cmds {
+        for b in abot_msgs::encode(c).unwrap() {
+            h = (h ^ b as u64).wrapping_mul(0x100000001b3);
+        }
+    }
+    h
+}
+
+#[test]
+fn the_stand_scenario_twice_gives_identical_lowcmd_streams() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // From 0.5 s (the observer is surely subscribed by then) to 4 s: stand-up at 1.5 s included.
+    let window = SEC / 2..=4 * SEC;
+    let first = stand_scenario_lowcmds(window.clone());
+    let second = stand_scenario_lowcmds(window.clone());
+    let expected = ((window.end() - window.start()) / TICK + 1) as usize;
+    assert_eq!(first.len(), expected, "first run: every tick answered once");
+    assert_eq!(second.len(), expected, "second run: every tick answered once");
+    println!("LowCmd stream hash: {:016x} and {:016x} ({} ticks each)", hash(&first), hash(&second), first.len());
+    if let Some((a, b)) = first.iter().zip(&second).find(|(a, b)| a != b) {
+        panic!("streams differ first at seq {}:\n{a:?}\n{b:?}", a.seq);
+    }
+    assert!(first.iter().any(|c| c.motor_cmd.iter().any(|m| m.kp > 0.0)), "the scenario stood the robot up");
+}

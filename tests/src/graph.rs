@@ -1,0 +1,234 @@
+//! Running a launch config as a test fixture, and an observer node that watches and pokes it the
+//! way a user's tools would: only through topics.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{channel, Receiver};
+use std::time::{Duration, Instant};
+
+use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, BridgeStatus, JointTargets, LowCmd, LowState};
+use abot_msgs::nav_msgs::msg::Odometry;
+use abot_msgs::std_msgs::msg::Bool;
+use abot_runtime::dds::create_node;
+use abot_runtime::time::{from_ros_time, to_ros_time, Nanos};
+use abot_runtime::{qos, Publisher, Subscription};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use ros2_client::qos::History;
+
+use crate::{loopback_context, root, DomainLease};
+
+/// A graph started with `abot launch`, stopped (SIGINT) when dropped.
+pub struct GraphRun {
+    child: Child,
+    lines: Receiver<String>,
+    pub output: Vec<String>,
+    pub lease: DomainLease,
+}
+
+fn abot_binary() -> std::path::PathBuf {
+    let path = root().join("target/release/abot");
+    assert!(path.exists(), "{} is missing: run `cargo build --release` first", path.display());
+    path
+}
+
+impl GraphRun {
+    pub fn start(config: &str) -> GraphRun {
+        let lease = DomainLease::acquire().unwrap();
+        let run_dir = std::env::temp_dir().join(format!("abot-graph-{}-{}", std::process::id(), lease.domain));
+        let mut child = Command::new(abot_binary())
+            .args(["launch", config, "--run-dir"])
+            .arg(&run_dir)
+            .current_dir(root())
+            .env("ROS_DOMAIN_ID", lease.domain.to_string())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (tx, lines) = channel();
+        let streams: [Box<dyn std::io::Read + Send>; 2] =
+            [Box::new(child.stdout.take().unwrap()), Box::new(child.stderr.take().unwrap())];
+        for stream in streams {
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(stream).lines().map_while(Result::ok) {
+                    let _ = tx.send(line);
+                }
+            });
+        }
+        GraphRun { child, lines, output: Vec::new(), lease }
+    }
+
+    pub fn collect_output(&mut self) {
+        while let Ok(line) = self.lines.try_recv() {
+            self.output.push(line);
+        }
+    }
+
+    /// The pid of a node, from the launcher's `started NAME pid=N` line.
+    pub fn pid_of(&mut self, node: &str) -> i32 {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            self.collect_output();
+            let key = format!("started {node} pid=");
+            if let Some(line) = self.output.iter().find(|l| l.contains(&key)) {
+                return line.rsplit("pid=").next().unwrap().trim().parse().unwrap();
+            }
+            assert!(Instant::now() < deadline, "{node} never started:\n{}", self.output.join("\n"));
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    pub fn kill_node(&mut self, node: &str) {
+        let pid = self.pid_of(node);
+        // SAFETY: SIGKILL to a child of our launcher, as a crash would end it.
+        unsafe { libc::kill(pid, libc::SIGKILL) };
+    }
+
+    /// Stops the graph; returns whether it exited cleanly.
+    pub fn stop(&mut self) -> bool {
+        // SAFETY: SIGINT to the launcher we started.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGINT) };
+        let deadline = Instant::now() + Duration::from_secs(15);
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                self.collect_output();
+                return status.success();
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    pub fn dump(&mut self) -> String {
+        self.collect_output();
+        self.output.join("\n")
+    }
+}
+
+impl Drop for GraphRun {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            self.stop();
+        }
+    }
+}
+
+/// Base pose from the sim's ground truth (evaluation only).
+#[derive(Debug, Clone, Copy)]
+pub struct Truth {
+    pub time: Nanos,
+    pub position: Vector3<f64>,
+    pub tilt_deg: f64,
+}
+
+/// A test-side node: records what the graph says, sends what a user would.
+pub struct Observer {
+    _context: ros2_client::Context,
+    _node: ros2_client::Node,
+    truth_sub: Subscription<Odometry>,
+    lowcmd_sub: Subscription<LowCmd>,
+    lowstate_sub: Subscription<LowState>,
+    state_sub: Subscription<BehaviorState>,
+    status_sub: Subscription<BridgeStatus>,
+    arbiter_sub: Subscription<JointTargets>,
+    command_pub: Publisher<BehaviorCommand>,
+    estop_pub: Publisher<Bool>,
+    pub arbiter_pub: Publisher<JointTargets>,
+    pub truth: Vec<Truth>,
+    pub lowcmds: Vec<LowCmd>,
+    pub lowstates: Vec<LowState>,
+    pub states: Vec<BehaviorState>,
+    pub status: Option<BridgeStatus>,
+    pub arbiter_commands: Vec<JointTargets>,
+}
+
+impl Observer {
+    pub fn new(domain: u16) -> Observer {
+        let context = loopback_context(domain);
+        let mut node = create_node(&context, "/", "test_observer").unwrap();
+        let record = qos::ros_default().history(History::KeepLast { depth: 5000 });
+        Observer {
+            truth_sub: Subscription::new(&mut node, "/sim/ground_truth", qos::sensor()).unwrap(),
+            lowcmd_sub: Subscription::new(&mut node, "/tutu/lowcmd", record.clone()).unwrap(),
+            lowstate_sub: Subscription::new(&mut node, "/lowstate", record.clone()).unwrap(),
+            state_sub: Subscription::new(&mut node, "/behavior/state", qos::latched()).unwrap(),
+            status_sub: Subscription::new(&mut node, "/motor_bridge/status", qos::ros_default()).unwrap(),
+            arbiter_sub: Subscription::new(&mut node, "/arbiter/command", record).unwrap(),
+            command_pub: Publisher::new(&mut node, "/behavior/command", qos::ros_default()).unwrap(),
+            estop_pub: Publisher::new(&mut node, "/estop", qos::latched()).unwrap(),
+            arbiter_pub: Publisher::new(&mut node, "/arbiter/command", qos::command()).unwrap(),
+            _context: context,
+            _node: node,
+            truth: Vec::new(),
+            lowcmds: Vec::new(),
+            lowstates: Vec::new(),
+            states: Vec::new(),
+            status: None,
+            arbiter_commands: Vec::new(),
+        }
+    }
+
+    /// Takes everything that has arrived.
+    pub fn poll(&mut self) {
+        for odom in self.truth_sub.drain() {
+            let o = &odom.pose.pose.orientation;
+            let q = UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z));
+            let up = q * Vector3::z();
+            let p = &odom.pose.pose.position;
+            self.truth.push(Truth {
+                time: from_ros_time(&odom.header.stamp),
+                position: Vector3::new(p.x, p.y, p.z),
+                tilt_deg: up.z.clamp(-1.0, 1.0).acos().to_degrees(),
+            });
+        }
+        self.lowcmds.extend(self.lowcmd_sub.drain());
+        self.lowstates.extend(self.lowstate_sub.drain());
+        self.states.extend(self.state_sub.drain());
+        self.arbiter_commands.extend(self.arbiter_sub.drain());
+        if let Some(s) = self.status_sub.take_latest() {
+            self.status = Some(s);
+        }
+    }
+
+    /// Sim time of the newest ground truth.
+    pub fn sim_time(&self) -> Nanos {
+        self.truth.last().map_or(0, |t| t.time)
+    }
+
+    /// Polls until `done` holds or `timeout` of wall time passes; returns whether it held.
+    pub fn wait_until(&mut self, timeout: Duration, mut done: impl FnMut(&Observer) -> bool) -> bool {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            self.poll();
+            if done(self) {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        false
+    }
+
+    /// Waits until the sim has run to `time`.
+    pub fn wait_sim_time(&mut self, time: Nanos, timeout: Duration) {
+        assert!(self.wait_until(timeout, |o| o.sim_time() >= time), "sim stuck at {} s", self.sim_time() as f64 / 1e9);
+    }
+
+    /// Sends a skill, applied by the arbiter at sim time `at` (0: at once).
+    pub fn command(&mut self, skill: &str, at: Nanos) {
+        let mut command = BehaviorCommand { skill: skill.into(), ..Default::default() };
+        command.header.stamp = to_ros_time(at);
+        self.command_pub.publish(command);
+    }
+
+    pub fn estop(&mut self) {
+        self.estop_pub.publish(Bool { data: true });
+    }
+
+    /// The newest behavior state answering `skill`.
+    pub fn answer_to(&self, skill: &str) -> Option<&BehaviorState> {
+        self.states.iter().rev().find(|s| s.last_command == skill)
+    }
+}
