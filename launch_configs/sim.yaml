@@ -1,8 +1,11 @@
-# The demo graph (README's main command): the MuJoCo stand-in for Tutu in realtime, on loopback.
-# The robot boots lying on the floor with its motors off, as the real robot does. The motor bridge
-# and behavior arbiter that stand it up join this graph with the hardware-loop issue.
+# The demo graph (README's main command): Tutu in MuJoCo in real time with the motor bridge and
+# the behavior arbiter, on loopback. The robot boots lying with its motors off, as the real robot
+# does. In another terminal (same ROS_DOMAIN_ID):
+#   target/release/abot command stand       # stand up (2 s), then hold
+#   target/release/abot command lie_down    # back down, motors damped
+#   target/release/abot estop               # damp now, latched; `abot command estop_reset` clears it
 graph: sim
-description: Tutu in MuJoCo, realtime, loopback only
+description: Tutu in MuJoCo, realtime, with motor bridge and behavior arbiter (loopback only)
 use_sim_time: false
 dds:
   networks: loopback
@@ -13,3 +16,18 @@ nodes:
       mode: realtime
       watchdog_s: 0.1      # firmware watchdog: no LowCmd for 100 ms -> damping
       damping_kd: 1.0
+  - name: motor_bridge
+    exec: [motor_bridge]
+    params:
+      damping_kd: 2.0
+      hold_after_ms: 50.0
+      damp_after_ms: 200.0
+      lowstate_debounce_ticks: 10
+  - name: behavior_arbiter
+    exec: [behavior_arbiter]
+    required: false        # its death is the bridge watchdog's to handle: hold, then damp
+    params:
+      posture_kp: 40.0
+      posture_kd: 1.0
+      damping_kd: 2.0
+      graph: launch_configs/behavior_graph.yaml

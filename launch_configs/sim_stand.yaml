@@ -14,7 +14,7 @@ nodes:
       wait_for_peer_s: 20.0
   - name: motor_bridge
     exec: [motor_bridge]
-    params: &bridge
+    params:
       position_margin: 0.02        # rad inside the URDF limits
       damping_kd: 2.0              # Nm s/rad when damping
       hold_after_ms: 50.0          # stale command -> hold last targets
@@ -26,25 +26,8 @@ nodes:
     # Not required: if the arbiter dies the graph must go on, so the bridge's watchdog can hold and
     # then damp the motors instead of the whole stack going away under a standing robot.
     required: false
-    params: &arbiter
+    params:
       posture_kp: 40.0
       posture_kd: 1.0
       damping_kd: 2.0
-      graph:
-        initial: passive
-        estop_state: estop
-        estop_reset_skill: estop_reset
-        poses:
-          lying: {hip: 0.0, thigh: 1.2, calf: -2.7}   # the folded pose the robot boots in
-        states:
-          passive:  {behavior: damping}
-          stand_up: {behavior: move_to, pose: nominal, duration_s: 2.0, next: stand}
-          stand:    {behavior: hold, pose: nominal}
-          lie_down: {behavior: move_to, pose: lying, duration_s: 2.0, next: passive}
-          damp:     {behavior: damping}
-          estop:    {behavior: damping}
-        skills:
-          stand:       {to: stand_up, from: [passive, damp, lie_down]}
-          lie_down:    {to: lie_down, from: [stand, stand_up]}
-          damp:        {to: damp, from: [any]}
-          estop_reset: {to: passive, from: [estop]}
+      graph: launch_configs/behavior_graph.yaml

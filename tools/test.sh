@@ -20,6 +20,9 @@ cargo fmt --all --check
 .venv/bin/ruff format --check msgs/python tests/python nodes
 cargo clippy --release --workspace --all-targets --locked -- -D warnings
 
+step "Build (the graph tests launch target/release/{abot,motor_bridge,behavior_arbiter})"
+cargo build --release --workspace --locked
+
 step "Rust tests"
 cargo test --release --workspace --locked
 

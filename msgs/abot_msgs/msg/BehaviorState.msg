@@ -6,5 +6,6 @@ string active_runner    # whose targets reach /arbiter/command
 float64 time_in_state   # s
 bool estop_latched
 string last_command     # skill of the newest /behavior/command
+uint32 commands_received  # commands applied so far: a sender sees its answer when this grows
 bool last_command_accepted
 string reason           # why the newest command was rejected, or why the state last changed

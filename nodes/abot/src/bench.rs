@@ -1,8 +1,10 @@
-//! `abot bench latency`: round trips of an abot_msgs/LowState on loopback at the motor-loop rate,
-//! through a Rust echo node and through a Python (cyclonedds) echo node, in one run.
+//! Benchmarks: `abot bench latency` (DDS round trips Rust->Rust and Rust->Python->Rust at 200 Hz),
+//! `abot bench bridge` (the motor loop's timing beside a naive sleep loop), `abot bench lockstep`
+//! (real-time factor of the lockstep sim graph).
 
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::Duration;
 
 use abot_runtime::dds::DomainLease;
 use abot_runtime::rate::summarize;
@@ -89,5 +91,145 @@ pub fn latency(seconds: f64, rate: f64) -> Result<ExitCode> {
     }
     println!("reference (ARCHITECTURE.md, these VMs): Rust->Rust ~150 us median, Rust->Python->Rust ~350 us median");
     let _ = std::fs::remove_dir_all(&dir);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Period statistics of one timing loop.
+fn report(label: &str, periods: &[i64], period: i64, missed: u64) {
+    let jitter = summarize(periods.iter().map(|p| (p - period).abs()));
+    println!(
+        "{label:<34} {:>7} {:>10.1} {:>10.1} {:>10.1} {:>8}",
+        periods.len(),
+        jitter.p50 as f64 / 1e3,
+        jitter.p99 as f64 / 1e3,
+        jitter.max as f64 / 1e3,
+        missed
+    );
+}
+
+/// `abot bench bridge`: the motor bridge's 200 Hz loop on absolute deadlines (with its real per-tick
+/// work: core tick, CDR encoding, DDS publish) beside a naive `sleep(period)` loop doing the same.
+pub fn bridge(seconds: f64) -> Result<ExitCode> {
+    use abot_msgs::abot_msgs::msg::{JointTargets, LowCmd, LowState};
+    use abot_robot::RobotModel;
+    use abot_runtime::time::monotonic_ns;
+    use abot_runtime::{qos, Publisher, RateLoop};
+    use motor_bridge::{BridgeConfig, BridgeCore};
+
+    let lease = DomainLease::acquire()?;
+    let file = NodeFile {
+        name: "bench_bridge".into(),
+        namespace: String::new(),
+        use_sim_time: false,
+        dds: Default::default(),
+        params: serde_yaml::Value::Null,
+    };
+    let mut setup = NodeSetup::from_node_file(file)?;
+    setup.domain = lease.domain;
+    let mut shell = Shell::start(&setup)?;
+    let mut lowcmd = Publisher::<LowCmd>::new(&mut shell.node, "/bench/lowcmd", qos::ros_default())?;
+    let model = RobotModel::tutu();
+    let order: Vec<String> = ["FR", "FL", "RR", "RL"]
+        .iter()
+        .flat_map(|l| ["hip", "thigh", "calf"].map(|j| format!("{l}_{j}_joint")))
+        .collect();
+    let mut core = BridgeCore::new(&model, BridgeConfig::with_joint_order(order))?;
+    let n = model.num_joints();
+    let command = JointTargets {
+        joint_names: model.joint_names().to_vec(),
+        q: model.nominal_pose(),
+        dq: vec![0.0; n],
+        kp: vec![40.0; n],
+        kd: vec![1.0; n],
+        tau_ff: vec![0.0; n],
+        ..Default::default()
+    };
+    let period: i64 = 5_000_000;
+    let ticks = (seconds * 200.0) as usize;
+    let mut work = |core: &mut BridgeCore| {
+        let now = monotonic_ns();
+        core.on_command(&command, now).ok();
+        let out = core.tick(now, Some(&LowState::default()));
+        lowcmd.publish(out.lowcmd);
+    };
+    println!("motor bridge loop, 200 Hz wall clock, {seconds} s each (period jitter = |actual - 5 ms|)");
+    println!("{:<34} {:>7} {:>10} {:>10} {:>10} {:>8}", "loop", "ticks", "p50 (us)", "p99 (us)", "max (us)", "missed");
+    // Naive: sleep a period after each tick's work, so work time and oversleep accumulate.
+    let mut wakes = Vec::with_capacity(ticks);
+    for _ in 0..ticks {
+        work(&mut core);
+        std::thread::sleep(Duration::from_nanos(period as u64));
+        wakes.push(monotonic_ns());
+    }
+    let naive: Vec<i64> = wakes.windows(2).map(|w| w[1] - w[0]).collect();
+    let naive_missed = ((wakes.last().unwrap() - wakes[0]) / period) as u64 + 1 - wakes.len() as u64;
+    report("naive sleep(period)", &naive, period, naive_missed);
+    // The bridge's loop: absolute deadlines with clock_nanosleep.
+    let mut rate = RateLoop::new(abot_runtime::Clock::wall(), 200.0);
+    let mut wakes = Vec::with_capacity(ticks);
+    for _ in 0..ticks {
+        rate.wait();
+        wakes.push(monotonic_ns());
+        work(&mut core);
+    }
+    let periods: Vec<i64> = wakes.windows(2).map(|w| w[1] - w[0]).collect();
+    report("absolute deadlines (motor_bridge)", &periods, period, rate.skipped());
+    let drift_naive = naive.iter().sum::<i64>() as f64 / naive.len() as f64 - period as f64;
+    let drift = periods.iter().sum::<i64>() as f64 / periods.len() as f64 - period as f64;
+    println!(
+        "mean period error: naive {:+.1} us, absolute deadlines {:+.3} us (drift accumulates only in the naive loop)",
+        drift_naive / 1e3,
+        drift / 1e3
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `abot bench lockstep`: real-time factor of the lockstep stand graph (sim + bridge + arbiter).
+pub fn lockstep(seconds: f64) -> Result<ExitCode> {
+    use abot_msgs::rosgraph_msgs::msg::Clock as ClockMsg;
+    use abot_runtime::time::from_ros_time;
+    use abot_runtime::{qos, Subscription};
+
+    let lease = DomainLease::acquire()?;
+    let root = repo_root();
+    let run_dir = std::env::temp_dir().join(format!("abot-bench-lockstep-{}", std::process::id()));
+    let mut graph = Command::new(std::env::current_exe()?)
+        .args(["launch", "launch_configs/sim_stand.yaml", "--run-dir"])
+        .arg(&run_dir)
+        .current_dir(&root)
+        .env("ROS_DOMAIN_ID", lease.domain.to_string())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?;
+    let file = NodeFile {
+        name: "bench_clock".into(),
+        namespace: String::new(),
+        use_sim_time: false,
+        dds: Default::default(),
+        params: serde_yaml::Value::Null,
+    };
+    let mut setup = NodeSetup::from_node_file(file)?;
+    setup.domain = lease.domain;
+    let mut shell = Shell::start(&setup)?;
+    let mut clock = Subscription::<ClockMsg>::new(&mut shell.node, "/clock", qos::sensor())?;
+    let first = clock.next_within(Duration::from_secs(30)).context("the lockstep graph never started its clock")?;
+    let (t0, w0) = (from_ros_time(&first.clock), std::time::Instant::now());
+    let mut last = t0;
+    while w0.elapsed().as_secs_f64() < seconds {
+        if let Some(c) = clock.next_within(Duration::from_millis(100)) {
+            last = from_ros_time(&c.clock);
+        }
+    }
+    let wall = w0.elapsed().as_secs_f64();
+    // SAFETY: SIGINT to the launcher we started.
+    unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
+    let _ = graph.wait();
+    let sim = (last - t0) as f64 / 1e9;
+    println!("lockstep sim_stand graph (mujoco_sim + motor_bridge + behavior_arbiter, 3 processes over DDS):");
+    println!(
+        "  {sim:.2} s of sim time in {wall:.2} s of wall time: real-time factor {:.2} ({:.0} ticks/s)",
+        sim / wall,
+        sim / wall * 200.0
+    );
     Ok(ExitCode::SUCCESS)
 }

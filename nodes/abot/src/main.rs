@@ -3,6 +3,7 @@
 //! round trips on loopback.
 
 mod bench;
+mod command;
 mod launch;
 mod ping;
 
@@ -15,11 +16,11 @@ use clap::{Parser, Subcommand};
 #[command(name = "abot", version, about = "ABot-C0 runtime: launch the node graph, probe and benchmark it")]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Verb,
 }
 
 #[derive(Subcommand)]
-enum Command {
+enum Verb {
     /// Start every process of a graph from a launch config; Ctrl-C stops them all.
     Launch {
         /// The launch config, e.g. launch_configs/sim.yaml.
@@ -38,6 +39,18 @@ enum Command {
         #[arg(long)]
         params: Option<PathBuf>,
     },
+    /// Send a skill to the behavior arbiter (stand, lie_down, damp, estop_reset, ...) and print its answer.
+    Command {
+        skill: String,
+        /// Motion clip, for skills that play one.
+        #[arg(long)]
+        motion: Option<String>,
+        /// Seconds to wait for the arbiter.
+        #[arg(long, default_value_t = 10.0)]
+        timeout: f64,
+    },
+    /// Latch the e-stop: the motors damp until `abot command estop_reset`.
+    Estop,
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -56,15 +69,31 @@ enum BenchCommand {
         #[arg(long, default_value_t = 200.0)]
         rate: f64,
     },
+    /// The motor bridge's 200 Hz loop on absolute deadlines beside a naive sleep loop: jitter, misses.
+    Bridge {
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
+    },
+    /// Real-time factor of the lockstep sim graph with its three nodes.
+    Lockstep {
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+    },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Launch { config, run_dir } => launch::run(&config, run_dir),
-        Command::Echo { params } => ping::echo_main(params),
-        Command::Ping { params } => ping::ping_main(params),
-        Command::Bench { which: BenchCommand::Latency { seconds, rate } } => bench::latency(seconds, rate),
+        Verb::Launch { config, run_dir } => launch::run(&config, run_dir),
+        Verb::Echo { params } => ping::echo_main(params),
+        Verb::Ping { params } => ping::ping_main(params),
+        Verb::Command { skill, motion, timeout } => {
+            command::command(&skill, motion, std::time::Duration::from_secs_f64(timeout))
+        }
+        Verb::Estop => command::estop(),
+        Verb::Bench { which: BenchCommand::Latency { seconds, rate } } => bench::latency(seconds, rate),
+        Verb::Bench { which: BenchCommand::Bridge { seconds } } => bench::bridge(seconds),
+        Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),
     };
     match result {
         Ok(code) => code,

@@ -72,6 +72,9 @@ pub struct ArbiterCore {
     estop_requested: bool,
     last_command: String,
     last_accepted: bool,
+    commands_applied: u32,
+    /// The answer to a command applied this tick, for the log.
+    answer: Option<(String, bool, String)>,
     reason: String,
     changed: bool,
 }
@@ -83,6 +86,8 @@ pub struct StepOutput {
     pub targets: Option<JointTargets>,
     /// The state or the answer to a command changed this tick (publish `/behavior/state` now).
     pub changed: bool,
+    /// (skill, accepted, reason) of the last command applied this tick.
+    pub answer: Option<(String, bool, String)>,
 }
 
 impl ArbiterCore {
@@ -103,6 +108,8 @@ impl ArbiterCore {
             estop_requested: false,
             last_command: String::new(),
             last_accepted: true,
+            commands_applied: 0,
+            answer: None,
             reason: "start".into(),
             changed: true,
         })
@@ -142,6 +149,7 @@ impl ArbiterCore {
 
     fn apply(&mut self, command: &BehaviorCommand, now: Nanos) {
         self.last_command = command.skill.clone();
+        self.commands_applied = self.commands_applied.wrapping_add(1);
         self.changed = true;
         let verdict = match self.graph.skills.get(&command.skill) {
             None => Err(format!(
@@ -175,6 +183,7 @@ impl ArbiterCore {
                 self.reason = reason;
             }
         }
+        self.answer = Some((command.skill.clone(), self.last_accepted, self.reason.clone()));
     }
 
     /// One decision tick at `now`.
@@ -200,7 +209,7 @@ impl ArbiterCore {
             }
         }
         let targets = self.targets(now);
-        StepOutput { targets, changed: std::mem::take(&mut self.changed) }
+        StepOutput { targets, changed: std::mem::take(&mut self.changed), answer: self.answer.take() }
     }
 
     fn pose(&self, name: &str) -> Vec<f64> {
@@ -284,6 +293,7 @@ impl ArbiterCore {
             time_in_state: (now - self.entered_at) as f64 / 1e9,
             estop_latched: self.estop_latched,
             last_command: self.last_command.clone(),
+            commands_received: self.commands_applied,
             last_command_accepted: self.last_accepted,
             reason: self.reason.clone(),
         }

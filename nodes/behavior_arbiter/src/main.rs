@@ -23,6 +23,17 @@ fn take_states(sub: &mut Subscription<LowState>, core: &mut ArbiterCore, newest:
     }
 }
 
+fn load_graph(param: serde_yaml::Value) -> Result<GraphSpec> {
+    let (value, origin) = match param {
+        serde_yaml::Value::String(path) => {
+            let text = std::fs::read_to_string(&path).with_context(|| format!("parameter `graph`: reading {path}"))?;
+            (serde_yaml::from_str(&text).with_context(|| format!("parameter `graph`: {path}"))?, path)
+        }
+        inline => (inline, "the launch config".to_string()),
+    };
+    serde_yaml::from_value(value).with_context(|| format!("parameter `graph` ({origin})"))
+}
+
 fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -47,8 +58,10 @@ fn run() -> Result<()> {
     };
     let rate_hz = p.get_in_range("rate_hz", 50.0, 1.0, 1000.0)?;
     let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
-    let graph: GraphSpec = p.require("graph")?;
+    // The state graph: inline in the launch config, or the path of a YAML file holding it.
+    let graph_param: serde_yaml::Value = p.require("graph")?;
     setup.params.clone().finish()?;
+    let graph = load_graph(graph_param)?;
     let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading {urdf}"))?;
     let mut core = ArbiterCore::new(model, graph, config)?;
 
@@ -85,21 +98,19 @@ fn run() -> Result<()> {
         }
         let before = core.state().to_string();
         let out = core.step(now);
+        if let Some((skill, accepted, reason)) = &out.answer {
+            if !accepted {
+                log::warn!("rejected `{skill}`: {reason}");
+            }
+        }
+        if core.state() != before {
+            log::info!("{before} -> {}: {}", core.state(), core.behavior_state(now).reason);
+        }
         if let Some(t) = out.targets {
             targets.publish(t);
         }
         if out.changed || ticks.is_multiple_of(5) {
-            let state = core.behavior_state(now);
-            if out.changed {
-                if state.last_command_accepted {
-                    if state.state != before {
-                        log::info!("{} -> {}: {}", before, state.state, state.reason);
-                    }
-                } else {
-                    log::warn!("rejected `{}`: {}", state.last_command, state.reason);
-                }
-            }
-            state_pub.publish(state);
+            state_pub.publish(core.behavior_state(now));
         }
         ticks += 1;
     }

@@ -114,18 +114,9 @@ impl Shell {
         } else {
             Clock::wall()
         };
-        // The spinner answers ROS graph queries (ros2 node list). It also subscribes to /clock as
-        // builtin_interfaces/Time, which clashes with the standard rosgraph_msgs/Clock that a
-        // sim-time node reads on the same topic, so sim-time nodes go without it.
-        if !setup.use_sim_time {
-            let spinner = node.spinner().map_err(|e| RuntimeError::Dds(format!("spinner: {e:?}")))?;
-            std::thread::Builder::new()
-                .name("ros-spinner".into())
-                .spawn(move || {
-                    let _ = smol::block_on(spinner.spin());
-                })
-                .map_err(|e| RuntimeError::Config(format!("spinner thread: {e}")))?;
-        }
+        // No ros2-client spinner: it would subscribe to /clock as builtin_interfaces/Time, which
+        // clashes with the standard rosgraph_msgs/Clock the sim publishes there (RustDDS reports
+        // an inconsistent topic type). Our topics need no spinner to flow.
         let shutdown = Arc::new(AtomicBool::new(false));
         for signal in [signal_hook_consts::SIGINT, signal_hook_consts::SIGTERM] {
             install_flag(signal, shutdown.clone());
@@ -151,10 +142,18 @@ mod signal_hook_consts {
 }
 
 static FLAGS: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+static DROPPED: AtomicBool = AtomicBool::new(false);
 
-/// True once this process was asked to stop (DDS teardown noise is not worth logging then).
+/// True once this process was asked to stop or its shell was dropped (DDS teardown noise is not
+/// worth logging then).
 pub fn shutting_down() -> bool {
-    FLAGS.get().is_some_and(|f| f.load(Ordering::Relaxed))
+    DROPPED.load(Ordering::Relaxed) || FLAGS.get().is_some_and(|f| f.load(Ordering::Relaxed))
+}
+
+impl Drop for Shell {
+    fn drop(&mut self) {
+        DROPPED.store(true, Ordering::Relaxed);
+    }
 }
 
 extern "C" fn on_signal(_: libc::c_int) {

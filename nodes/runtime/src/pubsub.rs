@@ -50,11 +50,6 @@ impl<M: RosMessage> Publisher<M> {
     pub fn topic(&self) -> &str {
         &self.topic
     }
-
-    /// Matched subscriptions right now (`node` must be the node that created this publisher).
-    pub fn subscription_count(&self, node: &Node) -> usize {
-        self.inner.get_subscription_count(node)
-    }
 }
 
 /// A subscription to one message type on one topic.
