@@ -257,3 +257,34 @@ fn the_stand_scenario_twice_gives_identical_lowcmd_streams() {
     }
     assert!(first.iter().any(|c| c.motor_cmd.iter().any(|m| m.kp > 0.0)), "the scenario stood the robot up");
 }
+
+#[test]
+fn stopped_robot_state_goes_passive_after_the_debounce_and_the_robot_comes_down() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut graph = GraphRun::start("tests/fixtures/launch/sim_lowstate_dropout.yaml");
+    let mut obs = Observer::new(graph.lease.domain);
+    assert!(obs.wait_until(Duration::from_secs(30), |o| !o.states.is_empty() && o.sim_time() > 0), "{}", graph.dump());
+    // The arbiter's reader needs a moment to discover our writer (the command topic is volatile).
+    std::thread::sleep(Duration::from_millis(500));
+    obs.command("stand", 0);
+    obs.wait_sim_time(3_900_000_000, Duration::from_secs(30));
+    let standing = *obs.truth.last().unwrap();
+    assert!(
+        (standing.position.z - nominal_height()).abs() < 0.03,
+        "not standing before the dropout: {standing:?}\n{}",
+        graph.dump()
+    );
+    obs.wait_sim_time(6 * SEC, Duration::from_secs(30));
+    graph.stop();
+    // LowCmd.seq names the robot state it answers: after the link fails it stays at the last one.
+    let last_seq = obs.lowstates.last().expect("relayed states").seq;
+    let after: Vec<&LowCmd> = obs.lowcmds.iter().filter(|c| c.seq == last_seq).collect();
+    let servo_ticks = after.iter().take_while(|c| c.mode == LowCmd::MODE_SERVO).count();
+    println!("robot state lost: {servo_ticks} more servo ticks, then passive (debounce 10 ticks)");
+    assert!((8..=11).contains(&servo_ticks), "{servo_ticks} ticks before passive");
+    assert!(after[servo_ticks..].iter().all(|c| c.mode == LowCmd::MODE_PASSIVE), "stays passive");
+    assert_came_down_safely(&obs, 4 * SEC);
+    let end = obs.truth.last().unwrap();
+    println!("base height {:.3} m -> {:.3} m after going passive", standing.position.z, end.position.z);
+    assert!(end.position.z < standing.position.z - 0.1, "the motors let go");
+}

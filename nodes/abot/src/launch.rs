@@ -139,6 +139,8 @@ struct Running {
     required: bool,
     child: Child,
     status: Option<ExitStatus>,
+    /// The threads copying its output; joined at the end so a node's last words are printed.
+    output: Vec<std::thread::JoinHandle<()>>,
 }
 
 fn describe(status: &ExitStatus) -> String {
@@ -154,7 +156,12 @@ fn clean_after_stop(status: &ExitStatus) -> bool {
     status.success() || matches!(status.signal(), Some(libc::SIGINT) | Some(libc::SIGTERM))
 }
 
-fn forward_lines(name: String, width: usize, stream: impl Read + Send + 'static, to_stderr: bool) {
+fn forward_lines(
+    name: String,
+    width: usize,
+    stream: impl Read + Send + 'static,
+    to_stderr: bool,
+) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
         for line in BufReader::new(stream).lines() {
             let Ok(line) = line else { break };
@@ -164,7 +171,7 @@ fn forward_lines(name: String, width: usize, stream: impl Read + Send + 'static,
                 println!("[{name:<width$}] {line}");
             }
         }
-    });
+    })
 }
 
 pub fn run(config_path: &Path, run_dir: Option<PathBuf>) -> Result<ExitCode> {
@@ -200,9 +207,9 @@ pub fn run(config_path: &Path, run_dir: Option<PathBuf>) -> Result<ExitCode> {
     let mut failure: Option<String> = None;
     for node in &config.nodes {
         match start_node(node, &config, &root, &params_dir, width) {
-            Ok(child) => {
+            Ok((child, output)) => {
                 println!("[launch] started {} pid={}", node.name, child.id());
-                running.push(Running { name: node.name.clone(), required: node.required, child, status: None });
+                running.push(Running { name: node.name.clone(), required: node.required, child, status: None, output });
             }
             Err(e) => {
                 failure = Some(format!("could not start `{}`: {e:#}", node.name));
@@ -231,6 +238,11 @@ pub fn run(config_path: &Path, run_dir: Option<PathBuf>) -> Result<ExitCode> {
     }
     let stopping_on_request = stop.load(Ordering::SeqCst);
     shutdown(&mut running, Duration::from_secs_f64(config.shutdown_timeout_s));
+    for r in &mut running {
+        for handle in r.output.drain(..) {
+            let _ = handle.join();
+        }
+    }
     let unclean: Vec<String> = running
         .iter()
         .filter(|r| r.status.is_some_and(|s| !clean_after_stop(&s)))
@@ -248,7 +260,15 @@ pub fn run(config_path: &Path, run_dir: Option<PathBuf>) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn start_node(node: &NodeEntry, config: &LaunchConfig, root: &Path, params_dir: &Path, width: usize) -> Result<Child> {
+type Output = Vec<std::thread::JoinHandle<()>>;
+
+fn start_node(
+    node: &NodeEntry,
+    config: &LaunchConfig,
+    root: &Path,
+    params_dir: &Path,
+    width: usize,
+) -> Result<(Child, Output)> {
     let file = NodeFile {
         name: node.name.clone(),
         namespace: node.namespace.clone(),
@@ -280,9 +300,11 @@ fn start_node(node: &NodeEntry, config: &LaunchConfig, root: &Path, params_dir: 
         });
     }
     let mut child = command.spawn().with_context(|| format!("running {}", program.display()))?;
-    forward_lines(node.name.clone(), width, child.stdout.take().unwrap(), false);
-    forward_lines(node.name.clone(), width, child.stderr.take().unwrap(), true);
-    Ok(child)
+    let output = vec![
+        forward_lines(node.name.clone(), width, child.stdout.take().unwrap(), false),
+        forward_lines(node.name.clone(), width, child.stderr.take().unwrap(), true),
+    ];
+    Ok((child, output))
 }
 
 /// SIGINT to every live node (its whole process group), then SIGKILL after the timeout.

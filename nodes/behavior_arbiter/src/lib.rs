@@ -68,6 +68,8 @@ pub struct ArbiterCore {
     start_q: Option<Vec<f64>>,
     pending: Vec<BehaviorCommand>,
     latest: Option<LowState>,
+    /// When the newest state arrived, on the arbiter's clock (the robot stamps with its own).
+    latest_received: Nanos,
     estop_latched: bool,
     estop_requested: bool,
     last_command: String,
@@ -104,6 +106,7 @@ impl ArbiterCore {
             start_q: None,
             pending: Vec::new(),
             latest: None,
+            latest_received: 0,
             estop_latched: false,
             estop_requested: false,
             last_command: String::new(),
@@ -119,9 +122,10 @@ impl ArbiterCore {
         &self.state
     }
 
-    /// Robot state in URDF joint order (`/lowstate`).
-    pub fn on_lowstate(&mut self, state: LowState) {
+    /// Robot state in URDF joint order (`/lowstate`), received at `now` on the arbiter's clock.
+    pub fn on_lowstate(&mut self, state: LowState, now: Nanos) {
         self.latest = Some(state);
+        self.latest_received = now;
     }
 
     /// Queues a command; it takes effect at the first tick at or after its stamp.
@@ -197,13 +201,15 @@ impl ArbiterCore {
         for command in self.pending.drain(..due).collect::<Vec<_>>() {
             self.apply(&command, now);
         }
-        if self.start_q.is_none() {
-            // Entered before any robot state arrived: start from the first one.
+        if self.start_q.is_none() && self.latest.is_some() {
+            // Entered before any robot state arrived: the behaviour starts now, from the first one
+            // (a move must not run its clock, or jump, without knowing where the robot is).
             self.start_q = self.latest.as_ref().map(|s| s.motor_state.iter().map(|m| m.q).collect());
+            self.entered_at = now;
         }
         let spec = self.graph.states[&self.state].clone();
         if let (Ok(Behavior::MoveTo { duration_s, .. }), Some(next)) = (spec.behavior(), &spec.next) {
-            if (now - self.entered_at) as f64 / 1e9 >= duration_s {
+            if self.start_q.is_some() && (now - self.entered_at) as f64 / 1e9 >= duration_s {
                 let next = next.clone();
                 self.enter(&next, now, format!("`{}` done", self.state));
             }
@@ -228,8 +234,7 @@ impl ArbiterCore {
 
     fn targets(&mut self, now: Nanos) -> Option<JointTargets> {
         let state = self.latest.as_ref()?;
-        let input_stamp = from_ros_time(&state.header.stamp);
-        if now - input_stamp > self.config.state_stale_after {
+        if now - self.latest_received > self.config.state_stale_after {
             return None;
         }
         let measured: Vec<f64> = state.motor_state.iter().map(|m| m.q).collect();

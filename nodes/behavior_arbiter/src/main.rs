@@ -15,11 +15,17 @@ use behavior_arbiter::{ArbiterConfig, ArbiterCore, GraphSpec};
 
 /// Feeds every waiting robot state to the core (waiting up to `timeout` for the first), keeping the
 /// newest stamp.
-fn take_states(sub: &mut Subscription<LowState>, core: &mut ArbiterCore, newest: &mut Nanos, timeout: Duration) {
+fn take_states(
+    sub: &mut Subscription<LowState>,
+    core: &mut ArbiterCore,
+    newest: &mut Nanos,
+    now: Nanos,
+    timeout: Duration,
+) {
     let first = if timeout.is_zero() { sub.try_take() } else { sub.next_within(timeout) };
     for s in first.into_iter().chain(sub.drain()) {
         *newest = from_ros_time(&s.header.stamp);
-        core.on_lowstate(s);
+        core.on_lowstate(s, now);
     }
 }
 
@@ -80,13 +86,13 @@ fn run() -> Result<()> {
     while !shell.should_stop() {
         let Some(tick) = rate.wait() else { continue };
         let now = if shell.clock.is_sim() { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
-        take_states(&mut lowstate, &mut core, &mut newest_state, Duration::ZERO);
+        take_states(&mut lowstate, &mut core, &mut newest_state, now, Duration::ZERO);
         if shell.clock.is_sim() {
             // Lockstep: decide on the state of this very instant.
             let deadline = Instant::now() + sync_timeout;
             while newest_state < now {
                 let Some(left) = deadline.checked_duration_since(Instant::now()) else { break };
-                take_states(&mut lowstate, &mut core, &mut newest_state, left);
+                take_states(&mut lowstate, &mut core, &mut newest_state, now, left);
             }
         }
         for stop in estop.drain() {

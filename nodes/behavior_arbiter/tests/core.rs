@@ -58,7 +58,7 @@ fn command(skill: &str, at: Nanos) -> BehaviorCommand {
 fn run(a: &mut ArbiterCore, from: Nanos, to: Nanos) {
     let mut t = from;
     while t <= to {
-        a.on_lowstate(lying_state(t));
+        a.on_lowstate(lying_state(t), t);
         a.step(t);
         t += 20 * MS;
     }
@@ -68,7 +68,7 @@ fn run(a: &mut ArbiterCore, from: Nanos, to: Nanos) {
 fn stand_moves_from_the_measured_pose_to_nominal_and_then_holds() {
     let model = RobotModel::tutu();
     let mut a = arbiter();
-    a.on_lowstate(lying_state(0));
+    a.on_lowstate(lying_state(0), 0);
     a.on_command(command("stand", 0));
     let first = a.step(0);
     assert!(first.changed);
@@ -80,7 +80,7 @@ fn stand_moves_from_the_measured_pose_to_nominal_and_then_holds() {
     assert!(t0.tau_ff.iter().all(|&t| t.abs() < 1e-12), "no weight on the feet yet");
     run(&mut a, 20 * MS, 1980 * MS);
     assert_eq!(a.state(), "stand_up");
-    a.on_lowstate(lying_state(2000 * MS));
+    a.on_lowstate(lying_state(2000 * MS), 2000 * MS);
     let done = a.step(2000 * MS);
     assert_eq!(a.state(), "stand");
     let hold = done.targets.unwrap();
@@ -94,7 +94,7 @@ fn stand_moves_from_the_measured_pose_to_nominal_and_then_holds() {
 #[test]
 fn unknown_and_disallowed_skills_are_rejected_with_reasons() {
     let mut a = arbiter();
-    a.on_lowstate(lying_state(0));
+    a.on_lowstate(lying_state(0), 0);
     a.on_command(command("moonwalk", 0));
     a.step(0);
     let s = a.behavior_state(0);
@@ -110,7 +110,7 @@ fn unknown_and_disallowed_skills_are_rejected_with_reasons() {
 #[test]
 fn estop_latches_until_reset_and_refuses_everything_else() {
     let mut a = arbiter();
-    a.on_lowstate(lying_state(0));
+    a.on_lowstate(lying_state(0), 0);
     a.on_command(command("stand", 0));
     a.step(0);
     a.on_estop(true);
@@ -133,7 +133,7 @@ fn estop_latches_until_reset_and_refuses_everything_else() {
 #[test]
 fn a_new_command_interrupts_the_running_one() {
     let mut a = arbiter();
-    a.on_lowstate(lying_state(0));
+    a.on_lowstate(lying_state(0), 0);
     a.on_command(command("stand", 0));
     run(&mut a, 0, 500 * MS);
     a.on_command(command("lie_down", 0));
@@ -157,9 +157,12 @@ fn commands_take_effect_at_their_stamp() {
 fn without_fresh_robot_state_there_are_no_targets() {
     let mut a = arbiter();
     assert!(a.step(0).targets.is_none(), "no state yet");
-    a.on_lowstate(lying_state(0));
+    a.on_lowstate(lying_state(0), 0);
     assert!(a.step(20 * MS).targets.is_some());
     assert!(a.step(200 * MS).targets.is_none(), "state 200 ms old");
+    // Staleness is judged by arrival on the arbiter's clock, not by the robot's own stamps.
+    a.on_lowstate(lying_state(0), 300 * MS);
+    assert!(a.step(320 * MS).targets.is_some(), "fresh arrival of a robot-stamped state");
 }
 
 #[test]
@@ -191,4 +194,21 @@ fn a_bad_graph_is_refused_naming_the_problem() {
     }
     // Unknown keys are a YAML error, not silently ignored.
     assert!(serde_yaml::from_str::<GraphSpec>(&GRAPH.replace("next: passive", "nxt: passive")).is_err());
+}
+
+#[test]
+fn a_move_commanded_before_any_robot_state_starts_when_the_state_arrives() {
+    let model = RobotModel::tutu();
+    let mut a = arbiter();
+    a.on_command(command("stand", 0));
+    for k in 0..150 {
+        assert!(a.step(k * 20 * MS).targets.is_none());
+    }
+    assert_eq!(a.state(), "stand_up");
+    // Three seconds later the robot reports in: the move starts from where it is, not at its end.
+    a.on_lowstate(lying_state(3000 * MS), 3000 * MS);
+    let first = a.step(3000 * MS).targets.unwrap();
+    let calf = model.joint_index("RR_calf_joint").unwrap();
+    assert!((first.q[calf] - -2.65).abs() < 1e-12, "{}", first.q[calf]);
+    assert_eq!(a.state(), "stand_up");
 }

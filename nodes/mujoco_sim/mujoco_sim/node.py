@@ -68,7 +68,15 @@ class SimNode:
         clock.clock = state.header.stamp
         self.w_clock.write(clock)
         self.w_truth.write(self._odometry(state.header.stamp))
-        self.w_state.write(state)
+        if not self._in_dropout(state.header.stamp):
+            self.w_state.write(state)
+
+    def _in_dropout(self, stamp) -> bool:
+        """Inside the fault-injection window of ``lowstate_dropout``."""
+        if not self.p.lowstate_dropout:
+            return False
+        t = stamp.sec + stamp.nanosec * 1e-9
+        return self.p.lowstate_dropout[0] <= t < self.p.lowstate_dropout[1]
 
     def _odometry(self, stamp):
         gt = self.sim.ground_truth()

@@ -49,6 +49,9 @@ class NodeParams:
     com_offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     friction: float | None = None  # None: the model's default ground friction (1.0)
     pushes: tuple[Push, ...] = ()
+    # Fault injection: [start, end) sim seconds in which /tutu/lowstate is not published (the
+    # robot's state link failing while its physics goes on). Empty: off.
+    lowstate_dropout: list[float] = field(default_factory=list)
 
     def tick_limit(self) -> int | None:
         """Ticks after which the node exits 0, or None (both limits off)."""
@@ -75,6 +78,7 @@ _PARAM_TYPES: dict[str, tuple[type, ...]] = {
     "com_offset": (list,),
     "friction": (int, float),
     "pushes": (list,),
+    "lowstate_dropout": (list,),
 }
 MAX_PAYLOAD_KG = 20.0  # more than the robot's own ~15 kg is not a payload test any more
 MAX_COM_OFFSET_M = 0.2  # inside the trunk
@@ -165,6 +169,11 @@ def _check_values(p: NodeParams) -> None:
         raise ParamError(f"parameter params.friction must be in (0, {MAX_FRICTION}], got {p.friction}")
     _check_names(p.robot_joint_order, 12, "robot_joint_order")
     _check_names(p.foot_names, 4, "foot_names")
+    if p.lowstate_dropout:
+        window = [_number(x, "params.lowstate_dropout") for x in p.lowstate_dropout]
+        if len(window) != 2 or not 0.0 <= window[0] < window[1]:
+            rule = "[start, end] with 0 <= start < end"
+            raise ParamError(f"parameter params.lowstate_dropout must be {rule}, got {p.lowstate_dropout}")
 
 
 def _check_names(names: list, n: int, key: str) -> None:
