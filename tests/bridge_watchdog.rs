@@ -23,17 +23,7 @@ fn stopped_robot_state_turns_the_motors_passive_after_the_debounce() {
     let mut lowcmd = Subscription::<LowCmd>::new(&mut node, "/tutu/lowcmd", record).unwrap();
 
     let model = RobotModel::tutu();
-    let n = model.num_joints();
-    let stand = JointTargets {
-        joint_names: model.joint_names().to_vec(),
-        q: model.nominal_pose(),
-        dq: vec![0.0; n],
-        kp: vec![40.0; n],
-        kd: vec![1.0; n],
-        tau_ff: vec![0.0; n],
-        source: "test".into(),
-        ..Default::default()
-    };
+    let stand = motor_bridge::posture_command(model.joint_names(), &model.nominal_pose(), 40.0, 1.0, "test");
     // The robot: state at 200 Hz, dropping every third one (single misses must be ridden out),
     // with a standing command at 50 Hz; for 3 s, then the robot goes silent.
     let mut received: Vec<(i64, LowCmd)> = Vec::new();

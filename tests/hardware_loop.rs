@@ -6,7 +6,7 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 use abot_integration::graph::{GraphRun, Observer};
-use abot_msgs::abot_msgs::msg::{JointTargets, LowCmd};
+use abot_msgs::abot_msgs::msg::LowCmd;
 use abot_robot::RobotModel;
 use abot_runtime::time::Nanos;
 
@@ -167,17 +167,8 @@ fn a_nan_command_is_rejected_counted_and_damped() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (mut graph, mut obs) = standing();
     let model = RobotModel::tutu();
-    let n = model.num_joints();
-    let mut bad = JointTargets {
-        joint_names: model.joint_names().to_vec(),
-        q: model.nominal_pose(),
-        dq: vec![0.0; n],
-        kp: vec![40.0; n],
-        kd: vec![1.0; n],
-        tau_ff: vec![0.0; n],
-        source: "fault_injection".into(),
-        ..Default::default()
-    };
+    let mut bad =
+        motor_bridge::posture_command(model.joint_names(), &model.nominal_pose(), 40.0, 1.0, "fault_injection");
     bad.q[4] = f64::NAN;
     obs.poll();
     let before = obs.lowcmds.last().unwrap().seq;

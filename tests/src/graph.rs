@@ -32,10 +32,16 @@ fn abot_binary() -> std::path::PathBuf {
 }
 
 impl GraphRun {
+    /// `abot launch CONFIG` with the workspace's release build of `abot`.
     pub fn start(config: &str) -> GraphRun {
+        GraphRun::start_with(&abot_binary(), config)
+    }
+
+    /// `abot launch CONFIG` with a given `abot` binary, on a domain of its own.
+    pub fn start_with(abot: &std::path::Path, config: &str) -> GraphRun {
         let lease = DomainLease::acquire().unwrap();
         let run_dir = std::env::temp_dir().join(format!("abot-graph-{}-{}", std::process::id(), lease.domain));
-        let mut child = Command::new(abot_binary())
+        let mut child = Command::new(abot)
             .args(["launch", config, "--run-dir"])
             .arg(&run_dir)
             .current_dir(root())
@@ -64,18 +70,43 @@ impl GraphRun {
         }
     }
 
-    /// The pid of a node, from the launcher's `started NAME pid=N` line.
-    pub fn pid_of(&mut self, node: &str) -> i32 {
-        let deadline = Instant::now() + Duration::from_secs(20);
+    /// Waits for an output line containing `text` and returns it.
+    pub fn wait_for(&mut self, text: &str, timeout: Duration) -> String {
+        let deadline = Instant::now() + timeout;
         loop {
             self.collect_output();
-            let key = format!("started {node} pid=");
-            if let Some(line) = self.output.iter().find(|l| l.contains(&key)) {
-                return line.rsplit("pid=").next().unwrap().trim().parse().unwrap();
+            if let Some(line) = self.output.iter().find(|l| l.contains(text)) {
+                return line.clone();
             }
-            assert!(Instant::now() < deadline, "{node} never started:\n{}", self.output.join("\n"));
+            assert!(Instant::now() < deadline, "no line with {text:?} within {timeout:?}:\n{}", self.output.join("\n"));
             std::thread::sleep(Duration::from_millis(20));
         }
+    }
+
+    /// The pid of a node, from the launcher's `started NAME pid=N` line.
+    pub fn pid_of(&mut self, node: &str) -> i32 {
+        let line = self.wait_for(&format!("started {node} pid="), Duration::from_secs(20));
+        line.rsplit("pid=").next().unwrap().trim().parse().unwrap()
+    }
+
+    /// Waits for the launcher to exit by itself.
+    pub fn wait_exit(&mut self, timeout: Duration) -> std::process::ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                std::thread::sleep(Duration::from_millis(100));
+                self.collect_output();
+                return status;
+            }
+            assert!(Instant::now() < deadline, "launcher still running after {timeout:?}:\n{}", self.dump());
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Sends SIGINT to the launcher, as a terminal's Ctrl-C would.
+    pub fn interrupt(&self) {
+        // SAFETY: SIGINT to the launcher we started.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGINT) };
     }
 
     pub fn kill_node(&mut self, node: &str) {
@@ -86,8 +117,7 @@ impl GraphRun {
 
     /// Stops the graph; returns whether it exited cleanly.
     pub fn stop(&mut self) -> bool {
-        // SAFETY: SIGINT to the launcher we started.
-        unsafe { libc::kill(self.child.id() as i32, libc::SIGINT) };
+        self.interrupt();
         let deadline = Instant::now() + Duration::from_secs(15);
         loop {
             if let Some(status) = self.child.try_wait().unwrap() {

@@ -15,16 +15,20 @@ fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// A tool node on the benchmark's own domain.
+fn bench_shell(name: &str, domain: u16) -> Result<Shell> {
+    let mut setup = NodeSetup::from_node_file(NodeFile::loopback(name))?;
+    setup.domain = domain;
+    Ok(Shell::start(&setup)?)
+}
+
 fn spawn_echo(kind: &str, domain: u16, dir: &std::path::Path) -> Result<Child> {
     let root = repo_root();
     let mut command = match kind {
         "rust" => {
             let file = NodeFile {
-                name: "bench_echo".into(),
-                namespace: String::new(),
-                use_sim_time: false,
-                dds: Default::default(),
                 params: serde_yaml::from_str("{sub_topic: /bench/ping, pub_topic: /bench/pong}")?,
+                ..NodeFile::loopback("bench_echo")
             };
             let path = dir.join("bench_echo.yaml");
             std::fs::write(&path, serde_yaml::to_string(&file)?)?;
@@ -63,16 +67,7 @@ pub fn latency(seconds: f64, rate: f64) -> Result<ExitCode> {
     );
     for kind in ["rust", "python"] {
         let mut echo = spawn_echo(kind, lease.domain, &dir)?;
-        let file = NodeFile {
-            name: format!("bench_ping_{kind}"),
-            namespace: String::new(),
-            use_sim_time: false,
-            dds: Default::default(),
-            params: serde_yaml::Value::Null,
-        };
-        let mut setup = NodeSetup::from_node_file(file)?;
-        setup.domain = lease.domain;
-        let mut shell = Shell::start(&setup)?;
+        let mut shell = bench_shell(format!("bench_ping_{kind}").as_str(), lease.domain)?;
         let result = crate::ping::run_pinger(&mut shell, "/bench/pong", "/bench/ping", rate, seconds);
         drop(shell);
         let _ = echo.kill();
@@ -110,23 +105,14 @@ fn report(label: &str, periods: &[i64], period: i64, missed: u64) {
 /// `abot bench bridge`: the motor bridge's 200 Hz loop on absolute deadlines (with its real per-tick
 /// work: core tick, CDR encoding, DDS publish) beside a naive `sleep(period)` loop doing the same.
 pub fn bridge(seconds: f64) -> Result<ExitCode> {
-    use abot_msgs::abot_msgs::msg::{JointTargets, LowCmd, LowState};
+    use abot_msgs::abot_msgs::msg::{LowCmd, LowState};
     use abot_robot::RobotModel;
     use abot_runtime::time::monotonic_ns;
     use abot_runtime::{qos, Publisher, RateLoop};
     use motor_bridge::{BridgeConfig, BridgeCore};
 
     let lease = DomainLease::acquire()?;
-    let file = NodeFile {
-        name: "bench_bridge".into(),
-        namespace: String::new(),
-        use_sim_time: false,
-        dds: Default::default(),
-        params: serde_yaml::Value::Null,
-    };
-    let mut setup = NodeSetup::from_node_file(file)?;
-    setup.domain = lease.domain;
-    let mut shell = Shell::start(&setup)?;
+    let mut shell = bench_shell("bench_bridge", lease.domain)?;
     let mut lowcmd = Publisher::<LowCmd>::new(&mut shell.node, "/bench/lowcmd", qos::ros_default())?;
     let model = RobotModel::tutu();
     let order: Vec<String> = ["FR", "FL", "RR", "RL"]
@@ -134,16 +120,7 @@ pub fn bridge(seconds: f64) -> Result<ExitCode> {
         .flat_map(|l| ["hip", "thigh", "calf"].map(|j| format!("{l}_{j}_joint")))
         .collect();
     let mut core = BridgeCore::new(&model, BridgeConfig::with_joint_order(order))?;
-    let n = model.num_joints();
-    let command = JointTargets {
-        joint_names: model.joint_names().to_vec(),
-        q: model.nominal_pose(),
-        dq: vec![0.0; n],
-        kp: vec![40.0; n],
-        kd: vec![1.0; n],
-        tau_ff: vec![0.0; n],
-        ..Default::default()
-    };
+    let command = motor_bridge::posture_command(model.joint_names(), &model.nominal_pose(), 40.0, 1.0, "bench");
     let period: i64 = 5_000_000;
     let ticks = (seconds * 200.0) as usize;
     let mut work = |core: &mut BridgeCore| {
@@ -201,16 +178,7 @@ pub fn lockstep(seconds: f64) -> Result<ExitCode> {
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()?;
-    let file = NodeFile {
-        name: "bench_clock".into(),
-        namespace: String::new(),
-        use_sim_time: false,
-        dds: Default::default(),
-        params: serde_yaml::Value::Null,
-    };
-    let mut setup = NodeSetup::from_node_file(file)?;
-    setup.domain = lease.domain;
-    let mut shell = Shell::start(&setup)?;
+    let mut shell = bench_shell("bench_clock", lease.domain)?;
     let mut clock = Subscription::<ClockMsg>::new(&mut shell.node, "/clock", qos::sensor())?;
     let first = clock.next_within(Duration::from_secs(30)).context("the lockstep graph never started its clock")?;
     let (t0, w0) = (from_ros_time(&first.clock), std::time::Instant::now());

@@ -17,13 +17,7 @@ fn shell(name: &str) -> Result<Shell> {
     if std::env::var_os("ABOT_LOG").is_none() {
         std::env::set_var("ABOT_LOG", "warn");
     }
-    let file = NodeFile {
-        name: name.into(),
-        namespace: String::new(),
-        use_sim_time: false,
-        dds: Default::default(),
-        params: serde_yaml::Value::Null,
-    };
+    let file = NodeFile::loopback(name);
     Ok(Shell::start(&NodeSetup::from_node_file(file)?)?)
 }
 

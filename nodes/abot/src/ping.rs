@@ -14,13 +14,7 @@ use anyhow::{bail, Context as _, Result};
 fn setup(params: Option<PathBuf>, default_name: &str) -> Result<NodeSetup> {
     let file = match params {
         Some(path) => NodeSetup::read_file(&path)?,
-        None => NodeFile {
-            name: default_name.into(),
-            namespace: String::new(),
-            use_sim_time: false,
-            dds: Default::default(),
-            params: serde_yaml::Value::Null,
-        },
+        None => NodeFile::loopback(default_name),
     };
     Ok(NodeSetup::from_node_file(file)?)
 }

@@ -38,6 +38,21 @@ impl Watchdog {
     }
 }
 
+/// A posture command for the bridge: every named joint to `q` with the same gains, no feedforward.
+pub fn posture_command(joint_names: &[String], q: &[f64], kp: f64, kd: f64, source: &str) -> JointTargets {
+    let n = joint_names.len();
+    JointTargets {
+        joint_names: joint_names.to_vec(),
+        q: q.to_vec(),
+        dq: vec![0.0; n],
+        kp: vec![kp; n],
+        kd: vec![kd; n],
+        tau_ff: vec![0.0; n],
+        source: source.into(),
+        ..Default::default()
+    }
+}
+
 /// Bridge settings (launch-config parameters).
 #[derive(Debug, Clone)]
 pub struct BridgeConfig {

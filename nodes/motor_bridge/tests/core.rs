@@ -2,7 +2,7 @@
 
 use abot_msgs::abot_msgs::msg::{JointTargets, LowCmd, LowState};
 use abot_robot::RobotModel;
-use motor_bridge::{BridgeConfig, BridgeCore, Watchdog};
+use motor_bridge::{posture_command, BridgeConfig, BridgeCore, Watchdog};
 
 const TICK: i64 = 5_000_000;
 
@@ -31,17 +31,7 @@ fn state(model: &RobotModel, seq: u32) -> LowState {
 }
 
 fn command(model: &RobotModel, q: &[f64], kp: f64) -> JointTargets {
-    let n = model.num_joints();
-    JointTargets {
-        joint_names: model.joint_names().to_vec(),
-        q: q.to_vec(),
-        dq: vec![0.0; n],
-        kp: vec![kp; n],
-        kd: vec![1.0; n],
-        tau_ff: vec![0.0; n],
-        source: "test".into(),
-        ..Default::default()
-    }
+    posture_command(model.joint_names(), q, kp, 1.0, "test")
 }
 
 fn slot(name: &str) -> usize {

@@ -30,6 +30,19 @@ pub struct NodeFile {
     pub params: serde_yaml::Value,
 }
 
+impl NodeFile {
+    /// A node run by hand or by a tool: wall clock, loopback, no parameters.
+    pub fn loopback(name: &str) -> NodeFile {
+        NodeFile {
+            name: name.into(),
+            namespace: String::new(),
+            use_sim_time: false,
+            dds: DdsConfig::loopback(),
+            params: serde_yaml::Value::Null,
+        }
+    }
+}
+
 /// A node's start-up settings.
 pub struct NodeSetup {
     pub name: String,
@@ -53,13 +66,7 @@ impl NodeSetup {
         };
         let node_file = match file {
             Some(path) => Self::read_file(Path::new(&path))?,
-            None => NodeFile {
-                name: default_name.into(),
-                namespace: String::new(),
-                use_sim_time: false,
-                dds: DdsConfig::loopback(),
-                params: serde_yaml::Value::Null,
-            },
+            None => NodeFile::loopback(default_name),
         };
         Self::from_node_file(node_file)
     }
