@@ -9,6 +9,9 @@ description: Tutu in MuJoCo, realtime, with motor bridge and behavior arbiter (l
 use_sim_time: false
 dds:
   networks: loopback
+record:
+  enabled: true            # into runs/sim-<time>/bag (printed at start); `abot info` reads it
+  exclude: ^/joint_states$ # a visualizer copy of /lowstate
 nodes:
   - name: mujoco_sim
     exec: [python, nodes/mujoco_sim/run.py]

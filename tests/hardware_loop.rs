@@ -5,14 +5,13 @@
 use std::sync::Mutex;
 use std::time::Duration;
 
-use abot_integration::graph::{GraphRun, Observer};
+use abot_integration::graph::{stand_scenario_lowcmds, stream_hash, GraphRun, Observer, TICK};
 use abot_msgs::abot_msgs::msg::LowCmd;
 use abot_robot::RobotModel;
 use abot_runtime::time::Nanos;
 
 const CONFIG: &str = "launch_configs/sim_stand.yaml";
 const SEC: Nanos = 1_000_000_000;
-const TICK: Nanos = 5_000_000;
 /// Foot sphere radius in urdf/tutu.urdf: the base stands this much higher than FK's foot centres.
 const FOOT_RADIUS: f64 = 0.022;
 
@@ -204,45 +203,22 @@ fn an_unknown_skill_is_rejected_with_a_reason_and_no_motion() {
     graph.stop();
 }
 
-/// The stand scenario, recorded as the LowCmd stream over `window` of sim time.
-fn stand_scenario_lowcmds(window: std::ops::RangeInclusive<Nanos>) -> Vec<LowCmd> {
-    let mut graph = GraphRun::start(CONFIG);
-    let mut obs = Observer::new(graph.lease.domain);
-    // Once the arbiter is up (its latched state arrives), schedule `stand` by stamp: it takes
-    // effect at the same sim instant in every run, however long delivery takes.
-    assert!(obs.wait_until(Duration::from_secs(30), |o| !o.states.is_empty()), "{}", graph.dump());
-    assert!(obs.sim_time() < 1_000_000_000, "the sim ran ahead before the command could be scheduled");
-    obs.command("stand", 1_500_000_000);
-    let end = *window.end();
-    obs.wait_until(Duration::from_secs(120), |o| o.lowcmds.last().is_some_and(|c| c.seq as Nanos * TICK >= end));
-    graph.stop();
-    let mut cmds: Vec<LowCmd> = obs.lowcmds.into_iter().filter(|c| window.contains(&(c.seq as Nanos * TICK))).collect();
-    cmds.sort_by_key(|c| c.seq);
-    cmds
-}
-
-fn hash(cmds: &[LowCmd]) -> u64 {
-    // FNV-1a over the CDR bytes.
-    let mut h: u64 = 0xcbf29ce484222325;
-    for c in cmds {
-        for b in abot_msgs::encode(c).unwrap() {
-            h = (h ^ b as u64).wrapping_mul(0x100000001b3);
-        }
-    }
-    h
-}
-
 #[test]
 fn the_stand_scenario_twice_gives_identical_lowcmd_streams() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // From 0.5 s (the observer is surely subscribed by then) to 4 s: stand-up at 1.5 s included.
     let window = SEC / 2..=4 * SEC;
-    let first = stand_scenario_lowcmds(window.clone());
-    let second = stand_scenario_lowcmds(window.clone());
+    let (first, _) = stand_scenario_lowcmds(window.clone(), false);
+    let (second, _) = stand_scenario_lowcmds(window.clone(), false);
     let expected = ((window.end() - window.start()) / TICK + 1) as usize;
     assert_eq!(first.len(), expected, "first run: every tick answered once");
     assert_eq!(second.len(), expected, "second run: every tick answered once");
-    println!("LowCmd stream hash: {:016x} and {:016x} ({} ticks each)", hash(&first), hash(&second), first.len());
+    println!(
+        "LowCmd stream hash: {:016x} and {:016x} ({} ticks each)",
+        stream_hash(&first),
+        stream_hash(&second),
+        first.len()
+    );
     if let Some((a, b)) = first.iter().zip(&second).find(|(a, b)| a != b) {
         panic!("streams differ first at seq {}:\n{a:?}\n{b:?}", a.seq);
     }

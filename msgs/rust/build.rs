@@ -55,6 +55,22 @@ fn generate(defs: &Defs) -> String {
         writeln!(out, "    crate::TypeInfo::of::<{path}>(),").unwrap();
     }
     writeln!(out, "];").unwrap();
+    writeln!(out, "/// Calls `visitor` with the static type named `ros_type_name` (`pkg/msg/Name`).").unwrap();
+    writeln!(
+        out,
+        "pub fn visit_type<V: crate::TypeVisitor>(ros_type_name: &str, visitor: V) -> Option<V::Output> {{\n    match ros_type_name {{"
+    )
+    .unwrap();
+    for def in defs.values() {
+        writeln!(
+            out,
+            "        \"{pkg}/msg/{name}\" => Some(visitor.visit::<crate::{pkg}::msg::{name}>()),",
+            pkg = def.package,
+            name = def.name
+        )
+        .unwrap();
+    }
+    writeln!(out, "        _ => None,\n    }}\n}}").unwrap();
     out
 }
 

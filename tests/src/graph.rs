@@ -19,6 +19,7 @@ use crate::{loopback_context, root, DomainLease};
 
 /// A graph started with `abot launch`, stopped (SIGINT) when dropped.
 pub struct GraphRun {
+    pub run_dir: std::path::PathBuf,
     child: Child,
     lines: Receiver<String>,
     pub output: Vec<String>,
@@ -34,16 +35,22 @@ fn abot_binary() -> std::path::PathBuf {
 impl GraphRun {
     /// `abot launch CONFIG` with the workspace's release build of `abot`.
     pub fn start(config: &str) -> GraphRun {
-        GraphRun::start_with(&abot_binary(), config)
+        GraphRun::start_with(&abot_binary(), config, &[])
     }
 
-    /// `abot launch CONFIG` with a given `abot` binary, on a domain of its own.
-    pub fn start_with(abot: &std::path::Path, config: &str) -> GraphRun {
+    /// `abot launch CONFIG --record`: the graph recorded into `<run_dir>/bag`.
+    pub fn start_recorded(config: &str) -> GraphRun {
+        GraphRun::start_with(&abot_binary(), config, &["--record"])
+    }
+
+    /// `abot launch CONFIG ARGS` with a given `abot` binary, on a domain of its own.
+    pub fn start_with(abot: &std::path::Path, config: &str, args: &[&str]) -> GraphRun {
         let lease = DomainLease::acquire().unwrap();
         let run_dir = std::env::temp_dir().join(format!("abot-graph-{}-{}", std::process::id(), lease.domain));
         let mut child = Command::new(abot)
             .args(["launch", config, "--run-dir"])
             .arg(&run_dir)
+            .args(args)
             .current_dir(root())
             .env("ROS_DOMAIN_ID", lease.domain.to_string())
             .stdout(Stdio::piped())
@@ -61,7 +68,7 @@ impl GraphRun {
                 }
             });
         }
-        GraphRun { child, lines, output: Vec::new(), lease }
+        GraphRun { run_dir, child, lines, output: Vec::new(), lease }
     }
 
     pub fn collect_output(&mut self) {
@@ -177,12 +184,17 @@ pub struct Observer {
 
 impl Observer {
     pub fn new(domain: u16) -> Observer {
+        Observer::new_with_lowcmd_topic(domain, "/tutu/lowcmd")
+    }
+
+    /// An observer that records the motor commands from `lowcmd_topic` (a replay's remapped name).
+    pub fn new_with_lowcmd_topic(domain: u16, lowcmd_topic: &str) -> Observer {
         let context = loopback_context(domain);
         let mut node = create_node(&context, "/", "test_observer").unwrap();
         let record = qos::ros_default().history(History::KeepLast { depth: 5000 });
         Observer {
             truth_sub: Subscription::new(&mut node, "/sim/ground_truth", qos::sensor()).unwrap(),
-            lowcmd_sub: Subscription::new(&mut node, "/tutu/lowcmd", record.clone()).unwrap(),
+            lowcmd_sub: Subscription::new(&mut node, lowcmd_topic, record.clone()).unwrap(),
             lowstate_sub: Subscription::new(&mut node, "/lowstate", record.clone()).unwrap(),
             state_sub: Subscription::new(&mut node, "/behavior/state", qos::latched()).unwrap(),
             status_sub: Subscription::new(&mut node, "/motor_bridge/status", qos::ros_default()).unwrap(),
@@ -261,4 +273,41 @@ impl Observer {
     pub fn answer_to(&self, skill: &str) -> Option<&BehaviorState> {
         self.states.iter().rev().find(|s| s.last_command == skill)
     }
+}
+
+/// Sim time of one 5 ms motor tick, ns.
+pub const TICK: Nanos = 5_000_000;
+
+/// The lockstep stand scenario (launch_configs/sim_stand.yaml): `stand` scheduled at 1.5 s of sim
+/// time, the `LowCmd` stream recorded by seq over `window`. With `record` the graph also runs its
+/// recorder. Returns the commands sorted by seq, and the run folder.
+pub fn stand_scenario_lowcmds(
+    window: std::ops::RangeInclusive<Nanos>,
+    record: bool,
+) -> (Vec<LowCmd>, std::path::PathBuf) {
+    let config = "launch_configs/sim_stand.yaml";
+    let mut graph = if record { GraphRun::start_recorded(config) } else { GraphRun::start(config) };
+    let mut obs = Observer::new(graph.lease.domain);
+    // Once the arbiter is up (its latched state arrives), schedule `stand` by stamp: it takes
+    // effect at the same sim instant in every run, however long delivery takes.
+    assert!(obs.wait_until(Duration::from_secs(30), |o| !o.states.is_empty()), "{}", graph.dump());
+    assert!(obs.sim_time() < 1_000_000_000, "the sim ran ahead before the command could be scheduled");
+    obs.command("stand", 1_500_000_000);
+    let end = *window.end();
+    obs.wait_until(Duration::from_secs(120), |o| o.lowcmds.last().is_some_and(|c| c.seq as Nanos * TICK >= end));
+    assert!(graph.stop(), "{}", graph.dump());
+    let mut cmds: Vec<LowCmd> = obs.lowcmds.into_iter().filter(|c| window.contains(&(c.seq as Nanos * TICK))).collect();
+    cmds.sort_by_key(|c| c.seq);
+    (cmds, graph.run_dir.clone())
+}
+
+/// FNV-1a over the CDR bytes of a command stream.
+pub fn stream_hash(cmds: &[LowCmd]) -> u64 {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for c in cmds {
+        for b in abot_msgs::encode(c).unwrap() {
+            h = (h ^ b as u64).wrapping_mul(0x100000001b3);
+        }
+    }
+    h
 }

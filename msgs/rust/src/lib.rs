@@ -198,6 +198,19 @@ impl TypeInfo {
     }
 }
 
+/// Something to do with a message type known only by name at run time (subscribe to it, decode
+/// it): [`visit_type`] calls `visit` with the static type.
+pub trait TypeVisitor {
+    type Output;
+    fn visit<M: RosMessage + Sample>(self) -> Self::Output;
+}
+
+/// `pkg/msg/Name` of a DDS type name `pkg::msg::dds_::Name_`.
+pub fn ros_name_of_dds(dds_type_name: &str) -> Option<String> {
+    let (package, rest) = dds_type_name.split_once("::msg::dds_::")?;
+    Some(format!("{package}/msg/{}", rest.strip_suffix('_')?))
+}
+
 /// Looks a type up by `pkg/msg/Name` or `pkg/Name`.
 pub fn type_info(name: &str) -> Option<&'static TypeInfo> {
     let full = match name.split('/').collect::<Vec<_>>().as_slice() {

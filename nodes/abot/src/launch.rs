@@ -34,7 +34,22 @@ pub struct LaunchConfig {
     /// Seconds a node gets to exit after SIGINT before it is killed.
     #[serde(default = "default_shutdown_timeout")]
     pub shutdown_timeout_s: f64,
+    /// Record the graph's topics into `<run dir>/bag` (rosbag2, MCAP).
+    #[serde(default)]
+    pub record: RecordSection,
     pub nodes: Vec<NodeEntry>,
+}
+
+/// The `record:` section of a launch config.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordSection {
+    #[serde(default)]
+    pub enabled: bool,
+    /// Topics to record (regular expression; default all).
+    pub include: Option<String>,
+    /// Topics not to record.
+    pub exclude: Option<String>,
 }
 
 fn default_shutdown_timeout() -> f64 {
@@ -174,8 +189,8 @@ fn forward_lines(
     })
 }
 
-pub fn run(config_path: &Path, run_dir: Option<PathBuf>) -> Result<ExitCode> {
-    let config = LaunchConfig::load(config_path)?;
+pub fn run(config_path: &Path, run_dir: Option<PathBuf>, force_record: bool) -> Result<ExitCode> {
+    let mut config = LaunchConfig::load(config_path)?;
     let root = repo_root(config_path)?;
     let run_dir = match run_dir {
         Some(dir) => dir,
@@ -184,6 +199,27 @@ pub fn run(config_path: &Path, run_dir: Option<PathBuf>) -> Result<ExitCode> {
             root.join("runs").join(format!("{}-{stamp}", config.graph))
         }
     };
+    if config.record.enabled || force_record {
+        let bag = run_dir.join("bag");
+        println!("[launch] recording the graph into {}", bag.display());
+        let mut params = serde_yaml::Mapping::new();
+        params.insert("output".into(), bag.display().to_string().into());
+        for (key, value) in [("include", &config.record.include), ("exclude", &config.record.exclude)] {
+            if let Some(v) = value {
+                params.insert(key.into(), v.clone().into());
+            }
+        }
+        config.nodes.push(NodeEntry {
+            name: "recorder".into(),
+            namespace: String::new(),
+            exec: vec!["abot".into(), "record".into()],
+            required: false,
+            use_sim_time: Some(false),
+            dds_participants: 1,
+            params: serde_yaml::Value::Mapping(params),
+        });
+        config.validate()?;
+    }
     let params_dir = run_dir.join("params");
     std::fs::create_dir_all(&params_dir).with_context(|| format!("creating {}", params_dir.display()))?;
     let stop = Arc::new(AtomicBool::new(false));

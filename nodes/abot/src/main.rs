@@ -2,6 +2,7 @@
 //! config; `abot echo` / `abot ping` are small DDS nodes for checks; `abot bench latency` measures
 //! round trips on loopback.
 
+mod bag;
 mod bench;
 mod command;
 mod launch;
@@ -28,6 +29,9 @@ enum Verb {
         /// Where params files and logs of this run go (default: runs/<graph>-<time>).
         #[arg(long)]
         run_dir: Option<PathBuf>,
+        /// Record the graph into <run dir>/bag even if the config does not ask for it.
+        #[arg(long)]
+        record: bool,
     },
     /// A node that republishes every abot_msgs/LowState from one topic on another.
     Echo {
@@ -51,6 +55,53 @@ enum Verb {
     },
     /// Latch the e-stop: the motors damp until `abot command estop_reset`.
     Estop,
+    /// Record topics into a rosbag2 bag (MCAP storage) until Ctrl-C.
+    Record {
+        /// The bag folder to create (default: runs/bag-<time>).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+        /// Record only topics matching this regular expression.
+        #[arg(long)]
+        include: Option<String>,
+        /// Do not record topics matching this regular expression.
+        #[arg(long)]
+        exclude: Option<String>,
+        /// Stop after this many seconds (0: until Ctrl-C).
+        #[arg(long, default_value_t = 0.0)]
+        duration: f64,
+        /// Params file, when started by `abot launch` (params: output, include, exclude, duration_s).
+        #[arg(long)]
+        params: Option<PathBuf>,
+    },
+    /// Publish a bag back into DDS, with /clock from the recorded times.
+    Replay {
+        bag: PathBuf,
+        /// Speed as a multiple of real time.
+        #[arg(long, default_value_t = 1.0)]
+        rate: f64,
+        /// As fast as possible.
+        #[arg(long)]
+        fast: bool,
+        #[arg(long)]
+        include: Option<String>,
+        #[arg(long)]
+        exclude: Option<String>,
+        /// Rename a topic: /from:=/to (repeatable).
+        #[arg(long)]
+        remap: Vec<String>,
+        /// Start again at the end.
+        #[arg(long = "loop")]
+        looping: bool,
+        /// Do not publish /clock.
+        #[arg(long)]
+        no_clock: bool,
+        /// Seconds to let subscribers discover the replay before the first sample, and to let
+        /// the last ones land before exiting.
+        #[arg(long, default_value_t = 1.0)]
+        wait: f64,
+    },
+    /// Topics, types, counts, rates and duration of a bag (like `ros2 bag info`).
+    Info { bag: PathBuf },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -84,13 +135,21 @@ enum BenchCommand {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Verb::Launch { config, run_dir } => launch::run(&config, run_dir),
+        Verb::Launch { config, run_dir, record } => launch::run(&config, run_dir, record),
         Verb::Echo { params } => ping::echo_main(params),
         Verb::Ping { params } => ping::ping_main(params),
         Verb::Command { skill, motion, timeout } => {
             command::command(&skill, motion, std::time::Duration::from_secs_f64(timeout))
         }
         Verb::Estop => command::estop(),
+        Verb::Record { output, include, exclude, duration, params } => {
+            bag::record(bag::RecordOptions { output, include, exclude, duration_s: duration }, params)
+        }
+        Verb::Replay { bag, rate, fast, include, exclude, remap, looping, no_clock, wait } => bag::replay(
+            &bag,
+            bag::ReplayOptions { rate, fast, include, exclude, remap, looping, clock: !no_clock, wait_s: wait },
+        ),
+        Verb::Info { bag } => bag::info(&bag),
         Verb::Bench { which: BenchCommand::Latency { seconds, rate } } => bench::latency(seconds, rate),
         Verb::Bench { which: BenchCommand::Bridge { seconds } } => bench::bridge(seconds),
         Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),

@@ -8,7 +8,7 @@ use std::time::Duration;
 use abot_integration::graph::GraphRun;
 
 fn launch(config: &str) -> GraphRun {
-    GraphRun::start_with(Path::new(env!("CARGO_BIN_EXE_abot")), config)
+    GraphRun::start_with(Path::new(env!("CARGO_BIN_EXE_abot")), config, &[])
 }
 
 fn alive(pid: i32) -> bool {
