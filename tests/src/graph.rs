@@ -43,6 +43,11 @@ impl GraphRun {
         GraphRun::start_with(&abot_binary(), config, &["--record"])
     }
 
+    /// Like [`GraphRun::start_recorded`], recording only topics matching `include`.
+    pub fn start_recorded_with(config: &str, include: &str) -> GraphRun {
+        GraphRun::start_with(&abot_binary(), config, &["--record", "--record-include", include])
+    }
+
     /// `abot launch CONFIG ARGS` with a given `abot` binary, on a domain of its own.
     pub fn start_with(abot: &std::path::Path, config: &str, args: &[&str]) -> GraphRun {
         let lease = DomainLease::acquire().unwrap();

@@ -189,8 +189,16 @@ fn forward_lines(
     })
 }
 
-pub fn run(config_path: &Path, run_dir: Option<PathBuf>, force_record: bool) -> Result<ExitCode> {
+pub fn run(
+    config_path: &Path,
+    run_dir: Option<PathBuf>,
+    force_record: bool,
+    record_include: Option<String>,
+) -> Result<ExitCode> {
     let mut config = LaunchConfig::load(config_path)?;
+    if record_include.is_some() {
+        config.record.include = record_include;
+    }
     let root = repo_root(config_path)?;
     let run_dir = match run_dir {
         Some(dir) => dir,

@@ -32,6 +32,9 @@ enum Verb {
         /// Record the graph into <run dir>/bag even if the config does not ask for it.
         #[arg(long)]
         record: bool,
+        /// With --record: only topics matching this regular expression.
+        #[arg(long)]
+        record_include: Option<String>,
     },
     /// A node that republishes every abot_msgs/LowState from one topic on another.
     Echo {
@@ -135,7 +138,9 @@ enum BenchCommand {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Verb::Launch { config, run_dir, record } => launch::run(&config, run_dir, record),
+        Verb::Launch { config, run_dir, record, record_include } => {
+            launch::run(&config, run_dir, record, record_include)
+        }
         Verb::Echo { params } => ping::echo_main(params),
         Verb::Ping { params } => ping::ping_main(params),
         Verb::Command { skill, motion, timeout } => {
