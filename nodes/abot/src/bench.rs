@@ -201,3 +201,107 @@ pub fn lockstep(seconds: f64) -> Result<ExitCode> {
     );
     Ok(ExitCode::SUCCESS)
 }
+
+/// Decodes a payload into its static type (and drops it).
+struct Decode<'a>(&'a [u8]);
+
+impl abot_msgs::TypeVisitor for Decode<'_> {
+    type Output = Result<(), abot_msgs::CodecError>;
+    fn visit<M: abot_msgs::RosMessage + abot_msgs::Sample>(self) -> Self::Output {
+        abot_msgs::decode::<M>(self.0).map(drop)
+    }
+}
+
+/// CPU seconds (user + system) of a process so far, from /proc.
+fn cpu_seconds(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name; utime and stime are the 14th and 15th.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    Some(ticks / unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64)
+}
+
+/// The graph's processes: those started with a params file inside `run_dir`.
+fn graph_processes(run_dir: &std::path::Path) -> Vec<(String, u32)> {
+    let needle = run_dir.join("params").display().to_string();
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else { continue };
+        let args: Vec<String> = cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+        if let Some(params) = args.iter().find(|a| a.starts_with(&needle)) {
+            let name =
+                std::path::Path::new(params).file_stem().map_or("?".into(), |s| s.to_string_lossy().into_owned());
+            out.push((name, pid));
+        }
+    }
+    out.sort();
+    out
+}
+
+/// `abot bench record`: the demo graph (sim.yaml, real time, recording on) standing for `seconds`:
+/// the recorder's CPU beside the other nodes', then the bag read, decoded and replayed as fast as
+/// possible, as a multiple of real time.
+pub fn record(seconds: f64) -> Result<ExitCode> {
+    let lease = DomainLease::acquire()?;
+    // The operator commands below and the launched graph both use this domain.
+    std::env::set_var("ROS_DOMAIN_ID", lease.domain.to_string());
+    let root = repo_root();
+    let run_dir = std::env::temp_dir().join(format!("abot-bench-record-{}", std::process::id()));
+    let mut graph = Command::new(std::env::current_exe()?)
+        .args(["launch", "launch_configs/sim.yaml", "--run-dir"])
+        .arg(&run_dir)
+        .current_dir(&root)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?;
+    crate::command::command("stand", None, Duration::from_secs(30))?;
+    std::thread::sleep(Duration::from_secs(3));
+    let processes = graph_processes(&run_dir);
+    let before: Vec<f64> = processes.iter().map(|(_, pid)| cpu_seconds(*pid).unwrap_or(0.0)).collect();
+    let t0 = std::time::Instant::now();
+    std::thread::sleep(Duration::from_secs_f64(seconds));
+    let wall = t0.elapsed().as_secs_f64();
+    let after: Vec<f64> = processes.iter().map(|(_, pid)| cpu_seconds(*pid).unwrap_or(0.0)).collect();
+    // SAFETY: SIGINT to the launcher we started.
+    unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
+    graph.wait()?;
+    println!("demo graph (sim.yaml, real time, robot standing) for {wall:.1} s, CPU per process (100% = one core):");
+    let mut total = 0.0;
+    for ((name, _), (b, a)) in processes.iter().zip(before.iter().zip(&after)) {
+        let share = (a - b) / wall * 100.0;
+        total += share;
+        println!("  {name:<18} {share:6.1} %");
+    }
+    println!("  {:<18} {total:6.1} %", "all");
+    let bag = run_dir.join("bag");
+    // Read + decode every message, no DDS.
+    let t = std::time::Instant::now();
+    let recording = abot_recorder::read(&bag)?;
+    let mut decoded = 0usize;
+    for m in &recording.messages {
+        abot_msgs::visit_type(&recording.channel(m).type_name, Decode(&m.data)).context("known type")??;
+        decoded += 1;
+    }
+    let read_s = t.elapsed().as_secs_f64();
+    let span = recording.messages.last().map_or(0, |l| l.log_time - recording.messages[0].log_time) as f64 / 1e9;
+    println!("read and decoded {decoded} messages ({span:.1} s of recording) in {read_s:.3} s: {:.0}x real time (target >= 100x)", span / read_s);
+    println!("replay as fast as possible, publishing on DDS:");
+    crate::bag::replay(
+        &bag,
+        crate::bag::ReplayOptions {
+            rate: 1.0,
+            fast: true,
+            include: None,
+            exclude: None,
+            remap: Vec::new(),
+            looping: false,
+            clock: true,
+            wait_s: 0.0,
+        },
+    )?;
+    let _ = std::fs::remove_dir_all(&run_dir);
+    Ok(ExitCode::SUCCESS)
+}

@@ -133,6 +133,11 @@ enum BenchCommand {
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
     },
+    /// The recorder's CPU on the running demo graph, and replay throughput of what it recorded.
+    Record {
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -158,6 +163,7 @@ fn main() -> ExitCode {
         Verb::Bench { which: BenchCommand::Latency { seconds, rate } } => bench::latency(seconds, rate),
         Verb::Bench { which: BenchCommand::Bridge { seconds } } => bench::bridge(seconds),
         Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),
+        Verb::Bench { which: BenchCommand::Record { seconds } } => bench::record(seconds),
     };
     match result {
         Ok(code) => code,
