@@ -161,6 +161,18 @@ pub fn bridge(seconds: f64) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `abot launch CONFIG` in the background on `domain`, its output discarded.
+fn launch_quietly(config: &str, run_dir: &std::path::Path, domain: u16) -> Result<Child> {
+    Ok(Command::new(std::env::current_exe()?)
+        .args(["launch", config, "--run-dir"])
+        .arg(run_dir)
+        .current_dir(repo_root())
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?)
+}
+
 /// `abot bench lockstep`: real-time factor of the lockstep stand graph (sim + bridge + arbiter).
 pub fn lockstep(seconds: f64) -> Result<ExitCode> {
     use abot_msgs::rosgraph_msgs::msg::Clock as ClockMsg;
@@ -168,16 +180,8 @@ pub fn lockstep(seconds: f64) -> Result<ExitCode> {
     use abot_runtime::{qos, Subscription};
 
     let lease = DomainLease::acquire()?;
-    let root = repo_root();
     let run_dir = std::env::temp_dir().join(format!("abot-bench-lockstep-{}", std::process::id()));
-    let mut graph = Command::new(std::env::current_exe()?)
-        .args(["launch", "launch_configs/sim_stand.yaml", "--run-dir"])
-        .arg(&run_dir)
-        .current_dir(&root)
-        .env("ROS_DOMAIN_ID", lease.domain.to_string())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()?;
+    let mut graph = launch_quietly("launch_configs/sim_stand.yaml", &run_dir, lease.domain)?;
     let mut shell = bench_shell("bench_clock", lease.domain)?;
     let mut clock = Subscription::<ClockMsg>::new(&mut shell.node, "/clock", qos::sensor())?;
     let first = clock.next_within(Duration::from_secs(30)).context("the lockstep graph never started its clock")?;
@@ -246,17 +250,10 @@ fn graph_processes(run_dir: &std::path::Path) -> Vec<(String, u32)> {
 /// possible, as a multiple of real time.
 pub fn record(seconds: f64) -> Result<ExitCode> {
     let lease = DomainLease::acquire()?;
-    // The operator commands below and the launched graph both use this domain.
+    // The operator commands below use this process's domain: the graph's.
     std::env::set_var("ROS_DOMAIN_ID", lease.domain.to_string());
-    let root = repo_root();
     let run_dir = std::env::temp_dir().join(format!("abot-bench-record-{}", std::process::id()));
-    let mut graph = Command::new(std::env::current_exe()?)
-        .args(["launch", "launch_configs/sim.yaml", "--run-dir"])
-        .arg(&run_dir)
-        .current_dir(&root)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()?;
+    let mut graph = launch_quietly("launch_configs/sim.yaml", &run_dir, lease.domain)?;
     crate::command::command("stand", None, Duration::from_secs(30))?;
     std::thread::sleep(Duration::from_secs(3));
     let processes = graph_processes(&run_dir);
