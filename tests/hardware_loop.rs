@@ -52,7 +52,7 @@ fn assert_came_down_safely(obs: &Observer, since: Nanos) {
             assert!(m.q >= l.lower - 0.02 && m.q <= l.upper + 0.02, "{} at {:.3} rad", model.joint_names()[j], m.q);
         }
     }
-    println!("came down safely: worst tilt {worst_tilt:.1} deg after the fault");
+    println!("came down safely: worst tilt {worst_tilt:.1} deg, every joint inside its limits");
 }
 
 #[test]
@@ -254,4 +254,23 @@ fn stopped_robot_state_goes_passive_after_the_debounce_and_the_robot_comes_down(
     let end = obs.truth.last().unwrap();
     println!("base height {:.3} m -> {:.3} m after going passive", standing.position.z, end.position.z);
     assert!(end.position.z < standing.position.z - 0.1, "the motors let go");
+}
+
+#[test]
+fn lie_down_brings_the_robot_back_to_the_floor_gently_and_ends_passive() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = standing();
+    let at = obs.sim_time() + 100_000_000;
+    obs.command("lie_down", at);
+    obs.wait_sim_time(at + 3 * SEC, Duration::from_secs(60));
+    let answer = obs.answer_to("lie_down").expect("an answer");
+    assert!(answer.last_command_accepted, "{answer:?}");
+    assert!(obs.wait_until(Duration::from_secs(5), |o| o.states.last().is_some_and(|s| s.state == "passive")));
+    let during: Vec<_> = obs.truth.iter().filter(|t| t.time >= at).collect();
+    let worst_tilt = during.iter().map(|t| t.tilt_deg).fold(0.0, f64::max);
+    let end = during.last().unwrap();
+    println!("lay down: base {:.3} m at the end, worst tilt {worst_tilt:.1} deg", end.position.z);
+    assert!(worst_tilt < 10.0 && end.position.z < 0.12, "tilt {worst_tilt}, height {}", end.position.z);
+    assert_came_down_safely(&obs, at);
+    graph.stop();
 }
