@@ -27,11 +27,19 @@ fn is_damping(cmd: &LowCmd) -> bool {
     cmd.mode == LowCmd::MODE_SERVO && cmd.motor_cmd.iter().all(|m| m.kp == 0.0 && m.kd > 0.0)
 }
 
-/// Starts the graph and stands the robot up; returns when it has stood for 1 s.
+/// Starts the lockstep graph and stands the robot up; returns when it has stood for 1 s.
 fn standing() -> (GraphRun, Observer) {
-    let mut graph = GraphRun::start(CONFIG);
+    standing_on(CONFIG)
+}
+
+/// Starts `config` and stands the robot up; returns when it has stood for 1 s.
+fn standing_on(config: &str) -> (GraphRun, Observer) {
+    let mut graph = GraphRun::start(config);
     let mut obs = Observer::new(graph.lease.domain);
-    obs.wait_sim_time(200_000_000, Duration::from_secs(60));
+    assert!(obs.wait_until(Duration::from_secs(60), |o| !o.states.is_empty() && o.sim_time() > 0), "{}", graph.dump());
+    // The arbiter's reader needs a moment to discover our writer (the command topic is volatile).
+    std::thread::sleep(Duration::from_millis(300));
+    obs.poll();
     let at = obs.sim_time() + 100_000_000;
     obs.command("stand", at);
     obs.wait_sim_time(at + 3 * SEC, Duration::from_secs(60));
@@ -133,7 +141,9 @@ fn killed_arbiter_leads_to_hold_then_damping_within_200_ms_not_a_fall() {
 #[test]
 fn estop_damps_within_a_tick_and_latches_until_reset() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let (mut graph, mut obs) = standing();
+    // In real time (the demo graph), where a tick is 5 ms of wall time: in lockstep the sim runs
+    // several ticks ahead of what any observer has seen, so ticks could not be counted.
+    let (mut graph, mut obs) = standing_on("launch_configs/sim.yaml");
     obs.poll();
     let last_before = obs.lowcmds.last().unwrap().seq;
     obs.estop();

@@ -4,7 +4,8 @@
 //! command without ever blocking. Sim clock (lockstep): one tick per `/tutu/lowstate` from the sim,
 //! answered with the `LowCmd` of the same `seq`; on the ticks right after an arbiter tick it waits
 //! (bounded) for the arbiter's command computed from that tick's state, so a lockstep run is
-//! deterministic.
+//! deterministic. There the robot-state watchdog never fires: the sim does not advance without the
+//! bridge's answer, so its state cannot be late.
 
 use std::time::Duration;
 
@@ -195,20 +196,11 @@ fn run_lockstep(shell: &Shell, core: &mut BridgeCore, io: &mut Io, settings: &Se
     let tick_period = (1e9 / settings.rate_hz).round() as Nanos;
     // Whether the arbiter answers: waiting for an absent arbiter would only slow the sim down.
     let mut arbiter_present = false;
-    let mut last_time: Nanos = 0;
     while !shell.should_stop() {
-        let Some(state) = io.lowstate.next_within(Duration::from_millis(50)) else {
-            // The sim is not ticking: sim time stands still and nobody waits for a LowCmd, so only
-            // the debounce counts (and the status shows it).
-            let out = core.tick(last_time, None);
-            if out.watchdog != publishing.last_watchdog {
-                log::warn!("no robot state: {}", core.reason());
-                publishing.last_watchdog = out.watchdog;
-            }
-            continue;
-        };
+        // In lockstep the sim does not move on without our answer, so a state cannot be late:
+        // waiting longer only means the sim is starting or has stopped.
+        let Some(state) = io.lowstate.next_within(Duration::from_millis(50)) else { continue };
         let now = from_ros_time(&state.header.stamp);
-        last_time = now;
         let mut newest = take_inputs(core, io, now);
         arbiter_present |= newest.is_some();
         // The arbiter ticks on multiples of its period from the state of that tick; the bridge
