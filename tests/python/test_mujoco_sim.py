@@ -184,6 +184,63 @@ def test_nan_command_rejected_and_damped():
     assert np.all(np.isfinite(sim.data.qpos))
 
 
+def _overflow(cmd):
+    """Finite values whose PD control value overflows to NaN."""
+    m = cmd.motor_cmd[0]
+    m.kp, m.q, m.kd, m.dq = 1e200, 1e200, 1e200, -1e200
+
+
+@pytest.mark.parametrize(
+    "spoil",
+    [
+        lambda c: setattr(c.motor_cmd[2], "kp", -5.0),  # negative stiffness pumps energy in
+        lambda c: setattr(c.motor_cmd[7], "kd", -1.0),
+        _overflow,
+    ],
+    ids=["negative_kp", "negative_kd", "overflowing_ctrl"],
+)
+def test_unsafe_commands_are_rejected_and_damped(spoil):
+    sim = Sim()
+    cmd = servo_cmd(0, sim.joint_positions(), 40.0, 1.0)
+    spoil(cmd)
+    sim.step_tick(cmd)
+    assert sim.rejected_cmds == 1
+    assert np.all(sim.model.actuator_biasprm[:, 1] == 0.0)  # damping only
+    assert np.all(np.isfinite(sim.data.ctrl)) and np.all(np.isfinite(sim.data.qpos))
+
+
+def test_unknown_mode_turns_motors_off_and_is_counted():
+    sim = Sim()
+    cmd = servo_cmd(0, sim.joint_positions(), 40.0, 1.0)
+    cmd.mode = 7
+    sim.step_tick(cmd)
+    assert sim.rejected_cmds == 1
+    assert np.all(sim.model.actuator_biasprm[:, 1:3] == 0.0)  # passive: no stiffness, no damping
+
+
+def test_a_malformed_lowcmd_is_skipped_not_fatal():
+    from mujoco_sim.node import SimNode
+
+    good = type("Sample", (), {"sample_info": type("Info", (), {"valid_data": True})()})()
+
+    class FlakyReader:
+        """Raises for one malformed sample between good ones, like the strict decoder does."""
+
+        def __init__(self):
+            self.script = [[good], ValueError("truncated"), [good], []]
+
+        def take(self, N):  # noqa: N803 (cyclonedds' spelling)
+            item = self.script.pop(0)
+            if isinstance(item, Exception):
+                raise item
+            return item
+
+    node = object.__new__(SimNode)
+    node.r_cmd, node.malformed_cmds = FlakyReader(), 0
+    assert node._take_cmds() == [good, good]
+    assert node.malformed_cmds == 1
+
+
 def test_realtime_watchdog_damps_after_100ms():
     sim = Sim(SimConfig(watchdog_s=0.1))
     sim.step_tick(servo_cmd(0, sim.joint_positions(), 40.0, 1.0))
@@ -211,6 +268,8 @@ def test_params_defaults_and_errors():
         sim_params.parse({"params": {"mode": "fast"}})
     with pytest.raises(sim_params.ParamError, match="robot_joint_order"):
         sim_params.parse({"params": {"robot_joint_order": ["FR_hip_joint"]}})
+    with pytest.raises(sim_params.ParamError, match="lowstate_dropout needs mode: realtime"):
+        sim_params.parse({"params": {"lowstate_dropout": [1.0, 2.0]}})
 
 
 def test_bad_param_exits_nonzero_naming_it(tmp_path):

@@ -97,7 +97,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     from .node import SimNode  # creates DDS entities: not needed for --snapshot
 
-    node = SimNode(params, sim)
+    try:
+        node = SimNode(params, sim)
+    except RuntimeError as exc:
+        log.error("%s", exc)
+        return 2
 
     def request_stop(*_: object) -> None:
         node.stop = True

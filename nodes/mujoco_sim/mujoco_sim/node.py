@@ -41,6 +41,16 @@ LowState = msgs.get("abot_msgs/LowState")
 LowCmd = msgs.get("abot_msgs/LowCmd")
 
 
+def _require_loopback_config() -> None:
+    """`dds.networks: loopback` must mean loopback: refuse a CYCLONEDDS_URI that is not the
+    project's loopback profile (the package sets it when unset)."""
+    from . import _LOOPBACK
+
+    uri = os.environ.get("CYCLONEDDS_URI", "")
+    if uri != _LOOPBACK.as_uri():
+        raise RuntimeError(f"CYCLONEDDS_URI={uri!r} is not {_LOOPBACK.as_uri()}: refusing to leave loopback")
+
+
 class SimNode:
     def __init__(self, params: NodeParams, sim: Sim) -> None:
         self.p = params
@@ -48,6 +58,8 @@ class SimNode:
         self.stop = False
         self.lockstep_timeouts = 0
         self.overruns = 0
+        self.malformed_cmds = 0
+        _require_loopback_config()
         domain = int(os.environ.get("ROS_DOMAIN_ID") or 0)
         self.dp = DomainParticipant(domain)
         self.w_clock = self._writer("/clock", Clock, BEST_EFFORT)
@@ -91,7 +103,19 @@ class SimNode:
         return odo
 
     def _take_cmds(self) -> list:
-        return [s for s in self.r_cmd.take(N=64) if s.sample_info.valid_data]
+        """Every waiting LowCmd. A malformed sample is logged, counted and skipped, one at a time,
+        so it neither stops the node nor takes the good samples behind it down with it."""
+        cmds = []
+        while True:
+            try:
+                batch = self.r_cmd.take(N=1)
+            except ValueError as exc:
+                self.malformed_cmds += 1
+                log.warning("rejected a malformed LowCmd (%d so far): %s", self.malformed_cmds, exc)
+                continue
+            if not batch:
+                return cmds
+            cmds.extend(s for s in batch if s.sample_info.valid_data)
 
     def _wait_cmd(self, seq: int, timeout_s: float):
         """The LowCmd answering LowState `seq`, or None after timeout_s. Others are stale: dropped."""
@@ -167,10 +191,13 @@ class SimNode:
         wall = time.monotonic() - t0
         ticks = self.sim.tick - tick0
         log.info(
-            "stopped at tick %d: %.1f ticks/s (real-time factor %.2f), %d lockstep timeouts, %d overruns",
+            "stopped at tick %d: %.1f ticks/s (real-time factor %.2f), %d lockstep timeouts, %d overruns, "
+            "%d rejected and %d malformed commands",
             self.sim.tick,
             ticks / wall if wall > 0 else 0.0,
             ticks * TICK_S / wall if wall > 0 else 0.0,
             self.lockstep_timeouts,
             self.overruns,
+            self.sim.rejected_cmds,
+            self.malformed_cmds,
         )

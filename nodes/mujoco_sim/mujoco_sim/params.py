@@ -169,6 +169,9 @@ def _check_values(p: NodeParams) -> None:
         raise ParamError(f"parameter params.friction must be in (0, {MAX_FRICTION}], got {p.friction}")
     _check_names(p.robot_joint_order, 12, "robot_joint_order")
     _check_names(p.foot_names, 4, "foot_names")
+    if p.lowstate_dropout and p.mode == "lockstep":
+        # Lockstep waits for the answer to every LowState: a dropped one would stall every tick.
+        raise ParamError("parameter params.lowstate_dropout needs mode: realtime")
     if p.lowstate_dropout:
         window = [_number(x, "params.lowstate_dropout") for x in p.lowstate_dropout]
         if len(window) != 2 or not 0.0 <= window[0] < window[1]:

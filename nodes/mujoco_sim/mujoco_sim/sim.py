@@ -177,10 +177,16 @@ class Sim:
         self._last_cmd_tick = self.tick
         self.watchdog_tripped = False
         if cmd.mode != LowCmd.MODE_SERVO:
+            if cmd.mode != LowCmd.MODE_PASSIVE:
+                self.rejected_cmds += 1  # an unknown mode: motors off, and say so
             self._set_passive()
             return
         a = np.array([[m.q, m.dq, m.kp, m.kd, m.tau_ff] for m in cmd.motor_cmd], dtype=float)
-        if not np.all(np.isfinite(a)):
+        # Like a motor driver: non-finite values, negative gains (they pump energy in) or a control
+        # value that overflows are refused, and the motors damp.
+        with np.errstate(over="ignore", invalid="ignore"):
+            ctrl = a[:, 2] * a[:, 0] + a[:, 3] * a[:, 1] + a[:, 4]
+        if not (np.all(np.isfinite(a)) and np.all(a[:, 2:4] >= 0.0) and np.all(np.isfinite(ctrl))):
             self.rejected_cmds += 1
             self._set_damping()
             return
