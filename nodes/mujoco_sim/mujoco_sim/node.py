@@ -158,7 +158,9 @@ class SimNode:
         self.publish(state)
         while not self._done():
             cmd = self._wait_cmd(state.seq, self.p.lockstep_timeout_s)
-            if cmd is None and not self.stop:
+            if self.stop:
+                break  # asked to stop while waiting: no extra tick without a command
+            if cmd is None:
                 self.lockstep_timeouts += 1
                 log.warning(
                     "no LowCmd for seq %d within %.3f s; advancing with the previous command",

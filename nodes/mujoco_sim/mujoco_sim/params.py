@@ -15,7 +15,7 @@ from typing import Any
 import yaml
 
 from .model import DEFAULT_URDF
-from .sim import UNITREE_FOOT_NAMES, UNITREE_JOINT_ORDER, Push
+from .sim import TICK_S, UNITREE_FOOT_NAMES, UNITREE_JOINT_ORDER, Push
 from .terrain import check_scene
 
 MODES = ("lockstep", "realtime")
@@ -55,7 +55,9 @@ class NodeParams:
 
     def tick_limit(self) -> int | None:
         """Ticks after which the node exits 0, or None (both limits off)."""
-        limits = [n for n in (self.max_ticks, round(self.duration_s / 0.005)) if n > 0]
+        # Any positive duration runs at least one tick.
+        duration_ticks = max(1, round(self.duration_s / TICK_S)) if self.duration_s > 0 else 0
+        limits = [n for n in (self.max_ticks, duration_ticks) if n > 0]
         return min(limits) if limits else None
 
 
