@@ -112,6 +112,15 @@ fn replay_puts_the_same_stream_back_on_dds() {
     println!("replayed {} LowCmds: same count, content and order", recorded.len());
 }
 
+/// Offset of the first chunk record, walking the top-level records (opcode u8, length u64).
+fn first_chunk_offset(bytes: &[u8]) -> usize {
+    let mut at = 8;
+    while bytes[at] != 0x06 {
+        at += 9 + u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+    }
+    at
+}
+
 #[test]
 fn damaged_files_are_reported_with_the_offset_and_the_valid_prefix_is_kept() {
     let (_, bag) = recorded_stand();
@@ -137,16 +146,35 @@ fn damaged_files_are_reported_with_the_offset_and_the_valid_prefix_is_kept() {
         complete.messages.len()
     );
 
-    // Corrupted inside a compressed chunk.
+    // Inside the first chunk: its records start after start/end times (16 B), uncompressed size
+    // (8), CRC (4), the compression name (4 + len) and the records' length (8).
+    let chunk = first_chunk_offset(&bytes);
+    let body = chunk + 9;
+    let name_len = u32::from_le_bytes(bytes[body + 28..body + 32].try_into().unwrap()) as usize;
+    let records = body + 32 + name_len + 8;
     let mut corrupt = bytes.clone();
-    let middle = corrupt.len() / 2;
-    for b in &mut corrupt[middle..middle + 64] {
+    for b in &mut corrupt[records + 16..records + 80] {
         *b ^= 0x5a;
     }
-    let damaged = read_bytes(&corrupt).unwrap();
-    let damage = damaged.damage.clone().expect("corruption reported");
-    assert!(damage.offset as usize <= middle, "{damage:?}");
-    println!("corrupted at byte {middle}: {damage:?}");
+    let damage = read_bytes(&corrupt).unwrap().damage.expect("corrupt compressed data reported");
+    assert_eq!(damage.offset, chunk as u64, "{damage:?}");
+    println!("corrupted compressed data: {damage:?}");
+    // A chunk header claiming an absurd size is refused, not allocated.
+    let mut absurd = bytes.clone();
+    absurd[body + 16..body + 24].copy_from_slice(&(1u64 << 40).to_le_bytes());
+    let damage = read_bytes(&absurd).unwrap().damage.expect("absurd size reported");
+    assert!(damage.offset == chunk as u64 && damage.what.contains("implausible"), "{damage:?}");
+    println!("absurd chunk size: {damage:?}");
+    // Random damage anywhere is reported somewhere at or before it, never a crash.
+    for at in (64..bytes.len()).step_by(997) {
+        let mut garbled = bytes.clone();
+        for b in &mut garbled[at..(at + 16).min(bytes.len())] {
+            *b = b.wrapping_mul(31).wrapping_add(7);
+        }
+        if let Some(d) = read_bytes(&garbled).unwrap().damage {
+            assert!(d.offset as usize <= at + 16, "damage at {at} reported at {}", d.offset);
+        }
+    }
 
     // `abot info` reports the valid prefix and fails.
     let dir = std::env::temp_dir().join(format!("abot-cut-{}.mcap", std::process::id()));

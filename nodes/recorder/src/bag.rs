@@ -230,6 +230,9 @@ impl Recording {
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
+/// No chunk we write, or would accept, is larger than this uncompressed.
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
 /// The `.mcap` file of a bag folder (or the path itself when it is a file).
 pub fn mcap_path(bag: &Path) -> Result<PathBuf, BagError> {
     if bag.is_file() {
@@ -267,31 +270,19 @@ pub fn read_bytes(bytes: &[u8]) -> Result<Recording, BagError> {
             }
             return Ok(recording);
         }
-        if bytes.len() - offset < 9 {
-            recording.damage = Some(Damage {
-                offset: offset as u64,
-                what: format!("truncated record header ({} of 9 bytes)", bytes.len() - offset),
-            });
-            return Ok(recording);
-        }
-        let opcode = bytes[offset];
-        let length = u64::from_le_bytes(bytes[offset + 1..offset + 9].try_into().unwrap());
-        let body_start = offset + 9;
-        let available = (bytes.len() - body_start) as u64;
-        if length > available {
-            recording.damage = Some(Damage {
-                offset: offset as u64,
-                what: format!("record 0x{opcode:02x} claims {length} bytes, only {available} left (file cut off)"),
-            });
-            return Ok(recording);
-        }
-        let body = &bytes[body_start..body_start + length as usize];
+        let (opcode, body) = match next_record(bytes, offset) {
+            Ok(record) => record,
+            Err(what) => {
+                recording.damage = Some(Damage { offset: offset as u64, what: format!("{what} (file cut off)") });
+                return Ok(recording);
+            }
+        };
         if let Err(what) = take_record(&mut recording, opcode, body) {
             recording.damage = Some(Damage { offset: offset as u64, what });
             return Ok(recording);
         }
         saw_footer = opcode == 0x02;
-        offset = body_start + length as usize;
+        offset += 9 + body.len();
     }
     if !saw_footer {
         recording.damage =
@@ -300,16 +291,59 @@ pub fn read_bytes(bytes: &[u8]) -> Result<Recording, BagError> {
     Ok(recording)
 }
 
+/// The record at `at`: opcode and body, checked to lie inside `bytes`.
+fn next_record(bytes: &[u8], at: usize) -> Result<(u8, &[u8]), String> {
+    if bytes.len() - at < 9 {
+        return Err(format!("truncated record header ({} of 9 bytes)", bytes.len() - at));
+    }
+    let opcode = bytes[at];
+    let length = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap());
+    let available = (bytes.len() - at - 9) as u64;
+    if length > available {
+        return Err(format!("record 0x{opcode:02x} claims {length} bytes, only {available} left"));
+    }
+    Ok((opcode, &bytes[at + 9..at + 9 + length as usize]))
+}
+
 fn take_record(recording: &mut Recording, opcode: u8, body: &[u8]) -> Result<(), String> {
     use mcap::records::Record;
     let record = mcap::read::parse_record(opcode, body).map_err(|e| format!("record 0x{opcode:02x}: {e}"))?;
     match record {
         Record::Header(h) => recording.profile = h.profile,
         Record::Chunk { header, data } => {
-            let chunk = mcap::read::ChunkReader::new(header, &data).map_err(|e| format!("chunk: {e}"))?;
-            for inner in chunk {
-                let inner = inner.map_err(|e| format!("inside chunk: {e}"))?;
+            // A damaged header must not make us allocate what it claims: zstd does not expand
+            // data by more than this.
+            const MAX_EXPANSION: u64 = 1024;
+            if header.uncompressed_size > MAX_CHUNK_BYTES
+                || header.uncompressed_size > data.len() as u64 * MAX_EXPANSION + 4096
+            {
+                return Err(format!(
+                    "chunk claims {} uncompressed bytes from {} compressed: implausible",
+                    header.uncompressed_size,
+                    data.len()
+                ));
+            }
+            // Decompressed here, into at most the size the header states, and walked with the
+            // same bounds checks as the file: garbage inside cannot ask for more memory.
+            let plain = match header.compression.as_str() {
+                "" => data.into_owned(),
+                "zstd" => zstd::bulk::decompress(&data, header.uncompressed_size as usize)
+                    .map_err(|e| format!("chunk: zstd: {e}"))?,
+                other => return Err(format!("chunk: compression `{other}` is not supported")),
+            };
+            if plain.len() as u64 != header.uncompressed_size {
+                return Err(format!(
+                    "chunk: {} bytes decompressed, header says {}",
+                    plain.len(),
+                    header.uncompressed_size
+                ));
+            }
+            let mut at = 0;
+            while at < plain.len() {
+                let (opcode, body) = next_record(&plain, at).map_err(|e| format!("inside chunk at {at}: {e}"))?;
+                let inner = mcap::read::parse_record(opcode, body).map_err(|e| format!("inside chunk at {at}: {e}"))?;
                 take_inner(recording, inner)?;
+                at += 9 + body.len();
             }
         }
         other => take_inner(recording, other)?,
