@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import math
 import os
@@ -294,25 +293,6 @@ def run_node(args, **kw):
 
 
 # --- DDS lockstep -----------------------------------------------------------------------------------
-
-
-@pytest.fixture
-def ros_domain():
-    """An exclusive ROS domain id: the first of 100..230 whose lock file nobody holds (the Rust
-    tests take the same locks), held for the whole test."""
-    for d in range(100, 231):
-        fh = open(f"/tmp/abot-ros-domain-{d}.lock", "a")  # noqa: SIM115 (held until the test ends)
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.close()
-            continue
-        try:
-            yield d
-        finally:
-            fh.close()
-        return
-    pytest.skip("no free ROS domain lock")
 
 
 class LockstepClient:

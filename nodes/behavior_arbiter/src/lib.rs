@@ -141,12 +141,17 @@ impl ArbiterCore {
         }
     }
 
+    /// Joint positions of the newest robot state (URDF order).
+    fn measured_q(&self) -> Option<Vec<f64>> {
+        self.latest.as_ref().map(|s| s.motor_state.iter().map(|m| m.q).collect())
+    }
+
     fn enter(&mut self, next: &str, now: Nanos, reason: String) {
         if next != self.state {
             self.previous = std::mem::replace(&mut self.state, next.to_string());
         }
         self.entered_at = now;
-        self.start_q = self.latest.as_ref().map(|s| s.motor_state.iter().map(|m| m.q).collect());
+        self.start_q = self.measured_q();
         self.reason = reason;
         self.changed = true;
     }
@@ -204,7 +209,7 @@ impl ArbiterCore {
         if self.start_q.is_none() && self.latest.is_some() {
             // Entered before any robot state arrived: the behaviour starts now, from the first one
             // (a move must not run its clock, or jump, without knowing where the robot is).
-            self.start_q = self.latest.as_ref().map(|s| s.motor_state.iter().map(|m| m.q).collect());
+            self.start_q = self.measured_q();
             self.entered_at = now;
         }
         let spec = self.graph.states[&self.state].clone();

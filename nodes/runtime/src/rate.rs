@@ -51,12 +51,8 @@ impl DeadlineSchedule {
         }
         let index = self.next_index + behind;
         self.next_index = index + 1;
-        Tick {
-            index,
-            deadline: self.start + index as Nanos * self.period,
-            lateness: now - (self.start + index as Nanos * self.period),
-            skipped: behind,
-        }
+        let served = self.start + index as Nanos * self.period;
+        Tick { index, deadline: served, lateness: now - served, skipped: behind }
     }
 
     pub fn period(&self) -> Nanos {
