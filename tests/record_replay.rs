@@ -165,14 +165,19 @@ fn damaged_files_are_reported_with_the_offset_and_the_valid_prefix_is_kept() {
     let damage = read_bytes(&absurd).unwrap().damage.expect("absurd size reported");
     assert!(damage.offset == chunk as u64 && damage.what.contains("implausible"), "{damage:?}");
     println!("absurd chunk size: {damage:?}");
-    // Random damage anywhere is reported somewhere at or before it, never a crash.
+    // Damage anywhere never crashes the reader and never costs a message recorded before it: at
+    // least what a file cut at the damage keeps comes back, identical. (A garbled length moves
+    // the next record boundary, so the damage itself may only be noticed further on.)
     for at in (64..bytes.len()).step_by(997) {
         let mut garbled = bytes.clone();
         for b in &mut garbled[at..(at + 16).min(bytes.len())] {
             *b = b.wrapping_mul(31).wrapping_add(7);
         }
-        if let Some(d) = read_bytes(&garbled).unwrap().damage {
-            assert!(d.offset as usize <= at + 16, "damage at {at} reported at {}", d.offset);
+        let before = read_bytes(&bytes[..at]).unwrap().messages;
+        let read = read_bytes(&garbled).unwrap().messages;
+        assert!(read.len() >= before.len(), "garbled at {at}: {} messages, {} before it", read.len(), before.len());
+        for (a, b) in before.iter().zip(&read) {
+            assert_eq!(a.data, b.data, "garbled at {at}: a message before it changed");
         }
     }
 
