@@ -1,6 +1,10 @@
-# The behavior arbiter's state graph (hardware-loop states), shared by the sim and robot graphs.
-# States name a behaviour (damping, move_to a pose over a duration, hold a pose); skills of
-# /behavior/command move between states and are accepted only from the states listed in `from`.
+# The behavior arbiter's state graph, shared by the sim and robot graphs (report §4.2: "the state
+# machine is used mainly for arbitration, smooth transition, and safety gating").
+# States name a behaviour (damping, move_to a pose over a duration, hold a pose, or forward a
+# runner's /joint_targets/<runner>); `blend_s` blends the previous output into the state's own
+# (min-jerk); `enter_near` guards entry on the measured joints; `max_tilt_deg` / `runner_stale_ms`
+# send the robot to `on_fault`. Skills of /behavior/command move between states and are accepted
+# only from the states listed in `from` (`routes` picks another target per starting state).
 # /estop forces `estop_state`, which only `estop_reset_skill` leaves.
 initial: passive
 estop_state: estop
@@ -10,12 +14,24 @@ poses:
 states:
   passive:  {behavior: damping}
   stand_up: {behavior: move_to, pose: nominal, duration_s: 2.0, next: stand}
-  stand:    {behavior: hold, pose: nominal}
+  stand:    {behavior: hold, pose: nominal, blend_s: 0.5}
   lie_down: {behavior: move_to, pose: lying, duration_s: 2.0, next: passive}
   damp:     {behavior: damping}
   estop:    {behavior: damping}
+  locomotion:
+    behavior: runner
+    runner: locomotion
+    blend_s: 0.5
+    enter_near: {pose: nominal, tolerance_rad: 0.25}
+    max_tilt_deg: 30.0
+    runner_stale_ms: 100.0
+    on_fault: recovery
+  # Recovery after a fault: damp (the safe way down), fold the legs, then wait for `stand`.
+  recovery:          {behavior: damping, duration_s: 0.5, next: recovery_fold}
+  recovery_fold:     {behavior: move_to, pose: lying, duration_s: 2.0, next: passive}
 skills:
-  stand:       {to: stand_up, from: [passive, damp, lie_down]}
+  stand:       {to: stand_up, from: [passive, damp, lie_down, locomotion, recovery_fold], routes: {locomotion: stand}}
+  walk:        {to: locomotion, from: [stand]}
   lie_down:    {to: lie_down, from: [stand, stand_up]}
   damp:        {to: damp, from: [any]}
   estop_reset: {to: passive, from: [estop]}

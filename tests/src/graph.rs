@@ -6,7 +6,10 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{channel, Receiver};
 use std::time::{Duration, Instant};
 
-use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, BridgeStatus, JointTargets, LowCmd, LowState};
+use abot_msgs::abot_msgs::msg::{
+    BehaviorCommand, BehaviorState, BridgeStatus, JointTargets, LocomotionStatus, LowCmd, LowState,
+};
+use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Bool;
 use abot_runtime::dds::create_node;
@@ -164,6 +167,11 @@ pub struct Truth {
     pub time: Nanos,
     pub position: Vector3<f64>,
     pub tilt_deg: f64,
+    /// Heading, rad.
+    pub yaw: f64,
+    /// Base linear velocity in the base frame, and the yaw rate.
+    pub velocity_body: Vector3<f64>,
+    pub yaw_rate: f64,
 }
 
 /// A test-side node: records what the graph says, sends what a user would.
@@ -176,7 +184,11 @@ pub struct Observer {
     state_sub: Subscription<BehaviorState>,
     status_sub: Subscription<BridgeStatus>,
     arbiter_sub: Subscription<JointTargets>,
+    locomotion_sub: Subscription<LocomotionStatus>,
+    odom_sub: Subscription<Odometry>,
     command_pub: Publisher<BehaviorCommand>,
+    cmd_vel_pub: Publisher<Twist>,
+    goal_pub: Publisher<PoseStamped>,
     estop_pub: Publisher<Bool>,
     pub arbiter_pub: Publisher<JointTargets>,
     pub truth: Vec<Truth>,
@@ -185,6 +197,8 @@ pub struct Observer {
     pub states: Vec<BehaviorState>,
     pub status: Option<BridgeStatus>,
     pub arbiter_commands: Vec<JointTargets>,
+    pub locomotion: Option<LocomotionStatus>,
+    pub odometry: Vec<Odometry>,
 }
 
 impl Observer {
@@ -204,7 +218,11 @@ impl Observer {
             state_sub: Subscription::new(&mut node, "/behavior/state", qos::latched()).unwrap(),
             status_sub: Subscription::new(&mut node, "/motor_bridge/status", qos::ros_default()).unwrap(),
             arbiter_sub: Subscription::new(&mut node, "/arbiter/command", record).unwrap(),
+            locomotion_sub: Subscription::new(&mut node, "/locomotion/status", qos::ros_default()).unwrap(),
+            odom_sub: Subscription::new(&mut node, "/odom", qos::ros_default()).unwrap(),
             command_pub: Publisher::new(&mut node, "/behavior/command", qos::ros_default()).unwrap(),
+            cmd_vel_pub: Publisher::new(&mut node, "/cmd_vel", qos::ros_default()).unwrap(),
+            goal_pub: Publisher::new(&mut node, "/goal_pose", qos::ros_default()).unwrap(),
             estop_pub: Publisher::new(&mut node, "/estop", qos::latched()).unwrap(),
             arbiter_pub: Publisher::new(&mut node, "/arbiter/command", qos::command()).unwrap(),
             _context: context,
@@ -215,6 +233,8 @@ impl Observer {
             states: Vec::new(),
             status: None,
             arbiter_commands: Vec::new(),
+            locomotion: None,
+            odometry: Vec::new(),
         }
     }
 
@@ -225,10 +245,14 @@ impl Observer {
             let q = UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z));
             let up = q * Vector3::z();
             let p = &odom.pose.pose.position;
+            let (v, w) = (&odom.twist.twist.linear, &odom.twist.twist.angular);
             self.truth.push(Truth {
                 time: from_ros_time(&odom.header.stamp),
                 position: Vector3::new(p.x, p.y, p.z),
                 tilt_deg: up.z.clamp(-1.0, 1.0).acos().to_degrees(),
+                yaw: q.euler_angles().2,
+                velocity_body: Vector3::new(v.x, v.y, v.z),
+                yaw_rate: w.z,
             });
         }
         self.lowcmds.extend(self.lowcmd_sub.drain());
@@ -238,6 +262,10 @@ impl Observer {
         if let Some(s) = self.status_sub.take_latest() {
             self.status = Some(s);
         }
+        if let Some(s) = self.locomotion_sub.take_latest() {
+            self.locomotion = Some(s);
+        }
+        self.odometry.extend(self.odom_sub.drain());
     }
 
     /// Sim time of the newest ground truth.
@@ -268,6 +296,38 @@ impl Observer {
         let mut command = BehaviorCommand { skill: skill.into(), ..Default::default() };
         command.header.stamp = to_ros_time(at);
         self.command_pub.publish(command);
+    }
+
+    /// Publishes one `/cmd_vel` (v_x, v_y, yaw rate), as a navigation stack would.
+    pub fn cmd_vel(&mut self, vx: f64, vy: f64, yaw_rate: f64) {
+        let mut t = Twist::default();
+        (t.linear.x, t.linear.y, t.angular.z) = (vx, vy, yaw_rate);
+        self.cmd_vel_pub.publish(t);
+    }
+
+    /// Publishes a `/goal_pose` at (x, y) in `frame`.
+    pub fn goal(&mut self, frame: &str, x: f64, y: f64) {
+        let mut g = PoseStamped::default();
+        g.header.frame_id = frame.into();
+        (g.pose.position.x, g.pose.position.y) = (x, y);
+        g.pose.orientation.w = 1.0;
+        self.goal_pub.publish(g);
+    }
+
+    /// Publishes `/cmd_vel` at 20 Hz of sim time (as nav does) from now until sim time `until`,
+    /// recording along.
+    pub fn drive(&mut self, vx: f64, vy: f64, yaw_rate: f64, until: Nanos, timeout: Duration) {
+        let deadline = Instant::now() + timeout;
+        let mut next = self.sim_time();
+        while self.sim_time() < until {
+            assert!(Instant::now() < deadline, "sim stuck at {} s while driving", self.sim_time() as f64 / 1e9);
+            self.poll();
+            if self.sim_time() >= next {
+                self.cmd_vel(vx, vy, yaw_rate);
+                next = self.sim_time() + 50_000_000;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
 
     pub fn estop(&mut self) {

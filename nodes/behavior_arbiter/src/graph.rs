@@ -18,13 +18,24 @@ pub struct LegPose {
 /// What a state does with the motors.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Behavior {
-    /// No stiffness, damping only: the safe way down and the rest state.
+    /// No stiffness, damping only: the safe way down and the rest state (optionally for
+    /// `duration_s`, then `next`).
     Damping,
     /// Min-jerk from wherever the robot is to `pose` over `duration_s`, gravity feedforward
     /// blended in (towards the standing pose) or out (towards any other).
     MoveTo { pose: String, duration_s: f64 },
     /// Hold `pose` with gravity feedforward.
     Hold { pose: String },
+    /// Forward the targets of a runner node (`/joint_targets/<runner>`).
+    Runner { runner: String },
+}
+
+/// Entry guard: the state may be entered only with every joint within `tolerance_rad` of `pose`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NearPose {
+    pub pose: String,
+    pub tolerance_rad: f64,
 }
 
 /// One state as written in the YAML: `{behavior: move_to, pose: nominal, duration_s: 2.0, next: stand}`.
@@ -37,9 +48,26 @@ pub struct StateSpec {
     pub pose: Option<String>,
     #[serde(default)]
     pub duration_s: Option<f64>,
-    /// Where to go when the behaviour is done (move_to only).
+    /// Where to go when the behaviour is done (move_to, or damping with a duration).
     #[serde(default)]
     pub next: Option<String>,
+    /// The runner whose targets a `runner` state forwards.
+    #[serde(default)]
+    pub runner: Option<String>,
+    /// Blend from the previous output into this state's over this window (min-jerk), s.
+    #[serde(default)]
+    pub blend_s: Option<f64>,
+    /// Entry guard on the measured joints.
+    #[serde(default)]
+    pub enter_near: Option<NearPose>,
+    /// Safety gating while in the state: base tilt beyond this, or the runner's output older
+    /// than `runner_stale_ms`, sends the robot to `on_fault`.
+    #[serde(default)]
+    pub max_tilt_deg: Option<f64>,
+    #[serde(default)]
+    pub runner_stale_ms: Option<f64>,
+    #[serde(default)]
+    pub on_fault: Option<String>,
 }
 
 impl StateSpec {
@@ -51,6 +79,7 @@ impl StateSpec {
                 ("pose", self.pose.is_some()),
                 ("duration_s", self.duration_s.is_some()),
                 ("next", self.next.is_some()),
+                ("runner", self.runner.is_some()),
             ] {
                 if given && !allowed.contains(&name) {
                     return Err(format!("`{}` takes no `{name}`", self.behavior));
@@ -59,14 +88,25 @@ impl StateSpec {
             Ok(())
         };
         match self.behavior.as_str() {
-            "damping" => no_extra(&[]).map(|_| Behavior::Damping),
+            "damping" => {
+                no_extra(&["duration_s", "next"])?;
+                if self.duration_s.is_some() != self.next.is_some() {
+                    return Err("`damping` takes `duration_s` and `next` together".into());
+                }
+                Ok(Behavior::Damping)
+            }
             "hold" => no_extra(&["pose"]).and_then(|_| Ok(Behavior::Hold { pose: pose()? })),
             "move_to" => {
                 no_extra(&["pose", "duration_s", "next"])?;
                 let duration_s = self.duration_s.ok_or("`move_to` needs `duration_s`")?;
                 Ok(Behavior::MoveTo { pose: pose()?, duration_s })
             }
-            other => Err(format!("unknown behavior `{other}` (damping, move_to, hold)")),
+            "runner" => {
+                no_extra(&["runner"])?;
+                let runner = self.runner.clone().ok_or("`runner` needs a `runner`")?;
+                Ok(Behavior::Runner { runner })
+            }
+            other => Err(format!("unknown behavior `{other}` (damping, move_to, hold, runner)")),
         }
     }
 }
@@ -78,6 +118,10 @@ pub struct SkillSpec {
     pub to: String,
     /// States the skill is accepted in; `[any]` for all (except the e-stop state).
     pub from: Vec<String>,
+    /// Per starting state, a different target: `{locomotion: stand}` blends straight to standing
+    /// from a walk instead of running the stand-up move.
+    #[serde(default)]
+    pub routes: BTreeMap<String, String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -113,14 +157,39 @@ impl GraphSpec {
             if let Some(next) = &spec.next {
                 state(next, &format!("state `{name}`.next"))?;
             }
+            if let Some(fault) = &spec.on_fault {
+                state(fault, &format!("state `{name}`.on_fault"))?;
+            }
+            let gated = spec.max_tilt_deg.is_some() || spec.runner_stale_ms.is_some();
+            if gated != spec.on_fault.is_some() {
+                return Err(format!("state `{name}`: max_tilt_deg / runner_stale_ms need on_fault, and the reverse"));
+            }
+            for (key, value) in [
+                ("blend_s", spec.blend_s),
+                ("max_tilt_deg", spec.max_tilt_deg),
+                ("runner_stale_ms", spec.runner_stale_ms),
+                ("duration_s", spec.duration_s),
+            ] {
+                if value.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
+                    return Err(format!("state `{name}`: {key} must be > 0"));
+                }
+            }
+            if let Some(near) = &spec.enter_near {
+                self.pose_exists(&near.pose, name)?;
+                if !(near.tolerance_rad.is_finite() && near.tolerance_rad > 0.0) {
+                    return Err(format!("state `{name}`: enter_near.tolerance_rad must be > 0"));
+                }
+            }
             match spec.behavior().map_err(|e| format!("state `{name}`: {e}"))? {
-                Behavior::MoveTo { pose, duration_s } => {
-                    self.pose_exists(&pose, name)?;
-                    if !(duration_s.is_finite() && duration_s > 0.0) {
-                        return Err(format!("state `{name}`: duration_s must be > 0"));
+                Behavior::MoveTo { pose, .. } | Behavior::Hold { pose } => self.pose_exists(&pose, name)?,
+                Behavior::Runner { runner } => {
+                    if runner.is_empty() || !runner.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+                        return Err(format!("state `{name}`: runner `{runner}` must be a plain name (a topic part)"));
+                    }
+                    if spec.runner_stale_ms.is_none() {
+                        return Err(format!("state `{name}`: a runner state needs runner_stale_ms and on_fault"));
                     }
                 }
-                Behavior::Hold { pose } => self.pose_exists(&pose, name)?,
                 Behavior::Damping => {}
             }
         }
@@ -131,8 +200,23 @@ impl GraphSpec {
                     state(from, &format!("skill `{name}`.from"))?;
                 }
             }
+            for (from, to) in &skill.routes {
+                state(from, &format!("skill `{name}`.routes"))?;
+                state(to, &format!("skill `{name}`.routes.{from}"))?;
+                if !skill.from.iter().any(|f| f == from || f == "any") {
+                    return Err(format!("skill `{name}`: routes.{from} but `{from}` is not in `from`"));
+                }
+            }
         }
         Ok(())
+    }
+
+    /// The runners the graph forwards, each once.
+    pub fn runners(&self) -> Vec<String> {
+        let mut out: Vec<String> = self.states.values().filter_map(|s| s.runner.clone()).collect();
+        out.sort();
+        out.dedup();
+        out
     }
 
     fn pose_exists(&self, pose: &str, state: &str) -> Result<(), String> {

@@ -8,13 +8,20 @@
 
 pub mod graph;
 
+pub mod approach;
+
+use std::collections::BTreeMap;
+
 use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, JointTargets, LowState};
+use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
+use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Header;
 use abot_robot::RobotModel;
 use abot_runtime::time::{from_ros_time, to_ros_time, Nanos};
-use nalgebra::{Quaternion, UnitQuaternion};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-pub use graph::{Behavior, GraphSpec, LegPose, SkillSpec, StateSpec};
+pub use approach::{ApproachConfig, Goal};
+pub use graph::{Behavior, GraphSpec, LegPose, NearPose, SkillSpec, StateSpec};
 
 /// Gains and timeouts (launch-config parameters).
 #[derive(Debug, Clone)]
@@ -29,6 +36,10 @@ pub struct ArbiterConfig {
     /// Position references stay this far inside the URDF limits (more than the bridge's margin, so
     /// a well-formed command is never clamped there).
     pub limit_margin: f64,
+    /// `/goal_pose` is executed by taking this skill (the YAML decides where walking goes), with
+    /// the approach law of §3.3.2.
+    pub goal_skill: String,
+    pub approach: ApproachConfig,
 }
 
 impl Default for ArbiterConfig {
@@ -39,6 +50,8 @@ impl Default for ArbiterConfig {
             damping_kd: 2.0,
             state_stale_after: 100_000_000,
             limit_margin: 0.03,
+            goal_skill: "walk".into(),
+            approach: ApproachConfig::default(),
         }
     }
 }
@@ -79,6 +92,32 @@ pub struct ArbiterCore {
     answer: Option<(String, bool, String)>,
     reason: String,
     changed: bool,
+    /// The newest valid output of each runner (URDF order) and when it arrived.
+    runners: BTreeMap<String, RunnerFeed>,
+    /// What was sent last, the start of any blend.
+    last_output: Option<JointTargets>,
+    blend: Option<Blend>,
+    odometry: Option<Odometry>,
+    pending_goal: Option<PoseStamped>,
+    goal: Option<Goal>,
+}
+
+/// A runner's newest targets.
+#[derive(Debug, Clone, Default)]
+pub struct RunnerFeed {
+    pub targets: Option<JointTargets>,
+    pub received: Nanos,
+    pub rejected: u64,
+    pub last_error: String,
+}
+
+/// A blend into the current state: from a frozen output, or from a runner that keeps running.
+#[derive(Debug, Clone)]
+struct Blend {
+    from: JointTargets,
+    from_runner: Option<String>,
+    start: Nanos,
+    duration_s: f64,
 }
 
 /// What one tick produced.
@@ -90,11 +129,14 @@ pub struct StepOutput {
     pub changed: bool,
     /// (skill, accepted, reason) of the last command applied this tick.
     pub answer: Option<(String, bool, String)>,
+    /// For `/behavior/cmd_vel`: the goal-approach velocity, while a goal is being approached.
+    pub goal_velocity: Option<Twist>,
 }
 
 impl ArbiterCore {
     pub fn new(model: RobotModel, graph: GraphSpec, config: ArbiterConfig) -> Result<Self, ArbiterError> {
         graph.validate().map_err(ArbiterError::Graph)?;
+        config.approach.validate().map_err(ArbiterError::Graph)?;
         let initial = graph.initial.clone();
         Ok(ArbiterCore {
             graph,
@@ -115,6 +157,12 @@ impl ArbiterCore {
             answer: None,
             reason: "start".into(),
             changed: true,
+            runners: BTreeMap::new(),
+            last_output: None,
+            blend: None,
+            odometry: None,
+            pending_goal: None,
+            goal: None,
         })
     }
 
@@ -141,14 +189,86 @@ impl ArbiterCore {
         }
     }
 
+    /// A runner's targets (`/joint_targets/<runner>`), matched to the robot's joints by name. A
+    /// malformed one is rejected and counted; the runner's previous output ages as usual.
+    pub fn on_runner_targets(&mut self, runner: &str, targets: JointTargets, now: Nanos) -> Result<(), String> {
+        let checked = self.checked_runner_targets(targets);
+        let feed = self.runners.entry(runner.to_string()).or_default();
+        match checked {
+            Ok(targets) => {
+                feed.targets = Some(targets);
+                feed.received = now;
+                Ok(())
+            }
+            Err(e) => {
+                feed.rejected += 1;
+                feed.last_error = format!("runner `{runner}`: {e}");
+                Err(feed.last_error.clone())
+            }
+        }
+    }
+
+    pub fn runner_feed(&self, runner: &str) -> Option<&RunnerFeed> {
+        self.runners.get(runner)
+    }
+
+    fn checked_runner_targets(&self, t: JointTargets) -> Result<JointTargets, String> {
+        let n = t.joint_names.len();
+        for (name, values) in [("q", &t.q), ("dq", &t.dq), ("kp", &t.kp), ("kd", &t.kd), ("tau_ff", &t.tau_ff)] {
+            if values.len() != n {
+                return Err(format!("{name} has {} values for {n} joints", values.len()));
+            }
+            if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+                return Err(format!("{name} holds {v}"));
+            }
+        }
+        if t.kp.iter().chain(&t.kd).any(|g| *g < 0.0) {
+            return Err("negative gain".into());
+        }
+        let reorder = |values: &[f64]| self.model.reorder_from(&t.joint_names, values).map_err(|e| e.to_string());
+        Ok(JointTargets {
+            q: reorder(&t.q)?,
+            dq: reorder(&t.dq)?,
+            kp: reorder(&t.kp)?,
+            kd: reorder(&t.kd)?,
+            tau_ff: reorder(&t.tau_ff)?,
+            joint_names: self.model.joint_names().to_vec(),
+            ..t
+        })
+    }
+
+    /// The estimator's odometry (`/odom`), for goal approach.
+    pub fn on_odometry(&mut self, odometry: Odometry) {
+        self.odometry = Some(odometry);
+    }
+
+    /// A spatial goal (`/goal_pose`, frame `base` or `odom`); applied at the next tick.
+    pub fn on_goal(&mut self, goal: PoseStamped) {
+        self.pending_goal = Some(goal);
+    }
+
+    pub fn goal(&self) -> Option<&Goal> {
+        self.goal.as_ref()
+    }
+
     /// Joint positions of the newest robot state (URDF order).
     fn measured_q(&self) -> Option<Vec<f64>> {
         self.latest.as_ref().map(|s| s.motor_state.iter().map(|m| m.q).collect())
     }
 
     fn enter(&mut self, next: &str, now: Nanos, reason: String) {
+        let from_runner = self.runner_of(&self.state);
         if next != self.state {
             self.previous = std::mem::replace(&mut self.state, next.to_string());
+        }
+        self.blend = match (self.graph.states[next].blend_s, &self.last_output) {
+            (Some(duration_s), Some(from)) => {
+                Some(Blend { from: from.clone(), from_runner, start: now, duration_s })
+            }
+            _ => None,
+        };
+        if self.runner_of(next).is_none() {
+            self.goal = None;
         }
         self.entered_at = now;
         self.start_q = self.measured_q();
@@ -177,8 +297,13 @@ impl ArbiterCore {
             {
                 Err(format!("`{}` is not allowed in state `{}`", command.skill, self.state))
             }
-            Some(skill) => Ok(skill.to.clone()),
+            Some(skill) => {
+                let to = skill.routes.get(&self.state).unwrap_or(&skill.to).clone();
+                self.entry_guard(&to, now).map(|_| to)
+            }
         };
+        // Any new command interrupts a goal being approached.
+        self.goal = None;
         match verdict {
             Ok(next) => {
                 if command.skill == self.graph.estop_reset_skill {
@@ -195,6 +320,131 @@ impl ArbiterCore {
         self.answer = Some((command.skill.clone(), self.last_accepted, self.reason.clone()));
     }
 
+    /// The runner a state forwards, if it is a runner state.
+    fn runner_of(&self, state: &str) -> Option<String> {
+        match self.graph.states.get(state)?.behavior() {
+            Ok(Behavior::Runner { runner }) => Some(runner),
+            _ => None,
+        }
+    }
+
+    /// The runner's targets if they arrived within `stale_ms` of `now`.
+    fn fresh_runner_targets(&self, runner: &str, now: Nanos, stale: Nanos) -> Option<&JointTargets> {
+        let feed = self.runners.get(runner)?;
+        feed.targets.as_ref().filter(|_| now - feed.received <= stale)
+    }
+
+    fn stale_after(&self, state: &str) -> Nanos {
+        let ms = self.graph.states[state].runner_stale_ms.unwrap_or(100.0);
+        (ms * 1e6) as Nanos
+    }
+
+    /// Whether `state` may be entered now: its `enter_near` pose, and a live runner.
+    fn entry_guard(&self, state: &str, now: Nanos) -> Result<(), String> {
+        let spec = &self.graph.states[state];
+        if let Some(near) = &spec.enter_near {
+            let Some(q) = self.measured_q() else { return Err(format!("`{state}` needs robot state first")) };
+            let pose = self.pose(&near.pose);
+            let (worst, joint) = q
+                .iter()
+                .zip(&pose)
+                .enumerate()
+                .map(|(j, (a, b))| ((a - b).abs(), j))
+                .fold((0.0, 0), |best, x| if x.0 > best.0 { x } else { best });
+            if worst > near.tolerance_rad {
+                return Err(format!(
+                    "`{state}` needs every joint within {} rad of `{}`: {} is {worst:.3} rad away",
+                    near.tolerance_rad,
+                    near.pose,
+                    self.model.joint_names()[joint]
+                ));
+            }
+        }
+        if let Some(runner) = self.runner_of(state) {
+            if self.fresh_runner_targets(&runner, now, self.stale_after(state)).is_none() {
+                return Err(format!("runner `{runner}` has no fresh output"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Safety gating of the current state: tilt and the runner's liveness.
+    fn check_faults(&mut self, now: Nanos) {
+        let spec = self.graph.states[&self.state].clone();
+        let Some(on_fault) = spec.on_fault.clone() else { return };
+        let tilt = self.latest.as_ref().map(|s| {
+            let o = &s.imu_orientation;
+            let up = UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)) * Vector3::z();
+            up.z.clamp(-1.0, 1.0).acos().to_degrees()
+        });
+        let fault = if let (Some(limit), Some(tilt)) = (spec.max_tilt_deg, tilt) {
+            (tilt > limit).then(|| format!("tilt {tilt:.1} deg beyond {limit} deg"))
+        } else {
+            None
+        };
+        let fault = fault.or_else(|| {
+            let runner = self.runner_of(&self.state)?;
+            let stale = self.stale_after(&self.state);
+            self.fresh_runner_targets(&runner, now, stale)
+                .is_none()
+                .then(|| format!("runner `{runner}` output stale (> {} ms)", stale / 1_000_000))
+        });
+        if let Some(reason) = fault {
+            self.enter(&on_fault, now, format!("fault in `{}`: {reason}", self.state));
+        }
+    }
+
+    /// Takes a new goal: converts it to the odometry frame and starts walking towards it.
+    fn apply_goal(&mut self, goal: PoseStamped, now: Nanos) {
+        self.last_command = "goal_pose".into();
+        self.commands_applied = self.commands_applied.wrapping_add(1);
+        self.changed = true;
+        let walk = self.config.goal_skill.clone();
+        let verdict = Goal::from_pose(&goal, self.odometry.as_ref(), &self.config.approach).and_then(|g| {
+            let walking_to = self.graph.skills.get(&walk).map(|s| s.to.clone());
+            if self.runner_of(&self.state).is_some() && walking_to.as_deref() == Some(self.state.as_str()) {
+                return Ok(g);
+            }
+            // Not walking yet: walk first, by the graph's own rules.
+            let command = BehaviorCommand { skill: walk.clone(), ..Default::default() };
+            self.apply(&command, now);
+            self.last_command = "goal_pose".into();
+            if self.last_accepted {
+                Ok(g)
+            } else {
+                Err(format!("cannot walk to the goal: {}", self.reason))
+            }
+        });
+        match verdict {
+            Ok(goal) => {
+                self.last_accepted = true;
+                self.reason = format!("approaching goal ({:.2}, {:.2}) in `odom`", goal.x, goal.y);
+                self.goal = Some(goal);
+            }
+            Err(reason) => {
+                self.last_accepted = false;
+                self.reason = reason;
+            }
+        }
+        self.answer = Some(("goal_pose".into(), self.last_accepted, self.reason.clone()));
+    }
+
+    /// The approach velocity towards the active goal, or None (and the goal done) once reached.
+    fn goal_velocity(&mut self) -> Option<Twist> {
+        let goal = self.goal.as_ref()?;
+        let odometry = self.odometry.as_ref()?;
+        match goal.approach(odometry, &self.config.approach) {
+            Some(u) => Some(u),
+            None => {
+                self.goal = None;
+                self.reason = "goal reached".into();
+                self.changed = true;
+                // One zero command so the runner stops at once instead of coasting on the last one.
+                Some(Twist::default())
+            }
+        }
+    }
+
     /// One decision tick at `now`.
     pub fn step(&mut self, now: Nanos) -> StepOutput {
         if std::mem::take(&mut self.estop_requested) && !self.estop_latched {
@@ -206,6 +456,10 @@ impl ArbiterCore {
         for command in self.pending.drain(..due).collect::<Vec<_>>() {
             self.apply(&command, now);
         }
+        if let Some(goal) = self.pending_goal.take() {
+            self.apply_goal(goal, now);
+        }
+        self.check_faults(now);
         if self.start_q.is_none() && self.latest.is_some() {
             // Entered before any robot state arrived: the behaviour starts now, from the first one
             // (a move must not run its clock, or jump, without knowing where the robot is).
@@ -213,14 +467,23 @@ impl ArbiterCore {
             self.entered_at = now;
         }
         let spec = self.graph.states[&self.state].clone();
-        if let (Ok(Behavior::MoveTo { duration_s, .. }), Some(next)) = (spec.behavior(), &spec.next) {
+        if let (Some(duration_s), Some(next)) = (spec.duration_s, &spec.next) {
             if self.start_q.is_some() && (now - self.entered_at) as f64 / 1e9 >= duration_s {
                 let next = next.clone();
                 self.enter(&next, now, format!("`{}` done", self.state));
             }
         }
         let targets = self.targets(now);
-        StepOutput { targets, changed: std::mem::take(&mut self.changed), answer: self.answer.take() }
+        if targets.is_some() {
+            self.last_output = targets.clone();
+        }
+        let goal_velocity = self.goal_velocity();
+        StepOutput {
+            targets,
+            changed: std::mem::take(&mut self.changed),
+            answer: self.answer.take(),
+            goal_velocity,
+        }
     }
 
     fn pose(&self, name: &str) -> Vec<f64> {
@@ -238,7 +501,8 @@ impl ArbiterCore {
     }
 
     fn targets(&mut self, now: Nanos) -> Option<JointTargets> {
-        let state = self.latest.as_ref()?;
+        let state = self.latest.clone()?;
+        let state = &state;
         if now - self.latest_received > self.config.state_stale_after {
             return None;
         }
@@ -248,11 +512,17 @@ impl ArbiterCore {
         let n = self.model.num_joints();
         // Validated at start: every state's behaviour is well formed.
         let behavior = self.graph.states[&self.state].behavior().ok()?;
+        if let Behavior::Runner { runner } = &behavior {
+            let own = self.fresh_runner_targets(runner, now, self.stale_after(&self.state))?.clone();
+            let own = JointTargets { q: self.inside_limits(&own.q), ..own };
+            return Some(self.blended(own, state, now));
+        }
         let (q, dq, kp, kd, support) = match &behavior {
             Behavior::Damping => (measured.clone(), vec![0.0; n], 0.0, self.config.damping_kd, 0.0),
             Behavior::Hold { pose } => {
                 (self.pose(pose), vec![0.0; n], self.config.posture_kp, self.config.posture_kd, 1.0)
             }
+            Behavior::Runner { .. } => unreachable!("handled above"),
             Behavior::MoveTo { pose, duration_s } => {
                 let target = self.pose(pose);
                 let start = self.start_q.clone().unwrap_or_else(|| measured.clone());
@@ -264,14 +534,7 @@ impl ArbiterCore {
                 (q, dq, self.config.posture_kp, self.config.posture_kd, support)
             }
         };
-        let q: Vec<f64> = q
-            .iter()
-            .enumerate()
-            .map(|(j, v)| {
-                let l = self.model.limits(j);
-                v.clamp(l.lower + self.config.limit_margin, l.upper - self.config.limit_margin)
-            })
-            .collect();
+        let q = self.inside_limits(&q);
         let tau_ff = if support > 0.0 {
             match self.model.gravity_compensation(&q, &orientation, [true; 4]) {
                 Ok((tau, _)) => tau.iter().map(|t| t * support).collect(),
@@ -280,17 +543,58 @@ impl ArbiterCore {
         } else {
             vec![0.0; n]
         };
-        Some(JointTargets {
-            header: Header { stamp: to_ros_time(now), frame_id: String::new() },
-            input_stamp: state.header.stamp.clone(),
-            source: self.state.clone(),
+        let own = JointTargets {
+            header: Header::default(),
+            input_stamp: Default::default(),
+            source: String::new(),
             joint_names: self.model.joint_names().to_vec(),
             q,
             dq,
             kp: vec![kp; n],
             kd: vec![kd; n],
             tau_ff,
-        })
+        };
+        Some(self.blended(own, state, now))
+    }
+
+    fn inside_limits(&self, q: &[f64]) -> Vec<f64> {
+        q.iter()
+            .enumerate()
+            .map(|(j, v)| {
+                let l = self.model.limits(j);
+                v.clamp(l.lower + self.config.limit_margin, l.upper - self.config.limit_margin)
+            })
+            .collect()
+    }
+
+    /// Mixes this state's own targets with the blend source (min-jerk weight), and stamps them.
+    fn blended(&mut self, own: JointTargets, state: &LowState, now: Nanos) -> JointTargets {
+        let mut out = own;
+        if let Some(blend) = &self.blend {
+            let (w, _) = min_jerk((now - blend.start) as f64 / 1e9 / blend.duration_s);
+            // A runner being blended out keeps running: mix with its live output while it lasts.
+            let from = blend
+                .from_runner
+                .as_deref()
+                .and_then(|r| self.fresh_runner_targets(r, now, 100_000_000))
+                .unwrap_or(&blend.from);
+            let mix = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a + (b - a) * w).collect::<Vec<f64>>();
+            out = JointTargets {
+                q: mix(&from.q, &out.q),
+                dq: mix(&from.dq, &out.dq),
+                kp: mix(&from.kp, &out.kp),
+                kd: mix(&from.kd, &out.kd),
+                tau_ff: mix(&from.tau_ff, &out.tau_ff),
+                ..out
+            };
+            if w >= 1.0 {
+                self.blend = None;
+            }
+        }
+        out.header = Header { stamp: to_ros_time(now), frame_id: String::new() };
+        out.input_stamp = state.header.stamp.clone();
+        out.source = self.state.clone();
+        out
     }
 
     /// The `/behavior/state` message for `now`.
@@ -299,7 +603,7 @@ impl ArbiterCore {
             header: Header { stamp: to_ros_time(now), frame_id: String::new() },
             state: self.state.clone(),
             previous_state: self.previous.clone(),
-            active_runner: "arbiter".into(),
+            active_runner: self.runner_of(&self.state).unwrap_or_else(|| "arbiter".into()),
             time_in_state: (now - self.entered_at) as f64 / 1e9,
             estop_latched: self.estop_latched,
             last_command: self.last_command.clone(),

@@ -2,32 +2,18 @@
 //! "the decision tick ... run[s] at 50 Hz"). On sim time each tick waits (bounded) for the robot
 //! state of that instant, so lockstep runs are deterministic.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, JointTargets, LowState};
+use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
+use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Bool;
 use abot_robot::RobotModel;
 use abot_runtime::rate::RateLoop;
 use abot_runtime::time::{from_ros_time, Nanos};
 use abot_runtime::{qos, NodeSetup, Publisher, Shell, Subscription};
 use anyhow::{Context, Result};
-use behavior_arbiter::{ArbiterConfig, ArbiterCore, GraphSpec};
-
-/// Feeds every waiting robot state to the core (waiting up to `timeout` for the first), keeping the
-/// newest stamp.
-fn take_states(
-    sub: &mut Subscription<LowState>,
-    core: &mut ArbiterCore,
-    newest: &mut Nanos,
-    now: Nanos,
-    timeout: Duration,
-) {
-    let first = if timeout.is_zero() { sub.try_take() } else { sub.next_within(timeout) };
-    for s in first.into_iter().chain(sub.drain()) {
-        *newest = from_ros_time(&s.header.stamp);
-        core.on_lowstate(s, now);
-    }
-}
+use behavior_arbiter::{ApproachConfig, ArbiterConfig, ArbiterCore, GraphSpec};
 
 fn load_graph(param: serde_yaml::Value) -> Result<GraphSpec> {
     let (value, origin) = match param {
@@ -38,6 +24,23 @@ fn load_graph(param: serde_yaml::Value) -> Result<GraphSpec> {
         inline => (inline, "the launch config".to_string()),
     };
     serde_yaml::from_value(value).with_context(|| format!("parameter `graph` ({origin})"))
+}
+
+/// §3.3.2's approach law, parameters `approach_*`.
+fn approach_config(p: &mut abot_runtime::Parameters) -> Result<ApproachConfig> {
+    let d = ApproachConfig::default();
+    Ok(ApproachConfig {
+        k_xy: p.get_in_range("approach_k_xy", d.k_xy, 0.01, 10.0)?,
+        k_yaw: p.get_in_range("approach_k_yaw", d.k_yaw, 0.01, 10.0)?,
+        standoff: p.get_in_range("approach_standoff", d.standoff, 0.0, 5.0)?,
+        epsilon: p.get_in_range("approach_epsilon", d.epsilon, 0.001, 1.0)?,
+        tolerance: p.get_in_range("approach_tolerance", d.tolerance, 0.01, 1.0)?,
+        max_forward: p.get_in_range("approach_max_forward", d.max_forward, 0.01, 3.0)?,
+        max_lateral: p.get_in_range("approach_max_lateral", d.max_lateral, 0.01, 3.0)?,
+        max_yaw_rate: p.get_in_range("approach_max_yaw_rate", d.max_yaw_rate, 0.01, 5.0)?,
+        min_speed: p.get_in_range("approach_min_speed", d.min_speed, 0.0, 1.0)?,
+        max_distance: p.get_in_range("approach_max_distance", d.max_distance, 0.1, 1000.0)?,
+    })
 }
 
 fn main() -> std::process::ExitCode {
@@ -61,6 +64,8 @@ fn run() -> Result<()> {
         damping_kd: p.get_in_range("damping_kd", defaults.damping_kd, 0.0, 20.0)?,
         state_stale_after: (p.get_in_range("state_stale_ms", 100.0, 1.0, 10_000.0)? * 1e6) as Nanos,
         limit_margin: p.get_in_range("limit_margin", defaults.limit_margin, 0.0, 0.5)?,
+        goal_skill: p.get("goal_skill", defaults.goal_skill.clone())?,
+        approach: approach_config(p)?,
     };
     let rate_hz = p.get_in_range("rate_hz", 50.0, 1.0, 1000.0)?;
     let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
@@ -69,6 +74,7 @@ fn run() -> Result<()> {
     setup.params.clone().finish()?;
     let graph = load_graph(graph_param)?;
     let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading {urdf}"))?;
+    let core_runners = graph.runners();
     let mut core = ArbiterCore::new(model, graph, config)?;
 
     let mut shell = Shell::start(&setup)?;
@@ -78,6 +84,15 @@ fn run() -> Result<()> {
     let mut estop = Subscription::<Bool>::new(node, "/estop", qos::latched())?;
     let mut targets = Publisher::<JointTargets>::new(node, "/arbiter/command", qos::command())?;
     let mut state_pub = Publisher::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
+    let mut odometry = Subscription::<Odometry>::new(node, "/odom", qos::ros_default())?;
+    let mut goals = Subscription::<PoseStamped>::new(node, "/goal_pose", qos::ros_default())?;
+    let mut goal_velocity = Publisher::<Twist>::new(node, "/behavior/cmd_vel", qos::ros_default())?;
+    // One subscription per runner the graph forwards: /joint_targets/<runner>.
+    let mut runners = Vec::new();
+    for runner in core_runners {
+        let topic = format!("/joint_targets/{runner}");
+        runners.push((runner, Subscription::<JointTargets>::new(node, &topic, qos::command())?));
+    }
     log::info!("state graph ready, starting in `{}`", core.state());
 
     let mut rate = RateLoop::new(shell.clock.clone(), rate_hz);
@@ -86,14 +101,28 @@ fn run() -> Result<()> {
     while !shell.should_stop() {
         let Some(tick) = rate.wait() else { continue };
         let now = if shell.clock.is_sim() { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
-        take_states(&mut lowstate, &mut core, &mut newest_state, now, Duration::ZERO);
-        if shell.clock.is_sim() {
-            // Lockstep: decide on the state of this very instant.
-            let deadline = Instant::now() + sync_timeout;
-            while newest_state < now {
-                let Some(left) = deadline.checked_duration_since(Instant::now()) else { break };
-                take_states(&mut lowstate, &mut core, &mut newest_state, now, left);
-            }
+        // Lockstep: decide on the state of this very instant, and on the active runner's output
+        // computed from it (bounded waits); otherwise on the newest of each.
+        let wait = if shell.clock.is_sim() { sync_timeout } else { Duration::ZERO };
+        lowstate.feed_until(now, wait, |s| from_ros_time(&s.header.stamp), |s| {
+            newest_state = newest_state.max(from_ros_time(&s.header.stamp));
+            core.on_lowstate(s, now)
+        });
+        let active = core.behavior_state(now).active_runner;
+        for (runner, sub) in &mut runners {
+            let wait = if *runner == active { wait } else { Duration::ZERO };
+            sub.feed_until(newest_state, wait, |t| from_ros_time(&t.input_stamp), |t| {
+                if let Err(e) = core.on_runner_targets(runner, t, now) {
+                    log::warn!("{e}");
+                }
+            });
+        }
+        for odom in odometry.drain() {
+            core.on_odometry(odom);
+        }
+        if let Some(goal) = goals.drain().pop() {
+            log::info!("goal ({:.2}, {:.2}) in `{}`", goal.pose.position.x, goal.pose.position.y, goal.header.frame_id);
+            core.on_goal(goal);
         }
         for stop in estop.drain() {
             core.on_estop(stop.data);
@@ -114,6 +143,9 @@ fn run() -> Result<()> {
         }
         if let Some(t) = out.targets {
             targets.publish(t);
+        }
+        if let Some(u) = out.goal_velocity {
+            goal_velocity.publish(u);
         }
         if out.changed || ticks.is_multiple_of(5) {
             state_pub.publish(core.behavior_state(now));

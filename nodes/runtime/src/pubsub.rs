@@ -117,6 +117,36 @@ impl<M: RosMessage> Subscription<M> {
         }))
     }
 
+    /// Lockstep helper: hands every waiting sample to `feed`, and keeps waiting (up to `timeout` of
+    /// wall time) until one stamped at or after `instant` has come. Returns whether it came.
+    pub fn feed_until(
+        &mut self,
+        instant: crate::Nanos,
+        timeout: std::time::Duration,
+        stamp: impl Fn(&M) -> crate::Nanos,
+        mut feed: impl FnMut(M),
+    ) -> bool {
+        let deadline = std::time::Instant::now() + timeout;
+        let mut reached = false;
+        loop {
+            for sample in self.drain() {
+                reached |= stamp(&sample) >= instant;
+                feed(sample);
+            }
+            if reached {
+                return true;
+            }
+            let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) else { return false };
+            match self.next_within(left) {
+                Some(sample) => {
+                    reached |= stamp(&sample) >= instant;
+                    feed(sample);
+                }
+                None => return false,
+            }
+        }
+    }
+
     fn reject(&mut self, error: &ros2_client::ReadError) {
         self.malformed += 1;
         log::warn!(

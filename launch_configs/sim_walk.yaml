@@ -1,0 +1,45 @@
+# Locomotion in lockstep, for tests and `abot eval locomotion`: MuJoCo sim (clock master) ->
+# motor_bridge (200 Hz) <- behavior_arbiter (50 Hz) <- perceptive_locomotion (50 Hz, /cmd_vel,
+# /odom). The robot boots lying; `stand`, then `walk`, then drive it with /cmd_vel or /goal_pose.
+graph: sim_walk
+description: Tutu stand -> walk on /cmd_vel and /goal_pose, lockstep on sim time, loopback only
+use_sim_time: true
+dds:
+  networks: loopback
+nodes:
+  - name: mujoco_sim
+    exec: [python, nodes/mujoco_sim/run.py]
+    params:
+      mode: lockstep
+      lockstep_timeout_s: 1.0
+      wait_for_peer_s: 20.0
+  - name: motor_bridge
+    exec: [motor_bridge]
+    params:
+      position_margin: 0.02        # rad inside the URDF limits
+      damping_kd: 2.0              # Nm s/rad when damping
+      hold_after_ms: 50.0          # stale command -> hold last targets
+      damp_after_ms: 200.0         # lost command -> damping
+      lowstate_debounce_ticks: 10  # 50 ms without robot state -> passive
+      sync_period_ms: 20.0         # the arbiter's 50 Hz decision tick (lockstep sync)
+  - name: behavior_arbiter
+    exec: [behavior_arbiter]
+    # Not required: if the arbiter dies the graph must go on, so the bridge's watchdog can hold and
+    # then damp the motors instead of the whole stack going away under a standing robot.
+    required: false
+    params:
+      posture_kp: 40.0
+      posture_kd: 1.0
+      damping_kd: 2.0
+      graph: launch_configs/behavior_graph.yaml
+  - name: perceptive_locomotion
+    exec: [perceptive_locomotion]
+    params:
+      backend: gait
+      gait_period_s: 0.4           # one trot cycle
+      swing_height: 0.07           # m
+      max_forward_speed: 1.0       # /cmd_vel clip limits
+      max_backward_speed: 1.0
+      max_lateral_speed: 0.5
+      max_yaw_rate: 1.0
+      cmd_vel_timeout_ms: 500.0    # no /cmd_vel for 0.5 s -> zero velocity

@@ -1,0 +1,13 @@
+# The locomotion runner's state, published at 10 Hz: what it was asked to do, what it does, and
+# what it refused.
+std_msgs/Header header
+string backend                  # gait | onnx
+bool active                     # the arbiter forwards this runner's targets
+string gait                     # standing | trotting (gait backend) or policy (onnx backend)
+string command_source           # cmd_vel | goal | none (stale or inactive: zero velocity)
+geometry_msgs/Vector3 command   # the velocity being executed: v_x, v_y (m/s), yaw rate (rad/s) in z
+geometry_msgs/Vector3 estimated_velocity  # base linear velocity in the base frame, m/s
+uint64 cmd_vel_received
+uint64 cmd_vel_rejected         # NaN/Inf or absurd components: ignored, the runner keeps the last good one
+uint64 cmd_vel_clipped          # components beyond the configured limits, clipped
+string last_rejection

@@ -1,0 +1,189 @@
+//! The velocity command the runner executes: `/cmd_vel` from a navigation stack, or the arbiter's
+//! goal-approach output (`/behavior/cmd_vel`), validated, clipped to the configured limits and
+//! dropped to zero when its source goes quiet.
+
+use abot_msgs::geometry_msgs::msg::Twist;
+use abot_runtime::Nanos;
+use nalgebra::Vector3;
+
+/// Limits and timeouts of the velocity input (launch-config parameters).
+#[derive(Debug, Clone)]
+pub struct CommandLimits {
+    /// Forward / backward / lateral speed limits, m/s, and the yaw-rate limit, rad/s.
+    pub max_forward: f64,
+    pub max_backward: f64,
+    pub max_lateral: f64,
+    pub max_yaw_rate: f64,
+    /// A component beyond this many times its limit is not a command but garbage: rejected.
+    pub reject_factor: f64,
+    /// No `/cmd_vel` for this long → zero velocity (the 0.5 s).
+    pub cmd_vel_timeout: Nanos,
+    /// The arbiter's goal velocity is published every decision tick; older than this it is gone.
+    pub goal_timeout: Nanos,
+}
+
+impl Default for CommandLimits {
+    fn default() -> Self {
+        CommandLimits {
+            max_forward: 1.0,
+            max_backward: 1.0,
+            max_lateral: 0.5,
+            max_yaw_rate: 1.0,
+            reject_factor: 10.0,
+            cmd_vel_timeout: 500_000_000,
+            goal_timeout: 200_000_000,
+        }
+    }
+}
+
+/// Where the executed velocity comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandSource {
+    CmdVel,
+    Goal,
+    None,
+}
+
+impl CommandSource {
+    pub fn name(self) -> &'static str {
+        match self {
+            CommandSource::CmdVel => "cmd_vel",
+            CommandSource::Goal => "goal",
+            CommandSource::None => "none",
+        }
+    }
+}
+
+/// Counts of what came in.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CommandCounts {
+    pub received: u64,
+    pub rejected: u64,
+    pub clipped: u64,
+    pub last_rejection: String,
+}
+
+#[derive(Debug, Clone)]
+pub struct VelocityInput {
+    limits: CommandLimits,
+    cmd_vel: Option<(Vector3<f64>, Nanos)>,
+    goal: Option<(Vector3<f64>, Nanos)>,
+    pub counts: CommandCounts,
+}
+
+impl VelocityInput {
+    pub fn new(limits: CommandLimits) -> Self {
+        VelocityInput { limits, cmd_vel: None, goal: None, counts: CommandCounts::default() }
+    }
+
+    /// (v_x, v_y, yaw rate) of a Twist, checked and clipped; Err names the bad component.
+    fn checked(&self, twist: &Twist) -> Result<(Vector3<f64>, bool), String> {
+        let l = &self.limits;
+        let parts = [
+            ("linear.x", twist.linear.x, -l.max_backward, l.max_forward),
+            ("linear.y", twist.linear.y, -l.max_lateral, l.max_lateral),
+            ("angular.z", twist.angular.z, -l.max_yaw_rate, l.max_yaw_rate),
+        ];
+        let mut out = Vector3::zeros();
+        let mut clipped = false;
+        for (k, (name, value, lower, upper)) in parts.into_iter().enumerate() {
+            if !value.is_finite() {
+                return Err(format!("{name} is {value}"));
+            }
+            if value.abs() > l.reject_factor * upper.max(-lower) {
+                return Err(format!("{name} = {value} is far beyond its limit [{lower}, {upper}]"));
+            }
+            clipped |= value < lower || value > upper;
+            out[k] = value.clamp(lower, upper);
+        }
+        Ok((out, clipped))
+    }
+
+    /// A `/cmd_vel` sample received at `now`. A rejected one is counted and changes nothing (the
+    /// previous command still times out as usual).
+    pub fn on_cmd_vel(&mut self, twist: &Twist, now: Nanos) -> Result<(), String> {
+        self.counts.received += 1;
+        match self.checked(twist) {
+            Ok((velocity, clipped)) => {
+                self.counts.clipped += clipped as u64;
+                self.cmd_vel = Some((velocity, now));
+                Ok(())
+            }
+            Err(reason) => {
+                self.counts.rejected += 1;
+                self.counts.last_rejection = format!("/cmd_vel rejected: {reason}");
+                Err(self.counts.last_rejection.clone())
+            }
+        }
+    }
+
+    /// The arbiter's goal-approach velocity (it clips already; checked again all the same).
+    pub fn on_goal_velocity(&mut self, twist: &Twist, now: Nanos) -> Result<(), String> {
+        let (velocity, _) = self.checked(twist).map_err(|r| format!("/behavior/cmd_vel rejected: {r}"))?;
+        self.goal = Some((velocity, now));
+        Ok(())
+    }
+
+    /// The velocity to execute at `now`: a fresh goal velocity first, then a fresh `/cmd_vel`,
+    /// else zero.
+    pub fn current(&self, now: Nanos) -> (Vector3<f64>, CommandSource) {
+        let fresh = |entry: &Option<(Vector3<f64>, Nanos)>, timeout: Nanos| {
+            entry.filter(|(_, at)| now - at <= timeout).map(|(v, _)| v)
+        };
+        if let Some(v) = fresh(&self.goal, self.limits.goal_timeout) {
+            return (v, CommandSource::Goal);
+        }
+        if let Some(v) = fresh(&self.cmd_vel, self.limits.cmd_vel_timeout) {
+            return (v, CommandSource::CmdVel);
+        }
+        (Vector3::zeros(), CommandSource::None)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn twist(x: f64, y: f64, wz: f64) -> Twist {
+        let mut t = Twist::default();
+        (t.linear.x, t.linear.y, t.angular.z) = (x, y, wz);
+        t
+    }
+
+    #[test]
+    fn nan_and_absurd_commands_are_rejected_counted_and_change_nothing() {
+        let mut input = VelocityInput::new(CommandLimits::default());
+        input.on_cmd_vel(&twist(0.5, 0.0, 0.0), 0).unwrap();
+        let nan = input.on_cmd_vel(&twist(f64::NAN, 0.0, 0.0), 1).unwrap_err();
+        assert!(nan.contains("linear.x is NaN"), "{nan}");
+        let huge = input.on_cmd_vel(&twist(0.0, 0.0, 1e9), 2).unwrap_err();
+        assert!(huge.contains("angular.z"), "{huge}");
+        assert_eq!((input.counts.received, input.counts.rejected), (3, 2));
+        assert_eq!(input.current(3).0, Vector3::new(0.5, 0.0, 0.0));
+    }
+
+    #[test]
+    fn commands_beyond_the_limits_are_clipped() {
+        let mut input = VelocityInput::new(CommandLimits::default());
+        input.on_cmd_vel(&twist(3.0, -0.9, 2.0), 0).unwrap();
+        assert_eq!(input.current(0).0, Vector3::new(1.0, -0.5, 1.0));
+        assert_eq!(input.counts.clipped, 1);
+    }
+
+    #[test]
+    fn a_quiet_cmd_vel_means_zero_velocity_after_half_a_second() {
+        let mut input = VelocityInput::new(CommandLimits::default());
+        input.on_cmd_vel(&twist(0.5, 0.0, 0.0), 0).unwrap();
+        assert_eq!(input.current(500_000_000).1, CommandSource::CmdVel);
+        assert_eq!(input.current(500_000_001), (Vector3::zeros(), CommandSource::None));
+    }
+
+    #[test]
+    fn a_fresh_goal_velocity_takes_precedence_over_cmd_vel() {
+        let mut input = VelocityInput::new(CommandLimits::default());
+        input.on_cmd_vel(&twist(0.5, 0.0, 0.0), 0).unwrap();
+        input.on_goal_velocity(&twist(0.2, 0.1, 0.0), 0).unwrap();
+        assert_eq!(input.current(100_000_000), (Vector3::new(0.2, 0.1, 0.0), CommandSource::Goal));
+        assert_eq!(input.current(300_000_000).1, CommandSource::CmdVel);
+    }
+}

@@ -1,0 +1,497 @@
+//! The `gait` backend: an omnidirectional trot that needs no learned weights (ARCHITECTURE.md: a
+//! heuristic trot with gravity feedforward on the stance legs and an integral velocity term walks a
+//! Go2-sized robot at 0.3–0.8 m/s).
+//!
+//! Feet are planned in the base frame, so the stance legs hold the body parallel to the ground,
+//! with extra roll/pitch feedback from the IMU. Diagonal pairs (FL+RR, FR+RL) alternate. A stance foot moves backwards under the body at the
+//! commanded velocity; a swing foot flies on a min-jerk path to a Raibert foothold placed ahead by
+//! half a stance of travel and corrected by the velocity error. Leg IK turns foot targets into
+//! joint targets; the stance legs carry the weight through gravity feedforward. With a zero command
+//! the trot steps in place for one period and then stands on all four feet.
+
+use abot_estimator::BaseEstimate;
+use abot_robot::RobotModel;
+use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
+
+/// Gait parameters (launch-config parameters).
+#[derive(Debug, Clone)]
+pub struct GaitConfig {
+    /// One full trot cycle, s.
+    pub period_s: f64,
+    /// Fraction of the cycle a foot is on the ground.
+    pub duty: f64,
+    /// Apex of a swing foot above the ground, m.
+    pub swing_height: f64,
+    pub stance_kp: f64,
+    pub stance_kd: f64,
+    pub swing_kp: f64,
+    pub swing_kd: f64,
+    /// Raibert foothold correction, m per (m/s) of velocity error.
+    pub raibert_gain: f64,
+    /// Integral term on the velocity error, 1/s, and its bound (m/s; rad/s for yaw).
+    pub integral_gain: f64,
+    pub integral_limit: f64,
+    /// Commands below this (m/s, rad/s) count as "stand still".
+    pub standstill_threshold: f64,
+    /// Largest horizontal distance of a foothold from the foot's nominal position, m.
+    pub max_step: f64,
+    /// Roll/pitch feedback on the foot targets (0: none, 1: as much again as the legs' own).
+    pub attitude_gain: f64,
+}
+
+impl Default for GaitConfig {
+    fn default() -> Self {
+        GaitConfig {
+            period_s: 0.4,
+            duty: 0.5,
+            swing_height: 0.07,
+            stance_kp: 40.0,
+            stance_kd: 1.0,
+            swing_kp: 30.0,
+            swing_kd: 0.8,
+            raibert_gain: 0.08,
+            integral_gain: 1.0,
+            integral_limit: 0.3,
+            standstill_threshold: 0.05,
+            max_step: 0.16,
+            attitude_gain: 0.5,
+        }
+    }
+}
+
+impl GaitConfig {
+    /// Every parameter must make sense before the gait may drive motors.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("period_s", self.period_s),
+            ("swing_height", self.swing_height),
+            ("stance_kp", self.stance_kp),
+            ("swing_kp", self.swing_kp),
+            ("max_step", self.max_step),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(format!("gait.{name} must be > 0, got {value}"));
+            }
+        }
+        if !(self.duty > 0.2 && self.duty < 0.8) {
+            return Err(format!("gait.duty must be in (0.2, 0.8), got {}", self.duty));
+        }
+        Ok(())
+    }
+}
+
+/// Whether the gait is stepping.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GaitMode {
+    Standing,
+    Trotting,
+}
+
+impl GaitMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            GaitMode::Standing => "standing",
+            GaitMode::Trotting => "trotting",
+        }
+    }
+}
+
+/// What one tick of the gait sees.
+#[derive(Debug, Clone)]
+pub struct GaitInput<'a> {
+    /// Measured joint positions, URDF order.
+    pub q: &'a [f64],
+    pub estimate: &'a BaseEstimate,
+    /// (v_x, v_y, yaw rate) in the base frame.
+    pub command: Vector3<f64>,
+    pub dt: f64,
+}
+
+/// Joint-space targets, URDF order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointCommand {
+    pub q: Vec<f64>,
+    pub dq: Vec<f64>,
+    pub kp: Vec<f64>,
+    pub kd: Vec<f64>,
+    pub tau_ff: Vec<f64>,
+}
+
+/// The trot's planner state.
+#[derive(Debug, Clone)]
+pub struct TrotGait {
+    model: RobotModel,
+    config: GaitConfig,
+    /// Nominal foot positions in the base frame (standing pose), model leg order.
+    nominal: [Vector3<f64>; 4],
+    /// Base height above the foot centres when standing.
+    height: f64,
+    /// Phase offset of each leg in the cycle: diagonal pairs half a cycle apart.
+    offsets: [f64; 4],
+    mode: GaitMode,
+    phase: f64,
+    /// The planned position of each foot in the base frame, and where it lifted off.
+    feet: [Vector3<f64>; 4],
+    liftoff: [Vector3<f64>; 4],
+    in_swing: [bool; 4],
+    /// Integral of the velocity error (v_x, v_y, yaw rate).
+    integral: Vector3<f64>,
+    /// Time the command has been ~0 while trotting, s.
+    quiet_for: f64,
+    /// The last joint targets, held for a leg whose foot target is out of reach.
+    last_q: Vec<f64>,
+    pub ik_failures: u64,
+}
+
+/// Min-jerk s(τ) and ds/dτ.
+fn min_jerk(tau: f64) -> (f64, f64) {
+    let t = tau.clamp(0.0, 1.0);
+    let (t2, t3) = (t * t, t * t * t);
+    (10.0 * t3 - 15.0 * t3 * t + 6.0 * t3 * t2, 30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2)
+}
+
+/// Swing apex profile: 64 s³(1−s)³ peaks at 1 at s = ½ with zero slope at both ends, and its
+/// derivative.
+fn swing_bump(s: f64) -> (f64, f64) {
+    let s = s.clamp(0.0, 1.0);
+    let u = 1.0 - s;
+    (64.0 * s.powi(3) * u.powi(3), 192.0 * s * s * u * u * (u - s))
+}
+
+/// Roll and pitch of `orientation` (world ← base) as a rotation: heading frame ← base.
+pub fn tilt(orientation: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    let (_, _, yaw) = orientation.euler_angles();
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -yaw) * orientation
+}
+
+impl TrotGait {
+    pub fn new(model: RobotModel, config: GaitConfig) -> Result<Self, String> {
+        config.validate()?;
+        let q0 = model.nominal_pose();
+        let mut nominal = [Vector3::zeros(); 4];
+        for (leg, foot) in nominal.iter_mut().enumerate() {
+            *foot = model.foot_position(&q0, leg).map_err(|e| e.to_string())?;
+        }
+        let height = -nominal.iter().map(|p| p.z).sum::<f64>() / 4.0;
+        // Diagonal pairs by name, so a model with another leg order still trots diagonally.
+        let offsets = std::array::from_fn(|leg| match model.legs()[leg].name {
+            "FL" | "RR" => 0.0,
+            _ => 0.5,
+        });
+        Ok(TrotGait {
+            config,
+            nominal,
+            height,
+            offsets,
+            mode: GaitMode::Standing,
+            phase: 0.0,
+            feet: nominal,
+            liftoff: nominal,
+            in_swing: [false; 4],
+            integral: Vector3::zeros(),
+            quiet_for: 0.0,
+            last_q: q0,
+            ik_failures: 0,
+            model,
+        })
+    }
+
+    pub fn mode(&self) -> GaitMode {
+        self.mode
+    }
+
+    /// Stance per leg as planned (model leg order).
+    pub fn stance(&self) -> [bool; 4] {
+        self.in_swing.map(|s| !s)
+    }
+
+    pub fn phase(&self) -> f64 {
+        self.phase
+    }
+
+    /// Starts over standing on the nominal footprint (e.g. when the arbiter hands over from a
+    /// standing pose).
+    pub fn reset(&mut self) {
+        self.mode = GaitMode::Standing;
+        self.phase = 0.0;
+        self.feet = self.nominal;
+        self.liftoff = self.nominal;
+        self.in_swing = [false; 4];
+        self.integral = Vector3::zeros();
+        self.quiet_for = 0.0;
+    }
+
+    fn swing_fraction(&self) -> f64 {
+        1.0 - self.config.duty
+    }
+
+    /// One control tick.
+    pub fn step(&mut self, input: &GaitInput) -> JointCommand {
+        let c = self.config.clone();
+        let dt = input.dt.clamp(0.0, 0.1);
+        let command = input.command;
+        let moving = command.xy().norm() > c.standstill_threshold || command.z.abs() > c.standstill_threshold;
+        let estimate = input.estimate;
+        let measured = Vector3::new(
+            estimate.linear_velocity_body.x,
+            estimate.linear_velocity_body.y,
+            estimate.angular_velocity.z,
+        );
+
+        let previous_phase = self.phase;
+        match self.mode {
+            GaitMode::Standing if moving => {
+                // Start with the FL+RR pair lifting off.
+                self.mode = GaitMode::Trotting;
+                self.phase = 0.0;
+                self.quiet_for = 0.0;
+            }
+            GaitMode::Standing => {}
+            GaitMode::Trotting => {
+                self.quiet_for = if moving { 0.0 } else { self.quiet_for + dt };
+                // On a 1e-9 grid: float drift must never put the two pairs in swing at once.
+                let phase = ((self.phase + dt / c.period_s) * 1e9).round() / 1e9;
+                self.phase = phase.rem_euclid(1.0);
+            }
+        }
+        // Both pairs stepped in place for a full cycle: stop when a pair touches down.
+        let touchdown = crossed(previous_phase, self.phase, self.swing_fraction())
+            || crossed(previous_phase, self.phase, (self.swing_fraction() + 0.5).rem_euclid(1.0));
+        if self.mode == GaitMode::Trotting && self.quiet_for >= c.period_s && touchdown {
+            self.mode = GaitMode::Standing;
+            self.integral = Vector3::zeros();
+            for leg in 0..4 {
+                if self.in_swing[leg] {
+                    self.feet[leg] = self.foothold(leg, &Vector3::zeros(), &Vector3::zeros());
+                }
+            }
+            self.in_swing = [false; 4];
+        }
+
+        // The integral term only acts while asked to move: at a standstill it would creep.
+        if self.mode == GaitMode::Trotting && moving {
+            let error = command - measured;
+            self.integral += error * c.integral_gain * dt;
+            self.integral = self.integral.map(|v| v.clamp(-c.integral_limit, c.integral_limit));
+        } else {
+            self.integral = Vector3::zeros();
+        }
+        let velocity = if moving { command + self.integral } else { Vector3::zeros() };
+
+        let mut foot_velocity = [Vector3::zeros(); 4];
+        if self.mode == GaitMode::Trotting {
+            let swing_time = c.period_s * self.swing_fraction();
+            for leg in 0..4 {
+                let local = (self.phase + self.offsets[leg]).rem_euclid(1.0);
+                let swing = local < self.swing_fraction();
+                if swing && !self.in_swing[leg] {
+                    self.liftoff[leg] = self.feet[leg];
+                }
+                if !swing && self.in_swing[leg] {
+                    // Touchdown: the foot is where its swing was going.
+                    self.feet[leg] = self.foothold(leg, &velocity, &measured);
+                }
+                self.in_swing[leg] = swing;
+                if swing {
+                    let s = local / self.swing_fraction();
+                    let target = self.foothold(leg, &velocity, &measured);
+                    let start = self.liftoff[leg];
+                    let (m, dm) = min_jerk(s);
+                    let (b, db) = swing_bump(s);
+                    let xy = start.xy() + (target.xy() - start.xy()) * m;
+                    self.feet[leg] = Vector3::new(xy.x, xy.y, -self.height + c.swing_height * b);
+                    let vxy = (target.xy() - start.xy()) * dm / swing_time;
+                    foot_velocity[leg] = Vector3::new(vxy.x, vxy.y, c.swing_height * db / swing_time);
+                } else {
+                    // On the ground the foot moves opposite to the body: −(v + ω × p).
+                    let p = self.feet[leg];
+                    let ground = -Vector2::new(velocity.x - velocity.z * p.y, velocity.y + velocity.z * p.x);
+                    let xy = p.xy() + ground * dt;
+                    self.feet[leg] = Vector3::new(xy.x, xy.y, -self.height);
+                    foot_velocity[leg] = Vector3::new(ground.x, ground.y, 0.0);
+                }
+            }
+        }
+        self.joint_command(input, &foot_velocity)
+    }
+
+    /// Where a swinging foot lands: its nominal spot, moved ahead by half a stance of travel
+    /// (linear and turning), plus the Raibert correction for the velocity error.
+    fn foothold(&self, leg: usize, velocity: &Vector3<f64>, measured: &Vector3<f64>) -> Vector3<f64> {
+        let c = &self.config;
+        let p0 = self.nominal[leg];
+        let half_stance = 0.5 * c.period_s * c.duty;
+        let travel = Vector2::new(velocity.x - velocity.z * p0.y, velocity.y + velocity.z * p0.x) * half_stance;
+        let correction = Vector2::new(measured.x - velocity.x, measured.y - velocity.y) * c.raibert_gain;
+        let mut step = travel + correction;
+        if step.norm() > c.max_step {
+            step *= c.max_step / step.norm();
+        }
+        Vector3::new(p0.x + step.x, p0.y + step.y, -self.height)
+    }
+
+    fn joint_command(&mut self, input: &GaitInput, foot_velocity: &[Vector3<f64>; 4]) -> JointCommand {
+        let c = &self.config;
+        let n = self.model.num_joints();
+        // Foot targets in the base frame make the stance legs' stiffness hold the body parallel
+        // to the ground; `attitude_gain` adds feedback on the IMU's roll and pitch on top (a
+        // nose-down body extends its front legs).
+        let correction = tilt(&input.estimate.orientation);
+        let to_base = UnitQuaternion::identity().slerp(&correction, c.attitude_gain);
+        let mut q = self.last_q.clone();
+        let mut dq = vec![0.0; n];
+        let (mut kp, mut kd) = (vec![c.stance_kp; n], vec![c.stance_kd; n]);
+        let stance = self.stance();
+        for (leg_index, leg) in self.model.legs().iter().enumerate() {
+            let target = to_base * self.feet[leg_index];
+            match self.model.leg_ik(leg_index, &target) {
+                Ok(angles) => {
+                    for (k, &j) in leg.joints.iter().enumerate() {
+                        q[j] = angles[k];
+                    }
+                }
+                Err(_) => self.ik_failures += 1,
+            }
+            if let Ok(jacobian) = self.model.foot_jacobian(&q, leg_index) {
+                let inverse: Matrix3<f64> = jacobian.try_inverse().unwrap_or_else(Matrix3::zeros);
+                let joint_rates = inverse * (to_base * foot_velocity[leg_index]);
+                for (k, &j) in leg.joints.iter().enumerate() {
+                    dq[j] = joint_rates[k];
+                }
+            }
+            if !stance[leg_index] {
+                for &j in &leg.joints {
+                    kp[j] = c.swing_kp;
+                    kd[j] = c.swing_kd;
+                }
+            }
+        }
+        self.last_q = q.clone();
+        let tau_ff = match self.model.gravity_compensation(input.q, &input.estimate.orientation, stance) {
+            Ok((tau, _)) => tau,
+            Err(_) => vec![0.0; n],
+        };
+        JointCommand { q, dq, kp, kd, tau_ff }
+    }
+}
+
+/// Whether the phase passed `mark` going from `from` to `to` (wrapping at 1).
+fn crossed(from: f64, to: f64, mark: f64) -> bool {
+    if to >= from {
+        from < mark && mark <= to
+    } else {
+        mark > from || mark <= to
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn level_estimate(v: Vector3<f64>) -> BaseEstimate {
+        BaseEstimate {
+            orientation: UnitQuaternion::identity(),
+            angular_velocity: Vector3::zeros(),
+            linear_velocity_world: v,
+            linear_velocity_body: v,
+            position: Vector3::zeros(),
+            contacts: [true; 4],
+        }
+    }
+
+    fn run(gait: &mut TrotGait, command: Vector3<f64>, seconds: f64) -> Vec<JointCommand> {
+        let q0 = RobotModel::tutu().nominal_pose();
+        let estimate = level_estimate(Vector3::new(command.x, command.y, 0.0));
+        (0..(seconds / 0.02) as usize)
+            .map(|_| gait.step(&GaitInput { q: &q0, estimate: &estimate, command, dt: 0.02 }))
+            .collect()
+    }
+
+    #[test]
+    fn standing_still_holds_the_nominal_pose_with_the_weight_on_four_feet() {
+        let model = RobotModel::tutu();
+        let mut gait = TrotGait::new(model.clone(), GaitConfig::default()).unwrap();
+        let out = run(&mut gait, Vector3::zeros(), 1.0);
+        let last = out.last().unwrap();
+        for (a, b) in last.q.iter().zip(model.nominal_pose()) {
+            assert!((a - b).abs() < 1e-9);
+        }
+        assert_eq!(gait.mode(), GaitMode::Standing);
+        let (tau, _) =
+            model.gravity_compensation(&model.nominal_pose(), &UnitQuaternion::identity(), [true; 4]).unwrap();
+        assert_eq!(last.tau_ff, tau);
+    }
+
+    #[test]
+    fn a_command_starts_a_diagonal_trot_with_two_feet_always_down() {
+        let mut gait = TrotGait::new(RobotModel::tutu(), GaitConfig::default()).unwrap();
+        let legs: Vec<&str> = RobotModel::tutu().legs().iter().map(|l| l.name).collect();
+        let mut swings = [0; 4];
+        let q0 = RobotModel::tutu().nominal_pose();
+        let estimate = level_estimate(Vector3::new(0.5, 0.0, 0.0));
+        for _ in 0..100 {
+            gait.step(&GaitInput { q: &q0, estimate: &estimate, command: Vector3::new(0.5, 0.0, 0.0), dt: 0.02 });
+            let stance = gait.stance();
+            assert_eq!(stance.iter().filter(|s| **s).count(), 2, "{stance:?} at phase {}", gait.phase());
+            let fl = legs.iter().position(|n| *n == "FL").unwrap();
+            let rr = legs.iter().position(|n| *n == "RR").unwrap();
+            assert_eq!(stance[fl], stance[rr], "FL and RR move together");
+            for (leg, s) in stance.iter().enumerate() {
+                swings[leg] += !s as usize;
+            }
+        }
+        assert!(swings.iter().all(|&s| s > 30), "every leg swings: {swings:?}");
+    }
+
+    #[test]
+    fn stance_feet_move_backwards_at_the_commanded_speed() {
+        let mut gait = TrotGait::new(RobotModel::tutu(), GaitConfig::default()).unwrap();
+        let command = Vector3::new(0.5, 0.0, 0.0);
+        run(&mut gait, command, 0.5);
+        let stance_leg = gait.stance().iter().position(|s| *s).unwrap();
+        let before = gait.feet[stance_leg];
+        run(&mut gait, command, 0.04);
+        let moved = gait.feet[stance_leg] - before;
+        if gait.stance()[stance_leg] {
+            assert!((moved.x + 0.5 * 0.04).abs() < 1e-9, "{moved:?}");
+        }
+    }
+
+    #[test]
+    fn a_zero_command_steps_in_place_then_stands_on_the_nominal_footprint() {
+        let model = RobotModel::tutu();
+        let mut gait = TrotGait::new(model.clone(), GaitConfig::default()).unwrap();
+        run(&mut gait, Vector3::new(0.6, 0.0, 0.3), 1.0);
+        assert_eq!(gait.mode(), GaitMode::Trotting);
+        let out = run(&mut gait, Vector3::zeros(), 1.2);
+        assert_eq!(gait.mode(), GaitMode::Standing);
+        for leg in 0..4 {
+            assert!((gait.feet[leg] - gait.nominal[leg]).norm() < 0.02, "leg {leg}: {:?}", gait.feet[leg]);
+        }
+        assert!(out.last().unwrap().dq.iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn swing_feet_clear_the_ground_and_land_softly() {
+        let mut gait = TrotGait::new(RobotModel::tutu(), GaitConfig::default()).unwrap();
+        let mut apex: f64 = 0.0;
+        let q0 = RobotModel::tutu().nominal_pose();
+        let estimate = level_estimate(Vector3::new(0.3, 0.0, 0.0));
+        for _ in 0..200 {
+            gait.step(&GaitInput { q: &q0, estimate: &estimate, command: Vector3::new(0.3, 0.0, 0.0), dt: 0.005 });
+            for leg in 0..4 {
+                apex = apex.max(gait.feet[leg].z + gait.height);
+            }
+        }
+        assert!((apex - 0.07).abs() < 0.005, "apex {apex}");
+        assert_eq!(swing_bump(0.0), (0.0, 0.0));
+        assert_eq!(swing_bump(1.0).0, 0.0);
+    }
+
+    #[test]
+    fn bad_parameters_are_refused_by_name() {
+        let err = TrotGait::new(RobotModel::tutu(), GaitConfig { duty: 0.95, ..Default::default() }).unwrap_err();
+        assert!(err.contains("gait.duty"), "{err}");
+    }
+}

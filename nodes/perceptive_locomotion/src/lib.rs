@@ -1,0 +1,207 @@
+//! The perceptive-locomotion runner's core (report §3.2, deployment §4.2): robot state and a
+//! velocity command in, joint targets for the arbiter and odometry out. No I/O.
+//!
+//! The runner is resident: it estimates the base state from every `/lowstate` and runs its
+//! backend every tick whether or not the arbiter forwards its output, so a switch to locomotion
+//! needs no warm-up (§4.2). While inactive it executes a zero command (it stands).
+
+pub mod command;
+pub mod gait;
+
+use abot_estimator::{BaseEstimate, BaseEstimator, EstimatorConfig};
+use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, LowState};
+use abot_msgs::geometry_msgs::msg::{Twist, Vector3 as RosVector3};
+use abot_msgs::nav_msgs::msg::Odometry;
+use abot_msgs::std_msgs::msg::Header;
+use abot_robot::RobotModel;
+use abot_runtime::time::{from_ros_time, to_ros_time};
+use abot_runtime::Nanos;
+use nalgebra::Vector3;
+
+pub use command::{CommandLimits, CommandSource, VelocityInput};
+pub use gait::{GaitConfig, GaitMode, JointCommand, TrotGait};
+
+/// The name the arbiter gives this runner in `BehaviorState.active_runner`.
+pub const RUNNER_NAME: &str = "locomotion";
+
+/// A locomotion controller behind the runner: the heuristic trot, or a learned policy.
+pub trait LocomotionBackend: Send {
+    fn name(&self) -> &'static str;
+    /// What the backend is doing, for `/locomotion/status`.
+    fn mode(&self) -> &'static str;
+    /// One control tick: measured joints (URDF order), the estimate, the command (v_x, v_y, yaw
+    /// rate), dt. Errors are reported and produce no targets.
+    fn step(
+        &mut self,
+        state: &LowState,
+        estimate: &BaseEstimate,
+        command: Vector3<f64>,
+        dt: f64,
+    ) -> Result<JointCommand, String>;
+}
+
+impl LocomotionBackend for TrotGait {
+    fn name(&self) -> &'static str {
+        "gait"
+    }
+
+    fn mode(&self) -> &'static str {
+        TrotGait::mode(self).name()
+    }
+
+    fn step(
+        &mut self,
+        state: &LowState,
+        estimate: &BaseEstimate,
+        command: Vector3<f64>,
+        dt: f64,
+    ) -> Result<JointCommand, String> {
+        let q: Vec<f64> = state.motor_state.iter().map(|m| m.q).collect();
+        Ok(TrotGait::step(self, &gait::GaitInput { q: &q, estimate, command, dt }))
+    }
+}
+
+/// What one runner tick produced.
+pub struct RunnerOutput {
+    pub targets: JointTargets,
+    pub odometry: Odometry,
+}
+
+pub struct LocomotionCore {
+    model: RobotModel,
+    estimator: BaseEstimator,
+    backend: Box<dyn LocomotionBackend>,
+    input: VelocityInput,
+    active: bool,
+    latest: Option<LowState>,
+    estimate: Option<BaseEstimate>,
+    last_state_stamp: Option<Nanos>,
+    last_tick: Option<Nanos>,
+    executed: (Vector3<f64>, CommandSource),
+    /// Backend errors since start, and the newest.
+    pub backend_errors: u64,
+    pub last_backend_error: String,
+}
+
+impl LocomotionCore {
+    pub fn new(
+        model: RobotModel,
+        backend: Box<dyn LocomotionBackend>,
+        limits: CommandLimits,
+        estimator: EstimatorConfig,
+    ) -> Self {
+        LocomotionCore {
+            estimator: BaseEstimator::new(model.clone(), estimator),
+            model,
+            backend,
+            input: VelocityInput::new(limits),
+            active: false,
+            latest: None,
+            estimate: None,
+            last_state_stamp: None,
+            last_tick: None,
+            executed: (Vector3::zeros(), CommandSource::None),
+            backend_errors: 0,
+            last_backend_error: String::new(),
+        }
+    }
+
+    /// Robot state (URDF joint order); the estimator runs on every one, at the motor rate.
+    pub fn on_lowstate(&mut self, state: LowState) {
+        let stamp = from_ros_time(&state.header.stamp);
+        let dt = self.last_state_stamp.map_or(0.0, |last| ((stamp - last) as f64 / 1e9).clamp(0.0, 0.05));
+        if self.last_state_stamp.is_some_and(|last| stamp <= last) {
+            return; // a duplicate or reordered sample: the filter must not integrate it twice
+        }
+        self.last_state_stamp = Some(stamp);
+        self.estimate = Some(self.estimator.update(&state, dt));
+        self.latest = Some(state);
+    }
+
+    pub fn on_cmd_vel(&mut self, twist: &Twist, now: Nanos) -> Result<(), String> {
+        self.input.on_cmd_vel(twist, now)
+    }
+
+    pub fn on_goal_velocity(&mut self, twist: &Twist, now: Nanos) -> Result<(), String> {
+        self.input.on_goal_velocity(twist, now)
+    }
+
+    /// The arbiter's state: this runner is active when it is the one being forwarded.
+    pub fn on_behavior_state(&mut self, state: &BehaviorState) {
+        self.active = state.active_runner == RUNNER_NAME;
+    }
+
+    pub fn is_active(&self) -> bool {
+        self.active
+    }
+
+    pub fn estimate(&self) -> Option<&BaseEstimate> {
+        self.estimate.as_ref()
+    }
+
+    /// One runner tick at `now`; None until robot state has arrived or when the backend fails.
+    pub fn step(&mut self, now: Nanos) -> Option<RunnerOutput> {
+        let dt = self.last_tick.map_or(0.02, |last| ((now - last) as f64 / 1e9).clamp(0.0, 0.1));
+        self.last_tick = Some(now);
+        let (state, estimate) = (self.latest.as_ref()?, self.estimate.as_ref()?);
+        self.executed = if self.active { self.input.current(now) } else { (Vector3::zeros(), CommandSource::None) };
+        let command = match self.backend.step(state, estimate, self.executed.0, dt) {
+            Ok(command) => command,
+            Err(e) => {
+                self.backend_errors += 1;
+                self.last_backend_error = e;
+                return None;
+            }
+        };
+        let header = Header { stamp: to_ros_time(now), frame_id: String::new() };
+        let targets = JointTargets {
+            header: header.clone(),
+            input_stamp: state.header.stamp.clone(),
+            source: format!("{RUNNER_NAME}/{}", self.backend.name()),
+            joint_names: self.model.joint_names().to_vec(),
+            q: command.q,
+            dq: command.dq,
+            kp: command.kp,
+            kd: command.kd,
+            tau_ff: command.tau_ff,
+        };
+        Some(RunnerOutput { targets, odometry: odometry(estimate, header) })
+    }
+
+    pub fn status(&self, now: Nanos) -> LocomotionStatus {
+        let vector = |v: &Vector3<f64>| RosVector3 { x: v.x, y: v.y, z: v.z };
+        let counts = &self.input.counts;
+        LocomotionStatus {
+            header: Header { stamp: to_ros_time(now), frame_id: String::new() },
+            backend: self.backend.name().into(),
+            active: self.active,
+            gait: self.backend.mode().into(),
+            command_source: self.executed.1.name().into(),
+            command: vector(&self.executed.0),
+            estimated_velocity: self.estimate.as_ref().map(|e| vector(&e.linear_velocity_body)).unwrap_or_default(),
+            cmd_vel_received: counts.received,
+            cmd_vel_rejected: counts.rejected,
+            cmd_vel_clipped: counts.clipped,
+            last_rejection: if self.last_backend_error.is_empty() {
+                counts.last_rejection.clone()
+            } else {
+                format!("{} (backend: {})", counts.last_rejection, self.last_backend_error)
+            },
+        }
+    }
+}
+
+/// `/odom`: the estimator's dead-reckoned pose and body-frame twist, frame `odom` → `base`.
+fn odometry(estimate: &BaseEstimate, mut header: Header) -> Odometry {
+    header.frame_id = "odom".into();
+    let mut odom = Odometry { header, child_frame_id: "base".into(), ..Default::default() };
+    let (p, o) = (&estimate.position, estimate.orientation.quaternion());
+    let pose = &mut odom.pose.pose;
+    (pose.position.x, pose.position.y, pose.position.z) = (p.x, p.y, p.z);
+    (pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z) = (o.w, o.i, o.j, o.k);
+    let twist = &mut odom.twist.twist;
+    let (v, w) = (&estimate.linear_velocity_body, &estimate.angular_velocity);
+    (twist.linear.x, twist.linear.y, twist.linear.z) = (v.x, v.y, v.z);
+    (twist.angular.x, twist.angular.y, twist.angular.z) = (w.x, w.y, w.z);
+    odom
+}

@@ -1,0 +1,125 @@
+//! perceptive_locomotion node: the I/O shell around `LocomotionCore`, ticking at 50 Hz (§4.2).
+//! The estimator sees every `/lowstate`; on sim time each tick waits (bounded) for the robot state
+//! of that instant, so lockstep runs are deterministic.
+
+use std::time::Duration;
+
+use abot_estimator::EstimatorConfig;
+use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, LowState};
+use abot_msgs::geometry_msgs::msg::Twist;
+use abot_msgs::nav_msgs::msg::Odometry;
+use abot_robot::RobotModel;
+use abot_runtime::rate::RateLoop;
+use abot_runtime::time::{from_ros_time, Nanos};
+use abot_runtime::{qos, NodeSetup, Parameters, Publisher, Shell, Subscription};
+use anyhow::{bail, Context, Result};
+use perceptive_locomotion::{CommandLimits, GaitConfig, LocomotionBackend, LocomotionCore, TrotGait};
+
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("perceptive_locomotion: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn gait_config(p: &mut Parameters) -> Result<GaitConfig> {
+    let d = GaitConfig::default();
+    Ok(GaitConfig {
+        period_s: p.get_in_range("gait_period_s", d.period_s, 0.2, 1.0)?,
+        duty: p.get_in_range("gait_duty", d.duty, 0.3, 0.7)?,
+        swing_height: p.get_in_range("swing_height", d.swing_height, 0.02, 0.15)?,
+        stance_kp: p.get_in_range("stance_kp", d.stance_kp, 1.0, 100.0)?,
+        stance_kd: p.get_in_range("stance_kd", d.stance_kd, 0.0, 10.0)?,
+        swing_kp: p.get_in_range("swing_kp", d.swing_kp, 1.0, 100.0)?,
+        swing_kd: p.get_in_range("swing_kd", d.swing_kd, 0.0, 10.0)?,
+        raibert_gain: p.get_in_range("raibert_gain", d.raibert_gain, 0.0, 0.5)?,
+        integral_gain: p.get_in_range("velocity_integral_gain", d.integral_gain, 0.0, 10.0)?,
+        integral_limit: p.get_in_range("velocity_integral_limit", d.integral_limit, 0.0, 1.0)?,
+        standstill_threshold: p.get_in_range("standstill_threshold", d.standstill_threshold, 0.0, 0.3)?,
+        max_step: p.get_in_range("max_step", d.max_step, 0.02, 0.3)?,
+        attitude_gain: p.get_in_range("attitude_gain", d.attitude_gain, 0.0, 2.0)?,
+    })
+}
+
+fn limits(p: &mut Parameters) -> Result<CommandLimits> {
+    let d = CommandLimits::default();
+    Ok(CommandLimits {
+        max_forward: p.get_in_range("max_forward_speed", d.max_forward, 0.0, 3.0)?,
+        max_backward: p.get_in_range("max_backward_speed", d.max_backward, 0.0, 3.0)?,
+        max_lateral: p.get_in_range("max_lateral_speed", d.max_lateral, 0.0, 3.0)?,
+        max_yaw_rate: p.get_in_range("max_yaw_rate", d.max_yaw_rate, 0.0, 5.0)?,
+        reject_factor: p.get_in_range("reject_factor", d.reject_factor, 1.0, 1000.0)?,
+        cmd_vel_timeout: (p.get_in_range("cmd_vel_timeout_ms", 500.0, 10.0, 10_000.0)? * 1e6) as Nanos,
+        goal_timeout: (p.get_in_range("goal_timeout_ms", 200.0, 10.0, 10_000.0)? * 1e6) as Nanos,
+    })
+}
+
+fn run() -> Result<()> {
+    let mut setup = NodeSetup::from_args("perceptive_locomotion")?;
+    let p = &mut setup.params;
+    let urdf: String = p.get("urdf", "urdf/tutu.urdf".to_string())?;
+    let backend_name: String = p.get("backend", "gait".to_string())?;
+    let rate_hz = p.get_in_range("rate_hz", 50.0, 1.0, 1000.0)?;
+    let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
+    let limits = limits(p)?;
+    let gait = gait_config(p)?;
+    let defaults = EstimatorConfig::default();
+    let estimator = EstimatorConfig {
+        contact_force: p.get_in_range("contact_force", defaults.contact_force, 0.0, 500.0)?,
+        accel_noise: p.get_in_range("accel_noise", defaults.accel_noise, 1e-6, 100.0)?,
+        leg_velocity_noise: p.get_in_range("leg_velocity_noise", defaults.leg_velocity_noise, 1e-6, 10.0)?,
+    };
+    setup.params.clone().finish()?;
+    let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading {urdf}"))?;
+    let backend: Box<dyn LocomotionBackend> = match backend_name.as_str() {
+        "gait" => Box::new(TrotGait::new(model.clone(), gait).map_err(anyhow::Error::msg)?),
+        other => bail!("parameter `backend`: unknown backend `{other}` (gait)"),
+    };
+    let mut core = LocomotionCore::new(model, backend, limits, estimator);
+
+    let mut shell = Shell::start(&setup)?;
+    let node = &mut shell.node;
+    let mut lowstate = Subscription::<LowState>::new(node, "/lowstate", qos::ros_default())?;
+    let mut cmd_vel = Subscription::<Twist>::new(node, "/cmd_vel", qos::ros_default())?;
+    let mut goal_vel = Subscription::<Twist>::new(node, "/behavior/cmd_vel", qos::ros_default())?;
+    let mut behavior = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
+    let mut targets = Publisher::<JointTargets>::new(node, "/joint_targets/locomotion", qos::command())?;
+    let mut odom = Publisher::<Odometry>::new(node, "/odom", qos::ros_default())?;
+    let mut status = Publisher::<LocomotionStatus>::new(node, "/locomotion/status", qos::ros_default())?;
+    log::info!("locomotion runner ready, backend `{backend_name}`");
+
+    let mut rate = RateLoop::new(shell.clock.clone(), rate_hz);
+    let mut ticks: u64 = 0;
+    while !shell.should_stop() {
+        let Some(tick) = rate.wait() else { continue };
+        let now = if shell.clock.is_sim() { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
+        // Lockstep: act on the state of this very instant (bounded wait); otherwise on the newest.
+        let wait = if shell.clock.is_sim() { sync_timeout } else { Duration::ZERO };
+        lowstate.feed_until(now, wait, |s| from_ros_time(&s.header.stamp), |s| core.on_lowstate(s));
+        for state in behavior.drain() {
+            core.on_behavior_state(&state);
+        }
+        for twist in cmd_vel.drain() {
+            if let Err(reason) = core.on_cmd_vel(&twist, now) {
+                log::warn!("{reason}");
+            }
+        }
+        for twist in goal_vel.drain() {
+            if let Err(reason) = core.on_goal_velocity(&twist, now) {
+                log::warn!("{reason}");
+            }
+        }
+        if let Some(out) = core.step(now) {
+            targets.publish(out.targets);
+            odom.publish(out.odometry);
+        }
+        if ticks.is_multiple_of(5) {
+            status.publish(core.status(now));
+        }
+        ticks += 1;
+    }
+    Ok(())
+}
