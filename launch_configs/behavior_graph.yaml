@@ -13,7 +13,8 @@ poses:
   lying: {hip: 0.0, thigh: 1.2, calf: -2.7}   # the folded pose the robot boots in
 states:
   passive:  {behavior: damping}
-  stand_up: {behavior: move_to, pose: nominal, duration_s: 2.0, next: stand}
+  # A robot on its side must not be pushed up: stand-up gives up beyond 45 deg of tilt.
+  stand_up: {behavior: move_to, pose: nominal, duration_s: 2.0, next: stand, max_tilt_deg: 45.0, on_fault: damp}
   stand:    {behavior: hold, pose: nominal, blend_s: 0.5}
   lie_down: {behavior: move_to, pose: lying, duration_s: 2.0, next: passive}
   damp:     {behavior: damping}
@@ -28,7 +29,7 @@ states:
     on_fault: recovery
   # Recovery after a fault: damp (the safe way down), fold the legs, then wait for `stand`.
   recovery:          {behavior: damping, duration_s: 0.5, next: recovery_fold}
-  recovery_fold:     {behavior: move_to, pose: lying, duration_s: 2.0, next: passive}
+  recovery_fold:     {behavior: move_to, pose: lying, duration_s: 2.0, next: passive, feedforward: false}
 skills:
   stand:       {to: stand_up, from: [passive, damp, lie_down, locomotion, recovery_fold], routes: {locomotion: stand}}
   walk:        {to: locomotion, from: [stand]}

@@ -34,6 +34,9 @@ nodes:
       graph: launch_configs/behavior_graph.yaml
   - name: perceptive_locomotion
     exec: [perceptive_locomotion]
+    # Not required: if the runner dies the arbiter sees its output go stale and recovers the robot
+    # (damp, fold, wait for `stand`); the graph must not go away under a walking robot.
+    required: false
     params:
       backend: gait
       gait_period_s: 0.4           # one trot cycle

@@ -115,9 +115,217 @@ fn print_transitions(obs: &Observer) {
     }
 }
 
-#[allow(dead_code)]
 fn is_damping(cmd: &LowCmd) -> bool {
     cmd.mode == LowCmd::MODE_SERVO && cmd.motor_cmd.iter().all(|m| m.kp == 0.0 && m.kd > 0.0)
+}
+
+fn planar_speed(t: &Truth) -> f64 {
+    t.velocity_body.xy().norm()
+}
+
+#[test]
+fn a_zero_command_brings_the_robot_to_a_standstill() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = walking();
+    let start = obs.sim_time();
+    obs.drive(0.5, 0.0, 0.0, start + 3 * SEC, WALL);
+    let stop = obs.sim_time();
+    obs.drive(0.0, 0.0, 0.0, stop + 3 * SEC, WALL);
+    let last = since(&obs, stop + 2 * SEC);
+    let drift = (last.last().unwrap().position - last[0].position).xy().norm();
+    let speed = mean(last.iter().map(planar_speed));
+    let status = obs.locomotion.clone().expect("locomotion status");
+    println!(
+        "after 3 s of zero command: mean speed {speed:.3} m/s, moved {:.1} mm in the last second, gait `{}`",
+        drift * 1e3,
+        status.gait
+    );
+    assert!(speed < 0.05 && drift < 0.02, "still moving: {speed:.3} m/s, {drift:.3} m");
+    assert_eq!(status.gait, "standing", "still stepping");
+    assert!(worst_tilt(&since(&obs, start)) < 15.0);
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
+#[test]
+fn when_cmd_vel_goes_quiet_the_robot_stops_within_1_s() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = walking();
+    let start = obs.sim_time();
+    obs.drive(0.5, 0.0, 0.0, start + 3 * SEC, WALL);
+    // The newest /cmd_vel the runner got: drive() publishes every 50 ms of sim time.
+    let silent_from = obs.sim_time();
+    obs.wait_sim_time(silent_from + 3 * SEC, WALL);
+    let after = since(&obs, silent_from);
+    // Stopped: from then on the base stays within 5 cm of where it is (stepping in place sways).
+    let stopped_at = after
+        .iter()
+        .enumerate()
+        .find(|(k, t)| after[*k..].iter().all(|u| (u.position - t.position).xy().norm() < 0.05))
+        .map(|(_, t)| t.time)
+        .expect("never stopped");
+    let took = (stopped_at - silent_from) as f64 / 1e9;
+    if std::env::var("ABOT_DEBUG").is_ok() {
+        for t in after.iter().step_by(10) {
+            println!(
+                "  {:.2} v=({:.3}, {:.3})",
+                (t.time - silent_from) as f64 / 1e9,
+                t.velocity_body.x,
+                t.velocity_body.y
+            );
+        }
+    }
+    let coasted = (after.last().unwrap().position - after[0].position).xy().norm();
+    println!(
+        "last /cmd_vel at {:.2} s; at rest (within 5 cm from then on) {took:.2} s later (limit 1 s); coasted {coasted:.2} m",
+        silent_from as f64 / 1e9
+    );
+    assert!(took <= 1.0, "took {took:.2} s to stop");
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
+#[test]
+fn nan_and_absurd_cmd_vel_are_rejected_and_counted_and_the_robot_stays_safe() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = walking();
+    let start = obs.sim_time();
+    obs.drive(0.3, 0.0, 0.0, start + SEC, WALL);
+    for _ in 0..3 {
+        obs.cmd_vel(f64::NAN, 0.0, 0.0);
+        obs.cmd_vel(0.0, 0.0, 1e9);
+        obs.cmd_vel(1e9, f64::INFINITY, 0.0);
+    }
+    obs.drive(0.3, 0.0, 0.0, obs.sim_time() + 2 * SEC, WALL);
+    assert!(obs.wait_until(Duration::from_secs(5), |o| o.locomotion.as_ref().is_some_and(|s| s.cmd_vel_rejected >= 9)));
+    let status = obs.locomotion.clone().unwrap();
+    let window = since(&obs, start);
+    let tilt = worst_tilt(&window);
+    let fastest = window.iter().map(planar_speed).fold(0.0, f64::max);
+    println!(
+        "runner: {} /cmd_vel received, {} rejected (\"{}\"); worst tilt {tilt:.1} deg, top speed {fastest:.2} m/s",
+        status.cmd_vel_received, status.cmd_vel_rejected, status.last_rejection
+    );
+    assert_eq!(status.cmd_vel_rejected, 9);
+    assert!(tilt < 15.0 && fastest < 0.8, "unsafe after bad commands");
+    let finite = obs.lowcmds.iter().all(|c| c.motor_cmd.iter().all(|m| m.q.is_finite() && m.dq.is_finite()));
+    assert!(finite, "a non-finite value reached the motors");
+    assert_eq!(obs.states.last().unwrap().state, "locomotion", "kept walking on the last good command");
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
+#[test]
+fn twenty_stand_walk_switches_without_a_fall_and_without_jumps() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = walking();
+    let start = obs.sim_time();
+    let first = obs.arbiter_commands.len();
+    let mut switches = 1; // walking() switched once already
+    while switches < 20 {
+        obs.drive(0.3, 0.0, 0.0, obs.sim_time() + SEC, WALL);
+        obs.command("stand", 0);
+        obs.drive(0.0, 0.0, 0.0, obs.sim_time() + SEC, WALL);
+        obs.command("walk", 0);
+        switches += 2;
+    }
+    obs.drive(0.3, 0.0, 0.0, obs.sim_time() + SEC, WALL);
+    obs.poll();
+    let commands = &obs.arbiter_commands[first..];
+    let mut worst = (0.0, String::new(), 0, 0);
+    for (k, pair) in commands.windows(2).enumerate() {
+        for (j, (a, b)) in pair[0].q.iter().zip(&pair[1].q).enumerate() {
+            if (b - a).abs() > worst.0 {
+                let at = format!("{} ({} -> {})", pair[1].joint_names[j], pair[0].source, pair[1].source);
+                worst = ((b - a).abs(), at, k, j);
+            }
+        }
+    }
+    if std::env::var("ABOT_DEBUG").is_ok() {
+        for c in &commands[worst.2.saturating_sub(8)..(worst.2 + 8).min(commands.len())] {
+            let t = abot_runtime::time::from_ros_time(&c.header.stamp) as f64 / 1e9;
+            println!("  {t:.2} {} q={:.3} kp={:.1}", c.source, c.q[worst.3], c.kp[worst.3]);
+        }
+    }
+    // Jumps at the switches themselves: the tick where the source changes.
+    let mut at_switch: f64 = 0.0;
+    for pair in commands.windows(2).filter(|p| p[0].source != p[1].source) {
+        for (a, b) in pair[0].q.iter().zip(&pair[1].q) {
+            at_switch = at_switch.max((b - a).abs());
+        }
+    }
+    let walks = obs.states.windows(2).filter(|w| w[0].state != "locomotion" && w[1].state == "locomotion").count();
+    let tilt = worst_tilt(&since(&obs, start));
+    println!(
+        "{switches} switches ({walks} into locomotion seen); largest per-tick target jump at a switch {at_switch:.3} rad; \
+         anywhere {:.3} rad at {} (a swing); worst tilt {tilt:.1} deg",
+        worst.0, worst.1
+    );
+    print_transitions(&obs);
+    assert!(walks >= 10, "the arbiter did not switch into locomotion 10 times");
+    assert!(tilt < 15.0, "tilted {tilt:.1} deg");
+    assert!(at_switch < 0.3, "a target jumped {at_switch:.3} rad in one tick at a switch");
+    assert!(worst.0 < 0.35, "a target jumped {:.3} rad in one tick", worst.0);
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
+#[test]
+fn estop_while_walking_damps_and_the_robot_comes_down_without_tipping() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = walking();
+    let start = obs.sim_time();
+    obs.drive(0.5, 0.0, 0.0, start + 2 * SEC, WALL);
+    let stopped_at = obs.sim_time();
+    obs.estop();
+    assert!(
+        obs.wait_until(WALL, |o| o.lowcmds.iter().rev().take(5).filter(|c| is_damping(c)).count() == 5),
+        "no damping after /estop\n{}",
+        graph.dump()
+    );
+    obs.wait_sim_time(obs.sim_time() + 2 * SEC, WALL);
+    let after = since(&obs, stopped_at);
+    let tilt = worst_tilt(&after);
+    let height = after.last().unwrap().position.z;
+    println!("e-stop while walking at 0.5 m/s: damping, down to {height:.3} m, worst tilt {tilt:.1} deg");
+    assert!(tilt < 30.0, "tipped to {tilt:.1} deg");
+    assert!(obs.states.last().unwrap().estop_latched);
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
+#[test]
+fn a_goal_two_metres_ahead_is_reached_within_15_cm() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = walking();
+    // From standing: the goal itself switches to locomotion (by the graph's `walk` skill).
+    obs.command("stand", 0);
+    obs.wait_sim_time(obs.sim_time() + SEC, WALL);
+    assert!(obs.wait_until(WALL, |o| !o.odometry.is_empty()));
+    let origin = *obs.truth.last().unwrap();
+    obs.goal("base", 2.0, 0.0);
+    let reached = obs.wait_until(WALL, |o| {
+        o.states.last().is_some_and(|s| s.reason == "goal reached") || o.sim_time() > origin.time + 20 * SEC
+    });
+    obs.wait_sim_time(obs.sim_time() + SEC, WALL);
+    let end = *obs.truth.last().unwrap();
+    let (s, c) = origin.yaw.sin_cos();
+    let goal = origin.position.xy() + nalgebra::Vector2::new(2.0 * c, 2.0 * s);
+    let miss = (end.position.xy() - goal).norm();
+    let took = obs
+        .states
+        .iter()
+        .find(|s| s.reason == "goal reached")
+        .map(|s| (abot_runtime::time::from_ros_time(&s.header.stamp) - origin.time) as f64 / 1e9);
+    let odom_travel = {
+        let first = obs.odometry.iter().find(|o| abot_runtime::time::from_ros_time(&o.header.stamp) >= origin.time);
+        let (a, b) = (&first.unwrap().pose.pose.position, &obs.odometry.last().unwrap().pose.pose.position);
+        ((b.x - a.x).powi(2) + (b.y - a.y).powi(2)).sqrt()
+    };
+    let true_travel = (end.position - origin.position).xy().norm();
+    println!(
+        "goal 2 m ahead: ended {miss:.3} m from it (limit 0.15), reached in {took:?} s; travelled {true_travel:.3} m, \
+         odometry says {odom_travel:.3} m"
+    );
+    print_transitions(&obs);
+    assert!(reached && took.is_some(), "goal never reported reached");
+    assert!(miss < 0.15, "missed the goal by {miss:.3} m");
+    assert!(graph.stop(), "{}", graph.dump());
 }
 
 /// Tuning aid, not a check: `ABOT_DRIVE="vx vy wz seconds" cargo test --release -p abot-integration
@@ -146,4 +354,33 @@ fn trace() {
     }
     print_transitions(&obs);
     graph.stop();
+}
+
+#[test]
+fn a_killed_runner_leads_to_recovery_not_a_fall() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = walking();
+    let start = obs.sim_time();
+    obs.drive(0.4, 0.0, 0.0, start + 2 * SEC, WALL);
+    graph.kill_node("perceptive_locomotion");
+    let killed_at = obs.sim_time();
+    assert!(
+        obs.wait_until(WALL, |o| o.states.last().is_some_and(|s| s.state == "passive")),
+        "no recovery to rest after the runner died\n{}",
+        graph.dump()
+    );
+    let after = since(&obs, killed_at);
+    let tilt = worst_tilt(&after);
+    let recovery = obs.states.iter().find(|s| s.state == "recovery").expect("went through recovery");
+    let noticed = (abot_runtime::time::from_ros_time(&recovery.header.stamp) - killed_at) as f64 / 1e9;
+    print_transitions(&obs);
+    println!(
+        "runner killed while walking at 0.4 m/s: recovery {:.2} s later ({}), down to {:.3} m, worst tilt {tilt:.1} deg",
+        noticed,
+        recovery.reason,
+        after.last().unwrap().position.z
+    );
+    assert!(noticed < 0.5, "took {noticed:.2} s to notice");
+    assert!(tilt < 30.0, "tipped to {tilt:.1} deg");
+    graph.stop(); // the launcher reports the killed node: not a clean exit, by design
 }

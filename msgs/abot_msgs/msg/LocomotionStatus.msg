@@ -10,4 +10,6 @@ geometry_msgs/Vector3 estimated_velocity  # base linear velocity in the base fra
 uint64 cmd_vel_received
 uint64 cmd_vel_rejected         # NaN/Inf or absurd components: ignored, the runner keeps the last good one
 uint64 cmd_vel_clipped          # components beyond the configured limits, clipped
+uint64 goal_velocity_rejected   # /behavior/cmd_vel samples refused
+uint64 lowstate_rejected        # robot states with NaN/Inf, ignored (the runner goes quiet when none is fresh)
 string last_rejection

@@ -34,7 +34,7 @@ impl Default for ApproachConfig {
             k_yaw: 1.0,
             standoff: 0.0,
             epsilon: 0.1,
-            tolerance: 0.08,
+            tolerance: 0.05,
             max_forward: 0.5,
             max_lateral: 0.3,
             max_yaw_rate: 0.8,
@@ -95,20 +95,16 @@ impl Goal {
             return Err(format!("goal position ({}, {}) is not finite", p.x, p.y));
         }
         let local = Vector2::new(p.x, p.y);
+        let odometry = odometry.ok_or("a goal needs odometry (/odom), none yet")?;
+        let (position, yaw) = base_pose(odometry);
         let goal = match pose.header.frame_id.as_str() {
-            "base" | "base_link" => {
-                let odometry = odometry.ok_or("a goal in `base` needs odometry (/odom), none yet")?;
-                let (position, yaw) = base_pose(odometry);
-                position + rotate(local, yaw)
-            }
+            "base" | "base_link" => position + rotate(local, yaw),
             "odom" => local,
             other => return Err(format!("goal frame `{other}` unknown (base, odom)")),
         };
-        if let Some(odometry) = odometry {
-            let distance = (goal - base_pose(odometry).0).norm();
-            if distance > config.max_distance {
-                return Err(format!("goal is {distance:.1} m away, more than {} m", config.max_distance));
-            }
+        let distance = (goal - position).norm();
+        if distance.is_nan() || distance > config.max_distance {
+            return Err(format!("goal is {distance:.1} m away, more than {} m", config.max_distance));
         }
         Ok(Goal { x: goal.x, y: goal.y })
     }

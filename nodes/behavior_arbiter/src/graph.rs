@@ -68,6 +68,13 @@ pub struct StateSpec {
     pub runner_stale_ms: Option<f64>,
     #[serde(default)]
     pub on_fault: Option<String>,
+    /// Gravity feedforward of posture behaviours (off for folding a robot that may have fallen).
+    #[serde(default = "yes")]
+    pub feedforward: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl StateSpec {
@@ -150,15 +157,50 @@ impl GraphSpec {
         };
         state(&self.initial, "initial")?;
         state(&self.estop_state, "estop_state")?;
-        if !self.skills.contains_key(&self.estop_reset_skill) {
+        let Some(reset) = self.skills.get(&self.estop_reset_skill) else {
             return Err(format!("estop_reset_skill `{}` is not a skill", self.estop_reset_skill));
+        };
+        // The e-stop state damps, at once and for good: nothing may lead out of it but the reset.
+        let estop = &self.states[&self.estop_state];
+        if estop.behavior().ok() != Some(Behavior::Damping)
+            || estop.blend_s.is_some()
+            || estop.next.is_some()
+            || estop.on_fault.is_some()
+        {
+            return Err(format!(
+                "estop_state `{}` must be plain damping (no blend_s, next, duration_s or on_fault)",
+                self.estop_state
+            ));
         }
+        if !reset.from.contains(&self.estop_state) {
+            return Err(format!(
+                "estop_reset_skill `{}` must be allowed from `{}`",
+                self.estop_reset_skill, self.estop_state
+            ));
+        }
+        // States entered without a command (start, end of a move, faults, the reset) are entered
+        // without the entry checks, so they must not need them.
+        let unguarded = |name: &str, context: &str| {
+            let spec = &self.states[name];
+            if spec.runner.is_some() || spec.enter_near.is_some() {
+                return Err(format!("{context} `{name}` must not be a runner state or have enter_near"));
+            }
+            Ok(())
+        };
+        unguarded(&self.initial, "initial")?;
+        state(&reset.to, "estop reset target")?;
+        unguarded(&reset.to, "estop reset target")?;
         for (name, spec) in &self.states {
             if let Some(next) = &spec.next {
                 state(next, &format!("state `{name}`.next"))?;
+                unguarded(next, &format!("state `{name}`.next"))?;
             }
             if let Some(fault) = &spec.on_fault {
                 state(fault, &format!("state `{name}`.on_fault"))?;
+                unguarded(fault, &format!("state `{name}`.on_fault"))?;
+                if fault == name {
+                    return Err(format!("state `{name}`: on_fault must lead elsewhere"));
+                }
             }
             let gated = spec.max_tilt_deg.is_some() || spec.runner_stale_ms.is_some();
             if gated != spec.on_fault.is_some() {

@@ -40,6 +40,10 @@ pub struct ArbiterConfig {
     /// the approach law of §3.3.2.
     pub goal_skill: String,
     pub approach: ApproachConfig,
+    /// Runner gains beyond these are refused here, before the bridge would refuse them (same
+    /// defaults as the bridge's `max_kp` / `max_kd`).
+    pub max_kp: f64,
+    pub max_kd: f64,
 }
 
 impl Default for ArbiterConfig {
@@ -52,6 +56,8 @@ impl Default for ArbiterConfig {
             limit_margin: 0.03,
             goal_skill: "walk".into(),
             approach: ApproachConfig::default(),
+            max_kp: 200.0,
+            max_kd: 20.0,
         }
     }
 }
@@ -100,6 +106,10 @@ pub struct ArbiterCore {
     odometry: Option<Odometry>,
     pending_goal: Option<PoseStamped>,
     goal: Option<Goal>,
+    /// A goal was dropped: send the runner one zero velocity so it does not coast on the last.
+    goal_dropped: bool,
+    /// Robot states and odometry refused as non-finite.
+    pub rejected_inputs: u64,
 }
 
 /// A runner's newest targets.
@@ -114,8 +124,9 @@ pub struct RunnerFeed {
 /// A blend into the current state: from a frozen output, or from a runner that keeps running.
 #[derive(Debug, Clone)]
 struct Blend {
+    /// The outgoing output: refreshed every tick from a live runner, else frozen at the switch.
     from: JointTargets,
-    from_runner: Option<String>,
+    from_runner: Option<(String, Nanos)>,
     start: Nanos,
     duration_s: f64,
 }
@@ -137,6 +148,9 @@ impl ArbiterCore {
     pub fn new(model: RobotModel, graph: GraphSpec, config: ArbiterConfig) -> Result<Self, ArbiterError> {
         graph.validate().map_err(ArbiterError::Graph)?;
         config.approach.validate().map_err(ArbiterError::Graph)?;
+        if !graph.runners().is_empty() && !graph.skills.contains_key(&config.goal_skill) {
+            return Err(ArbiterError::Graph(format!("goal_skill `{}` is not a skill of the graph", config.goal_skill)));
+        }
         let initial = graph.initial.clone();
         Ok(ArbiterCore {
             graph,
@@ -163,6 +177,8 @@ impl ArbiterCore {
             odometry: None,
             pending_goal: None,
             goal: None,
+            goal_dropped: false,
+            rejected_inputs: 0,
         })
     }
 
@@ -172,6 +188,15 @@ impl ArbiterCore {
 
     /// Robot state in URDF joint order (`/lowstate`), received at `now` on the arbiter's clock.
     pub fn on_lowstate(&mut self, state: LowState, now: Nanos) {
+        let o = &state.imu_orientation;
+        let finite = state.motor_state.iter().all(|m| m.q.is_finite() && m.dq.is_finite())
+            && [o.w, o.x, o.y, o.z].iter().all(|v| v.is_finite())
+            && (o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z) > 0.5;
+        if !finite {
+            // Ignored: the previous state ages and goes stale as if this one never came.
+            self.rejected_inputs += 1;
+            return;
+        }
         self.latest = Some(state);
         self.latest_received = now;
     }
@@ -186,6 +211,9 @@ impl ArbiterCore {
     pub fn on_estop(&mut self, stop: bool) {
         if stop {
             self.estop_requested = true;
+            // Nothing queued before the stop may act after it (a reset must come after it).
+            self.pending.clear();
+            self.pending_goal = None;
         }
     }
 
@@ -222,8 +250,10 @@ impl ArbiterCore {
                 return Err(format!("{name} holds {v}"));
             }
         }
-        if t.kp.iter().chain(&t.kd).any(|g| *g < 0.0) {
-            return Err("negative gain".into());
+        if t.kp.iter().any(|g| !(0.0..=self.config.max_kp).contains(g))
+            || t.kd.iter().any(|g| !(0.0..=self.config.max_kd).contains(g))
+        {
+            return Err(format!("gains outside kp [0, {}], kd [0, {}]", self.config.max_kp, self.config.max_kd));
         }
         let reorder = |values: &[f64]| self.model.reorder_from(&t.joint_names, values).map_err(|e| e.to_string());
         Ok(JointTargets {
@@ -239,7 +269,12 @@ impl ArbiterCore {
 
     /// The estimator's odometry (`/odom`), for goal approach.
     pub fn on_odometry(&mut self, odometry: Odometry) {
-        self.odometry = Some(odometry);
+        let (p, o) = (&odometry.pose.pose.position, &odometry.pose.pose.orientation);
+        if [p.x, p.y, p.z, o.w, o.x, o.y, o.z].iter().all(|v| v.is_finite()) {
+            self.odometry = Some(odometry);
+        } else {
+            self.rejected_inputs += 1;
+        }
     }
 
     /// A spatial goal (`/goal_pose`, frame `base` or `odom`); applied at the next tick.
@@ -257,19 +292,17 @@ impl ArbiterCore {
     }
 
     fn enter(&mut self, next: &str, now: Nanos, reason: String) {
-        let from_runner = self.runner_of(&self.state);
+        let from_runner = self.runner_of(&self.state).map(|r| (r, self.stale_after(&self.state)));
         if next != self.state {
             self.previous = std::mem::replace(&mut self.state, next.to_string());
+            // A goal belongs to the state it was given in.
+            self.drop_goal();
         }
         self.blend = match (self.graph.states[next].blend_s, &self.last_output) {
-            (Some(duration_s), Some(from)) => {
-                Some(Blend { from: from.clone(), from_runner, start: now, duration_s })
-            }
+            (Some(duration_s), Some(from)) => Some(Blend { from: from.clone(), from_runner, start: now, duration_s }),
             _ => None,
         };
-        if self.runner_of(next).is_none() {
-            self.goal = None;
-        }
+
         self.entered_at = now;
         self.start_q = self.measured_q();
         self.reason = reason;
@@ -302,14 +335,14 @@ impl ArbiterCore {
                 self.entry_guard(&to, now).map(|_| to)
             }
         };
-        // Any new command interrupts a goal being approached.
-        self.goal = None;
         match verdict {
             Ok(next) => {
                 if command.skill == self.graph.estop_reset_skill {
                     self.estop_latched = false;
                 }
                 self.last_accepted = true;
+                // Any new command interrupts a goal being approached.
+                self.drop_goal();
                 self.enter(&next, now, format!("command `{}`", command.skill));
             }
             Err(reason) => {
@@ -328,10 +361,27 @@ impl ArbiterCore {
         }
     }
 
-    /// The runner's targets if they arrived within `stale_ms` of `now`.
+    /// The runner's targets if they arrived within `stale` of `now` and were computed from a
+    /// robot state no more than `stale` older than the newest one here (a runner cut off from the
+    /// robot state must not pass for alive).
     fn fresh_runner_targets(&self, runner: &str, now: Nanos, stale: Nanos) -> Option<&JointTargets> {
         let feed = self.runners.get(runner)?;
-        feed.targets.as_ref().filter(|_| now - feed.received <= stale)
+        let newest_state = self.latest.as_ref().map_or(Nanos::MIN, |s| from_ros_time(&s.header.stamp));
+        feed.targets
+            .as_ref()
+            .filter(|t| now - feed.received <= stale && newest_state - from_ros_time(&t.input_stamp) <= stale)
+    }
+
+    /// The runners whose output this tick will use: the active one and one being blended out.
+    pub fn runners_in_use(&self) -> Vec<String> {
+        let blended = self.blend.as_ref().and_then(|b| b.from_runner.as_ref().map(|(r, _)| r.clone()));
+        self.runner_of(&self.state).into_iter().chain(blended).collect()
+    }
+
+    fn drop_goal(&mut self) {
+        if self.goal.take().is_some() {
+            self.goal_dropped = true;
+        }
     }
 
     fn stale_after(&self, state: &str) -> Nanos {
@@ -343,15 +393,18 @@ impl ArbiterCore {
     fn entry_guard(&self, state: &str, now: Nanos) -> Result<(), String> {
         let spec = &self.graph.states[state];
         if let Some(near) = &spec.enter_near {
-            let Some(q) = self.measured_q() else { return Err(format!("`{state}` needs robot state first")) };
+            let fresh = self.latest.is_some() && now - self.latest_received <= self.config.state_stale_after;
+            let Some(q) = self.measured_q().filter(|_| fresh) else {
+                return Err(format!("`{state}` needs fresh robot state"));
+            };
             let pose = self.pose(&near.pose);
             let (worst, joint) = q
                 .iter()
                 .zip(&pose)
                 .enumerate()
                 .map(|(j, (a, b))| ((a - b).abs(), j))
-                .fold((0.0, 0), |best, x| if x.0 > best.0 { x } else { best });
-            if worst > near.tolerance_rad {
+                .fold((0.0, 0), |best, x| if x.0 > best.0 || x.0.is_nan() { x } else { best });
+            if worst.is_nan() || worst > near.tolerance_rad {
                 return Err(format!(
                     "`{state}` needs every joint within {} rad of `{}`: {} is {worst:.3} rad away",
                     near.tolerance_rad,
@@ -378,7 +431,8 @@ impl ArbiterCore {
             up.z.clamp(-1.0, 1.0).acos().to_degrees()
         });
         let fault = if let (Some(limit), Some(tilt)) = (spec.max_tilt_deg, tilt) {
-            (tilt > limit).then(|| format!("tilt {tilt:.1} deg beyond {limit} deg"))
+            // Written so that a NaN tilt is a fault too.
+            (tilt.is_nan() || tilt > limit).then(|| format!("tilt {tilt:.1} deg beyond {limit} deg"))
         } else {
             None
         };
@@ -431,12 +485,16 @@ impl ArbiterCore {
 
     /// The approach velocity towards the active goal, or None (and the goal done) once reached.
     fn goal_velocity(&mut self) -> Option<Twist> {
+        if std::mem::take(&mut self.goal_dropped) && self.goal.is_none() {
+            return Some(Twist::default());
+        }
         let goal = self.goal.as_ref()?;
         let odometry = self.odometry.as_ref()?;
         match goal.approach(odometry, &self.config.approach) {
             Some(u) => Some(u),
             None => {
                 self.goal = None;
+                self.goal_dropped = false;
                 self.reason = "goal reached".into();
                 self.changed = true;
                 // One zero command so the runner stops at once instead of coasting on the last one.
@@ -452,12 +510,13 @@ impl ArbiterCore {
             let estop = self.graph.estop_state.clone();
             self.enter(&estop, now, "e-stop".into());
         }
+        // A goal first, so that a command of the same tick overrides it.
+        if let Some(goal) = self.pending_goal.take() {
+            self.apply_goal(goal, now);
+        }
         let due = self.pending.partition_point(|c| from_ros_time(&c.header.stamp) <= now);
         for command in self.pending.drain(..due).collect::<Vec<_>>() {
             self.apply(&command, now);
-        }
-        if let Some(goal) = self.pending_goal.take() {
-            self.apply_goal(goal, now);
         }
         self.check_faults(now);
         if self.start_q.is_none() && self.latest.is_some() {
@@ -478,12 +537,7 @@ impl ArbiterCore {
             self.last_output = targets.clone();
         }
         let goal_velocity = self.goal_velocity();
-        StepOutput {
-            targets,
-            changed: std::mem::take(&mut self.changed),
-            answer: self.answer.take(),
-            goal_velocity,
-        }
+        StepOutput { targets, changed: std::mem::take(&mut self.changed), answer: self.answer.take(), goal_velocity }
     }
 
     fn pose(&self, name: &str) -> Vec<f64> {
@@ -535,7 +589,8 @@ impl ArbiterCore {
             }
         };
         let q = self.inside_limits(&q);
-        let tau_ff = if support > 0.0 {
+        let feedforward = self.graph.states[&self.state].feedforward;
+        let tau_ff = if feedforward && support > 0.0 {
             match self.model.gravity_compensation(&q, &orientation, [true; 4]) {
                 Ok((tau, _)) => tau.iter().map(|t| t * support).collect(),
                 Err(_) => vec![0.0; n],
@@ -572,12 +627,13 @@ impl ArbiterCore {
         let mut out = own;
         if let Some(blend) = &self.blend {
             let (w, _) = min_jerk((now - blend.start) as f64 / 1e9 / blend.duration_s);
-            // A runner being blended out keeps running: mix with its live output while it lasts.
-            let from = blend
-                .from_runner
-                .as_deref()
-                .and_then(|r| self.fresh_runner_targets(r, now, 100_000_000))
-                .unwrap_or(&blend.from);
+            // A runner being blended out keeps running: mix with its live output while it lasts,
+            // and with the last of it if it goes quiet.
+            let live = blend.from_runner.as_ref().and_then(|(r, stale)| self.fresh_runner_targets(r, now, *stale));
+            let from = live.cloned().unwrap_or_else(|| blend.from.clone());
+            if let Some(blend) = &mut self.blend {
+                blend.from = from.clone();
+            }
             let mix = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a + (b - a) * w).collect::<Vec<f64>>();
             out = JointTargets {
                 q: mix(&from.q, &out.q),

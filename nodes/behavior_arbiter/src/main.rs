@@ -66,6 +66,8 @@ fn run() -> Result<()> {
         limit_margin: p.get_in_range("limit_margin", defaults.limit_margin, 0.0, 0.5)?,
         goal_skill: p.get("goal_skill", defaults.goal_skill.clone())?,
         approach: approach_config(p)?,
+        max_kp: p.get_in_range("max_kp", defaults.max_kp, 0.0, 1000.0)?,
+        max_kd: p.get_in_range("max_kd", defaults.max_kd, 0.0, 100.0)?,
     };
     let rate_hz = p.get_in_range("rate_hz", 50.0, 1.0, 1000.0)?;
     let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
@@ -104,18 +106,28 @@ fn run() -> Result<()> {
         // Lockstep: decide on the state of this very instant, and on the active runner's output
         // computed from it (bounded waits); otherwise on the newest of each.
         let wait = if shell.clock.is_sim() { sync_timeout } else { Duration::ZERO };
-        lowstate.feed_until(now, wait, |s| from_ros_time(&s.header.stamp), |s| {
-            newest_state = newest_state.max(from_ros_time(&s.header.stamp));
-            core.on_lowstate(s, now)
-        });
-        let active = core.behavior_state(now).active_runner;
+        lowstate.feed_until(
+            now,
+            wait,
+            |s| from_ros_time(&s.header.stamp),
+            |s| {
+                newest_state = newest_state.max(from_ros_time(&s.header.stamp));
+                core.on_lowstate(s, now)
+            },
+        );
+        let in_use = core.runners_in_use();
         for (runner, sub) in &mut runners {
-            let wait = if *runner == active { wait } else { Duration::ZERO };
-            sub.feed_until(newest_state, wait, |t| from_ros_time(&t.input_stamp), |t| {
-                if let Err(e) = core.on_runner_targets(runner, t, now) {
-                    log::warn!("{e}");
-                }
-            });
+            let wait = if in_use.contains(runner) { wait } else { Duration::ZERO };
+            sub.feed_until(
+                newest_state,
+                wait,
+                |t| from_ros_time(&t.input_stamp),
+                |t| {
+                    if let Err(e) = core.on_runner_targets(runner, t, now) {
+                        log::warn!("{e}");
+                    }
+                },
+            );
         }
         for odom in odometry.drain() {
             core.on_odometry(odom);

@@ -212,3 +212,306 @@ fn a_move_commanded_before_any_robot_state_starts_when_the_state_arrives() {
     assert!((first.q[calf] - -2.65).abs() < 1e-12, "{}", first.q[calf]);
     assert_eq!(a.state(), "stand_up");
 }
+
+// ---- Runner states, blending, safety gating and goals, on the shipped graph ----
+
+use abot_msgs::abot_msgs::msg::JointTargets;
+use abot_msgs::geometry_msgs::msg::PoseStamped;
+use abot_msgs::nav_msgs::msg::Odometry;
+
+const SHIPPED: &str = include_str!("../../../launch_configs/behavior_graph.yaml");
+
+fn shipped() -> ArbiterCore {
+    ArbiterCore::new(RobotModel::tutu(), graph(SHIPPED), ArbiterConfig::default()).unwrap()
+}
+
+/// Robot state standing in the nominal pose (URDF order), level, stamped `t`.
+fn standing_state(t: Nanos) -> LowState {
+    let model = RobotModel::tutu();
+    let mut s = LowState::default();
+    s.header.stamp = to_ros_time(t);
+    for (j, q) in model.nominal_pose().iter().enumerate() {
+        s.motor_state[j].q = *q;
+    }
+    s.imu_orientation.w = 1.0;
+    s
+}
+
+/// Runner targets in the robot's Unitree order (FR, FL, RR, RL): matched by name, not position.
+/// Every joint's q is nominal + `offset`, with gain `kp`.
+fn runner_targets(input: Nanos, offset: f64, kp: f64) -> JointTargets {
+    let model = RobotModel::tutu();
+    let names: Vec<String> = ["FR", "FL", "RR", "RL"]
+        .iter()
+        .flat_map(|leg| ["hip", "thigh", "calf"].map(|part| format!("{leg}_{part}_joint")))
+        .collect();
+    let q0 = model.nominal_pose();
+    let q = names.iter().map(|n| q0[model.joint_index(n).unwrap()] + offset).collect();
+    let mut t = JointTargets {
+        joint_names: names,
+        q,
+        dq: vec![0.0; 12],
+        kp: vec![kp; 12],
+        kd: vec![1.0; 12],
+        tau_ff: vec![0.0; 12],
+        ..Default::default()
+    };
+    t.input_stamp = to_ros_time(input);
+    t
+}
+
+/// One tick at `t` with a fresh standing state and, if given, runner output computed from it.
+fn tick(a: &mut ArbiterCore, t: Nanos, runner: Option<(f64, f64)>) -> Option<JointTargets> {
+    a.on_lowstate(standing_state(t), t);
+    if let Some((offset, kp)) = runner {
+        a.on_runner_targets("locomotion", runner_targets(t, offset, kp), t).unwrap();
+    }
+    a.step(t).targets
+}
+
+/// The shipped graph, stood up and holding, at t = 3 s; the runner is alive throughout.
+fn standing_arbiter() -> ArbiterCore {
+    let mut a = shipped();
+    tick(&mut a, 0, Some((0.0, 40.0)));
+    a.on_command(command("stand", 0));
+    let mut t = 0;
+    while t <= 3000 * MS {
+        tick(&mut a, t, Some((0.0, 40.0)));
+        t += 20 * MS;
+    }
+    assert_eq!(a.state(), "stand");
+    a
+}
+
+#[test]
+fn runner_targets_are_forwarded_by_joint_name_after_a_smooth_blend() {
+    let model = RobotModel::tutu();
+    let mut a = standing_arbiter();
+    a.on_command(command("walk", 3020 * MS));
+    let mut previous = tick(&mut a, 3000 * MS, Some((0.1, 30.0))).unwrap();
+    let mut worst: f64 = 0.0;
+    for k in 1..=40 {
+        let t = (3000 + 20 * k) * MS;
+        let out = tick(&mut a, t, Some((0.1, 30.0))).unwrap();
+        worst = previous.q.iter().zip(&out.q).map(|(p, q)| (q - p).abs()).fold(worst, f64::max);
+        previous = out;
+    }
+    assert_eq!(a.state(), "locomotion");
+    assert_eq!(a.behavior_state(3800 * MS).active_runner, "locomotion");
+    // After the 0.5 s blend the runner's targets come through, each on its own joint.
+    let q0 = model.nominal_pose();
+    for (j, q) in previous.q.iter().enumerate() {
+        assert!((q - (q0[j] + 0.1)).abs() < 1e-9, "{}: {q}", model.joint_names()[j]);
+    }
+    assert_eq!(previous.kp, vec![30.0; 12]);
+    assert_eq!(previous.joint_names, model.joint_names());
+    // 0.1 rad over a 0.5 s min-jerk blend: at most 1.875 · 0.1 · 0.02 / 0.5 per tick.
+    assert!(worst < 0.0076, "largest per-tick step {worst}");
+}
+
+#[test]
+fn malformed_runner_targets_are_rejected_with_reasons() {
+    let mut a = standing_arbiter();
+    let t = 3000 * MS;
+    type Spoil = fn(&mut JointTargets);
+    let cases: [(&str, Spoil); 5] = [
+        ("NaN", |j| j.q[3] = f64::NAN),
+        ("unknown joint", |j| j.joint_names[0] = "FR_knee_joint".into()),
+        ("11 values", |j| {
+            j.kd.pop();
+        }),
+        ("gains outside", |j| j.kp[0] = 5000.0),
+        ("gains outside", |j| j.kd[0] = -1.0),
+    ];
+    for (why, spoil) in cases {
+        let mut bad = runner_targets(t, 0.0, 40.0);
+        spoil(&mut bad);
+        let error = a.on_runner_targets("locomotion", bad, t).unwrap_err();
+        assert!(error.to_lowercase().contains(&why.to_lowercase()), "{why}: {error}");
+    }
+    assert_eq!(a.runner_feed("locomotion").unwrap().rejected, 5);
+}
+
+#[test]
+fn walk_is_refused_without_a_live_runner_or_away_from_the_standing_pose() {
+    let mut a = standing_arbiter();
+    // The runner went quiet at 3 s.
+    a.on_command(command("walk", 3200 * MS));
+    for k in 0..=10 {
+        tick(&mut a, (3000 + 20 * k) * MS, None);
+    }
+    let answer = a.behavior_state(3200 * MS);
+    assert!(!answer.last_command_accepted && answer.reason.contains("no fresh output"), "{}", answer.reason);
+    assert_eq!(a.state(), "stand");
+
+    let mut a = standing_arbiter();
+    let t = 3020 * MS;
+    let mut bent = standing_state(t);
+    bent.motor_state[2].q -= 0.4;
+    a.on_lowstate(bent, t);
+    a.on_runner_targets("locomotion", runner_targets(t, 0.0, 40.0), t).unwrap();
+    a.on_command(command("walk", t));
+    a.step(t);
+    let answer = a.behavior_state(t);
+    assert!(!answer.last_command_accepted && answer.reason.contains("rad of `nominal`"), "{}", answer.reason);
+}
+
+fn walking_arbiter() -> (ArbiterCore, Nanos) {
+    let mut a = standing_arbiter();
+    a.on_command(command("walk", 3020 * MS));
+    let mut t = 3020 * MS;
+    while t <= 4000 * MS {
+        tick(&mut a, t, Some((0.0, 40.0)));
+        t += 20 * MS;
+    }
+    assert_eq!(a.state(), "locomotion");
+    (a, t)
+}
+
+#[test]
+fn a_stale_runner_sends_the_robot_to_recovery_then_to_rest() {
+    let (mut a, mut t) = walking_arbiter();
+    let quiet_from = t;
+    while a.state() == "locomotion" {
+        tick(&mut a, t, None);
+        t += 20 * MS;
+        assert!(t < quiet_from + 200 * MS, "still forwarding a silent runner");
+    }
+    assert_eq!(a.state(), "recovery");
+    assert!(a.behavior_state(t).reason.contains("stale"), "{}", a.behavior_state(t).reason);
+    let out = tick(&mut a, t, None).unwrap();
+    assert!(out.kp.iter().all(|k| *k == 0.0), "recovery damps first");
+    for _ in 0..150 {
+        t += 20 * MS;
+        tick(&mut a, t, None);
+    }
+    assert_eq!(a.state(), "passive");
+}
+
+#[test]
+fn a_runner_fed_from_an_old_robot_state_counts_as_stale() {
+    let (mut a, mut t) = walking_arbiter();
+    for _ in 0..10 {
+        a.on_lowstate(standing_state(t), t);
+        // Output keeps coming, but computed from a state frozen at the start.
+        a.on_runner_targets("locomotion", runner_targets(4000 * MS, 0.0, 40.0), t).unwrap();
+        a.step(t);
+        t += 20 * MS;
+    }
+    assert_eq!(a.state(), "recovery");
+}
+
+#[test]
+fn tilt_beyond_the_limit_or_a_nan_attitude_is_a_fault() {
+    let (mut a, t) = walking_arbiter();
+    let mut tipped = standing_state(t);
+    let q = nalgebra::UnitQuaternion::from_euler_angles(0.6, 0.0, 0.0); // 34 deg of roll
+    (tipped.imu_orientation.w, tipped.imu_orientation.x) = (q.w, q.i);
+    a.on_lowstate(tipped, t);
+    a.on_runner_targets("locomotion", runner_targets(t, 0.0, 40.0), t).unwrap();
+    a.step(t);
+    assert_eq!(a.state(), "recovery");
+    assert!(a.behavior_state(t).reason.contains("tilt"), "{}", a.behavior_state(t).reason);
+
+    // A NaN attitude is refused outright: the state goes stale and the runner gate trips.
+    let (mut a, mut t) = walking_arbiter();
+    for _ in 0..10 {
+        let mut broken = standing_state(t);
+        broken.imu_orientation.w = f64::NAN;
+        a.on_lowstate(broken, t);
+        a.step(t);
+        t += 20 * MS;
+    }
+    assert!(a.rejected_inputs >= 10);
+    assert_eq!(a.state(), "recovery");
+}
+
+#[test]
+fn stand_while_walking_blends_straight_to_standing() {
+    let (mut a, t) = walking_arbiter();
+    a.on_command(command("stand", t));
+    tick(&mut a, t, Some((0.0, 40.0)));
+    assert_eq!(a.state(), "stand", "routed past stand_up");
+    assert_eq!(a.behavior_state(t).active_runner, "arbiter");
+}
+
+#[test]
+fn estop_is_immediate_and_a_reset_queued_before_it_does_not_undo_it() {
+    let (mut a, t) = walking_arbiter();
+    a.on_command(command("estop_reset", t));
+    a.on_estop(true);
+    let out = tick(&mut a, t, Some((0.0, 40.0))).unwrap();
+    assert_eq!(a.state(), "estop");
+    assert!(a.behavior_state(t).estop_latched);
+    assert!(out.kp.iter().all(|k| *k == 0.0) && out.kd.iter().all(|k| *k > 0.0), "damping, no blend");
+}
+
+fn odometry_at(x: f64) -> Odometry {
+    let mut o = Odometry::default();
+    o.pose.pose.position.x = x;
+    o.pose.pose.orientation.w = 1.0;
+    o
+}
+
+#[test]
+fn a_goal_walks_from_standing_and_any_command_interrupts_it() {
+    let mut a = standing_arbiter();
+    let t = 3020 * MS;
+    a.on_odometry(odometry_at(0.0));
+    let mut goal = PoseStamped::default();
+    goal.header.frame_id = "base".into();
+    goal.pose.position.x = 2.0;
+    a.on_goal(goal);
+    a.on_lowstate(standing_state(t), t);
+    a.on_runner_targets("locomotion", runner_targets(t, 0.0, 40.0), t).unwrap();
+    let out = a.step(t);
+    assert_eq!(a.state(), "locomotion");
+    let u = out.goal_velocity.expect("approach velocity");
+    assert!(u.linear.x > 0.0 && u.linear.y.abs() < 1e-12 && u.angular.z.abs() < 1e-12, "{u:?}");
+    assert!(a.goal().is_some());
+
+    // Reached: one zero command, and the goal is done.
+    a.on_odometry(odometry_at(1.95));
+    let t = t + 20 * MS;
+    a.on_lowstate(standing_state(t), t);
+    a.on_runner_targets("locomotion", runner_targets(t, 0.0, 40.0), t).unwrap();
+    let out = a.step(t);
+    assert_eq!(out.goal_velocity.map(|u| u.linear.x), Some(0.0));
+    assert_eq!(a.behavior_state(t).reason, "goal reached");
+
+    // A new goal, then `stand`: the goal is dropped and the runner told to stop.
+    a.on_odometry(odometry_at(0.0));
+    let mut goal = PoseStamped::default();
+    goal.header.frame_id = "odom".into();
+    goal.pose.position.x = 3.0;
+    a.on_goal(goal);
+    let t = t + 20 * MS;
+    tick(&mut a, t, Some((0.0, 40.0)));
+    assert!(a.goal().is_some());
+    a.on_command(command("stand", t + 20 * MS));
+    a.on_lowstate(standing_state(t + 20 * MS), t + 20 * MS);
+    let out = a.step(t + 20 * MS);
+    assert!(a.goal().is_none());
+    assert_eq!(out.goal_velocity.map(|u| u.linear.x), Some(0.0));
+    assert_eq!(a.state(), "stand");
+}
+
+#[test]
+fn unsafe_graphs_are_refused() {
+    for (from, to, why) in [
+        ("estop:    {behavior: damping}", "estop:    {behavior: hold, pose: nominal}", "must be plain damping"),
+        ("next: passive, feedforward: false}", "next: locomotion, feedforward: false}", "must not be a runner state"),
+        ("on_fault: recovery", "on_fault: locomotion", "must not be a runner state"),
+        ("    runner_stale_ms: 100.0\n", "", "needs runner_stale_ms"),
+        (
+            "estop_reset: {to: passive, from: [estop]}",
+            "estop_reset: {to: passive, from: [damp]}",
+            "must be allowed from",
+        ),
+    ] {
+        let yaml = SHIPPED.replacen(from, to, 1);
+        assert_ne!(yaml, SHIPPED, "pattern {from}");
+        let error = ArbiterCore::new(RobotModel::tutu(), graph(&yaml), ArbiterConfig::default()).unwrap_err();
+        assert!(error.to_string().contains(why), "{why}: {error}");
+    }
+}

@@ -74,8 +74,18 @@ fn planted_feet(model: &RobotModel, motion: &Motion) -> Vec<Vector3<f64>> {
     (0..4).map(|leg| p + r * model.foot_position(&q, leg).unwrap()).collect()
 }
 
+/// Tutu with point feet: the synthetic truth keeps foot centres planted, which a rolling sphere
+/// foot would not (the estimator's rolling correction is graded in the sim, tests/locomotion.rs).
+fn point_foot_tutu() -> RobotModel {
+    let urdf = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/tutu.urdf")).unwrap();
+    let urdf = urdf.replace(r#"<sphere radius="0.022"/>"#, r#"<box size="0.01 0.01 0.01"/>"#);
+    let model = RobotModel::from_urdf_str(&urdf).unwrap();
+    assert!(model.legs().iter().all(|l| l.foot_radius == 0.0));
+    model
+}
+
 fn run(motion: &Motion, accel_bias: Vector3<f64>, seconds: f64) -> (BaseEstimator, abot_estimator::BaseEstimate) {
-    let model = RobotModel::tutu();
+    let model = point_foot_tutu();
     let planted = planted_feet(&model, motion);
     let mut estimator = BaseEstimator::new(model.clone(), EstimatorConfig::default());
     estimator.reset(motion.start);

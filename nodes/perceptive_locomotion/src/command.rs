@@ -60,6 +60,8 @@ pub struct CommandCounts {
     pub received: u64,
     pub rejected: u64,
     pub clipped: u64,
+    /// The arbiter's goal velocities refused (it clips them itself, so this should stay 0).
+    pub goal_rejected: u64,
     pub last_rejection: String,
 }
 
@@ -119,9 +121,17 @@ impl VelocityInput {
 
     /// The arbiter's goal-approach velocity (it clips already; checked again all the same).
     pub fn on_goal_velocity(&mut self, twist: &Twist, now: Nanos) -> Result<(), String> {
-        let (velocity, _) = self.checked(twist).map_err(|r| format!("/behavior/cmd_vel rejected: {r}"))?;
-        self.goal = Some((velocity, now));
-        Ok(())
+        match self.checked(twist) {
+            Ok((velocity, _)) => {
+                self.goal = Some((velocity, now));
+                Ok(())
+            }
+            Err(reason) => {
+                self.counts.goal_rejected += 1;
+                self.counts.last_rejection = format!("/behavior/cmd_vel rejected: {reason}");
+                Err(self.counts.last_rejection.clone())
+            }
+        }
     }
 
     /// The velocity to execute at `now`: a fresh goal velocity first, then a fresh `/cmd_vel`,

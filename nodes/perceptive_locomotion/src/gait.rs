@@ -28,6 +28,10 @@ pub struct GaitConfig {
     pub swing_kd: f64,
     /// Raibert foothold correction, m per (m/s) of velocity error.
     pub raibert_gain: f64,
+    /// Proportional term on the velocity error (the stance feet push the body towards the
+    /// command: it damps the sway after a stop), and its bound (m/s; rad/s for yaw).
+    pub velocity_gain: f64,
+    pub velocity_correction_limit: f64,
     /// Integral term on the velocity error, 1/s, and its bound (m/s; rad/s for yaw).
     pub integral_gain: f64,
     pub integral_limit: f64,
@@ -37,6 +41,9 @@ pub struct GaitConfig {
     pub max_step: f64,
     /// Roll/pitch feedback on the foot targets (0: none, 1: as much again as the legs' own).
     pub attitude_gain: f64,
+    /// The executed command follows the requested one at most this fast: m/s² (planar), rad/s².
+    pub max_acceleration: f64,
+    pub max_yaw_acceleration: f64,
 }
 
 impl Default for GaitConfig {
@@ -46,15 +53,19 @@ impl Default for GaitConfig {
             duty: 0.5,
             swing_height: 0.07,
             stance_kp: 40.0,
-            stance_kd: 1.0,
+            stance_kd: 2.0,
             swing_kp: 30.0,
             swing_kd: 0.8,
-            raibert_gain: 0.08,
+            raibert_gain: 0.15,
+            velocity_gain: 1.0,
+            velocity_correction_limit: 0.3,
             integral_gain: 1.0,
             integral_limit: 0.3,
             standstill_threshold: 0.05,
             max_step: 0.16,
             attitude_gain: 0.5,
+            max_acceleration: 2.0,
+            max_yaw_acceleration: 4.0,
         }
     }
 }
@@ -68,14 +79,17 @@ impl GaitConfig {
             ("stance_kp", self.stance_kp),
             ("swing_kp", self.swing_kp),
             ("max_step", self.max_step),
+            ("max_acceleration", self.max_acceleration),
+            ("max_yaw_acceleration", self.max_yaw_acceleration),
         ];
         for (name, value) in positive {
             if !(value.is_finite() && value > 0.0) {
                 return Err(format!("gait.{name} must be > 0, got {value}"));
             }
         }
-        if !(self.duty > 0.2 && self.duty < 0.8) {
-            return Err(format!("gait.duty must be in (0.2, 0.8), got {}", self.duty));
+        // Below 0.5 both diagonal pairs would be in the air at once.
+        if !(self.duty >= 0.5 && self.duty < 0.8) {
+            return Err(format!("gait.duty must be in [0.5, 0.8), got {}", self.duty));
         }
         Ok(())
     }
@@ -105,6 +119,9 @@ pub struct GaitInput<'a> {
     pub estimate: &'a BaseEstimate,
     /// (v_x, v_y, yaw rate) in the base frame.
     pub command: Vector3<f64>,
+    /// Not forwarded by the arbiter: once slowed down, stop at the next touchdown instead of
+    /// stepping in place first.
+    pub settle: bool,
     pub dt: f64,
 }
 
@@ -137,6 +154,8 @@ pub struct TrotGait {
     in_swing: [bool; 4],
     /// Integral of the velocity error (v_x, v_y, yaw rate).
     integral: Vector3<f64>,
+    /// The requested command after the acceleration limits.
+    smoothed: Vector3<f64>,
     /// Time the command has been ~0 while trotting, s.
     quiet_for: f64,
     /// The last joint targets, held for a leg whose foot target is out of reach.
@@ -190,6 +209,7 @@ impl TrotGait {
             liftoff: nominal,
             in_swing: [false; 4],
             integral: Vector3::zeros(),
+            smoothed: Vector3::zeros(),
             quiet_for: 0.0,
             last_q: q0,
             ik_failures: 0,
@@ -219,6 +239,7 @@ impl TrotGait {
         self.liftoff = self.nominal;
         self.in_swing = [false; 4];
         self.integral = Vector3::zeros();
+        self.smoothed = Vector3::zeros();
         self.quiet_for = 0.0;
     }
 
@@ -230,14 +251,17 @@ impl TrotGait {
     pub fn step(&mut self, input: &GaitInput) -> JointCommand {
         let c = self.config.clone();
         let dt = input.dt.clamp(0.0, 0.1);
-        let command = input.command;
-        let moving = command.xy().norm() > c.standstill_threshold || command.z.abs() > c.standstill_threshold;
+        // Acceleration limits: a step in the request becomes a ramp (a sudden stop would leave
+        // the body swinging over planted feet).
+        let step = Vector3::new(c.max_acceleration * dt, c.max_acceleration * dt, c.max_yaw_acceleration * dt);
+        self.smoothed += (input.command - self.smoothed).zip_map(&step, |d, s| d.clamp(-s, s));
+        let command = self.smoothed;
+        let is_moving = |v: &Vector3<f64>| v.xy().norm() > c.standstill_threshold || v.z.abs() > c.standstill_threshold;
+        let requested = is_moving(&input.command);
+        let moving = requested || is_moving(&command);
         let estimate = input.estimate;
-        let measured = Vector3::new(
-            estimate.linear_velocity_body.x,
-            estimate.linear_velocity_body.y,
-            estimate.angular_velocity.z,
-        );
+        let measured =
+            Vector3::new(estimate.linear_velocity_body.x, estimate.linear_velocity_body.y, estimate.angular_velocity.z);
 
         let previous_phase = self.phase;
         match self.mode {
@@ -255,10 +279,12 @@ impl TrotGait {
                 self.phase = phase.rem_euclid(1.0);
             }
         }
-        // Both pairs stepped in place for a full cycle: stop when a pair touches down.
+        // Both pairs stepped in place for a full cycle (or at once when settling): stop when a
+        // pair touches down.
         let touchdown = crossed(previous_phase, self.phase, self.swing_fraction())
             || crossed(previous_phase, self.phase, (self.swing_fraction() + 0.5).rem_euclid(1.0));
-        if self.mode == GaitMode::Trotting && self.quiet_for >= c.period_s && touchdown {
+        let quiet_enough = if input.settle { !moving } else { self.quiet_for >= c.period_s };
+        if self.mode == GaitMode::Trotting && quiet_enough && touchdown {
             self.mode = GaitMode::Standing;
             self.integral = Vector3::zeros();
             for leg in 0..4 {
@@ -270,19 +296,27 @@ impl TrotGait {
         }
 
         // The integral term only acts while asked to move: at a standstill it would creep.
-        if self.mode == GaitMode::Trotting && moving {
+        if self.mode == GaitMode::Trotting && requested {
             let error = command - measured;
             self.integral += error * c.integral_gain * dt;
             self.integral = self.integral.map(|v| v.clamp(-c.integral_limit, c.integral_limit));
         } else {
             self.integral = Vector3::zeros();
         }
-        let velocity = if moving { command + self.integral } else { Vector3::zeros() };
+        let correction = ((command - measured) * c.velocity_gain)
+            .map(|v| v.clamp(-c.velocity_correction_limit, c.velocity_correction_limit));
+        let velocity = match (self.mode, moving) {
+            (GaitMode::Trotting, _) => command + self.integral + correction,
+            (GaitMode::Standing, _) => Vector3::zeros(),
+        };
+        if !moving {
+            self.smoothed = Vector3::zeros();
+        }
 
         let mut foot_velocity = [Vector3::zeros(); 4];
         if self.mode == GaitMode::Trotting {
             let swing_time = c.period_s * self.swing_fraction();
-            for leg in 0..4 {
+            for (leg, leg_velocity) in foot_velocity.iter_mut().enumerate() {
                 let local = (self.phase + self.offsets[leg]).rem_euclid(1.0);
                 let swing = local < self.swing_fraction();
                 if swing && !self.in_swing[leg] {
@@ -302,14 +336,14 @@ impl TrotGait {
                     let xy = start.xy() + (target.xy() - start.xy()) * m;
                     self.feet[leg] = Vector3::new(xy.x, xy.y, -self.height + c.swing_height * b);
                     let vxy = (target.xy() - start.xy()) * dm / swing_time;
-                    foot_velocity[leg] = Vector3::new(vxy.x, vxy.y, c.swing_height * db / swing_time);
+                    *leg_velocity = Vector3::new(vxy.x, vxy.y, c.swing_height * db / swing_time);
                 } else {
                     // On the ground the foot moves opposite to the body: −(v + ω × p).
                     let p = self.feet[leg];
                     let ground = -Vector2::new(velocity.x - velocity.z * p.y, velocity.y + velocity.z * p.x);
                     let xy = p.xy() + ground * dt;
                     self.feet[leg] = Vector3::new(xy.x, xy.y, -self.height);
-                    foot_velocity[leg] = Vector3::new(ground.x, ground.y, 0.0);
+                    *leg_velocity = Vector3::new(ground.x, ground.y, 0.0);
                 }
             }
         }
@@ -354,10 +388,15 @@ impl TrotGait {
                 Err(_) => self.ik_failures += 1,
             }
             if let Ok(jacobian) = self.model.foot_jacobian(&q, leg_index) {
-                let inverse: Matrix3<f64> = jacobian.try_inverse().unwrap_or_else(Matrix3::zeros);
+                // Damped least squares: near a straight knee a plain inverse would ask for huge
+                // rates (and the D term would turn them into torque spikes).
+                const DAMPING: f64 = 1e-3;
+                let jjt = jacobian * jacobian.transpose() + Matrix3::identity() * DAMPING;
+                let inverse = jjt.try_inverse().map(|m| jacobian.transpose() * m).unwrap_or_else(Matrix3::zeros);
                 let joint_rates = inverse * (to_base * foot_velocity[leg_index]);
                 for (k, &j) in leg.joints.iter().enumerate() {
-                    dq[j] = joint_rates[k];
+                    let limit = self.model.limits(j).velocity;
+                    dq[j] = joint_rates[k].clamp(-limit, limit);
                 }
             }
             if !stance[leg_index] {
@@ -404,7 +443,7 @@ mod tests {
         let q0 = RobotModel::tutu().nominal_pose();
         let estimate = level_estimate(Vector3::new(command.x, command.y, 0.0));
         (0..(seconds / 0.02) as usize)
-            .map(|_| gait.step(&GaitInput { q: &q0, estimate: &estimate, command, dt: 0.02 }))
+            .map(|_| gait.step(&GaitInput { q: &q0, estimate: &estimate, command, settle: false, dt: 0.02 }))
             .collect()
     }
 
@@ -431,7 +470,13 @@ mod tests {
         let q0 = RobotModel::tutu().nominal_pose();
         let estimate = level_estimate(Vector3::new(0.5, 0.0, 0.0));
         for _ in 0..100 {
-            gait.step(&GaitInput { q: &q0, estimate: &estimate, command: Vector3::new(0.5, 0.0, 0.0), dt: 0.02 });
+            gait.step(&GaitInput {
+                q: &q0,
+                estimate: &estimate,
+                command: Vector3::new(0.5, 0.0, 0.0),
+                settle: false,
+                dt: 0.02,
+            });
             let stance = gait.stance();
             assert_eq!(stance.iter().filter(|s| **s).count(), 2, "{stance:?} at phase {}", gait.phase());
             let fl = legs.iter().position(|n| *n == "FL").unwrap();
@@ -479,7 +524,13 @@ mod tests {
         let q0 = RobotModel::tutu().nominal_pose();
         let estimate = level_estimate(Vector3::new(0.3, 0.0, 0.0));
         for _ in 0..200 {
-            gait.step(&GaitInput { q: &q0, estimate: &estimate, command: Vector3::new(0.3, 0.0, 0.0), dt: 0.005 });
+            gait.step(&GaitInput {
+                q: &q0,
+                estimate: &estimate,
+                command: Vector3::new(0.3, 0.0, 0.0),
+                settle: false,
+                dt: 0.005,
+            });
             for leg in 0..4 {
                 apex = apex.max(gait.feet[leg].z + gait.height);
             }

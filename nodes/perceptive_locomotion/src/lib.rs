@@ -30,12 +30,14 @@ pub trait LocomotionBackend: Send {
     /// What the backend is doing, for `/locomotion/status`.
     fn mode(&self) -> &'static str;
     /// One control tick: measured joints (URDF order), the estimate, the command (v_x, v_y, yaw
-    /// rate), dt. Errors are reported and produce no targets.
+    /// rate), whether the arbiter forwards this runner, dt. Errors are reported and produce no
+    /// targets.
     fn step(
         &mut self,
         state: &LowState,
         estimate: &BaseEstimate,
         command: Vector3<f64>,
+        active: bool,
         dt: f64,
     ) -> Result<JointCommand, String>;
 }
@@ -54,10 +56,11 @@ impl LocomotionBackend for TrotGait {
         state: &LowState,
         estimate: &BaseEstimate,
         command: Vector3<f64>,
+        active: bool,
         dt: f64,
     ) -> Result<JointCommand, String> {
         let q: Vec<f64> = state.motor_state.iter().map(|m| m.q).collect();
-        Ok(TrotGait::step(self, &gait::GaitInput { q: &q, estimate, command, dt }))
+        Ok(TrotGait::step(self, &gait::GaitInput { q: &q, estimate, command, settle: !active, dt }))
     }
 }
 
@@ -74,6 +77,11 @@ pub struct LocomotionCore {
     input: VelocityInput,
     active: bool,
     latest: Option<LowState>,
+    latest_received: Nanos,
+    /// Robot state older than this (on the runner's clock) produces no targets.
+    pub state_stale_after: Nanos,
+    /// Robot states refused as non-finite.
+    pub rejected_states: u64,
     estimate: Option<BaseEstimate>,
     last_state_stamp: Option<Nanos>,
     last_tick: Option<Nanos>,
@@ -97,6 +105,9 @@ impl LocomotionCore {
             input: VelocityInput::new(limits),
             active: false,
             latest: None,
+            latest_received: Nanos::MIN / 2,
+            state_stale_after: 100_000_000,
+            rejected_states: 0,
             estimate: None,
             last_state_stamp: None,
             last_tick: None,
@@ -106,8 +117,19 @@ impl LocomotionCore {
         }
     }
 
-    /// Robot state (URDF joint order); the estimator runs on every one, at the motor rate.
-    pub fn on_lowstate(&mut self, state: LowState) {
+    /// Robot state (URDF joint order) received at `now`; the estimator runs on every one, at the
+    /// motor rate. Non-finite states are refused: one NaN would poison the filter for good.
+    pub fn on_lowstate(&mut self, state: LowState, now: Nanos) {
+        let o = &state.imu_orientation;
+        let (w, a) = (&state.imu_angular_velocity, &state.imu_linear_acceleration);
+        let finite = state.motor_state.iter().all(|m| m.q.is_finite() && m.dq.is_finite())
+            && [o.w, o.x, o.y, o.z, w.x, w.y, w.z, a.x, a.y, a.z].iter().all(|v| v.is_finite())
+            && (o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z) > 0.5
+            && state.foot_force.iter().all(|f| f.is_finite());
+        if !finite {
+            self.rejected_states += 1;
+            return;
+        }
         let stamp = from_ros_time(&state.header.stamp);
         let dt = self.last_state_stamp.map_or(0.0, |last| ((stamp - last) as f64 / 1e9).clamp(0.0, 0.05));
         if self.last_state_stamp.is_some_and(|last| stamp <= last) {
@@ -116,6 +138,7 @@ impl LocomotionCore {
         self.last_state_stamp = Some(stamp);
         self.estimate = Some(self.estimator.update(&state, dt));
         self.latest = Some(state);
+        self.latest_received = now;
     }
 
     pub fn on_cmd_vel(&mut self, twist: &Twist, now: Nanos) -> Result<(), String> {
@@ -139,13 +162,17 @@ impl LocomotionCore {
         self.estimate.as_ref()
     }
 
-    /// One runner tick at `now`; None until robot state has arrived or when the backend fails.
+    /// One runner tick at `now`; None until robot state has arrived, when it is stale (targets
+    /// from a frozen state must not pass for alive) or when the backend fails.
     pub fn step(&mut self, now: Nanos) -> Option<RunnerOutput> {
         let dt = self.last_tick.map_or(0.02, |last| ((now - last) as f64 / 1e9).clamp(0.0, 0.1));
         self.last_tick = Some(now);
+        if now - self.latest_received > self.state_stale_after {
+            return None;
+        }
         let (state, estimate) = (self.latest.as_ref()?, self.estimate.as_ref()?);
         self.executed = if self.active { self.input.current(now) } else { (Vector3::zeros(), CommandSource::None) };
-        let command = match self.backend.step(state, estimate, self.executed.0, dt) {
+        let command = match self.backend.step(state, estimate, self.executed.0, self.active, dt) {
             Ok(command) => command,
             Err(e) => {
                 self.backend_errors += 1;
@@ -182,6 +209,8 @@ impl LocomotionCore {
             cmd_vel_received: counts.received,
             cmd_vel_rejected: counts.rejected,
             cmd_vel_clipped: counts.clipped,
+            goal_velocity_rejected: counts.goal_rejected,
+            lowstate_rejected: self.rejected_states,
             last_rejection: if self.last_backend_error.is_empty() {
                 counts.last_rejection.clone()
             } else {

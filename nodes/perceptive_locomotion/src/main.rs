@@ -29,18 +29,27 @@ fn gait_config(p: &mut Parameters) -> Result<GaitConfig> {
     let d = GaitConfig::default();
     Ok(GaitConfig {
         period_s: p.get_in_range("gait_period_s", d.period_s, 0.2, 1.0)?,
-        duty: p.get_in_range("gait_duty", d.duty, 0.3, 0.7)?,
+        duty: p.get_in_range("gait_duty", d.duty, 0.5, 0.75)?,
         swing_height: p.get_in_range("swing_height", d.swing_height, 0.02, 0.15)?,
         stance_kp: p.get_in_range("stance_kp", d.stance_kp, 1.0, 100.0)?,
         stance_kd: p.get_in_range("stance_kd", d.stance_kd, 0.0, 10.0)?,
         swing_kp: p.get_in_range("swing_kp", d.swing_kp, 1.0, 100.0)?,
         swing_kd: p.get_in_range("swing_kd", d.swing_kd, 0.0, 10.0)?,
         raibert_gain: p.get_in_range("raibert_gain", d.raibert_gain, 0.0, 0.5)?,
+        velocity_gain: p.get_in_range("velocity_gain", d.velocity_gain, 0.0, 5.0)?,
+        velocity_correction_limit: p.get_in_range(
+            "velocity_correction_limit",
+            d.velocity_correction_limit,
+            0.0,
+            1.0,
+        )?,
         integral_gain: p.get_in_range("velocity_integral_gain", d.integral_gain, 0.0, 10.0)?,
         integral_limit: p.get_in_range("velocity_integral_limit", d.integral_limit, 0.0, 1.0)?,
         standstill_threshold: p.get_in_range("standstill_threshold", d.standstill_threshold, 0.0, 0.3)?,
         max_step: p.get_in_range("max_step", d.max_step, 0.02, 0.3)?,
         attitude_gain: p.get_in_range("attitude_gain", d.attitude_gain, 0.0, 2.0)?,
+        max_acceleration: p.get_in_range("max_acceleration", d.max_acceleration, 0.1, 20.0)?,
+        max_yaw_acceleration: p.get_in_range("max_yaw_acceleration", d.max_yaw_acceleration, 0.1, 50.0)?,
     })
 }
 
@@ -64,6 +73,7 @@ fn run() -> Result<()> {
     let backend_name: String = p.get("backend", "gait".to_string())?;
     let rate_hz = p.get_in_range("rate_hz", 50.0, 1.0, 1000.0)?;
     let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
+    let state_stale_ms = p.get_in_range("state_stale_ms", 100.0, 1.0, 10_000.0)?;
     let limits = limits(p)?;
     let gait = gait_config(p)?;
     let defaults = EstimatorConfig::default();
@@ -79,6 +89,7 @@ fn run() -> Result<()> {
         other => bail!("parameter `backend`: unknown backend `{other}` (gait)"),
     };
     let mut core = LocomotionCore::new(model, backend, limits, estimator);
+    core.state_stale_after = (state_stale_ms * 1e6) as Nanos;
 
     let mut shell = Shell::start(&setup)?;
     let node = &mut shell.node;
@@ -98,7 +109,7 @@ fn run() -> Result<()> {
         let now = if shell.clock.is_sim() { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
         // Lockstep: act on the state of this very instant (bounded wait); otherwise on the newest.
         let wait = if shell.clock.is_sim() { sync_timeout } else { Duration::ZERO };
-        lowstate.feed_until(now, wait, |s| from_ros_time(&s.header.stamp), |s| core.on_lowstate(s));
+        lowstate.feed_until(now, wait, |s| from_ros_time(&s.header.stamp), |s| core.on_lowstate(s, now));
         for state in behavior.drain() {
             core.on_behavior_state(&state);
         }

@@ -76,6 +76,8 @@ struct Link {
     mass: f64,
     /// Centre of mass in the link frame.
     com: Vector3<f64>,
+    /// Radius of the link's collision sphere, if it has one.
+    contact_sphere: Option<f64>,
 }
 
 /// One leg: its joint indices in the actuated order, the foot link and its analytic geometry.
@@ -86,6 +88,8 @@ pub struct Leg {
     pub joints: [usize; 3],
     pub foot_link: usize,
     pub geometry: LegGeometry,
+    /// Radius of the foot's collision sphere (0 for a point foot): the foot rolls on it.
+    pub foot_radius: f64,
 }
 
 /// The kinematic and inertial model of the robot.
@@ -146,6 +150,10 @@ impl RobotModel {
                 parent_joint: None,
                 mass: l.inertial.mass.value,
                 com: pose(&l.inertial.origin).translation.vector,
+                contact_sphere: l.collision.iter().find_map(|c| match c.geometry {
+                    urdf_rs::Geometry::Sphere { radius } => Some(radius),
+                    _ => None,
+                }),
             })
             .collect();
         let mut joints = Vec::new();
@@ -236,7 +244,8 @@ impl RobotModel {
             self.links[foot_link].parent_joint.ok_or_else(|| ModelError::Urdf(format!("{foot_name} has no parent")))?;
         let foot_origin = self.joints[foot_joint].origin;
         let geometry = LegGeometry::from_chain(leg, origins, axes, foot_origin)?;
-        Ok(Leg { name: leg, joints, foot_link, geometry })
+        let foot_radius = self.links[foot_link].contact_sphere.unwrap_or(0.0);
+        Ok(Leg { name: leg, joints, foot_link, geometry, foot_radius })
     }
 
     pub fn name(&self) -> &str {
@@ -341,6 +350,11 @@ impl RobotModel {
     /// Foot position of a leg in the base frame.
     pub fn foot_position(&self, q: &[f64], leg: usize) -> Result<Vector3<f64>, ModelError> {
         Ok(self.forward_kinematics(q)?.get(self.legs[leg].foot_link).translation.vector)
+    }
+
+    /// Axis of an actuated joint in the base frame, for these link poses.
+    pub fn joint_axis(&self, poses: &LinkPoses, joint: usize) -> Vector3<f64> {
+        self.joint_axis_in_base(poses, joint).0
     }
 
     /// Axis and origin of an actuated joint in the base frame, for these link poses.

@@ -104,7 +104,11 @@ impl<M: RosMessage> Subscription<M> {
                     return Ok(message);
                 }
                 Err(ros2_client::ReadError::Closed) => return Err(RuntimeError::Dds(format!("{} closed", self.topic))),
-                Err(e) => self.reject(&e),
+                Err(e) => {
+                    self.reject(&e);
+                    // A flood of malformed samples must not starve a caller's timeout.
+                    smol::future::yield_now().await;
+                }
             }
         }
     }
