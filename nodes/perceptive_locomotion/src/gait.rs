@@ -491,7 +491,10 @@ mod tests {
 
     #[test]
     fn stance_feet_move_backwards_at_the_commanded_speed() {
-        let mut gait = TrotGait::new(RobotModel::tutu(), GaitConfig::default()).unwrap();
+        // Without the integral term: the fixed "measured" velocity here would wind it up while the
+        // command ramps.
+        let config = GaitConfig { integral_gain: 0.0, ..Default::default() };
+        let mut gait = TrotGait::new(RobotModel::tutu(), config).unwrap();
         let command = Vector3::new(0.5, 0.0, 0.0);
         run(&mut gait, command, 0.5);
         let stance_leg = gait.stance().iter().position(|s| *s).unwrap();

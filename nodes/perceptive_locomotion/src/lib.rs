@@ -7,6 +7,7 @@
 
 pub mod command;
 pub mod gait;
+pub mod onnx_backend;
 
 use abot_estimator::{BaseEstimate, BaseEstimator, EstimatorConfig};
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, LowState};
@@ -20,6 +21,7 @@ use nalgebra::Vector3;
 
 pub use command::{CommandLimits, CommandSource, VelocityInput};
 pub use gait::{GaitConfig, GaitMode, JointCommand, TrotGait};
+pub use onnx_backend::OnnxLocomotion;
 
 /// The name the arbiter gives this runner in `BehaviorState.active_runner`.
 pub const RUNNER_NAME: &str = "locomotion";

@@ -2,6 +2,7 @@
 //! The estimator sees every `/lowstate`; on sim time each tick waits (bounded) for the robot state
 //! of that instant, so lockstep runs are deterministic.
 
+use std::path::Path;
 use std::time::Duration;
 
 use abot_estimator::EstimatorConfig;
@@ -13,7 +14,7 @@ use abot_runtime::rate::RateLoop;
 use abot_runtime::time::{from_ros_time, Nanos};
 use abot_runtime::{qos, NodeSetup, Parameters, Publisher, Shell, Subscription};
 use anyhow::{bail, Context, Result};
-use perceptive_locomotion::{CommandLimits, GaitConfig, LocomotionBackend, LocomotionCore, TrotGait};
+use perceptive_locomotion::{CommandLimits, GaitConfig, LocomotionBackend, LocomotionCore, OnnxLocomotion, TrotGait};
 
 fn main() -> std::process::ExitCode {
     match run() {
@@ -71,6 +72,8 @@ fn run() -> Result<()> {
     let p = &mut setup.params;
     let urdf: String = p.get("urdf", "urdf/tutu.urdf".to_string())?;
     let backend_name: String = p.get("backend", "gait".to_string())?;
+    // The learned policy of the `onnx` backend, its contract in the model's metadata.
+    let policy: String = p.get("policy", "policies/locomotion_test/policy.onnx".to_string())?;
     let rate_hz = p.get_in_range("rate_hz", 50.0, 1.0, 1000.0)?;
     let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
     let state_stale_ms = p.get_in_range("state_stale_ms", 100.0, 1.0, 10_000.0)?;
@@ -86,7 +89,8 @@ fn run() -> Result<()> {
     let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading {urdf}"))?;
     let backend: Box<dyn LocomotionBackend> = match backend_name.as_str() {
         "gait" => Box::new(TrotGait::new(model.clone(), gait).map_err(anyhow::Error::msg)?),
-        other => bail!("parameter `backend`: unknown backend `{other}` (gait)"),
+        "onnx" => Box::new(OnnxLocomotion::load(Path::new(&policy), &model, rate_hz).map_err(anyhow::Error::msg)?),
+        other => bail!("parameter `backend`: unknown backend `{other}` (gait, onnx)"),
     };
     let mut core = LocomotionCore::new(model, backend, limits, estimator);
     core.state_stale_after = (state_stale_ms * 1e6) as Nanos;

@@ -181,7 +181,8 @@ impl PolicyContract {
             if values.len() != n {
                 return Err(field(name, format!("{} values for {n} joints", values.len())));
             }
-            if let Some((k, v)) = values.iter().enumerate().find(|(_, v)| !(v.is_finite() && (lower..=upper).contains(*v)))
+            if let Some((k, v)) =
+                values.iter().enumerate().find(|(_, v)| !(v.is_finite() && (lower..=upper).contains(*v)))
             {
                 return Err(field(name, format!("{v} for `{}` is outside [{lower}, {upper}]", self.joint_names[k])));
             }
@@ -196,7 +197,10 @@ impl PolicyContract {
             if q < l.lower || q > l.upper {
                 return Err(field(
                     "default_pose",
-                    format!("{q} rad for `{}` is outside its URDF limits [{}, {}]", self.joint_names[k], l.lower, l.upper),
+                    format!(
+                        "{q} rad for `{}` is outside its URDF limits [{}, {}]",
+                        self.joint_names[k], l.lower, l.upper
+                    ),
                 ));
             }
         }
@@ -205,7 +209,10 @@ impl PolicyContract {
         }
         for (role, spec) in self.inputs.iter().chain(&self.outputs) {
             if spec.shape.is_empty() || spec.shape.contains(&0) || spec.shape[0] != 1 {
-                return Err(field(&format!("{role}.shape"), format!("{:?}: batch 1 and static sizes needed", spec.shape)));
+                return Err(field(
+                    &format!("{role}.shape"),
+                    format!("{:?}: batch 1 and static sizes needed", spec.shape),
+                ));
             }
         }
         match self.kind.as_str() {
@@ -230,7 +237,10 @@ impl PolicyContract {
             let at = format!("observation.terms[{k}]");
             let Some((_, dim)) = LOCOMOTION_TERMS.iter().find(|(name, _)| *name == term.name) else {
                 let known: Vec<&str> = LOCOMOTION_TERMS.iter().map(|(n, _)| *n).collect();
-                return Err(field(&format!("{at}.name"), format!("unknown term `{}` (known: {})", term.name, known.join(", "))));
+                return Err(field(
+                    &format!("{at}.name"),
+                    format!("unknown term `{}` (known: {})", term.name, known.join(", ")),
+                ));
             };
             if term.dim != *dim {
                 return Err(field(&format!("{at}.dim"), format!("`{}` has {dim} values, not {}", term.name, term.dim)));
@@ -245,7 +255,13 @@ impl PolicyContract {
         if input.len() != want {
             return Err(field(
                 "inputs.obs.shape",
-                format!("{:?} holds {} values; {} frames of {} are {want}", input.shape, input.len(), obs.history, obs.frame_dim()),
+                format!(
+                    "{:?} holds {} values; {} frames of {} are {want}",
+                    input.shape,
+                    input.len(),
+                    obs.history,
+                    obs.frame_dim()
+                ),
             ));
         }
         let action = self.output("action")?;

@@ -69,11 +69,16 @@ impl OnnxModel {
             input_roles.push(role.clone());
         }
         if input_roles.len() != contract.inputs.len() {
-            return Err(load(format!("graph has {} inputs, the contract {}", input_roles.len(), contract.inputs.len())));
+            return Err(load(format!(
+                "graph has {} inputs, the contract {}",
+                input_roles.len(),
+                contract.inputs.len()
+            )));
         }
         let mut output_roles = Vec::new();
         for outlet in model.output_outlets().map_err(|e| load(e.to_string()))?.to_vec() {
-            let name = model.outlet_label(outlet).map(str::to_string).unwrap_or_else(|| model.node(outlet.node).name.clone());
+            let name =
+                model.outlet_label(outlet).map(str::to_string).unwrap_or_else(|| model.node(outlet.node).name.clone());
             let (role, _) = contract
                 .outputs
                 .iter()
@@ -87,7 +92,10 @@ impl OnnxModel {
             let want = contract.outputs[&output_roles[k]].len();
             let got = fact.shape.as_concrete().map(|s| s.iter().product::<usize>());
             if got != Some(want) {
-                return Err(load(format!("output `{}` has shape {:?}, the contract {want} values", output_roles[k], fact.shape)));
+                return Err(load(format!(
+                    "output `{}` has shape {:?}, the contract {want} values",
+                    output_roles[k], fact.shape
+                )));
             }
         }
         let plan = typed.into_runnable().map_err(|e| load(format!("planning: {e}")))?;
@@ -106,7 +114,11 @@ impl OnnxModel {
                 .map(|(_, d)| *d)
                 .ok_or_else(|| PolicyError::Run(format!("input `{role}` not given")))?;
             if data.len() != spec.len() {
-                return Err(PolicyError::Run(format!("input `{role}`: {} values, expected {}", data.len(), spec.len())));
+                return Err(PolicyError::Run(format!(
+                    "input `{role}`: {} values, expected {}",
+                    data.len(),
+                    spec.len()
+                )));
             }
             let tensor = Tensor::from_shape(&spec.shape, data).map_err(|e| PolicyError::Run(e.to_string()))?;
             values.push(tensor.into_tvalue());

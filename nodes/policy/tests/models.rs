@@ -42,10 +42,7 @@ fn a_model_for_another_joint_set_refuses_to_start_naming_the_field() {
     let error = contract.validate(&robot()).unwrap_err();
     assert_eq!(
         error,
-        ContractError::Field {
-            field: "joint_names".into(),
-            message: "`FR_knee_joint` is not a joint of tutu".into()
-        },
+        ContractError::Field { field: "joint_names".into(), message: "`FR_knee_joint` is not a joint of tutu".into() },
         "{error}"
     );
 }
@@ -106,7 +103,8 @@ fn worst_difference(model: &mut OnnxModel, case: &Value) -> f64 {
         .iter()
         .map(|(name, _)| model.contract.inputs.iter().find(|(_, s)| &s.name == name).unwrap().0.clone())
         .collect();
-    let by_role: Vec<(&str, &[f32])> = roles.iter().zip(&inputs).map(|(r, (_, d))| (r.as_str(), d.as_slice())).collect();
+    let by_role: Vec<(&str, &[f32])> =
+        roles.iter().zip(&inputs).map(|(r, (_, d))| (r.as_str(), d.as_slice())).collect();
     let outputs = model.run(&by_role).unwrap();
     let mut worst: f64 = 0.0;
     for (name, expected) in case["outputs"].as_object().unwrap() {
