@@ -46,3 +46,4 @@ nodes:
       max_lateral_speed: 0.5
       max_yaw_rate: 1.0
       cmd_vel_timeout_ms: 500.0    # no /cmd_vel for 0.5 s -> zero velocity
+      engage_after_s: 0.5          # = the arbiter's blend into locomotion (behavior_graph.yaml)

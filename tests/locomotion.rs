@@ -384,3 +384,24 @@ fn a_killed_runner_leads_to_recovery_not_a_fall() {
     assert!(tilt < 30.0, "tipped to {tilt:.1} deg");
     graph.stop(); // the launcher reports the killed node: not a clean exit, by design
 }
+
+#[test]
+fn abot_eval_locomotion_quick_prints_ours_beside_the_report() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let out = std::env::temp_dir().join(format!("abot-eval-test-{}", std::process::id()));
+    let result = std::process::Command::new(abot_integration::root().join("target/release/abot"))
+        .args(["eval", "locomotion", "--quick", "--out"])
+        .arg(&out)
+        .current_dir(abot_integration::root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    println!("{stdout}");
+    assert!(result.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&result.stderr));
+    for line in ["velocity error (m/s)", "fall rate (%)", "recovery time (s)", "Pure lateral", "Pure backward"] {
+        assert!(stdout.contains(line), "no `{line}` in the report");
+    }
+    assert!(stdout.contains("0.14") && stdout.contains("0.82"), "the report's figures are printed beside ours");
+    assert!(out.join("velocity.csv").exists() && out.join("velocity.png").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -5,6 +5,7 @@
 mod bag;
 mod bench;
 mod command;
+mod eval;
 mod launch;
 mod ping;
 
@@ -110,6 +111,25 @@ enum Verb {
         #[command(subcommand)]
         which: BenchCommand,
     },
+    /// The report's evaluation protocols in the lockstep sim, our numbers beside the report's.
+    Eval {
+        #[command(subcommand)]
+        which: EvalCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum EvalCommand {
+    /// Robust baseline (Table 5: payload x CoM x lateral push) and omnidirectional tracking
+    /// (Table 9: 40 m forward, 5 m lateral, 5 m backward).
+    Locomotion {
+        /// A smaller grid (4 robust runs, 2 tracking profiles) for a quick look.
+        #[arg(long)]
+        quick: bool,
+        /// Output folder (default runs/eval-locomotion-<time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -164,6 +184,9 @@ fn main() -> ExitCode {
         Verb::Bench { which: BenchCommand::Bridge { seconds } } => bench::bridge(seconds),
         Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),
         Verb::Bench { which: BenchCommand::Record { seconds } } => bench::record(seconds),
+        Verb::Eval { which: EvalCommand::Locomotion { quick, out } } => {
+            eval::locomotion(eval::EvalOptions { quick, out })
+        }
     };
     match result {
         Ok(code) => code,

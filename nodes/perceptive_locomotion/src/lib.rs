@@ -78,6 +78,10 @@ pub struct LocomotionCore {
     backend: Box<dyn LocomotionBackend>,
     input: VelocityInput,
     active: bool,
+    /// Seconds this runner has been active (from the arbiter's `time_in_state`, then counted).
+    active_for: f64,
+    /// Commands wait this long after activation: the arbiter's `blend_s` into locomotion.
+    pub engage_after: f64,
     latest: Option<LowState>,
     latest_received: Nanos,
     /// Robot state older than this (on the runner's clock) produces no targets.
@@ -106,6 +110,8 @@ impl LocomotionCore {
             backend,
             input: VelocityInput::new(limits),
             active: false,
+            active_for: 0.0,
+            engage_after: 0.5,
             latest: None,
             latest_received: Nanos::MIN / 2,
             state_stale_after: 100_000_000,
@@ -154,6 +160,7 @@ impl LocomotionCore {
     /// The arbiter's state: this runner is active when it is the one being forwarded.
     pub fn on_behavior_state(&mut self, state: &BehaviorState) {
         self.active = state.active_runner == RUNNER_NAME;
+        self.active_for = if self.active { state.time_in_state } else { 0.0 };
     }
 
     pub fn is_active(&self) -> bool {
@@ -173,7 +180,13 @@ impl LocomotionCore {
             return None;
         }
         let (state, estimate) = (self.latest.as_ref()?, self.estimate.as_ref()?);
-        self.executed = if self.active { self.input.current(now) } else { (Vector3::zeros(), CommandSource::None) };
+        // Velocity commands are executed once the arbiter's blend into this runner is over: a trot
+        // started under a half-blended output drags its swing feet.
+        let engaged = self.active && self.active_for >= self.engage_after;
+        self.executed = if engaged { self.input.current(now) } else { (Vector3::zeros(), CommandSource::None) };
+        if self.active {
+            self.active_for += dt;
+        }
         let command = match self.backend.step(state, estimate, self.executed.0, self.active, dt) {
             Ok(command) => command,
             Err(e) => {

@@ -77,6 +77,8 @@ fn run() -> Result<()> {
     let rate_hz = p.get_in_range("rate_hz", 50.0, 1.0, 1000.0)?;
     let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
     let state_stale_ms = p.get_in_range("state_stale_ms", 100.0, 1.0, 10_000.0)?;
+    // The arbiter's blend into locomotion (behavior_graph.yaml `blend_s`): commands wait for it.
+    let engage_after = p.get_in_range("engage_after_s", 0.5, 0.0, 5.0)?;
     let limits = limits(p)?;
     let gait = gait_config(p)?;
     let defaults = EstimatorConfig::default();
@@ -94,6 +96,7 @@ fn run() -> Result<()> {
     };
     let mut core = LocomotionCore::new(model, backend, limits, estimator);
     core.state_stale_after = (state_stale_ms * 1e6) as Nanos;
+    core.engage_after = engage_after;
 
     let mut shell = Shell::start(&setup)?;
     let node = &mut shell.node;

@@ -1,0 +1,435 @@
+//! `abot eval locomotion`: the report's locomotion protocols run on the lockstep sim graph
+//! (launch_configs/sim_walk.yaml), graded on `/sim/ground_truth` (which no node of the graph
+//! reads), printed beside the report's own numbers.
+//!
+//! - Robust baseline (report §5.3.1, Table 5): velocity commands × payload 0/2/4 kg × lateral CoM
+//!   −5/0/+5 cm, each run with one standardized lateral impulse → velocity error, fall rate,
+//!   recovery time.
+//! - Omnidirectional tracking (§5.3.2, Table 9): forward 40 m at 1.0 m/s, lateral 5 m, backward
+//!   5 m at −1.0 m/s → position deviation and heading drift.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState};
+use abot_msgs::geometry_msgs::msg::Twist;
+use abot_msgs::nav_msgs::msg::Odometry;
+use abot_runtime::dds::DomainLease;
+use abot_runtime::time::{from_ros_time, to_ros_time, Nanos};
+use abot_runtime::{qos, NodeFile, NodeSetup, Publisher, Shell, Subscription};
+use anyhow::{bail, Context, Result};
+use nalgebra::{Quaternion, UnitQuaternion, Vector2, Vector3};
+use serde_yaml::Value;
+
+const SEC: Nanos = 1_000_000_000;
+const BASE_CONFIG: &str = "launch_configs/sim_walk.yaml";
+/// Scripted by stamp, so every run starts walking at the same sim instant.
+const STAND_AT: Nanos = SEC;
+const WALK_AT: Nanos = 4 * SEC;
+/// Walking is judged from here (the command ramps up and the gait settles first).
+const SETTLED_AT: Nanos = 6 * SEC;
+
+/// The standardized lateral impulse: 40 N to the left for 0.2 s (8 N·s, about 0.5 m/s of sideways
+/// velocity change for Tutu's 15 kg), at this sim time.
+const PUSH_AT: Nanos = 9 * SEC;
+const PUSH_FORCE_N: f64 = 40.0;
+const PUSH_DURATION_S: f64 = 0.2;
+const ROBUST_END: Nanos = 14 * SEC;
+/// The gait's cycle (launch config `gait_period_s`), the window of the averaged velocity.
+const GAIT_CYCLE: Nanos = 400_000_000;
+
+/// A fall: tipped beyond this, the base this low, or the arbiter's recovery.
+const FALL_TILT_DEG: f64 = 45.0;
+const FALL_HEIGHT_M: f64 = 0.15;
+
+/// One ground-truth sample.
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    t: Nanos,
+    position: Vector3<f64>,
+    yaw: f64,
+    tilt_deg: f64,
+    velocity_body: Vector3<f64>,
+}
+
+/// What one run recorded.
+struct Run {
+    samples: Vec<Sample>,
+    recovered_by_arbiter: bool,
+    /// The arbiter's state changes: (sim time, state, reason).
+    transitions: Vec<(Nanos, String, String)>,
+}
+
+impl Run {
+    fn fell(&self) -> bool {
+        self.recovered_by_arbiter
+            || self
+                .samples
+                .iter()
+                .any(|s| s.t >= WALK_AT && (s.tilt_deg > FALL_TILT_DEG || s.position.z < FALL_HEIGHT_M))
+    }
+}
+
+fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// The walking graph's config with extra sim parameters, written where `abot launch` finds the
+/// project root (under runs/).
+fn scenario_config(dir: &Path, name: &str, sim_params: &[(&str, Value)]) -> Result<PathBuf> {
+    let text = std::fs::read_to_string(repo_root().join(BASE_CONFIG)).context(BASE_CONFIG)?;
+    let mut config: Value = serde_yaml::from_str(&text)?;
+    let nodes = config.get_mut("nodes").and_then(Value::as_sequence_mut).context("config without nodes")?;
+    let sim = nodes
+        .iter_mut()
+        .find(|n| n.get("name").and_then(Value::as_str) == Some("mujoco_sim"))
+        .context("config without mujoco_sim")?;
+    let params = sim.get_mut("params").and_then(Value::as_mapping_mut).context("mujoco_sim without params")?;
+    for (key, value) in sim_params {
+        params.insert(Value::from(*key), value.clone());
+    }
+    let path = dir.join(format!("{name}.yaml"));
+    std::fs::write(&path, serde_yaml::to_string(&config)?)?;
+    Ok(path)
+}
+
+fn launch(config: &Path, run_dir: &Path, domain: u16) -> Result<Child> {
+    Ok(Command::new(std::env::current_exe()?)
+        .arg("launch")
+        .arg(config)
+        .arg("--run-dir")
+        .arg(run_dir)
+        .current_dir(repo_root())
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?)
+}
+
+/// Runs one scenario: stand, walk, `(vx, vy, wz)` on /cmd_vel at 20 Hz of sim time until `end`.
+fn run_scenario(config: &Path, run_dir: &Path, command: Vector3<f64>, end: Nanos) -> Result<Run> {
+    let lease = DomainLease::acquire()?;
+    // Our node first, so it has discovered the graph by the time the sim's clock runs.
+    let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
+    setup.domain = lease.domain;
+    let mut shell = Shell::start(&setup)?;
+    let mut graph = launch(config, run_dir, lease.domain)?;
+    let result = drive(&mut shell, &mut graph, command, end);
+    // SAFETY: SIGINT to the launcher we started.
+    unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
+    let _ = graph.wait();
+    if let Ok(run) = &result {
+        let lines: Vec<String> =
+            run.transitions.iter().map(|(t, s, r)| format!("{:.2} {s} ({r})", *t as f64 / 1e9)).collect();
+        std::fs::write(run_dir.join("transitions.txt"), lines.join("\n") + "\n")?;
+    }
+    result
+}
+
+fn drive(shell: &mut Shell, graph: &mut Child, command: Vector3<f64>, end: Nanos) -> Result<Run> {
+    let node = &mut shell.node;
+    let mut truth = Subscription::<Odometry>::new(node, "/sim/ground_truth", qos::sensor())?;
+    let mut states = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
+    let mut skills = Publisher::<BehaviorCommand>::new(node, "/behavior/command", qos::ros_default())?;
+    let mut cmd_vel = Publisher::<Twist>::new(node, "/cmd_vel", qos::ros_default())?;
+
+    // Wait for the arbiter (its latched state) and let it discover our writer, then script the
+    // stand-up and the switch to walking by stamp.
+    let started = Instant::now();
+    let mut first = None;
+    while first.is_none() {
+        if let Some(status) = graph.try_wait()? {
+            bail!("the graph exited ({status}) before it came up");
+        }
+        if started.elapsed() > Duration::from_secs(60) {
+            bail!("the graph did not come up within 60 s");
+        }
+        first = states.try_take();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let at = first.map_or(0, |s| from_ros_time(&s.header.stamp));
+    if at > STAND_AT / 2 {
+        bail!("the sim ran to {:.2} s before the graph was ready to be scripted", at as f64 / 1e9);
+    }
+    for (skill, at) in [("stand", STAND_AT), ("walk", WALK_AT)] {
+        let mut c = BehaviorCommand { skill: skill.into(), ..Default::default() };
+        c.header.stamp = to_ros_time(at);
+        skills.publish(c);
+    }
+    let mut run = Run { samples: Vec::new(), recovered_by_arbiter: false, transitions: Vec::new() };
+    let mut next_cmd: Nanos = 0;
+    let mut last_progress = Instant::now();
+    let mut now: Nanos = 0;
+    while now < end {
+        for odom in truth.drain() {
+            now = from_ros_time(&odom.header.stamp);
+            run.samples.push(sample(&odom));
+            last_progress = Instant::now();
+        }
+        for s in states.drain() {
+            run.recovered_by_arbiter |= s.state.starts_with("recovery");
+            if run.transitions.last().is_none_or(|(_, state, reason)| *state != s.state || *reason != s.reason) {
+                run.transitions.push((from_ros_time(&s.header.stamp), s.state.clone(), s.reason.clone()));
+            }
+        }
+        if now >= next_cmd {
+            let mut twist = Twist::default();
+            (twist.linear.x, twist.linear.y, twist.angular.z) = (command.x, command.y, command.z);
+            cmd_vel.publish(twist);
+            next_cmd = now + 50_000_000;
+        }
+        if last_progress.elapsed() > Duration::from_secs(30) {
+            bail!("the sim stalled at {:.2} s", now as f64 / 1e9);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    Ok(run)
+}
+
+fn sample(odom: &Odometry) -> Sample {
+    let o = &odom.pose.pose.orientation;
+    let q = UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z));
+    let p = &odom.pose.pose.position;
+    let v = &odom.twist.twist.linear;
+    Sample {
+        t: from_ros_time(&odom.header.stamp),
+        position: Vector3::new(p.x, p.y, p.z),
+        yaw: q.euler_angles().2,
+        tilt_deg: (q * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees(),
+        velocity_body: Vector3::new(v.x, v.y, v.z),
+    }
+}
+
+/// A one-line progress bar on stderr.
+fn progress(done: usize, total: usize, what: &str) {
+    let width = 30;
+    let filled = done * width / total.max(1);
+    eprint!("\r[{}{}] {done}/{total} {what:<60}", "#".repeat(filled), ".".repeat(width - filled));
+    let _ = std::io::stderr().flush();
+    if done == total {
+        eprintln!();
+    }
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> f64 {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        sum / n as f64
+    }
+}
+
+/// Robust-baseline metrics of one run.
+struct Robust {
+    velocity_error: f64,
+    fell: bool,
+    recovery_s: Option<f64>,
+}
+
+fn grade_robust(run: &Run, command: Vector3<f64>) -> Robust {
+    let push_end = PUSH_AT + (PUSH_DURATION_S * 1e9) as Nanos;
+    // Velocity error: planar |v − v_cmd| while walking undisturbed (before the push, and from
+    // 2 s after it).
+    let undisturbed = run
+        .samples
+        .iter()
+        .filter(|s| s.t >= SETTLED_AT && (s.t < PUSH_AT || s.t >= push_end + 2 * SEC) && s.t < ROBUST_END);
+    let velocity_error = mean(undisturbed.map(|s| (s.velocity_body.xy() - command.xy()).norm()));
+    // Recovery: from the end of the push until the velocity, averaged over one gait cycle (the
+    // trot's own sway is not a disturbance), is back within 0.15 m/s of the command and the base
+    // within 10 deg of level, for 0.5 s.
+    let cycle_mean = |t: Nanos| {
+        let v: Vec<Vector2<f64>> =
+            run.samples.iter().filter(|u| u.t > t - GAIT_CYCLE && u.t <= t).map(|u| u.velocity_body.xy()).collect();
+        v.iter().sum::<Vector2<f64>>() / v.len().max(1) as f64
+    };
+    let after: Vec<&Sample> = run.samples.iter().filter(|s| s.t >= push_end).collect();
+    let ok = |s: &Sample| (cycle_mean(s.t) - command.xy()).norm() < 0.15 && s.tilt_deg < 10.0;
+    let mut recovery_s = None;
+    if !run.fell() {
+        for (k, s) in after.iter().enumerate() {
+            let window: Vec<&&Sample> = after[k..].iter().take_while(|u| u.t <= s.t + SEC / 2).collect();
+            if window.last().is_some_and(|u| u.t >= s.t + SEC / 2 - 10_000_000) && window.iter().all(|u| ok(u)) {
+                recovery_s = Some((s.t - push_end) as f64 / 1e9);
+                break;
+            }
+        }
+    }
+    Robust { velocity_error, fell: run.fell(), recovery_s }
+}
+
+/// Omnidirectional-tracking metrics: where the robot is when it has covered `distance` along the
+/// commanded direction (or at the end), its distance from the straight line it was told to walk,
+/// and how far its heading turned.
+fn grade_tracking(run: &Run, direction: Vector2<f64>, distance: f64) -> (f64, f64, f64) {
+    let walking: Vec<&Sample> = run.samples.iter().filter(|s| s.t >= WALK_AT).collect();
+    let start = walking[0];
+    let (sin, cos) = start.yaw.sin_cos();
+    // The commanded direction in the world, from the heading at the start.
+    let axis = Vector2::new(cos * direction.x - sin * direction.y, sin * direction.x + cos * direction.y);
+    let along = |s: &Sample| (s.position.xy() - start.position.xy()).dot(&axis);
+    let end = walking.iter().find(|s| along(s) >= distance).copied().unwrap_or(*walking.last().unwrap());
+    let offset = end.position.xy() - start.position.xy();
+    let deviation = (offset - axis * offset.dot(&axis)).norm();
+    let mut drift = end.yaw - start.yaw;
+    drift = (drift + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    (deviation, drift.abs(), along(end))
+}
+
+pub struct EvalOptions {
+    pub quick: bool,
+    pub out: Option<PathBuf>,
+}
+
+pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
+    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
+    // Scenario configs and run folders live under runs/ (where `abot launch` finds the project
+    // root); the results go to --out, by default the same folder.
+    let work = repo_root().join(format!("runs/eval-locomotion-{stamp}"));
+    let configs = work.join("configs");
+    std::fs::create_dir_all(&configs)?;
+    let out = options.out.unwrap_or_else(|| work.clone());
+    std::fs::create_dir_all(&out)?;
+    let abs_out = std::fs::canonicalize(&out)?;
+    println!(
+        "abot eval locomotion: lockstep sim, graph {BASE_CONFIG} (gait backend), results in {}",
+        abs_out.display()
+    );
+
+    // --- Robust baseline ---
+    let speeds: &[f64] = if options.quick { &[0.5] } else { &[0.3, 0.6] };
+    let payloads: &[f64] = if options.quick { &[0.0, 4.0] } else { &[0.0, 2.0, 4.0] };
+    let coms: &[f64] = if options.quick { &[-0.05, 0.05] } else { &[-0.05, 0.0, 0.05] };
+    let mut grid = Vec::new();
+    for &v in speeds {
+        for &payload in payloads {
+            for &com in coms {
+                grid.push((v, payload, com));
+            }
+        }
+    }
+    let mut results = Vec::new();
+    let mut velocity_rows = Vec::new();
+    for (k, &(v, payload, com)) in grid.iter().enumerate() {
+        let name = format!("robust_v{v}_m{payload}_c{com}");
+        progress(k, grid.len(), &format!("robust: v {v} m/s, payload {payload} kg, CoM {:+.0} cm", com * 100.0));
+        let push = serde_yaml::from_str::<Value>(&format!(
+            "[{{t: {}, force: [0.0, {PUSH_FORCE_N}, 0.0], duration: {PUSH_DURATION_S}}}]",
+            PUSH_AT as f64 / 1e9
+        ))?;
+        let config = scenario_config(
+            &configs,
+            &name,
+            &[
+                ("payload_kg", Value::from(payload)),
+                ("com_offset", serde_yaml::from_str(&format!("[0.0, {com}, 0.0]"))?),
+                ("pushes", push),
+            ],
+        )?;
+        let command = Vector3::new(v, 0.0, 0.0);
+        let run = run_scenario(&config, &work.join(&name), command, ROBUST_END)?;
+        if k == 0 {
+            velocity_rows.extend(run.samples.iter().map(|s| (name.clone(), s.t, command, s.velocity_body)));
+        }
+        results.push(((v, payload, com), grade_robust(&run, command)));
+    }
+    progress(grid.len(), grid.len(), "robust: done");
+
+    // --- Omnidirectional tracking ---
+    // The gait's lateral limit is 0.5 m/s (launch config): the fastest sideways walk it holds.
+    let profiles = [
+        ("Forward walk (v_x = 1.0)", Vector3::new(1.0, 0.0, 0.0), 40.0, 1.0, (1.08, 0.13)),
+        ("Pure lateral (v_y = 0.5; report: 1.0)", Vector3::new(0.0, 0.5, 0.0), 5.0, 0.5, (0.31, 0.04)),
+        ("Pure backward (v_x = -1.0)", Vector3::new(-1.0, 0.0, 0.0), 5.0, 1.0, (0.21, 0.16)),
+    ];
+    let profiles = if options.quick { &profiles[1..] } else { &profiles[..] };
+    let mut tracking = Vec::new();
+    for (k, (label, command, distance, speed, report)) in profiles.iter().enumerate() {
+        progress(k, profiles.len(), &format!("tracking: {label}"));
+        let name = format!("tracking_{k}");
+        let config = scenario_config(&configs, &name, &[])?;
+        let end = SETTLED_AT + ((distance / speed + 3.0) * 1e9) as Nanos;
+        let run = run_scenario(&config, &work.join(&name), *command, end)?;
+        velocity_rows.extend(run.samples.iter().map(|s| (label.to_string(), s.t, *command, s.velocity_body)));
+        let (deviation, drift, covered) = grade_tracking(&run, command.xy().normalize(), *distance);
+        tracking.push((label, *distance, covered, deviation, drift, run.fell(), *report));
+    }
+    progress(profiles.len(), profiles.len(), "tracking: done");
+
+    // --- Report ---
+    println!();
+    println!("Robust baseline (report Table 5, §5.3.1): {} runs, each with a {PUSH_FORCE_N} N x {PUSH_DURATION_S} s lateral push", results.len());
+    println!(
+        "  {:<8} {:>8} {:>8} | {:>12} {:>6} {:>10}",
+        "v (m/s)", "payload", "CoM y", "vel err m/s", "fall", "recovery s"
+    );
+    for ((v, payload, com), r) in &results {
+        println!(
+            "  {v:<8.1} {:>6.0}kg {:>6.0}cm | {:>12.3} {:>6} {:>10}",
+            payload,
+            com * 100.0,
+            r.velocity_error,
+            if r.fell { "yes" } else { "no" },
+            r.recovery_s.map_or("-".into(), |s| format!("{s:.2}"))
+        );
+    }
+    let velocity_error = mean(results.iter().map(|(_, r)| r.velocity_error));
+    let fall_rate = 100.0 * results.iter().filter(|(_, r)| r.fell).count() as f64 / results.len() as f64;
+    let recovery = mean(results.iter().filter_map(|(_, r)| r.recovery_s));
+    let recovered = results.iter().filter(|(_, r)| r.recovery_s.is_some()).count();
+    println!();
+    println!("  {:<22} {:>22} {:>30}", "", "ours (gait backend)", "report (Barlow + explicit)");
+    println!("  {:<22} {:>22.3} {:>30}", "velocity error (m/s)", velocity_error, "0.14");
+    println!("  {:<22} {:>22.1} {:>30}", "fall rate (%)", fall_rate, "0");
+    println!("  {:<22} {:>22.2} {:>30}", "recovery time (s)", recovery, "0.82");
+    println!(
+        "  (velocity error: mean planar |v - v_cmd| of the base, undisturbed; recovery: {recovered} of {} runs \
+         back within 0.15 m/s (cycle-averaged) and 10 deg within the run)",
+        results.len()
+    );
+    println!();
+    println!("Omnidirectional tracking (report Table 9, §5.3.2): deviation from the commanded line when the distance is covered");
+    println!(
+        "  {:<40} {:>9} {:>9} | {:>10} {:>11} | {:>15} {:>17}",
+        "profile", "distance", "covered", "pos dev m", "heading rad", "report pos dev", "report heading"
+    );
+    for (label, distance, covered, deviation, drift, fell, report) in &tracking {
+        println!(
+            "  {label:<40} {distance:>8.1}m {covered:>8.1}m | {deviation:>10.2} {drift:>11.2} | {:>15.2} {:>17.2}{}",
+            report.0,
+            report.1,
+            if *fell { "  (FELL)" } else { "" }
+        );
+    }
+
+    // Commanded vs achieved velocity: CSV, and a PNG drawn by the plotting script.
+    let mut file = std::io::BufWriter::new(std::fs::File::create(abs_out.join("velocity.csv"))?);
+    writeln!(file, "run,t,cmd_vx,cmd_vy,vx,vy")?;
+    for (run, t, c, v) in &velocity_rows {
+        writeln!(file, "{run},{:.3},{},{},{:.4},{:.4}", *t as f64 / 1e9, c.x, c.y, v.x, v.y)?;
+    }
+    drop(file);
+    let png = abs_out.join("velocity.png");
+    let csv = abs_out.join("velocity.csv");
+    let python = repo_root().join(".venv/bin/python");
+    let plotted = Command::new(&python)
+        .arg(repo_root().join("tools/plot_velocity.py"))
+        .arg(&csv)
+        .arg(&png)
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    println!();
+    println!(
+        "commanded vs achieved velocity: {}",
+        if plotted { png.display().to_string() } else { format!("{} (plot failed)", csv.display()) }
+    );
+    Ok(if results.iter().any(|(_, r)| r.fell) || tracking.iter().any(|t| t.5) {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
+}
