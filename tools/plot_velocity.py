@@ -21,7 +21,7 @@ def main(csv_path: str, png_path: str) -> None:
             for key in ("t", "cmd_vx", "cmd_vy", "vx", "vy"):
                 run[key].append(float(row[key]))
     fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.6 * len(runs)), squeeze=False)
-    for ax, (name, run) in zip(axes[:, 0], runs.items()):
+    for ax, (name, run) in zip(axes[:, 0], runs.items(), strict=True):
         ax.plot(run["t"], run["cmd_vx"], "k--", lw=1, label="commanded v_x")
         ax.plot(run["t"], run["vx"], "C0", lw=1, label="achieved v_x")
         ax.plot(run["t"], run["cmd_vy"], "k:", lw=1, label="commanded v_y")

@@ -16,8 +16,8 @@ tools/setup-python.sh
 
 step "Formatting and lints"
 cargo fmt --all --check
-.venv/bin/ruff check msgs/python tests/python nodes policies
-.venv/bin/ruff format --check msgs/python tests/python nodes policies
+.venv/bin/ruff check msgs/python tests/python nodes policies tools
+.venv/bin/ruff format --check msgs/python tests/python nodes policies tools
 cargo clippy --release --workspace --all-targets --locked -- -D warnings
 
 step "Build (the graph tests launch target/release/{abot,motor_bridge,behavior_arbiter})"
