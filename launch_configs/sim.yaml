@@ -2,10 +2,13 @@
 # the behavior arbiter, on loopback. The robot boots lying with its motors off, as the real robot
 # does. In another terminal (same ROS_DOMAIN_ID):
 #   target/release/abot command stand       # stand up (2 s), then hold
+#   target/release/abot command walk        # hand over to the locomotion runner (from `stand`)
+#   target/release/abot drive 0.5 0 0       # /cmd_vel for 5 s, as nav would; `abot goal 2 0` walks to a goal
+#   target/release/abot command stand       # blend back to standing
 #   target/release/abot command lie_down    # back down, motors damped
 #   target/release/abot estop               # damp now, latched; `abot command estop_reset` clears it
 graph: sim
-description: Tutu in MuJoCo, realtime, with motor bridge and behavior arbiter (loopback only)
+description: Tutu in MuJoCo, realtime, with motor bridge, behavior arbiter and locomotion (loopback only)
 use_sim_time: false
 dds:
   networks: loopback
@@ -34,3 +37,9 @@ nodes:
       posture_kd: 1.0
       damping_kd: 2.0
       graph: launch_configs/behavior_graph.yaml
+  - name: perceptive_locomotion
+    exec: [perceptive_locomotion]
+    required: false        # its death is the arbiter's to handle: recovery (damp, fold)
+    params:
+      backend: gait
+      engage_after_s: 0.5  # = the arbiter's blend into locomotion (behavior_graph.yaml)

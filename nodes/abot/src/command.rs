@@ -3,7 +3,8 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, BridgeStatus};
+use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, BridgeStatus, LocomotionStatus};
+use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::std_msgs::msg::Bool;
 use abot_runtime::{qos, NodeFile, NodeSetup, Publisher, Shell, Subscription};
 use anyhow::{bail, Result};
@@ -77,4 +78,57 @@ pub fn estop() -> Result<ExitCode> {
     std::thread::sleep(Duration::from_millis(500));
     println!("e-stop sent");
     Ok(ExitCode::SUCCESS)
+}
+
+/// Publishes `/cmd_vel` at 20 Hz for `seconds`, as a navigation stack would, then stops (the runner
+/// brings the robot to a halt when /cmd_vel goes quiet).
+pub fn drive(vx: f64, vy: f64, yaw_rate: f64, seconds: f64) -> Result<ExitCode> {
+    let mut shell = shell("abot_drive")?;
+    let mut status = Subscription::<LocomotionStatus>::new(&mut shell.node, "/locomotion/status", qos::ros_default())?;
+    let mut publisher = Publisher::<Twist>::new(&mut shell.node, "/cmd_vel", qos::ros_default())?;
+    let Some(first) = status.next_within(Duration::from_secs(5)) else {
+        bail!("no perceptive_locomotion on /locomotion/status: is a walking graph running on this ROS_DOMAIN_ID?");
+    };
+    if !first.active {
+        eprintln!("note: the locomotion runner is not active (send `abot command walk` from `stand` first)");
+    }
+    std::thread::sleep(DISCOVERY_MARGIN);
+    let mut twist = Twist::default();
+    (twist.linear.x, twist.linear.y, twist.angular.z) = (vx, vy, yaw_rate);
+    let end = Instant::now() + Duration::from_secs_f64(seconds);
+    while Instant::now() < end {
+        publisher.publish(twist.clone());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let last = status.take_latest().unwrap_or(first);
+    println!(
+        "drove ({vx}, {vy}, {yaw_rate}) for {seconds} s; runner: {} `{}`, estimated velocity ({:.2}, {:.2}) m/s, {} /cmd_vel rejected",
+        last.backend, last.gait, last.estimated_velocity.x, last.estimated_velocity.y, last.cmd_vel_rejected
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Publishes a `/goal_pose` at (x, y) in `frame` (`base` or `odom`) and reports the arbiter's answer.
+pub fn goal(x: f64, y: f64, frame: &str, timeout: Duration) -> Result<ExitCode> {
+    let mut shell = shell("abot_goal")?;
+    let mut states = Subscription::<BehaviorState>::new(&mut shell.node, "/behavior/state", qos::latched())?;
+    let mut publisher = Publisher::<PoseStamped>::new(&mut shell.node, "/goal_pose", qos::ros_default())?;
+    if states.next_within(timeout).is_none() {
+        bail!("no behavior_arbiter answered on /behavior/state within {timeout:?}");
+    }
+    std::thread::sleep(DISCOVERY_MARGIN);
+    let mut pose = PoseStamped::default();
+    pose.header.frame_id = frame.into();
+    (pose.pose.position.x, pose.pose.position.y, pose.pose.orientation.w) = (x, y, 1.0);
+    publisher.publish(pose);
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        let Some(state) = states.next_within(Duration::from_millis(100)) else { continue };
+        if state.last_command == "goal_pose" && (!state.last_command_accepted || state.reason == "goal reached") {
+            let verdict = if state.last_command_accepted { "reached" } else { "rejected" };
+            println!("goal ({x}, {y}) in `{frame}` {verdict}: {}", state.reason);
+            return Ok(if state.last_command_accepted { ExitCode::SUCCESS } else { ExitCode::FAILURE });
+        }
+    }
+    bail!("goal not reached within {timeout:?}")
 }

@@ -59,6 +59,28 @@ enum Verb {
     },
     /// Latch the e-stop: the motors damp until `abot command estop_reset`.
     Estop,
+    /// Publish /cmd_vel (v_x m/s, v_y m/s, yaw rate rad/s) at 20 Hz for a while, as nav would.
+    Drive {
+        #[arg(allow_negative_numbers = true)]
+        vx: f64,
+        #[arg(allow_negative_numbers = true, default_value_t = 0.0)]
+        vy: f64,
+        #[arg(allow_negative_numbers = true, default_value_t = 0.0)]
+        yaw_rate: f64,
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+    },
+    /// Send a /goal_pose (x, y in `base` or `odom`) and wait until the arbiter reports it reached.
+    Goal {
+        #[arg(allow_negative_numbers = true)]
+        x: f64,
+        #[arg(allow_negative_numbers = true)]
+        y: f64,
+        #[arg(long, default_value = "base")]
+        frame: String,
+        #[arg(long, default_value_t = 60.0)]
+        timeout: f64,
+    },
     /// Record topics into a rosbag2 bag (MCAP storage) until Ctrl-C.
     Record {
         /// The bag folder to create (default: runs/bag-<time>).
@@ -172,6 +194,10 @@ fn main() -> ExitCode {
             command::command(&skill, motion, std::time::Duration::from_secs_f64(timeout))
         }
         Verb::Estop => command::estop(),
+        Verb::Drive { vx, vy, yaw_rate, seconds } => command::drive(vx, vy, yaw_rate, seconds),
+        Verb::Goal { x, y, frame, timeout } => {
+            command::goal(x, y, &frame, std::time::Duration::from_secs_f64(timeout))
+        }
         Verb::Record { output, include, exclude, duration, params } => {
             bag::record(bag::RecordOptions { output, include, exclude, duration_s: duration }, params)
         }
