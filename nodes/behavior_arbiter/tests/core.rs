@@ -471,7 +471,7 @@ fn a_goal_walks_from_standing_and_any_command_interrupts_it() {
     assert!(a.goal().is_some());
 
     // Reached: one zero command, and the goal is done.
-    a.on_odometry(odometry_at(1.95));
+    a.on_odometry(odometry_at(1.97));
     let t = t + 20 * MS;
     a.on_lowstate(standing_state(t), t);
     a.on_runner_targets("locomotion", runner_targets(t, 0.0, 40.0), t).unwrap();
