@@ -1,0 +1,7 @@
+//! The motion tracker (report §3.1): a resident runner that turns a reference clip into joint
+//! targets at 50 Hz.
+
+pub mod authoring;
+pub mod library;
+
+pub use library::{Clip, Frame, Library, LibraryError};
