@@ -2,6 +2,8 @@
 //! targets at 50 Hz.
 
 pub mod authoring;
+pub mod flow;
 pub mod library;
+pub mod observation;
 
 pub use library::{Clip, Frame, Library, LibraryError};
