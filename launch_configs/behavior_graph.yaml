@@ -27,12 +27,22 @@ states:
     max_tilt_deg: 30.0
     runner_stale_ms: 100.0
     on_fault: recovery
+  tracking:
+    behavior: runner
+    runner: tracking
+    blend_s: 0.5
+    enter_near: {pose: nominal, tolerance_rad: 0.25}
+    max_tilt_deg: 35.0
+    runner_stale_ms: 100.0
+    on_fault: recovery
+    next_when_done: stand      # the tracker reports the clip done: blend back to standing
   # Recovery after a fault: damp (the safe way down), fold the legs, then wait for `stand`.
   recovery:          {behavior: damping, duration_s: 0.5, next: recovery_fold}
   recovery_fold:     {behavior: move_to, pose: lying, duration_s: 2.0, next: passive, feedforward: false}
 skills:
-  stand:       {to: stand_up, from: [passive, damp, lie_down, locomotion, recovery_fold], routes: {locomotion: stand}}
+  stand:       {to: stand_up, from: [passive, damp, lie_down, locomotion, tracking, recovery_fold], routes: {locomotion: stand, tracking: stand}}
   walk:        {to: locomotion, from: [stand]}
+  play:        {to: tracking, from: [stand], motion: true}   # /behavior/command `motion` names the clip
   lie_down:    {to: lie_down, from: [stand, stand_up]}
   damp:        {to: damp, from: [any]}
   estop_reset: {to: passive, from: [estop]}

@@ -5,6 +5,7 @@
 #   target/release/abot command walk        # hand over to the locomotion runner (from `stand`)
 #   target/release/abot drive 0.5 0 0       # /cmd_vel for 5 s, as nav would; `abot goal 2 0` walks to a goal
 #   target/release/abot command stand       # blend back to standing
+#   target/release/abot command play --motion bow   # play a clip of motions/ (from `stand`)
 #   target/release/abot command lie_down    # back down, motors damped
 #   target/release/abot estop               # damp now, latched; `abot command estop_reset` clears it
 graph: sim
@@ -43,3 +44,9 @@ nodes:
     params:
       backend: gait
       engage_after_s: 0.5  # = the arbiter's blend into locomotion (behavior_graph.yaml)
+  - name: motion_tracker
+    exec: [motion_tracker]
+    required: false        # its death is the arbiter's to handle: recovery (damp, fold)
+    params:
+      backend: reference
+      motions: motions

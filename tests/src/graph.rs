@@ -7,7 +7,7 @@ use std::sync::mpsc::{channel, Receiver};
 use std::time::{Duration, Instant};
 
 use abot_msgs::abot_msgs::msg::{
-    BehaviorCommand, BehaviorState, BridgeStatus, JointTargets, LocomotionStatus, LowCmd, LowState,
+    BehaviorCommand, BehaviorState, BridgeStatus, JointTargets, LocomotionStatus, LowCmd, LowState, TrackingStatus,
 };
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
@@ -172,6 +172,8 @@ pub struct Truth {
     /// Base linear velocity in the base frame, and the yaw rate.
     pub velocity_body: Vector3<f64>,
     pub yaw_rate: f64,
+    /// world ← base.
+    pub orientation: UnitQuaternion<f64>,
 }
 
 /// A test-side node: records what the graph says, sends what a user would.
@@ -186,6 +188,7 @@ pub struct Observer {
     arbiter_sub: Subscription<JointTargets>,
     locomotion_sub: Subscription<LocomotionStatus>,
     odom_sub: Subscription<Odometry>,
+    tracking_sub: Subscription<TrackingStatus>,
     command_pub: Publisher<BehaviorCommand>,
     cmd_vel_pub: Publisher<Twist>,
     goal_pub: Publisher<PoseStamped>,
@@ -199,6 +202,7 @@ pub struct Observer {
     pub arbiter_commands: Vec<JointTargets>,
     pub locomotion: Option<LocomotionStatus>,
     pub odometry: Vec<Odometry>,
+    pub tracking: Vec<TrackingStatus>,
 }
 
 impl Observer {
@@ -220,6 +224,12 @@ impl Observer {
             arbiter_sub: Subscription::new(&mut node, "/arbiter/command", record).unwrap(),
             locomotion_sub: Subscription::new(&mut node, "/locomotion/status", qos::ros_default()).unwrap(),
             odom_sub: Subscription::new(&mut node, "/odom", qos::ros_default()).unwrap(),
+            tracking_sub: Subscription::new(
+                &mut node,
+                "/motion_tracker/status",
+                qos::ros_default().history(History::KeepLast { depth: 1000 }),
+            )
+            .unwrap(),
             command_pub: Publisher::new(&mut node, "/behavior/command", qos::ros_default()).unwrap(),
             cmd_vel_pub: Publisher::new(&mut node, "/cmd_vel", qos::ros_default()).unwrap(),
             goal_pub: Publisher::new(&mut node, "/goal_pose", qos::ros_default()).unwrap(),
@@ -235,6 +245,7 @@ impl Observer {
             arbiter_commands: Vec::new(),
             locomotion: None,
             odometry: Vec::new(),
+            tracking: Vec::new(),
         }
     }
 
@@ -253,6 +264,7 @@ impl Observer {
                 yaw: q.euler_angles().2,
                 velocity_body: Vector3::new(v.x, v.y, v.z),
                 yaw_rate: w.z,
+                orientation: q,
             });
         }
         self.lowcmds.extend(self.lowcmd_sub.drain());
@@ -266,6 +278,7 @@ impl Observer {
             self.locomotion = Some(s);
         }
         self.odometry.extend(self.odom_sub.drain());
+        self.tracking.extend(self.tracking_sub.drain());
     }
 
     /// Sim time of the newest ground truth.
@@ -328,6 +341,12 @@ impl Observer {
             }
             std::thread::sleep(Duration::from_millis(1));
         }
+    }
+
+    /// Sends a skill with a motion clip (`play`), applied at once.
+    pub fn play(&mut self, motion: &str) {
+        let command = BehaviorCommand { skill: "play".into(), motion: motion.into(), ..Default::default() };
+        self.command_pub.publish(command);
     }
 
     pub fn estop(&mut self) {

@@ -195,9 +195,7 @@ fn main() -> ExitCode {
         }
         Verb::Estop => command::estop(),
         Verb::Drive { vx, vy, yaw_rate, seconds } => command::drive(vx, vy, yaw_rate, seconds),
-        Verb::Goal { x, y, frame, timeout } => {
-            command::goal(x, y, &frame, std::time::Duration::from_secs_f64(timeout))
-        }
+        Verb::Goal { x, y, frame, timeout } => command::goal(x, y, &frame, std::time::Duration::from_secs_f64(timeout)),
         Verb::Record { output, include, exclude, duration, params } => {
             bag::record(bag::RecordOptions { output, include, exclude, duration_s: duration }, params)
         }

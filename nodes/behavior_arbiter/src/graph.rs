@@ -68,6 +68,9 @@ pub struct StateSpec {
     pub runner_stale_ms: Option<f64>,
     #[serde(default)]
     pub on_fault: Option<String>,
+    /// A runner state's successor when its runner reports the requested motion done.
+    #[serde(default)]
+    pub next_when_done: Option<String>,
     /// Gravity feedforward of posture behaviours (off for folding a robot that may have fallen).
     #[serde(default = "yes")]
     pub feedforward: bool,
@@ -129,6 +132,9 @@ pub struct SkillSpec {
     /// from a walk instead of running the stand-up move.
     #[serde(default)]
     pub routes: BTreeMap<String, String>,
+    /// The skill plays a motion: the command's `motion` must name a clip of the library.
+    #[serde(default)]
+    pub motion: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -194,6 +200,13 @@ impl GraphSpec {
             if let Some(next) = &spec.next {
                 state(next, &format!("state `{name}`.next"))?;
                 unguarded(next, &format!("state `{name}`.next"))?;
+            }
+            if let Some(done) = &spec.next_when_done {
+                state(done, &format!("state `{name}`.next_when_done"))?;
+                unguarded(done, &format!("state `{name}`.next_when_done"))?;
+                if spec.runner.is_none() {
+                    return Err(format!("state `{name}`: next_when_done is for runner states"));
+                }
             }
             if let Some(fault) = &spec.on_fault {
                 state(fault, &format!("state `{name}`.on_fault"))?;

@@ -12,7 +12,7 @@ pub mod approach;
 
 use std::collections::BTreeMap;
 
-use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, JointTargets, LowState};
+use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, JointTargets, LowState, MotionReference};
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Header;
@@ -110,6 +110,13 @@ pub struct ArbiterCore {
     goal_dropped: bool,
     /// Robot states and odometry refused as non-finite.
     pub rejected_inputs: u64,
+    /// Clip names `play`-like skills may ask for (None: no library configured).
+    known_motions: Option<Vec<String>>,
+    /// The motion asked of the runner of the current state, and the request to send this tick.
+    requested_motion: Option<String>,
+    motion_request: Option<MotionReference>,
+    /// (runner, motion) reported done since the last tick.
+    done_signals: Vec<(String, String)>,
 }
 
 /// A runner's newest targets.
@@ -142,6 +149,8 @@ pub struct StepOutput {
     pub answer: Option<(String, bool, String)>,
     /// For `/behavior/cmd_vel`: the goal-approach velocity, while a goal is being approached.
     pub goal_velocity: Option<Twist>,
+    /// For `/motion_tracker/request`: the clip a `play` command asked for.
+    pub motion_request: Option<MotionReference>,
 }
 
 impl ArbiterCore {
@@ -179,6 +188,10 @@ impl ArbiterCore {
             goal: None,
             goal_dropped: false,
             rejected_inputs: 0,
+            known_motions: None,
+            requested_motion: None,
+            motion_request: None,
+            done_signals: Vec::new(),
         })
     }
 
@@ -267,6 +280,16 @@ impl ArbiterCore {
         })
     }
 
+    /// The clips of the motion library (names from its index), for checking `play` commands.
+    pub fn set_motions(&mut self, names: Vec<String>) {
+        self.known_motions = Some(names);
+    }
+
+    /// A runner reports the motion it was asked for finished (the tracker's `done`).
+    pub fn on_runner_done(&mut self, runner: &str, motion: &str) {
+        self.done_signals.push((runner.to_string(), motion.to_string()));
+    }
+
     /// The estimator's odometry (`/odom`), for goal approach.
     pub fn on_odometry(&mut self, odometry: Odometry) {
         let (p, o) = (&odometry.pose.pose.position, &odometry.pose.pose.orientation);
@@ -295,8 +318,9 @@ impl ArbiterCore {
         let from_runner = self.runner_of(&self.state).map(|r| (r, self.stale_after(&self.state)));
         if next != self.state {
             self.previous = std::mem::replace(&mut self.state, next.to_string());
-            // A goal belongs to the state it was given in.
+            // A goal, and a requested motion, belong to the state they were given in.
             self.drop_goal();
+            self.requested_motion = None;
         }
         self.blend = match (self.graph.states[next].blend_s, &self.last_output) {
             (Some(duration_s), Some(from)) => Some(Blend { from: from.clone(), from_runner, start: now, duration_s }),
@@ -330,11 +354,17 @@ impl ArbiterCore {
             {
                 Err(format!("`{}` is not allowed in state `{}`", command.skill, self.state))
             }
+            Some(skill) if skill.motion && !self.motion_known(&command.motion) => Err(match &self.known_motions {
+                _ if command.motion.is_empty() => format!("`{}` needs a motion name", command.skill),
+                Some(names) => format!("unknown motion `{}` (library: {})", command.motion, names.join(", ")),
+                None => format!("`{}`: no motion library configured", command.skill),
+            }),
             Some(skill) => {
                 let to = skill.routes.get(&self.state).unwrap_or(&skill.to).clone();
                 self.entry_guard(&to, now).map(|_| to)
             }
         };
+        let plays = self.graph.skills.get(&command.skill).is_some_and(|s| s.motion);
         match verdict {
             Ok(next) => {
                 if command.skill == self.graph.estop_reset_skill {
@@ -344,6 +374,11 @@ impl ArbiterCore {
                 // Any new command interrupts a goal being approached.
                 self.drop_goal();
                 self.enter(&next, now, format!("command `{}`", command.skill));
+                if plays {
+                    self.requested_motion = Some(command.motion.clone());
+                    self.motion_request = Some(MotionReference { name: command.motion.clone(), ..Default::default() });
+                    self.reason = format!("command `{}` `{}`", command.skill, command.motion);
+                }
             }
             Err(reason) => {
                 self.last_accepted = false;
@@ -351,6 +386,24 @@ impl ArbiterCore {
             }
         }
         self.answer = Some((command.skill.clone(), self.last_accepted, self.reason.clone()));
+    }
+
+    fn motion_known(&self, name: &str) -> bool {
+        !name.is_empty() && self.known_motions.as_ref().is_some_and(|names| names.iter().any(|n| n == name))
+    }
+
+    /// Ends a runner state whose runner reported the requested motion done.
+    fn check_done(&mut self, now: Nanos) {
+        let signals = std::mem::take(&mut self.done_signals);
+        let spec = self.graph.states[&self.state].clone();
+        let (Some(next), Some(runner), Some(motion)) =
+            (&spec.next_when_done, self.runner_of(&self.state), self.requested_motion.clone())
+        else {
+            return;
+        };
+        if signals.iter().any(|(r, m)| *r == runner && *m == motion) {
+            self.enter(next, now, format!("`{motion}` done"));
+        }
     }
 
     /// The runner a state forwards, if it is a runner state.
@@ -519,6 +572,7 @@ impl ArbiterCore {
             self.apply(&command, now);
         }
         self.check_faults(now);
+        self.check_done(now);
         if self.start_q.is_none() && self.latest.is_some() {
             // Entered before any robot state arrived: the behaviour starts now, from the first one
             // (a move must not run its clock, or jump, without knowing where the robot is).
@@ -537,7 +591,13 @@ impl ArbiterCore {
             self.last_output = targets.clone();
         }
         let goal_velocity = self.goal_velocity();
-        StepOutput { targets, changed: std::mem::take(&mut self.changed), answer: self.answer.take(), goal_velocity }
+        StepOutput {
+            targets,
+            changed: std::mem::take(&mut self.changed),
+            answer: self.answer.take(),
+            goal_velocity,
+            motion_request: self.motion_request.take(),
+        }
     }
 
     fn pose(&self, name: &str) -> Vec<f64> {

@@ -4,7 +4,9 @@
 
 use std::time::Duration;
 
-use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, JointTargets, LowState};
+use abot_msgs::abot_msgs::msg::{
+    BehaviorCommand, BehaviorState, JointTargets, LowState, MotionReference, TrackingStatus,
+};
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Bool;
@@ -43,6 +45,21 @@ fn approach_config(p: &mut abot_runtime::Parameters) -> Result<ApproachConfig> {
     })
 }
 
+/// The clip names of the library's `index.yaml` (`clips[].name`).
+fn motion_names(folder: &str) -> Result<Vec<String>> {
+    let path = std::path::Path::new(folder).join("index.yaml");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("parameter `motions`: reading {}", path.display()))?;
+    let index: serde_yaml::Value = serde_yaml::from_str(&text).with_context(|| path.display().to_string())?;
+    let clips =
+        index.get("clips").and_then(|c| c.as_sequence()).with_context(|| format!("{}: no `clips`", path.display()))?;
+    clips
+        .iter()
+        .map(|c| c.get("name").and_then(|n| n.as_str()).map(str::to_string))
+        .collect::<Option<Vec<_>>>()
+        .with_context(|| format!("{}: a clip without a name", path.display()))
+}
+
 fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -73,11 +90,14 @@ fn run() -> Result<()> {
     let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
     // The state graph: inline in the launch config, or the path of a YAML file holding it.
     let graph_param: serde_yaml::Value = p.require("graph")?;
+    // The motion library's folder: `play` commands are checked against its index.
+    let motions: String = p.get("motions", "motions".to_string())?;
     setup.params.clone().finish()?;
     let graph = load_graph(graph_param)?;
     let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading {urdf}"))?;
     let core_runners = graph.runners();
     let mut core = ArbiterCore::new(model, graph, config)?;
+    core.set_motions(motion_names(&motions)?);
 
     let mut shell = Shell::start(&setup)?;
     let node = &mut shell.node;
@@ -89,6 +109,8 @@ fn run() -> Result<()> {
     let mut odometry = Subscription::<Odometry>::new(node, "/odom", qos::ros_default())?;
     let mut goals = Subscription::<PoseStamped>::new(node, "/goal_pose", qos::ros_default())?;
     let mut goal_velocity = Publisher::<Twist>::new(node, "/behavior/cmd_vel", qos::ros_default())?;
+    let mut motion_requests = Publisher::<MotionReference>::new(node, "/motion_tracker/request", qos::ros_default())?;
+    let mut tracker_status = Subscription::<TrackingStatus>::new(node, "/motion_tracker/status", qos::ros_default())?;
     // One subscription per runner the graph forwards: /joint_targets/<runner>.
     let mut runners = Vec::new();
     for runner in core_runners {
@@ -129,6 +151,11 @@ fn run() -> Result<()> {
                 },
             );
         }
+        for status in tracker_status.drain() {
+            if status.done {
+                core.on_runner_done("tracking", &status.motion);
+            }
+        }
         for odom in odometry.drain() {
             core.on_odometry(odom);
         }
@@ -158,6 +185,10 @@ fn run() -> Result<()> {
         }
         if let Some(u) = out.goal_velocity {
             goal_velocity.publish(u);
+        }
+        if let Some(request) = out.motion_request {
+            log::info!("asking the tracker for `{}`", request.name);
+            motion_requests.publish(request);
         }
         if out.changed || ticks.is_multiple_of(5) {
             state_pub.publish(core.behavior_state(now));

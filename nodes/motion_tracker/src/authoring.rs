@@ -94,10 +94,8 @@ pub fn build(spec: &ClipSpec, robot: &RobotModel, fps: f64) -> Result<Vec<Frame>
         let t = k as f64 / fps;
         let (base, feet, stance) = key_at(&spec.keys, t);
         let rotation = UnitQuaternion::from_euler_angles(base.rpy[0], base.rpy[1], base.rpy[2]);
-        let root = Isometry3::from_parts(
-            Translation3::new(base.shift[0], base.shift[1], height + base.shift[2]),
-            rotation,
-        );
+        let root =
+            Isometry3::from_parts(Translation3::new(base.shift[0], base.shift[1], height + base.shift[2]), rotation);
         let mut q = robot.nominal_pose();
         let mut support = Vec::new();
         for (leg_index, leg) in robot.legs().iter().enumerate() {
@@ -306,7 +304,8 @@ mod tests {
 
     #[test]
     fn the_support_polygon_test_knows_inside_from_outside() {
-        let square = [Vector2::new(1.0, 1.0), Vector2::new(-1.0, 1.0), Vector2::new(-1.0, -1.0), Vector2::new(1.0, -1.0)];
+        let square =
+            [Vector2::new(1.0, 1.0), Vector2::new(-1.0, 1.0), Vector2::new(-1.0, -1.0), Vector2::new(1.0, -1.0)];
         assert!(inside(&square, Vector2::new(0.5, -0.5), 0.1));
         assert!(!inside(&square, Vector2::new(0.95, 0.0), 0.1));
         let triangle = [Vector2::new(0.0, 0.0), Vector2::new(1.0, 0.0), Vector2::new(0.0, 1.0)];
@@ -331,7 +330,9 @@ mod tests {
                 }
             }
             // Starts and ends standing.
-            assert!((frames[0].q.iter().zip(robot.nominal_pose()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)) < 1e-6);
+            assert!(
+                (frames[0].q.iter().zip(robot.nominal_pose()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)) < 1e-6
+            );
             let last = frames.last().unwrap();
             assert!(last.q.iter().zip(robot.nominal_pose()).all(|(a, b)| (a - b).abs() < 1e-6), "{}", spec.name);
         }

@@ -59,7 +59,10 @@ impl FlowPolicy {
         let load = |file: &str, kind: &str| -> Result<OnnxModel, String> {
             let model = OnnxModel::load(&folder.join(file)).map_err(|e| e.to_string())?;
             if model.contract.kind != kind {
-                return Err(format!("{file}: policy contract: field `kind`: `{}`, expected `{kind}`", model.contract.kind));
+                return Err(format!(
+                    "{file}: policy contract: field `kind`: `{}`, expected `{kind}`",
+                    model.contract.kind
+                ));
             }
             model.contract.validate(robot).map_err(|e| format!("{file}: {e}"))?;
             Ok(model)
@@ -69,10 +72,17 @@ impl FlowPolicy {
         let vae = load("vae_encoder.onnx", "tracking_vae_encoder")?;
         let residual = load("residual.onnx", "tracking_residual")?;
         let contract = encoder.contract.clone();
-        for (file, other) in [("flow_velocity.onnx", &velocity), ("vae_encoder.onnx", &vae), ("residual.onnx", &residual)] {
+        for (file, other) in
+            [("flow_velocity.onnx", &velocity), ("vae_encoder.onnx", &vae), ("residual.onnx", &residual)]
+        {
             let c = &other.contract;
-            if c.joint_names != contract.joint_names || c.default_pose != contract.default_pose || c.tracking != contract.tracking {
-                return Err(format!("{file}: its contract disagrees with flow_encoder.onnx (joints, pose or tracking)"));
+            if c.joint_names != contract.joint_names
+                || c.default_pose != contract.default_pose
+                || c.tracking != contract.tracking
+            {
+                return Err(format!(
+                    "{file}: its contract disagrees with flow_encoder.onnx (joints, pose or tracking)"
+                ));
             }
         }
         let mapping = contract.validate(robot).map_err(|e| e.to_string())?;

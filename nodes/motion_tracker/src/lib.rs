@@ -4,6 +4,8 @@
 pub mod authoring;
 pub mod flow;
 pub mod library;
+pub mod metrics;
 pub mod observation;
+pub mod tracker;
 
 pub use library::{Clip, Frame, Library, LibraryError};

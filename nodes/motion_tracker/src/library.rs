@@ -184,7 +184,12 @@ pub fn parse_clip(
                 return Err(frame_error(
                     name,
                     k,
-                    format!("{} = {value:.4} rad is outside its limits [{}, {}]", robot.joint_names()[j], l.lower, l.upper),
+                    format!(
+                        "{} = {value:.4} rad is outside its limits [{}, {}]",
+                        robot.joint_names()[j],
+                        l.lower,
+                        l.upper
+                    ),
                 ));
             }
             q[j] = value;
@@ -196,7 +201,11 @@ pub fn parse_clip(
             let foot = root.transform_point(&poses.get(leg.foot_link).translation.vector.into());
             let depth = leg.foot_radius - foot.z;
             if depth > PENETRATION_TOLERANCE {
-                return Err(frame_error(name, k, format!("{} foot is {:.1} mm into the ground", leg.name, depth * 1e3)));
+                return Err(frame_error(
+                    name,
+                    k,
+                    format!("{} foot is {:.1} mm into the ground", leg.name, depth * 1e3),
+                ));
             }
         }
         frames.push(Frame { root, q });
@@ -218,7 +227,11 @@ pub fn parse_clip(
 /// Checks the index's joint order against the robot: every URDF joint exactly once, by name.
 pub fn check_joint_order(order: &[String], robot: &RobotModel) -> Result<(), LibraryError> {
     if order.len() != robot.num_joints() {
-        return Err(LibraryError::Index(format!("joint_order has {} names for {} joints", order.len(), robot.num_joints())));
+        return Err(LibraryError::Index(format!(
+            "joint_order has {} names for {} joints",
+            order.len(),
+            robot.num_joints()
+        )));
     }
     for (k, name) in order.iter().enumerate() {
         if robot.joint_index(name).is_err() {
@@ -246,8 +259,8 @@ impl Library {
         let mut clips = BTreeMap::new();
         for entry in &index.clips {
             let path = folder.join(&entry.file);
-            let text =
-                std::fs::read_to_string(&path).map_err(|e| clip_error(&entry.name, format!("{}: {e}", path.display())))?;
+            let text = std::fs::read_to_string(&path)
+                .map_err(|e| clip_error(&entry.name, format!("{}: {e}", path.display())))?;
             let clip = parse_clip(entry, &text, &index.joint_order, robot)?;
             if clips.insert(entry.name.clone(), clip).is_some() {
                 return Err(LibraryError::Index(format!("clip `{}` listed twice", entry.name)));
@@ -280,5 +293,7 @@ pub fn frame_values(frame: &Frame, joint_order: &[usize]) -> Vec<f64> {
 /// Foot positions of a frame in the world, model leg order.
 pub fn feet_in_world(robot: &RobotModel, frame: &Frame) -> [Vector3<f64>; 4] {
     let poses = robot.forward_kinematics(&frame.q).expect("validated frame");
-    std::array::from_fn(|leg| frame.root.transform_point(&poses.get(robot.legs()[leg].foot_link).translation.vector.into()).coords)
+    std::array::from_fn(|leg| {
+        frame.root.transform_point(&poses.get(robot.legs()[leg].foot_link).translation.vector.into()).coords
+    })
 }

@@ -84,7 +84,13 @@ pub fn observation(x: &TrackingInputs) -> [f64; OBSERVATION_DIM] {
 
 /// One frame of the lookahead window: [reference q − q0 (12), reference q̇ (12)], normalized by
 /// the contract's per-feature mean and std.
-pub fn window_frame(reference_q: &[f64], reference_dq: &[f64], default_pose: &[f64], mean: &[f64], std: &[f64]) -> Vec<f64> {
+pub fn window_frame(
+    reference_q: &[f64],
+    reference_dq: &[f64],
+    default_pose: &[f64],
+    mean: &[f64],
+    std: &[f64],
+) -> Vec<f64> {
     let raw = reference_q.iter().zip(default_pose).map(|(q, q0)| q - q0).chain(reference_dq.iter().copied());
     raw.zip(mean.iter().zip(std)).map(|(v, (m, s))| (v - m) / s).collect()
 }

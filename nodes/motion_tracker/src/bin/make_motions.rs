@@ -22,10 +22,8 @@ fn main() -> Result<()> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let folder = std::env::args().nth(1).map(PathBuf::from).unwrap_or_else(|| root.join("motions"));
     let robot = RobotModel::from_urdf_file(root.join("urdf/tutu.urdf"))?;
-    let joint_order: Vec<String> = JOINT_ORDER
-        .iter()
-        .flat_map(|leg| ["hip", "thigh", "calf"].map(|part| format!("{leg}_{part}_joint")))
-        .collect();
+    let joint_order: Vec<String> =
+        JOINT_ORDER.iter().flat_map(|leg| ["hip", "thigh", "calf"].map(|part| format!("{leg}_{part}_joint"))).collect();
     let urdf_index: Vec<usize> = joint_order.iter().map(|n| robot.joint_index(n)).collect::<Result<_, _>>()?;
     std::fs::create_dir_all(&folder)?;
     let mut entries = Vec::new();
@@ -50,7 +48,8 @@ fn main() -> Result<()> {
         });
     }
     let index = Index { joint_order, clips: entries };
-    let header = "# The motion library's index, written by `cargo run --release -p motion-tracker --bin make_motions`.\n\
+    let header =
+        "# The motion library's index, written by `cargo run --release -p motion-tracker --bin make_motions`.\n\
                   # Every clip: keyframes + whole-body IK (source `ik`), 50 fps, joints in `joint_order` by name.\n";
     std::fs::write(folder.join("index.yaml"), format!("{header}{}", serde_yaml::to_string(&index)?))?;
     let library = Library::load(&folder, &robot).context("loading back what was written")?;

@@ -1,0 +1,43 @@
+# Motion tracking in lockstep, for tests and `abot eval tracking`: MuJoCo sim (clock master) ->
+# motor_bridge (200 Hz) <- behavior_arbiter (50 Hz) <- motion_tracker (50 Hz, motions/). The robot
+# boots lying; `stand`, then `play` with a clip name.
+graph: sim_track
+description: Tutu stand -> play clips of the motion library, lockstep on sim time, loopback only
+use_sim_time: true
+dds:
+  networks: loopback
+nodes:
+  - name: mujoco_sim
+    exec: [python, nodes/mujoco_sim/run.py]
+    params:
+      mode: lockstep
+      lockstep_timeout_s: 1.0
+      wait_for_peer_s: 20.0
+  - name: motor_bridge
+    exec: [motor_bridge]
+    params:
+      position_margin: 0.02        # rad inside the URDF limits
+      damping_kd: 2.0              # Nm s/rad when damping
+      hold_after_ms: 50.0          # stale command -> hold last targets
+      damp_after_ms: 200.0         # lost command -> damping
+      lowstate_debounce_ticks: 10  # 50 ms without robot state -> passive
+      sync_period_ms: 20.0         # the arbiter's 50 Hz decision tick (lockstep sync)
+  - name: behavior_arbiter
+    exec: [behavior_arbiter]
+    # Not required: if the arbiter dies the graph must go on, so the bridge's watchdog can hold and
+    # then damp the motors instead of the whole stack going away under a standing robot.
+    required: false
+    params:
+      posture_kp: 40.0
+      posture_kd: 1.0
+      damping_kd: 2.0
+      graph: launch_configs/behavior_graph.yaml
+  - name: motion_tracker
+    exec: [motion_tracker]
+    # Not required: if the tracker dies the arbiter sees its output go stale and recovers.
+    required: false
+    params:
+      backend: reference           # PD on the reference with gravity feedforward (no learned weights)
+      motions: motions
+      reference_kp: 40.0
+      reference_kd: 1.0
