@@ -302,3 +302,58 @@ pub fn record(seconds: f64) -> Result<ExitCode> {
     let _ = std::fs::remove_dir_all(&run_dir);
     Ok(ExitCode::SUCCESS)
 }
+
+/// `abot bench tracker`: one motion-tracker tick with the flow backend (observation, VAE, encoder,
+/// 5 Euler steps of the velocity head, residual, targets) in Rust/tract, beside the same models run
+/// per tick by Python onnxruntime in the same run.
+pub fn tracker(iterations: usize) -> Result<ExitCode> {
+    use abot_msgs::abot_msgs::msg::{LowState, MotionReference};
+    use abot_robot::RobotModel;
+    use motion_tracker::flow::FlowPolicy;
+    use motion_tracker::tracker::{Backend, FlowState, TrackerCore};
+
+    let root = repo_root();
+    let model = RobotModel::from_urdf_file(root.join("urdf/tutu.urdf"))?;
+    let library = motion_tracker::Library::load(&root.join("motions"), &model)?;
+    let policy = FlowPolicy::load(&root.join("policies/tracking_random"), &model, 0).map_err(anyhow::Error::msg)?;
+    let mut core = TrackerCore::new(model.clone(), library, Backend::Flow(Box::new(FlowState::new(policy))), 50.0);
+    let mut state = LowState::default();
+    for (j, q) in model.nominal_pose().iter().enumerate() {
+        state.motor_state[j].q = *q;
+    }
+    state.imu_orientation.w = 1.0;
+    core.on_lowstate(state.clone(), 0);
+    core.on_request(MotionReference { name: "bow".into(), ..Default::default() }, 0).map_err(anyhow::Error::msg)?;
+    let mut times = Vec::with_capacity(iterations);
+    for k in 0..iterations + 20 {
+        let now = k as i64 * 20_000_000;
+        state.header.stamp = abot_runtime::time::to_ros_time(now);
+        core.on_lowstate(state.clone(), now);
+        let start = std::time::Instant::now();
+        core.step(now).context("the tracker produced no targets")?;
+        if k >= 20 {
+            times.push(start.elapsed().as_nanos() as i64);
+        }
+    }
+    let ours = summarize(times.into_iter());
+    let python = Command::new(root.join(".venv/bin/python"))
+        .arg(root.join("policies/ort_tick_bench.py"))
+        .args(["--iterations", &iterations.to_string()])
+        .output()
+        .context("running policies/ort_tick_bench.py")?;
+    let report: serde_json::Value = serde_json::from_slice(&python.stdout)
+        .with_context(|| format!("ort_tick_bench.py: {}", String::from_utf8_lossy(&python.stderr)))?;
+    let ort_median = report["median_us"].as_f64().unwrap_or(f64::NAN);
+    let ort_p99 = report["p99_us"].as_f64().unwrap_or(f64::NAN);
+    let (median, p99) = (ours.p50 as f64 / 1e3, ours.p99 as f64 / 1e3);
+    println!("motion tracker tick, flow backend (obs + VAE + encoder + 5 velocity-head steps + residual), {iterations} ticks:");
+    println!("  {:<36} {:>10} {:>10}", "", "median", "p99");
+    println!("  {:<36} {:>8.0} us {:>8.0} us", "Rust, tract (the tracker's step)", median, p99);
+    println!("  {:<36} {:>8.0} us {:>8.0} us", "Python onnxruntime 1 thread (models)", ort_median, ort_p99);
+    println!(
+        "  ratio onnxruntime / ours: median {:.2}x, p99 {:.2}x; target <= 1 ms median",
+        ort_median / median,
+        ort_p99 / p99
+    );
+    Ok(ExitCode::SUCCESS)
+}

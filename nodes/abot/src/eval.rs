@@ -433,3 +433,202 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
         ExitCode::SUCCESS
     })
 }
+
+// ---------------------------------------------------------------------------------------------
+// `abot eval tracking`
+
+const TRACK_CONFIG: &str = "launch_configs/sim_track.yaml";
+
+/// One clip's rollout: its MPJPE and whether it completed.
+struct ClipResult {
+    name: String,
+    mpjpe_mm: f64,
+    completed: bool,
+    why: String,
+}
+
+/// Plays `clip` on a fresh lockstep graph and grades it.
+fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result<ClipResult> {
+    use abot_msgs::abot_msgs::msg::{LowState, TrackingStatus};
+    use motion_tracker::metrics::{align, body_error, termination};
+
+    let config = scenario_node_config(&run_dir.join("config"), "motion_tracker", &[("backend", Value::from(backend))])?;
+    let lease = DomainLease::acquire()?;
+    let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
+    setup.domain = lease.domain;
+    let mut shell = Shell::start(&setup)?;
+    let node = &mut shell.node;
+    let record = qos::ros_default().history(ros2_client::qos::History::KeepLast { depth: 5000 });
+    let mut truth = Subscription::<Odometry>::new(node, "/sim/ground_truth", qos::sensor())?;
+    let mut lowstate = Subscription::<LowState>::new(node, "/lowstate", record.clone())?;
+    let mut tracking = Subscription::<TrackingStatus>::new(node, "/motion_tracker/status", record)?;
+    let mut states = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
+    let mut skills = Publisher::<BehaviorCommand>::new(node, "/behavior/command", qos::ros_default())?;
+    let mut graph = launch(&config, run_dir, lease.domain)?;
+
+    let result = (|| -> Result<ClipResult> {
+        let started = Instant::now();
+        let mut first = None;
+        while first.is_none() {
+            if let Some(status) = graph.try_wait()? {
+                bail!("the graph exited ({status}) before it came up");
+            }
+            if started.elapsed() > Duration::from_secs(60) {
+                bail!("the graph did not come up within 60 s");
+            }
+            first = states.try_take();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let mut c = BehaviorCommand { skill: "stand".into(), ..Default::default() };
+        c.header.stamp = to_ros_time(STAND_AT);
+        skills.publish(c);
+        let mut c = BehaviorCommand { skill: "play".into(), motion: clip.name.clone(), ..Default::default() };
+        c.header.stamp = to_ros_time(WALK_AT);
+        skills.publish(c);
+        let end = WALK_AT + ((clip.duration() + 2.0) * 1e9) as Nanos;
+        let (mut poses, mut joints, mut statuses, mut transitions) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut now: Nanos = 0;
+        let mut last_progress = Instant::now();
+        while now < end {
+            for odom in truth.drain() {
+                now = from_ros_time(&odom.header.stamp);
+                poses.push((now, pose_of(&odom), odom.twist.twist.linear.clone()));
+                last_progress = Instant::now();
+            }
+            joints.extend(lowstate.drain());
+            statuses.extend(tracking.drain());
+            for s in states.drain() {
+                transitions.push((s.state.clone(), s.reason.clone()));
+            }
+            if last_progress.elapsed() > Duration::from_secs(30) {
+                bail!("the sim stalled at {:.2} s", now as f64 / 1e9);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let robot = abot_robot::RobotModel::tutu();
+        let playing: Vec<&TrackingStatus> = statuses.iter().filter(|s| s.motion == clip.name && s.active).collect();
+        let Some(first) = playing.first() else {
+            return Ok(ClipResult {
+                name: clip.name.clone(),
+                mpjpe_mm: f64::NAN,
+                completed: false,
+                why: "never played".into(),
+            });
+        };
+        let start = from_ros_time(&first.header.stamp);
+        let pose_at = |t: Nanos| poses.iter().find(|(s, _, _)| *s == t);
+        let Some((_, start_pose, _)) = pose_at(start) else { bail!("no ground truth at the clip's start") };
+        let mut errors = Vec::new();
+        let mut why = String::new();
+        for status in &playing {
+            let t = from_ros_time(&status.header.stamp);
+            let (Some((_, root, v)), Some(state)) =
+                (pose_at(t), joints.iter().find(|s| from_ros_time(&s.header.stamp) == t))
+            else {
+                continue;
+            };
+            let q: Vec<f64> = state.motor_state.iter().map(|m| m.q).collect();
+            let dq: Vec<f64> = state.motor_state.iter().map(|m| m.dq).collect();
+            let frame = clip.sample((t - start) as f64 / 1e9);
+            let reference_root = align(start_pose, &frame.root);
+            errors.push(body_error(&robot, root, &q, &reference_root, &frame.q));
+            if why.is_empty() {
+                let speed = (v.x * v.x + v.y * v.y + v.z * v.z).sqrt();
+                if let Some(reason) = termination(root, &reference_root, &dq, speed) {
+                    why = reason;
+                }
+            }
+        }
+        let finished = transitions.iter().any(|(state, reason)| state == "stand" && reason.contains("done"));
+        let recovered = transitions.iter().any(|(state, _)| state.starts_with("recovery"));
+        if why.is_empty() && recovered {
+            why = "the arbiter's recovery".into();
+        }
+        if why.is_empty() && !finished {
+            why = "did not finish".into();
+        }
+        let mpjpe_mm = errors.iter().sum::<f64>() / errors.len().max(1) as f64 * 1e3;
+        Ok(ClipResult { name: clip.name.clone(), mpjpe_mm, completed: why.is_empty(), why })
+    })();
+    // SAFETY: SIGINT to the launcher we started.
+    unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
+    let _ = graph.wait();
+    result
+}
+
+fn pose_of(odom: &Odometry) -> nalgebra::Isometry3<f64> {
+    let (p, o) = (&odom.pose.pose.position, &odom.pose.pose.orientation);
+    nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(p.x, p.y, p.z),
+        UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)),
+    )
+}
+
+pub fn tracking(backend: String, out: Option<PathBuf>) -> Result<ExitCode> {
+    let robot = abot_robot::RobotModel::tutu();
+    let library = motion_tracker::Library::load(&repo_root().join("motions"), &robot)?;
+    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
+    let work = repo_root().join(format!("runs/eval-tracking-{stamp}"));
+    std::fs::create_dir_all(&work)?;
+    let out = out.unwrap_or_else(|| work.clone());
+    std::fs::create_dir_all(&out)?;
+    println!(
+        "abot eval tracking: {} clips of motions/, one lockstep rollout each ({TRACK_CONFIG}, `{backend}` backend)",
+        library.clips.len()
+    );
+    let mut results = Vec::new();
+    let total = library.clips.len();
+    for (k, clip) in library.clips.values().enumerate() {
+        progress(k, total, &format!("tracking: {}", clip.name));
+        let dir = work.join(&clip.name);
+        std::fs::create_dir_all(&dir)?;
+        results.push(rollout(clip, &dir, &backend)?);
+    }
+    progress(total, total, "tracking: done");
+    println!();
+    println!("  {:<20} {:>12} {:>9}  why not", "clip", "MPJPE (mm)", "success");
+    for r in &results {
+        println!("  {:<20} {:>12.1} {:>9}  {}", r.name, r.mpjpe_mm, if r.completed { "yes" } else { "no" }, r.why);
+    }
+    let mpjpe = mean(results.iter().map(|r| r.mpjpe_mm).filter(|v| v.is_finite()));
+    let success = 100.0 * results.iter().filter(|r| r.completed).count() as f64 / results.len().max(1) as f64;
+    let label = format!("Ours: `{backend}` backend, starter library ({} clips)", results.len());
+    println!();
+    println!("Tracking (report Table 2, §5.2.1; MPJPE over Cartesian body positions, §5.1.1):");
+    println!("  {:<52} {:>14} {:>18}", "method", "MPJPE (mm)", "success rate");
+    println!("  {label:<52} {mpjpe:>14.2} {:>17.2}%", success);
+    for (method, m, s) in [
+        ("Report: Specialist (seen)", 11.66, 97.34),
+        ("Report: Flow policy + Residual (seen)", 11.98, 95.49),
+        ("Report: Flow policy + Residual (unseen)", 16.50, 86.43),
+    ] {
+        println!("  {method:<52} {m:>14.2} {s:>17.2}%");
+    }
+    println!(
+        "  (`reference` is PD on the reference joint angles with gravity feedforward, not a learned policy; \
+         the report's rows are learned policies on 1,000 motions)"
+    );
+    let summary: Vec<String> =
+        results.iter().map(|r| format!("{},{:.3},{},{}", r.name, r.mpjpe_mm, r.completed, r.why)).collect();
+    std::fs::write(out.join("tracking.csv"), format!("clip,mpjpe_mm,completed,why\n{}\n", summary.join("\n")))?;
+    println!("per-clip results: {}", std::fs::canonicalize(&out)?.join("tracking.csv").display());
+    Ok(if results.iter().all(|r| r.completed) { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+/// TRACK_CONFIG with extra parameters for one node, written where `abot launch` finds the root.
+fn scenario_node_config(path: &Path, node_name: &str, params: &[(&str, Value)]) -> Result<PathBuf> {
+    let text = std::fs::read_to_string(repo_root().join(TRACK_CONFIG)).context(TRACK_CONFIG)?;
+    let mut config: Value = serde_yaml::from_str(&text)?;
+    let nodes = config.get_mut("nodes").and_then(Value::as_sequence_mut).context("config without nodes")?;
+    let node = nodes
+        .iter_mut()
+        .find(|n| n.get("name").and_then(Value::as_str) == Some(node_name))
+        .with_context(|| format!("config without {node_name}"))?;
+    let map = node.get_mut("params").and_then(Value::as_mapping_mut).context("node without params")?;
+    for (key, value) in params {
+        map.insert(Value::from(*key), value.clone());
+    }
+    let file = path.with_extension("yaml");
+    std::fs::write(&file, serde_yaml::to_string(&config)?)?;
+    Ok(file)
+}

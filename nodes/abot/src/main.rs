@@ -152,6 +152,15 @@ enum EvalCommand {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Plays every clip of motions/ in the lockstep sim: MPJPE and success rate (Table 2 layout).
+    Tracking {
+        /// The tracker backend: `reference` (PD on the reference) or `flow` (the ONNX policy).
+        #[arg(long, default_value = "reference")]
+        backend: String,
+        /// Output folder (default runs/eval-tracking-<time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -179,6 +188,11 @@ enum BenchCommand {
     Record {
         #[arg(long, default_value_t = 60.0)]
         seconds: f64,
+    },
+    /// One motion-tracker tick (flow backend) in Rust beside Python onnxruntime.
+    Tracker {
+        #[arg(long, default_value_t = 1000)]
+        iterations: usize,
     },
 }
 
@@ -208,9 +222,11 @@ fn main() -> ExitCode {
         Verb::Bench { which: BenchCommand::Bridge { seconds } } => bench::bridge(seconds),
         Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),
         Verb::Bench { which: BenchCommand::Record { seconds } } => bench::record(seconds),
+        Verb::Bench { which: BenchCommand::Tracker { iterations } } => bench::tracker(iterations),
         Verb::Eval { which: EvalCommand::Locomotion { quick, out } } => {
             eval::locomotion(eval::EvalOptions { quick, out })
         }
+        Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
     };
     match result {
         Ok(code) => code,
