@@ -5,7 +5,7 @@
 use std::sync::Mutex;
 use std::time::Duration;
 
-use abot_integration::graph::{stand_scenario_lowcmds, stream_hash, GraphRun, Observer, TICK};
+use abot_integration::graph::{stand_scenario_lowcmds, start_standing, stream_hash, GraphRun, Observer, TICK};
 use abot_msgs::abot_msgs::msg::LowCmd;
 use abot_robot::RobotModel;
 use abot_runtime::time::Nanos;
@@ -34,15 +34,7 @@ fn standing() -> (GraphRun, Observer) {
 
 /// Starts `config` and stands the robot up; returns when it has stood for 1 s.
 fn standing_on(config: &str) -> (GraphRun, Observer) {
-    let mut graph = GraphRun::start(config);
-    let mut obs = Observer::new(graph.lease.domain);
-    assert!(obs.wait_until(Duration::from_secs(60), |o| !o.states.is_empty() && o.sim_time() > 0), "{}", graph.dump());
-    // The arbiter's reader needs a moment to discover our writer (the command topic is volatile).
-    std::thread::sleep(Duration::from_millis(300));
-    obs.poll();
-    let at = obs.sim_time() + 100_000_000;
-    obs.command("stand", at);
-    obs.wait_sim_time(at + 3 * SEC, Duration::from_secs(60));
+    let (mut graph, obs) = start_standing(config);
     let h = nominal_height();
     let last = *obs.truth.last().unwrap();
     assert!((last.position.z - h).abs() < 0.02 && last.tilt_deg < 3.0, "not standing: {last:?}\n{}", graph.dump());

@@ -5,7 +5,7 @@
 use std::sync::Mutex;
 use std::time::Duration;
 
-use abot_integration::graph::{GraphRun, Observer, Truth};
+use abot_integration::graph::{start_standing, GraphRun, Observer, Truth};
 use abot_msgs::abot_msgs::msg::LowCmd;
 use abot_runtime::time::Nanos;
 
@@ -18,14 +18,7 @@ static SERIAL: Mutex<()> = Mutex::new(());
 
 /// Starts the walking graph, stands the robot up and switches to locomotion.
 fn walking() -> (GraphRun, Observer) {
-    let mut graph = GraphRun::start(CONFIG);
-    let mut obs = Observer::new(graph.lease.domain);
-    assert!(obs.wait_until(Duration::from_secs(60), |o| !o.states.is_empty() && o.sim_time() > 0), "{}", graph.dump());
-    std::thread::sleep(Duration::from_millis(300));
-    obs.poll();
-    let at = obs.sim_time() + 100_000_000;
-    obs.command("stand", at);
-    obs.wait_sim_time(at + 3 * SEC, WALL);
+    let (mut graph, mut obs) = start_standing(CONFIG);
     obs.command("walk", 0);
     assert!(
         obs.wait_until(Duration::from_secs(20), |o| o.states.last().is_some_and(|s| s.state == "locomotion")),

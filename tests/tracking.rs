@@ -5,7 +5,7 @@
 use std::sync::Mutex;
 use std::time::Duration;
 
-use abot_integration::graph::{GraphRun, Observer};
+use abot_integration::graph::{start_standing, GraphRun, Observer};
 use abot_robot::RobotModel;
 use abot_runtime::time::{from_ros_time, Nanos};
 use motion_tracker::metrics::{align, body_error};
@@ -19,15 +19,7 @@ const WALL: Duration = Duration::from_secs(180);
 static SERIAL: Mutex<()> = Mutex::new(());
 
 fn standing() -> (GraphRun, Observer) {
-    let mut graph = GraphRun::start(CONFIG);
-    let mut obs = Observer::new(graph.lease.domain);
-    assert!(obs.wait_until(Duration::from_secs(60), |o| !o.states.is_empty() && o.sim_time() > 0), "{}", graph.dump());
-    std::thread::sleep(Duration::from_millis(300));
-    obs.poll();
-    let at = obs.sim_time() + 100_000_000;
-    obs.command("stand", at);
-    obs.wait_sim_time(at + 3 * SEC, WALL);
-    (graph, obs)
+    start_standing(CONFIG)
 }
 
 fn library() -> Library {

@@ -359,6 +359,21 @@ impl Observer {
     }
 }
 
+/// Starts `config`, waits for the arbiter, schedules `stand` 0.1 s of sim time ahead and returns
+/// once the robot has had 3 s to stand up.
+pub fn start_standing(config: &str) -> (GraphRun, Observer) {
+    let mut graph = GraphRun::start(config);
+    let mut obs = Observer::new(graph.lease.domain);
+    assert!(obs.wait_until(Duration::from_secs(60), |o| !o.states.is_empty() && o.sim_time() > 0), "{}", graph.dump());
+    // The arbiter's reader needs a moment to discover our writer (the command topic is volatile).
+    std::thread::sleep(Duration::from_millis(300));
+    obs.poll();
+    let at = obs.sim_time() + 100_000_000;
+    obs.command("stand", at);
+    obs.wait_sim_time(at + 3_000_000_000, Duration::from_secs(180));
+    (graph, obs)
+}
+
 /// Sim time of one 5 ms motor tick, ns.
 pub const TICK: Nanos = 5_000_000;
 

@@ -162,9 +162,15 @@ pub fn bridge(seconds: f64) -> Result<ExitCode> {
 }
 
 /// `abot launch CONFIG` in the background on `domain`, its output discarded.
-fn launch_quietly(config: &str, run_dir: &std::path::Path, domain: u16) -> Result<Child> {
+pub(crate) fn launch_quietly(
+    config: impl AsRef<std::path::Path>,
+    run_dir: &std::path::Path,
+    domain: u16,
+) -> Result<Child> {
     Ok(Command::new(std::env::current_exe()?)
-        .args(["launch", config, "--run-dir"])
+        .arg("launch")
+        .arg(config.as_ref())
+        .arg("--run-dir")
         .arg(run_dir)
         .current_dir(repo_root())
         .env("ROS_DOMAIN_ID", domain.to_string())

@@ -10,7 +10,7 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, Stdio};
+use std::process::{Child, Command, ExitCode};
 use std::time::{Duration, Instant};
 
 use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState};
@@ -96,16 +96,29 @@ fn scenario_config(dir: &Path, name: &str, sim_params: &[(&str, Value)]) -> Resu
 }
 
 fn launch(config: &Path, run_dir: &Path, domain: u16) -> Result<Child> {
-    Ok(Command::new(std::env::current_exe()?)
-        .arg("launch")
-        .arg(config)
-        .arg("--run-dir")
-        .arg(run_dir)
-        .current_dir(repo_root())
-        .env("ROS_DOMAIN_ID", domain.to_string())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()?)
+    crate::bench::launch_quietly(config, run_dir, domain)
+}
+
+/// Waits until the graph's arbiter speaks (its latched state), early enough in sim time for the
+/// stamped script to run as written; fails if the graph exits or never comes up.
+fn wait_for_graph(graph: &mut Child, states: &mut Subscription<BehaviorState>) -> Result<()> {
+    let started = Instant::now();
+    loop {
+        if let Some(status) = graph.try_wait()? {
+            bail!("the graph exited ({status}) before it came up");
+        }
+        if started.elapsed() > Duration::from_secs(60) {
+            bail!("the graph did not come up within 60 s");
+        }
+        if let Some(first) = states.try_take() {
+            let at = from_ros_time(&first.header.stamp);
+            if at > STAND_AT / 2 {
+                bail!("the sim ran to {:.2} s before the graph was ready to be scripted", at as f64 / 1e9);
+            }
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 /// Runs one scenario: stand, walk, `(vx, vy, wz)` on /cmd_vel at 20 Hz of sim time until `end`.
@@ -137,22 +150,7 @@ fn drive(shell: &mut Shell, graph: &mut Child, command: Vector3<f64>, end: Nanos
 
     // Wait for the arbiter (its latched state) and let it discover our writer, then script the
     // stand-up and the switch to walking by stamp.
-    let started = Instant::now();
-    let mut first = None;
-    while first.is_none() {
-        if let Some(status) = graph.try_wait()? {
-            bail!("the graph exited ({status}) before it came up");
-        }
-        if started.elapsed() > Duration::from_secs(60) {
-            bail!("the graph did not come up within 60 s");
-        }
-        first = states.try_take();
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let at = first.map_or(0, |s| from_ros_time(&s.header.stamp));
-    if at > STAND_AT / 2 {
-        bail!("the sim ran to {:.2} s before the graph was ready to be scripted", at as f64 / 1e9);
-    }
+    wait_for_graph(graph, &mut states)?;
     for (skill, at) in [("stand", STAND_AT), ("walk", WALK_AT)] {
         let mut c = BehaviorCommand { skill: skill.into(), ..Default::default() };
         c.header.stamp = to_ros_time(at);
@@ -467,18 +465,7 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
     let mut graph = launch(&config, run_dir, lease.domain)?;
 
     let result = (|| -> Result<ClipResult> {
-        let started = Instant::now();
-        let mut first = None;
-        while first.is_none() {
-            if let Some(status) = graph.try_wait()? {
-                bail!("the graph exited ({status}) before it came up");
-            }
-            if started.elapsed() > Duration::from_secs(60) {
-                bail!("the graph did not come up within 60 s");
-            }
-            first = states.try_take();
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        wait_for_graph(&mut graph, &mut states)?;
         let mut c = BehaviorCommand { skill: "stand".into(), ..Default::default() };
         c.header.stamp = to_ros_time(STAND_AT);
         skills.publish(c);
