@@ -68,12 +68,7 @@ pub enum ArbiterError {
     Graph(String),
 }
 
-/// Min-jerk profile s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ on τ ∈ [0, 1], and ds/dτ.
-pub fn min_jerk(tau: f64) -> (f64, f64) {
-    let t = tau.clamp(0.0, 1.0);
-    let (t2, t3) = (t * t, t * t * t);
-    (10.0 * t3 - 15.0 * t3 * t + 6.0 * t3 * t2, 30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2)
-}
+pub use abot_robot::min_jerk;
 
 #[derive(Debug)]
 pub struct ArbiterCore {

@@ -3,7 +3,7 @@
 //! on the ground at every frame (floating base given, analytic leg IK per foot). Each clip is
 //! checked for static feasibility: the CoM stays over the support polygon of the planted feet.
 
-use abot_robot::RobotModel;
+use abot_robot::{min_jerk, RobotModel};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
 
 use crate::library::Frame;
@@ -35,11 +35,6 @@ pub struct ClipSpec {
 /// Smallest distance the CoM must keep inside the support polygon, m.
 pub const SUPPORT_MARGIN: f64 = 0.01;
 
-fn min_jerk(tau: f64) -> f64 {
-    let t = tau.clamp(0.0, 1.0);
-    t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
-}
-
 fn lerp3(a: [f64; 3], b: [f64; 3], s: f64) -> [f64; 3] {
     std::array::from_fn(|i| a[i] + (b[i] - a[i]) * s)
 }
@@ -48,7 +43,7 @@ fn lerp3(a: [f64; 3], b: [f64; 3], s: f64) -> [f64; 3] {
 fn key_at(keys: &[Key], t: f64) -> (BasePose, [[f64; 3]; 4], [bool; 4]) {
     let k = keys.iter().rposition(|k| k.t <= t).unwrap_or(0);
     let (a, b) = (&keys[k], &keys[(k + 1).min(keys.len() - 1)]);
-    let s = if b.t > a.t { min_jerk((t - a.t) / (b.t - a.t)) } else { 0.0 };
+    let s = if b.t > a.t { min_jerk((t - a.t) / (b.t - a.t)).0 } else { 0.0 };
     let base = BasePose { shift: lerp3(a.base.shift, b.base.shift, s), rpy: lerp3(a.base.rpy, b.base.rpy, s) };
     let feet = std::array::from_fn(|leg| lerp3(a.feet[leg].unwrap_or_default(), b.feet[leg].unwrap_or_default(), s));
     // A foot carries weight only when it is planted at both ends of the segment.

@@ -10,7 +10,7 @@
 //! the trot steps in place for one period and then stands on all four feet.
 
 use abot_estimator::BaseEstimate;
-use abot_robot::RobotModel;
+use abot_robot::{min_jerk, RobotModel};
 use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 
 /// Gait parameters (launch-config parameters).
@@ -161,13 +161,6 @@ pub struct TrotGait {
     /// The last joint targets, held for a leg whose foot target is out of reach.
     last_q: Vec<f64>,
     pub ik_failures: u64,
-}
-
-/// Min-jerk s(τ) and ds/dτ.
-fn min_jerk(tau: f64) -> (f64, f64) {
-    let t = tau.clamp(0.0, 1.0);
-    let (t2, t3) = (t * t, t * t * t);
-    (10.0 * t3 - 15.0 * t3 * t + 6.0 * t3 * t2, 30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2)
 }
 
 /// Swing apex profile: 64 s³(1−s)³ peaks at 1 at s = ½ with zero slope at both ends, and its

@@ -16,6 +16,14 @@ pub use leg_ik::LegGeometry;
 /// Standard gravity, m/s².
 pub const GRAVITY: f64 = 9.81;
 
+/// Min-jerk profile s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ on τ ∈ [0, 1] (clamped outside), and ds/dτ: the one
+/// easing every smooth move of the stack uses (stand-up, blends, swing feet, clip keyframes).
+pub fn min_jerk(tau: f64) -> (f64, f64) {
+    let t = tau.clamp(0.0, 1.0);
+    let (t2, t3) = (t * t, t * t * t);
+    (10.0 * t3 - 15.0 * t3 * t + 6.0 * t3 * t2, 30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2)
+}
+
 /// Leg names in the model's leg order.
 pub const LEG_NAMES: [&str; 4] = ["FL", "FR", "RL", "RR"];
 
