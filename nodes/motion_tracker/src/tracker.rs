@@ -8,7 +8,7 @@ use std::collections::VecDeque;
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LowState, MotionReference, TrackingStatus};
 use abot_msgs::std_msgs::msg::Header;
 use abot_robot::RobotModel;
-use abot_runtime::time::{from_ros_time, to_ros_time};
+use abot_runtime::time::to_ros_time;
 use abot_runtime::Nanos;
 use nalgebra::{Isometry3, Quaternion, UnitQuaternion, Vector3};
 
@@ -206,16 +206,12 @@ impl TrackerCore {
         let heading = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
         let reference_orientation = heading * frame.root.rotation;
         let measured: Vec<f64> = state.motor_state.iter().map(|m| m.q).collect();
-        let lookahead: Vec<(Vec<f64>, Vec<f64>)> = (0..crate::observation::LOOKAHEAD)
-            .map(|k| {
-                let tk = t + k as f64 / self.rate_hz;
-                (clip.sample(tk).q, clip.velocity(tk))
-            })
-            .collect();
-        let stance = self.reference_stance(&frame);
         let n = self.model.num_joints();
+        // Each backend computes only what it uses: grounded feet for the feedforward, the
+        // lookahead window for the policy.
         let command = match &mut self.backend {
             Backend::Reference { kp, kd } => {
+                let stance = reference_stance(&self.model, &frame);
                 let tau = self
                     .model
                     .gravity_compensation(&measured, &orientation_of(&state), stance)
@@ -224,6 +220,12 @@ impl TrackerCore {
                 Ok((frame.q.clone(), reference_dq.clone(), vec![*kp; n], vec![*kd; n], tau))
             }
             Backend::Flow(flow) => {
+                let lookahead: Vec<(Vec<f64>, Vec<f64>)> = (0..crate::observation::LOOKAHEAD)
+                    .map(|k| {
+                        let tk = t + k as f64 / self.rate_hz;
+                        (clip.sample(tk).q, clip.velocity(tk))
+                    })
+                    .collect();
                 flow_targets(flow, &state, &frame.q, &reference_dq, reference_orientation, &lookahead)
             }
         };
@@ -269,21 +271,12 @@ impl TrackerCore {
             Backend::Flow(_) => "flow",
         }
     }
+}
 
-    /// Feet of the reference frame on the ground (model leg order).
-    fn reference_stance(&self, frame: &crate::Frame) -> [bool; 4] {
-        let feet = crate::library::feet_in_world(&self.model, frame);
-        std::array::from_fn(|leg| feet[leg].z < self.model.legs()[leg].foot_radius + CONTACT_HEIGHT)
-    }
-
-    /// Seconds since the clip started (None when idle), from the robot state's clock.
-    pub fn elapsed(&self, now: Nanos) -> Option<f64> {
-        self.playing.as_ref().map(|p| (now - p.start) as f64 / 1e9)
-    }
-
-    pub fn latest_stamp(&self) -> Option<Nanos> {
-        self.latest.as_ref().map(|s| from_ros_time(&s.header.stamp))
-    }
+/// Feet of the reference frame on the ground (model leg order).
+fn reference_stance(model: &RobotModel, frame: &crate::Frame) -> [bool; 4] {
+    let feet = crate::library::feet_in_world(model, frame);
+    std::array::from_fn(|leg| feet[leg].z < model.legs()[leg].foot_radius + CONTACT_HEIGHT)
 }
 
 type Command = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);

@@ -223,19 +223,6 @@ impl TrotGait {
         self.phase
     }
 
-    /// Starts over standing on the nominal footprint (e.g. when the arbiter hands over from a
-    /// standing pose).
-    pub fn reset(&mut self) {
-        self.mode = GaitMode::Standing;
-        self.phase = 0.0;
-        self.feet = self.nominal;
-        self.liftoff = self.nominal;
-        self.in_swing = [false; 4];
-        self.integral = Vector3::zeros();
-        self.smoothed = Vector3::zeros();
-        self.quiet_for = 0.0;
-    }
-
     fn swing_fraction(&self) -> f64 {
         1.0 - self.config.duty
     }

@@ -163,14 +163,6 @@ impl LocomotionCore {
         self.active_for = if self.active { state.time_in_state } else { 0.0 };
     }
 
-    pub fn is_active(&self) -> bool {
-        self.active
-    }
-
-    pub fn estimate(&self) -> Option<&BaseEstimate> {
-        self.estimate.as_ref()
-    }
-
     /// One runner tick at `now`; None until robot state has arrived, when it is stale (targets
     /// from a frozen state must not pass for alive) or when the backend fails.
     pub fn step(&mut self, now: Nanos) -> Option<RunnerOutput> {

@@ -36,10 +36,6 @@ impl FrameHistory {
     pub fn is_warm(&self) -> bool {
         self.frames.len() == self.length
     }
-
-    pub fn clear(&mut self) {
-        self.frames.clear();
-    }
 }
 
 #[cfg(test)]
