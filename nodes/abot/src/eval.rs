@@ -76,21 +76,21 @@ fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// The walking graph's config with extra sim parameters, written where `abot launch` finds the
-/// project root (under runs/).
-fn scenario_config(dir: &Path, name: &str, sim_params: &[(&str, Value)]) -> Result<PathBuf> {
-    let text = std::fs::read_to_string(repo_root().join(BASE_CONFIG)).context(BASE_CONFIG)?;
+/// `base` (a launch config) with extra parameters for its node `node`, written to `path` (under
+/// runs/, where `abot launch` finds the project root).
+fn config_with_params(base: &str, node: &str, path: PathBuf, params: &[(&str, Value)]) -> Result<PathBuf> {
+    let text = std::fs::read_to_string(repo_root().join(base)).context(base.to_string())?;
     let mut config: Value = serde_yaml::from_str(&text)?;
     let nodes = config.get_mut("nodes").and_then(Value::as_sequence_mut).context("config without nodes")?;
-    let sim = nodes
+    let entry = nodes
         .iter_mut()
-        .find(|n| n.get("name").and_then(Value::as_str) == Some("mujoco_sim"))
-        .context("config without mujoco_sim")?;
-    let params = sim.get_mut("params").and_then(Value::as_mapping_mut).context("mujoco_sim without params")?;
-    for (key, value) in sim_params {
-        params.insert(Value::from(*key), value.clone());
+        .find(|n| n.get("name").and_then(Value::as_str) == Some(node))
+        .with_context(|| format!("{base} has no node {node}"))?;
+    let map =
+        entry.get_mut("params").and_then(Value::as_mapping_mut).with_context(|| format!("{node} without params"))?;
+    for (key, value) in params {
+        map.insert(Value::from(*key), value.clone());
     }
-    let path = dir.join(format!("{name}.yaml"));
     std::fs::write(&path, serde_yaml::to_string(&config)?)?;
     Ok(path)
 }
@@ -318,9 +318,10 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
             "[{{t: {}, force: [0.0, {PUSH_FORCE_N}, 0.0], duration: {PUSH_DURATION_S}}}]",
             PUSH_AT as f64 / 1e9
         ))?;
-        let config = scenario_config(
-            &configs,
-            &name,
+        let config = config_with_params(
+            BASE_CONFIG,
+            "mujoco_sim",
+            configs.join(format!("{name}.yaml")),
             &[
                 ("payload_kg", Value::from(payload)),
                 ("com_offset", serde_yaml::from_str(&format!("[0.0, {com}, 0.0]"))?),
@@ -348,7 +349,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
     for (k, (label, command, distance, speed, report)) in profiles.iter().enumerate() {
         progress(k, profiles.len(), &format!("tracking: {label}"));
         let name = format!("tracking_{k}");
-        let config = scenario_config(&configs, &name, &[])?;
+        let config = config_with_params(BASE_CONFIG, "mujoco_sim", configs.join(format!("{name}.yaml")), &[])?;
         let end = SETTLED_AT + ((distance / speed + 3.0) * 1e9) as Nanos;
         let run = run_scenario(&config, &work.join(&name), *command, end)?;
         velocity_rows.extend(run.samples.iter().map(|s| (label.to_string(), s.t, *command, s.velocity_body)));
@@ -450,7 +451,12 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
     use abot_msgs::abot_msgs::msg::{LowState, TrackingStatus};
     use motion_tracker::metrics::{align, body_error, termination};
 
-    let config = scenario_node_config(&run_dir.join("config"), "motion_tracker", &[("backend", Value::from(backend))])?;
+    let config = config_with_params(
+        TRACK_CONFIG,
+        "motion_tracker",
+        run_dir.join("config.yaml"),
+        &[("backend", Value::from(backend))],
+    )?;
     let lease = DomainLease::acquire()?;
     let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
     setup.domain = lease.domain;
@@ -600,22 +606,4 @@ pub fn tracking(backend: String, out: Option<PathBuf>) -> Result<ExitCode> {
     std::fs::write(out.join("tracking.csv"), format!("clip,mpjpe_mm,completed,why\n{}\n", summary.join("\n")))?;
     println!("per-clip results: {}", std::fs::canonicalize(&out)?.join("tracking.csv").display());
     Ok(if results.iter().all(|r| r.completed) { ExitCode::SUCCESS } else { ExitCode::FAILURE })
-}
-
-/// TRACK_CONFIG with extra parameters for one node, written where `abot launch` finds the root.
-fn scenario_node_config(path: &Path, node_name: &str, params: &[(&str, Value)]) -> Result<PathBuf> {
-    let text = std::fs::read_to_string(repo_root().join(TRACK_CONFIG)).context(TRACK_CONFIG)?;
-    let mut config: Value = serde_yaml::from_str(&text)?;
-    let nodes = config.get_mut("nodes").and_then(Value::as_sequence_mut).context("config without nodes")?;
-    let node = nodes
-        .iter_mut()
-        .find(|n| n.get("name").and_then(Value::as_str) == Some(node_name))
-        .with_context(|| format!("config without {node_name}"))?;
-    let map = node.get_mut("params").and_then(Value::as_mapping_mut).context("node without params")?;
-    for (key, value) in params {
-        map.insert(Value::from(*key), value.clone());
-    }
-    let file = path.with_extension("yaml");
-    std::fs::write(&file, serde_yaml::to_string(&config)?)?;
-    Ok(file)
 }
