@@ -5,8 +5,11 @@
 # (min-jerk); `enter_near` guards entry on the measured joints; `max_tilt_deg` / `runner_stale_ms`
 # send the robot to `on_fault`. Skills of /behavior/command move between states and are accepted
 # only from the states listed in `from` (`routes` picks another target per starting state).
-# /estop forces `estop_state`, which only `estop_reset_skill` leaves.
+# /estop forces `estop_state`, which only `estop_reset_skill` leaves. `cmd_vel_skill`: a fresh
+# non-zero /cmd_vel applies that skill where it is allowed (Nav2 and VLN planners send nothing but
+# /cmd_vel); remove it for a robot that must not walk unasked.
 initial: passive
+cmd_vel_skill: walk
 estop_state: estop
 estop_reset_skill: estop_reset
 poses:
@@ -17,6 +20,8 @@ states:
   stand_up: {behavior: move_to, pose: nominal, duration_s: 2.0, next: stand, max_tilt_deg: 45.0, on_fault: damp}
   stand:    {behavior: hold, pose: nominal, blend_s: 0.5}
   lie_down: {behavior: move_to, pose: lying, duration_s: 2.0, next: passive}
+  # `lie_down` while walking or tracking: settle on four feet first (the blend `stand` uses), then down.
+  settle:   {behavior: hold, pose: nominal, blend_s: 0.5, duration_s: 1.0, next: lie_down}
   damp:     {behavior: damping}
   estop:    {behavior: damping}
   locomotion:
@@ -43,6 +48,6 @@ skills:
   stand:       {to: stand_up, from: [passive, damp, lie_down, locomotion, tracking, recovery_fold], routes: {locomotion: stand, tracking: stand}}
   walk:        {to: locomotion, from: [stand]}
   play:        {to: tracking, from: [stand], motion: true}   # /behavior/command `motion` names the clip
-  lie_down:    {to: lie_down, from: [stand, stand_up]}
+  lie_down:    {to: lie_down, from: [stand, stand_up, locomotion, tracking], routes: {locomotion: settle, tracking: settle}}
   damp:        {to: damp, from: [any]}
   estop_reset: {to: passive, from: [estop]}

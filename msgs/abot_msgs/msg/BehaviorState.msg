@@ -9,3 +9,4 @@ string last_command     # skill of the newest /behavior/command
 uint32 commands_received  # commands applied so far: a sender sees its answer when this grows
 bool last_command_accepted
 string reason           # why the newest command was rejected, or why the state last changed
+InputStats[] inputs        # every subscription of the node: received, rejected, writers, QoS mismatches

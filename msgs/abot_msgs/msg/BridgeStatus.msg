@@ -19,3 +19,5 @@ uint64 position_clamps
 uint64 torque_clamps
 uint64 velocity_guard_trips
 uint64 lowstate_misses
+float64 estop_latency_ms   # newest e-stop: from its sending (writer's source timestamp) to the first damping command sent; NaN before any
+InputStats[] inputs        # every subscription of the node: received, rejected, writers, QoS mismatches

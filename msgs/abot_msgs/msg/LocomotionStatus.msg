@@ -13,3 +13,4 @@ uint64 cmd_vel_clipped          # components beyond the configured limits, clipp
 uint64 goal_velocity_rejected   # /behavior/cmd_vel samples refused
 uint64 lowstate_rejected        # robot states with NaN/Inf, ignored (the runner goes quiet when none is fresh)
 string last_rejection
+InputStats[] inputs        # every subscription of the node: received, rejected, writers, QoS mismatches

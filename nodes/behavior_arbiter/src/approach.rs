@@ -87,13 +87,30 @@ fn rotate(v: Vector2<f64>, angle: f64) -> Vector2<f64> {
     Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y)
 }
 
+/// A goal's pose must be a pose: finite position, and an orientation that is a rotation (finite,
+/// not the zero quaternion). The approach uses only x and y, but a malformed pose says the sender
+/// is broken, so the goal is refused rather than half used.
+pub fn check_pose(pose: &PoseStamped) -> Result<(), String> {
+    let (p, o) = (&pose.pose.position, &pose.pose.orientation);
+    if ![p.x, p.y, p.z].iter().all(|v| v.is_finite()) {
+        return Err(format!("goal position ({}, {}, {}) is not finite", p.x, p.y, p.z));
+    }
+    let norm = (o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z).sqrt();
+    // ROS tools send unit quaternions; allow rounding, refuse zero, NaN and garbage.
+    if !(norm.is_finite() && (0.9..=1.1).contains(&norm)) {
+        return Err(format!(
+            "goal orientation (x {}, y {}, z {}, w {}) is not a rotation (norm {norm:.3}, want 1)",
+            o.x, o.y, o.z, o.w
+        ));
+    }
+    Ok(())
+}
+
 impl Goal {
     /// The goal of a `/goal_pose` message in the odometry frame; `base` goals need odometry.
     pub fn from_pose(pose: &PoseStamped, odometry: Option<&Odometry>, config: &ApproachConfig) -> Result<Goal, String> {
+        check_pose(pose)?;
         let p = &pose.pose.position;
-        if !(p.x.is_finite() && p.y.is_finite()) {
-            return Err(format!("goal position ({}, {}) is not finite", p.x, p.y));
-        }
         let local = Vector2::new(p.x, p.y);
         let odometry = odometry.ok_or("a goal needs odometry (/odom), none yet")?;
         let (position, yaw) = base_pose(odometry);

@@ -48,7 +48,7 @@ pub struct StateSpec {
     pub pose: Option<String>,
     #[serde(default)]
     pub duration_s: Option<f64>,
-    /// Where to go when the behaviour is done (move_to, or damping with a duration).
+    /// Where to go when the behaviour is done (move_to, or damping or hold with a duration).
     #[serde(default)]
     pub next: Option<String>,
     /// The runner whose targets a `runner` state forwards.
@@ -105,7 +105,13 @@ impl StateSpec {
                 }
                 Ok(Behavior::Damping)
             }
-            "hold" => no_extra(&["pose"]).and_then(|_| Ok(Behavior::Hold { pose: pose()? })),
+            "hold" => {
+                no_extra(&["pose", "duration_s", "next"])?;
+                if self.duration_s.is_some() != self.next.is_some() {
+                    return Err("`hold` takes `duration_s` and `next` together".into());
+                }
+                Ok(Behavior::Hold { pose: pose()? })
+            }
             "move_to" => {
                 no_extra(&["pose", "duration_s", "next"])?;
                 let duration_s = self.duration_s.ok_or("`move_to` needs `duration_s`")?;
@@ -149,6 +155,11 @@ pub struct GraphSpec {
     pub poses: BTreeMap<String, LegPose>,
     pub states: BTreeMap<String, StateSpec>,
     pub skills: BTreeMap<String, SkillSpec>,
+    /// Nav2's contract: a fresh non-zero `/cmd_vel` applies this skill wherever the skill is
+    /// allowed (e.g. `walk` from `stand`), as if it had been commanded. Absent: `/cmd_vel` never
+    /// changes the state (robots that must not walk unasked).
+    #[serde(default)]
+    pub cmd_vel_skill: Option<String>,
 }
 
 impl GraphSpec {
@@ -246,6 +257,14 @@ impl GraphSpec {
                     }
                 }
                 Behavior::Damping => {}
+            }
+        }
+        if let Some(skill) = &self.cmd_vel_skill {
+            let Some(spec) = self.skills.get(skill) else {
+                return Err(format!("cmd_vel_skill `{skill}` is not a skill"));
+            };
+            if spec.motion || self.states[&spec.to].runner.is_none() {
+                return Err(format!("cmd_vel_skill `{skill}` must lead to a runner state and play no motion"));
             }
         }
         for (name, skill) in &self.skills {

@@ -112,6 +112,8 @@ pub struct ArbiterCore {
     motion_request: Option<MotionReference>,
     /// (runner, motion) reported done since the last tick.
     done_signals: Vec<(String, String)>,
+    /// A fresh non-zero `/cmd_vel` arrived since the last tick (the graph's `cmd_vel_skill`).
+    cmd_vel_request: bool,
 }
 
 /// A runner's newest targets.
@@ -187,6 +189,7 @@ impl ArbiterCore {
             requested_motion: None,
             motion_request: None,
             done_signals: Vec::new(),
+            cmd_vel_request: false,
         })
     }
 
@@ -295,9 +298,43 @@ impl ArbiterCore {
         }
     }
 
-    /// A spatial goal (`/goal_pose`, frame `base` or `odom`); applied at the next tick.
-    pub fn on_goal(&mut self, goal: PoseStamped) {
-        self.pending_goal = Some(goal);
+    /// A spatial goal (`/goal_pose`, frame `base` or `odom`); applied at the next tick. A goal
+    /// whose pose is not a pose (non-finite position, zero or non-finite orientation) is refused
+    /// at once, answered on `/behavior/state` (`reason`), and its reason returned for the shell to count.
+    pub fn on_goal(&mut self, goal: PoseStamped) -> Result<(), String> {
+        match approach::check_pose(&goal) {
+            Ok(()) => {
+                self.pending_goal = Some(goal);
+                Ok(())
+            }
+            Err(reason) => {
+                self.last_command = "goal_pose".into();
+                self.commands_applied = self.commands_applied.wrapping_add(1);
+                self.last_accepted = false;
+                self.reason = reason.clone();
+                self.changed = true;
+                Err(reason)
+            }
+        }
+    }
+
+    /// A velocity command (`/cmd_vel`) as the runner will see it. With the graph's
+    /// `cmd_vel_skill`, a fresh non-zero one applies that skill at the next tick where the skill
+    /// is allowed (Nav2 sends nothing but `/cmd_vel`); a non-finite one is refused.
+    pub fn on_cmd_vel(&mut self, twist: &Twist) -> Result<(), String> {
+        let (l, a) = (&twist.linear, &twist.angular);
+        let values = [l.x, l.y, l.z, a.x, a.y, a.z];
+        if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+            return Err(format!("/cmd_vel holds {v}"));
+        }
+        // Below this a command is "stop": it must not start a walk.
+        const STILL: f64 = 1e-3;
+        if [l.x, l.y, a.z].iter().any(|v| v.abs() > STILL) {
+            self.cmd_vel_request = true;
+            // The planner has taken over: a goal being approached gives way.
+            self.drop_goal();
+        }
+        Ok(())
     }
 
     pub fn goal(&self) -> Option<&Goal> {
@@ -531,6 +568,35 @@ impl ArbiterCore {
         self.answer = Some(("goal_pose".into(), self.last_accepted, self.reason.clone()));
     }
 
+    /// Nav2's contract: a fresh `/cmd_vel` applies `cmd_vel_skill` where it is allowed. Not an
+    /// operator command: elsewhere it is ignored silently (a planner streams at 10-20 Hz), and a
+    /// refused entry is reported once per reason, not every tick.
+    fn apply_cmd_vel(&mut self, now: Nanos) {
+        let Some(skill) = self.graph.cmd_vel_skill.clone() else { return };
+        let Some(spec) = self.graph.skills.get(&skill) else { return };
+        if self.estop_latched || !spec.from.iter().any(|f| f == &self.state) {
+            return;
+        }
+        let to = spec.routes.get(&self.state).unwrap_or(&spec.to).clone();
+        if to == self.state {
+            return;
+        }
+        match self.entry_guard(&to, now) {
+            Ok(()) => {
+                self.last_command = "cmd_vel".into();
+                self.last_accepted = true;
+                self.enter(&to, now, format!("`/cmd_vel` applied `{skill}` (cmd_vel_skill)"));
+            }
+            Err(reason) => {
+                let reason = format!("`/cmd_vel` cannot apply `{skill}`: {reason}");
+                if reason != self.reason {
+                    self.reason = reason;
+                    self.changed = true;
+                }
+            }
+        }
+    }
+
     /// The approach velocity towards the active goal, or None (and the goal done) once reached.
     fn goal_velocity(&mut self) -> Option<Twist> {
         if std::mem::take(&mut self.goal_dropped) && self.goal.is_none() {
@@ -565,6 +631,9 @@ impl ArbiterCore {
         let due = self.pending.partition_point(|c| from_ros_time(&c.header.stamp) <= now);
         for command in self.pending.drain(..due).collect::<Vec<_>>() {
             self.apply(&command, now);
+        }
+        if std::mem::take(&mut self.cmd_vel_request) {
+            self.apply_cmd_vel(now);
         }
         self.check_faults(now);
         self.check_done(now);
@@ -721,6 +790,7 @@ impl ArbiterCore {
             commands_received: self.commands_applied,
             last_command_accepted: self.last_accepted,
             reason: self.reason.clone(),
+            inputs: Vec::new(), // the shell's subscriptions
         }
     }
 }

@@ -11,6 +11,7 @@ use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Bool;
 use abot_robot::RobotModel;
+use abot_runtime::cmd_vel::CmdVelSubscription;
 use abot_runtime::rate::RateLoop;
 use abot_runtime::time::{from_ros_time, Nanos};
 use abot_runtime::{qos, NodeSetup, Publisher, Shell, Subscription};
@@ -92,6 +93,8 @@ fn run() -> Result<()> {
     let graph_param: serde_yaml::Value = p.require("graph")?;
     // The motion library's folder: `play` commands are checked against its index.
     let motions: String = p.get("motions", "motions".to_string())?;
+    // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
+    let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
     setup.params.clone().finish()?;
     let graph = load_graph(graph_param)?;
     let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading {urdf}"))?;
@@ -101,13 +104,15 @@ fn run() -> Result<()> {
 
     let mut shell = Shell::start(&setup)?;
     let node = &mut shell.node;
+    // Topics a foreign ROS 2 tool may write accept every sensible QoS (Subscription::from_any).
     let mut lowstate = Subscription::<LowState>::new(node, "/lowstate", qos::ros_default())?;
-    let mut commands = Subscription::<BehaviorCommand>::new(node, "/behavior/command", qos::ros_default())?;
-    let mut estop = Subscription::<Bool>::new(node, "/estop", qos::latched())?;
+    let mut commands = Subscription::<BehaviorCommand>::from_any(node, "/behavior/command", 10)?;
+    let mut estop = Subscription::<Bool>::from_any(node, "/estop", 10)?;
+    let mut cmd_vel = CmdVelSubscription::new(node, "/cmd_vel", cmd_vel_stamped)?;
     let mut targets = Publisher::<JointTargets>::new(node, "/arbiter/command", qos::command())?;
     let mut state_pub = Publisher::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
     let mut odometry = Subscription::<Odometry>::new(node, "/odom", qos::ros_default())?;
-    let mut goals = Subscription::<PoseStamped>::new(node, "/goal_pose", qos::ros_default())?;
+    let mut goals = Subscription::<PoseStamped>::from_any(node, "/goal_pose", 10)?;
     let mut goal_velocity = Publisher::<Twist>::new(node, "/behavior/cmd_vel", qos::ros_default())?;
     let mut motion_requests = Publisher::<MotionReference>::new(node, "/motion_tracker/request", qos::ros_default())?;
     let mut tracker_status = Subscription::<TrackingStatus>::new(node, "/motion_tracker/status", qos::ros_default())?;
@@ -140,16 +145,20 @@ fn run() -> Result<()> {
         let in_use = core.runners_in_use();
         for (runner, sub) in &mut runners {
             let wait = if in_use.contains(runner) { wait } else { Duration::ZERO };
+            let mut refused = Vec::new();
             sub.feed_until(
                 newest_state,
                 wait,
                 |t| from_ros_time(&t.input_stamp),
                 |t| {
                     if let Err(e) = core.on_runner_targets(runner, t, now) {
-                        log::warn!("{e}");
+                        refused.push(e);
                     }
                 },
             );
+            for reason in refused {
+                sub.refuse(&reason);
+            }
         }
         for status in tracker_status.drain() {
             if status.done {
@@ -159,22 +168,30 @@ fn run() -> Result<()> {
         for odom in odometry.drain() {
             core.on_odometry(odom);
         }
-        if let Some(goal) = goals.drain().pop() {
+        goals.for_each(|goal| {
             log::info!("goal ({:.2}, {:.2}) in `{}`", goal.pose.position.x, goal.pose.position.y, goal.header.frame_id);
-            core.on_goal(goal);
-        }
-        for stop in estop.drain() {
+            core.on_goal(goal)
+        });
+        estop.for_each(|stop| {
             core.on_estop(stop.data);
-        }
+            Ok(())
+        });
+        cmd_vel.for_each(|twist| core.on_cmd_vel(&twist));
         for command in commands.drain() {
-            log::info!("command `{}`", command.skill);
             core.on_command(command);
         }
         let before = core.state().to_string();
         let out = core.step(now);
         if let Some((skill, accepted, reason)) = &out.answer {
-            if !accepted {
-                log::warn!("rejected `{skill}`: {reason}");
+            if *accepted {
+                log::info!("command `{skill}` accepted");
+            } else {
+                // Counted and rate-limited like any refused input (a flood must not hide the log).
+                if skill == "goal_pose" {
+                    goals.refuse(&format!("goal rejected: {reason}"));
+                } else {
+                    commands.refuse(&format!("`{skill}` rejected: {reason}"));
+                }
             }
         }
         if core.state() != before {
@@ -191,7 +208,11 @@ fn run() -> Result<()> {
             motion_requests.publish(request);
         }
         if out.changed || ticks.is_multiple_of(5) {
-            state_pub.publish(core.behavior_state(now));
+            let mut state = core.behavior_state(now);
+            state.inputs = vec![lowstate.stats(), commands.stats(), estop.stats(), cmd_vel.stats(), odometry.stats()];
+            state.inputs.extend([goals.stats(), tracker_status.stats()]);
+            state.inputs.extend(runners.iter_mut().map(|(_, sub)| sub.stats()));
+            state_pub.publish(state);
         }
         ticks += 1;
     }

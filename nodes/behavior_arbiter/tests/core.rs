@@ -461,7 +461,7 @@ fn a_goal_walks_from_standing_and_any_command_interrupts_it() {
     let mut goal = PoseStamped::default();
     goal.header.frame_id = "base".into();
     goal.pose.position.x = 2.0;
-    a.on_goal(goal);
+    a.on_goal(goal).unwrap();
     a.on_lowstate(standing_state(t), t);
     a.on_runner_targets("locomotion", runner_targets(t, 0.0, 40.0), t).unwrap();
     let out = a.step(t);
@@ -484,7 +484,7 @@ fn a_goal_walks_from_standing_and_any_command_interrupts_it() {
     let mut goal = PoseStamped::default();
     goal.header.frame_id = "odom".into();
     goal.pose.position.x = 3.0;
-    a.on_goal(goal);
+    a.on_goal(goal).unwrap();
     let t = t + 20 * MS;
     tick(&mut a, t, Some((0.0, 40.0)));
     assert!(a.goal().is_some());

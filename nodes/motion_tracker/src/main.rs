@@ -59,7 +59,8 @@ fn run() -> Result<()> {
     let node = &mut shell.node;
     let mut lowstate = Subscription::<LowState>::new(node, "/lowstate", qos::ros_default())?;
     let mut behavior = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
-    let mut requests = Subscription::<MotionReference>::new(node, "/motion_tracker/request", qos::ros_default())?;
+    // Requests may come from outside the graph (an agent, a text-to-motion model): any QoS.
+    let mut requests = Subscription::<MotionReference>::from_any(node, "/motion_tracker/request", 10)?;
     let mut targets = Publisher::<JointTargets>::new(node, "/joint_targets/tracking", qos::command())?;
     let mut status = Publisher::<TrackingStatus>::new(node, "/motion_tracker/status", qos::ros_default())?;
     log::info!("motion tracker ready: backend `{backend_name}`, {} clips", core.library().clips.len());
@@ -73,15 +74,16 @@ fn run() -> Result<()> {
         for state in behavior.drain() {
             core.on_behavior_state(&state);
         }
-        for request in requests.drain() {
-            match core.on_request(request, now) {
-                Ok(()) => log::info!("playing `{}`", core.status().motion),
-                Err(e) => log::warn!("request refused: {e}"),
-            }
-        }
+        requests.for_each(|request| {
+            core.on_request(request, now).map_err(|e| format!("request refused: {e}"))?;
+            log::info!("playing `{}`", core.status().motion);
+            Ok(())
+        });
         if let Some(t) = core.step(now) {
             targets.publish(t);
-            status.publish(core.status().clone());
+            let mut out = core.status().clone();
+            out.inputs = vec![lowstate.stats(), behavior.stats(), requests.stats()];
+            status.publish(out);
         }
     }
     Ok(())

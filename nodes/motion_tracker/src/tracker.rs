@@ -251,6 +251,7 @@ impl TrackerCore {
             num_frames: clip.frames.len() as u32,
             progress: if clip.duration() > 0.0 { (t / clip.duration()).clamp(0.0, 1.0) } else { 1.0 },
             joint_error_rad: rms,
+            inputs: Vec::new(), // the shell's subscriptions
         };
         Some(JointTargets {
             header,

@@ -76,10 +76,12 @@ fn run() -> Result<()> {
     let mut shell = Shell::start(&setup)?;
     let node = &mut shell.node;
     let mut io = Io {
-        lowstate: Subscription::new(node, "/tutu/lowstate", qos::ros_default())?,
+        // The robot's driver, operators' e-stop buttons and their tools: any sensible QoS
+        // (Subscription::from_any). The e-stop latches here, in the node, not in DDS.
+        lowstate: Subscription::from_any(node, "/tutu/lowstate", 10)?,
         command: Subscription::new(node, "/arbiter/command", qos::command())?,
-        estop: Subscription::new(node, "/estop", qos::latched())?,
-        behavior: Subscription::new(node, "/behavior/command", qos::ros_default())?,
+        estop: Subscription::from_any(node, "/estop", 10)?,
+        behavior: Subscription::from_any(node, "/behavior/command", 10)?,
         lowcmd: Publisher::new(node, "/tutu/lowcmd", qos::ros_default())?,
         relay: Publisher::new(node, "/lowstate", qos::ros_default())?,
         joint_states: Publisher::new(node, "/joint_states", qos::ros_default())?,
@@ -94,17 +96,19 @@ fn run() -> Result<()> {
 }
 
 /// Commands, e-stops and resets that arrived since the last tick.
-fn take_inputs(core: &mut BridgeCore, io: &mut Io, now: Nanos) -> Option<Nanos> {
+fn take_inputs(core: &mut BridgeCore, io: &mut Io, now: Nanos, estop_sent: &mut Option<Nanos>) -> Option<Nanos> {
     let mut newest_input_stamp = None;
-    for command in io.command.drain() {
+    while let Some(command) = io.command.try_take() {
         newest_input_stamp = Some(from_ros_time(&command.input_stamp));
         if let Err(reason) = core.on_command(&command, now) {
-            log::warn!("rejected command from `{}`: {reason}", command.source);
+            io.command.refuse(&format!("command from `{}`: {reason}", command.source));
         }
     }
-    for estop in io.estop.drain() {
+    while let Some(estop) = io.estop.try_take() {
         if estop.data && !core.estop_latched() {
             log::warn!("e-stop: damping");
+            // For the latency report: when its writer sent it (source timestamp), else now.
+            *estop_sent = Some(io.estop.last_source_time().unwrap_or_else(wall_ns));
         }
         core.on_estop(estop.data);
     }
@@ -117,14 +121,35 @@ fn take_inputs(core: &mut BridgeCore, io: &mut Io, now: Nanos) -> Option<Nanos> 
     newest_input_stamp
 }
 
+/// Unix time, ns (the clock DDS source timestamps use).
+fn wall_ns() -> Nanos {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as Nanos)
+}
+
 struct Publishing {
     ticks: u64,
     last_watchdog: Watchdog,
+    /// When the e-stop now latched was sent (Unix ns), until its damping command has gone out.
+    estop_sent: Option<Nanos>,
+    /// From the newest e-stop's sending to the first damping command sent, ms.
+    estop_latency_ms: f64,
+}
+
+impl Publishing {
+    fn new() -> Self {
+        Publishing { ticks: 0, last_watchdog: Watchdog::Passive, estop_sent: None, estop_latency_ms: f64::NAN }
+    }
 }
 
 impl Publishing {
     fn publish(&mut self, core: &BridgeCore, io: &mut Io, out: TickOutput, now: Nanos, stats: Option<&RateLoop>) {
+        let damping = out.watchdog == Watchdog::Damping;
         io.lowcmd.publish(out.lowcmd);
+        if let Some(sent) = self.estop_sent.filter(|_| damping) {
+            self.estop_latency_ms = (wall_ns() - sent) as f64 / 1e6;
+            self.estop_sent = None;
+            log::warn!("e-stop: damping sent {:.2} ms after the e-stop was sent", self.estop_latency_ms);
+        }
         if out.watchdog != self.last_watchdog {
             log::info!("watchdog {:?} -> {:?}: {}", self.last_watchdog, out.watchdog, core.reason());
             self.last_watchdog = out.watchdog;
@@ -144,7 +169,10 @@ impl Publishing {
         }
         // Status at 10 Hz.
         if self.ticks.is_multiple_of(20) {
-            io.status.publish(status(core, out.watchdog, now, stats));
+            let mut message = status(core, out.watchdog, now, stats);
+            message.estop_latency_ms = self.estop_latency_ms;
+            message.inputs = vec![io.lowstate.stats(), io.command.stats(), io.estop.stats(), io.behavior.stats()];
+            io.status.publish(message);
         }
         self.ticks += 1;
     }
@@ -173,16 +201,17 @@ fn status(core: &BridgeCore, watchdog: Watchdog, now: Nanos, rate: Option<&RateL
         torque_clamps: c.torque_clamps,
         velocity_guard_trips: c.velocity_guard_trips,
         lowstate_misses: c.lowstate_misses,
+        ..Default::default()
     }
 }
 
 fn run_wall(shell: &Shell, core: &mut BridgeCore, io: &mut Io, settings: &Settings) -> Result<()> {
     let mut rate = RateLoop::new(shell.clock.clone(), settings.rate_hz);
-    let mut publishing = Publishing { ticks: 0, last_watchdog: Watchdog::Passive };
+    let mut publishing = Publishing::new();
     while !shell.should_stop() {
         let Some(_tick) = rate.wait() else { continue };
         let now = shell.clock.now().unwrap_or(0);
-        take_inputs(core, io, now);
+        take_inputs(core, io, now, &mut publishing.estop_sent);
         let state = io.lowstate.take_latest();
         let out = core.tick(now, state.as_ref());
         publishing.publish(core, io, out, now, Some(&rate));
@@ -192,7 +221,7 @@ fn run_wall(shell: &Shell, core: &mut BridgeCore, io: &mut Io, settings: &Settin
 }
 
 fn run_lockstep(shell: &Shell, core: &mut BridgeCore, io: &mut Io, settings: &Settings) -> Result<()> {
-    let mut publishing = Publishing { ticks: 0, last_watchdog: Watchdog::Passive };
+    let mut publishing = Publishing::new();
     let tick_period = (1e9 / settings.rate_hz).round() as Nanos;
     // Whether the arbiter answers: waiting for an absent arbiter would only slow the sim down.
     let mut arbiter_present = false;
@@ -201,7 +230,7 @@ fn run_lockstep(shell: &Shell, core: &mut BridgeCore, io: &mut Io, settings: &Se
         // waiting longer only means the sim is starting or has stopped.
         let Some(state) = io.lowstate.next_within(Duration::from_millis(50)) else { continue };
         let now = from_ros_time(&state.header.stamp);
-        let mut newest = take_inputs(core, io, now);
+        let mut newest = take_inputs(core, io, now, &mut publishing.estop_sent);
         arbiter_present |= newest.is_some();
         // The arbiter ticks on multiples of its period from the state of that tick; the bridge
         // applies that command from the following tick on.
@@ -221,7 +250,7 @@ fn run_lockstep(shell: &Shell, core: &mut BridgeCore, io: &mut Io, settings: &Se
                 if let Some(command) = io.command.next_within(left) {
                     newest = Some(from_ros_time(&command.input_stamp));
                     if let Err(reason) = core.on_command(&command, now) {
-                        log::warn!("rejected command from `{}`: {reason}", command.source);
+                        io.command.refuse(&format!("command from `{}`: {reason}", command.source));
                     }
                 }
             }

@@ -223,6 +223,7 @@ impl LocomotionCore {
             } else {
                 format!("{} (backend: {})", counts.last_rejection, self.last_backend_error)
             },
+            inputs: Vec::new(), // the shell's subscriptions
         }
     }
 }

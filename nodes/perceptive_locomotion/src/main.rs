@@ -10,6 +10,7 @@ use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, L
 use abot_msgs::geometry_msgs::msg::Twist;
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_robot::RobotModel;
+use abot_runtime::cmd_vel::CmdVelSubscription;
 use abot_runtime::rate::RateLoop;
 use abot_runtime::time::{from_ros_time, Nanos};
 use abot_runtime::{qos, NodeSetup, Parameters, Publisher, Shell, Subscription};
@@ -79,6 +80,8 @@ fn run() -> Result<()> {
     let state_stale_ms = p.get_in_range("state_stale_ms", 100.0, 1.0, 10_000.0)?;
     // The arbiter's blend into locomotion (behavior_graph.yaml `blend_s`): commands wait for it.
     let engage_after = p.get_in_range("engage_after_s", 0.5, 0.0, 5.0)?;
+    // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
+    let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
     let limits = limits(p)?;
     let gait = gait_config(p)?;
     let defaults = EstimatorConfig::default();
@@ -101,7 +104,8 @@ fn run() -> Result<()> {
     let mut shell = Shell::start(&setup)?;
     let node = &mut shell.node;
     let mut lowstate = Subscription::<LowState>::new(node, "/lowstate", qos::ros_default())?;
-    let mut cmd_vel = Subscription::<Twist>::new(node, "/cmd_vel", qos::ros_default())?;
+    // Written by nav stacks, teleop and `ros2 topic pub`: any sensible QoS (Subscription::from_any).
+    let mut cmd_vel = CmdVelSubscription::new(node, "/cmd_vel", cmd_vel_stamped)?;
     let mut goal_vel = Subscription::<Twist>::new(node, "/behavior/cmd_vel", qos::ros_default())?;
     let mut behavior = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
     let mut targets = Publisher::<JointTargets>::new(node, "/joint_targets/locomotion", qos::command())?;
@@ -120,22 +124,16 @@ fn run() -> Result<()> {
         for state in behavior.drain() {
             core.on_behavior_state(&state);
         }
-        for twist in cmd_vel.drain() {
-            if let Err(reason) = core.on_cmd_vel(&twist, now) {
-                log::warn!("{reason}");
-            }
-        }
-        for twist in goal_vel.drain() {
-            if let Err(reason) = core.on_goal_velocity(&twist, now) {
-                log::warn!("{reason}");
-            }
-        }
+        cmd_vel.for_each(|twist| core.on_cmd_vel(&twist, now));
+        goal_vel.for_each(|twist| core.on_goal_velocity(&twist, now));
         if let Some(out) = core.step(now) {
             targets.publish(out.targets);
             odom.publish(out.odometry);
         }
         if ticks.is_multiple_of(5) {
-            status.publish(core.status(now));
+            let mut out = core.status(now);
+            out.inputs = vec![lowstate.stats(), cmd_vel.stats(), goal_vel.stats(), behavior.stats()];
+            status.publish(out);
         }
         ticks += 1;
     }

@@ -4,7 +4,9 @@
 //!
 //! Node logic lives in pure cores elsewhere; this crate is the I/O around them.
 
+pub mod cmd_vel;
 pub mod dds;
+pub mod inputs;
 pub mod logging;
 pub mod node;
 pub mod params;

@@ -102,6 +102,9 @@ pub struct Shell {
 impl Shell {
     pub fn start(setup: &NodeSetup) -> Result<Shell, RuntimeError> {
         let context = create_context(&setup.dds, setup.domain)?;
+        // Writers that no reader of ours can match are reported once, by name (inputs.rs).
+        crate::inputs::QosWatch::follow(context.domain_participant())
+            .map_err(|e| RuntimeError::Config(format!("qos-watch thread: {e}")))?;
         let mut node = create_node(&context, &setup.namespace, &setup.name)?;
         let clock = if setup.use_sim_time {
             let clock = Clock::sim();

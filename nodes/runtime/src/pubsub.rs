@@ -1,10 +1,16 @@
 //! Typed publishers and subscriptions. A subscription survives malformed samples: each one is
-//! logged with its reason and counted, and reading goes on with the next sample.
+//! counted (and logged by the rules of `inputs`), and reading goes on with the next sample.
 
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+use abot_msgs::abot_msgs::msg::InputStats;
 use abot_msgs::RosMessage;
-use ros2_client::{Name, Node, QosProfile};
+use ros2_client::{Gid, MessageInfo, Name, Node, QosProfile};
 
-use crate::RuntimeError;
+use crate::inputs::{emit, QosWatch, RejectLog, TopicHealth};
+use crate::{qos, RuntimeError};
 
 fn topic_name(topic: &str) -> Result<Name, RuntimeError> {
     Name::parse(topic).map_err(|e| RuntimeError::Config(format!("topic name `{topic}`: {e:?}")))
@@ -52,40 +58,108 @@ impl<M: RosMessage> Publisher<M> {
     }
 }
 
-/// A subscription to one message type on one topic.
+/// A subscription to one message type on one topic: one DDS reader with a fixed QoS (`new`, for
+/// the graph's own links), or a pair that matches every sensible publisher (`from_any`, for topics a
+/// foreign ROS 2 tool may write). Every sample is counted; refusals are logged by [`RejectLog`]'s
+/// rules and counted per topic ([`Subscription::stats`]).
 pub struct Subscription<M: RosMessage> {
-    inner: ros2_client::Subscription<M>,
+    readers: Vec<ros2_client::Subscription<M>>,
     topic: String,
-    malformed: u64,
+    /// Per writer, the newest sequence number delivered: with two readers a reliable writer's
+    /// sample arrives twice, and per writer samples go out in order.
+    newest: HashMap<Gid, i64>,
+    last_writer: Option<Gid>,
+    /// The writer's source timestamp of the sample taken last (Unix ns), when it sent one.
+    last_source_time: Option<crate::Nanos>,
     received: u64,
+    malformed: u64,
+    rejections: RejectLog,
+    health: Arc<TopicHealth>,
 }
 
+/// Writers the duplicate filter remembers; past this, the oldest entries are forgotten (a writer
+/// forgotten and heard again is taken as new).
+const MAX_WRITERS: usize = 256;
+
 impl<M: RosMessage> Subscription<M> {
+    /// One reader with `qos` (the graph's internal topics, whose writers are ours).
     pub fn new(node: &mut Node, topic: &str, qos: QosProfile) -> Result<Self, RuntimeError> {
-        let dds_topic = node
-            .create_topic(&topic_name(topic)?, M::message_type_name(), &qos)
-            .map_err(|e| RuntimeError::Dds(format!("topic {topic}: {e:?}")))?;
-        let inner = node
-            .create_subscription(&dds_topic, Some(qos))
-            .map_err(|e| RuntimeError::Dds(format!("subscription to {topic}: {e:?}")))?;
-        Ok(Subscription { inner, topic: topic.to_string(), malformed: 0, received: 0 })
+        Self::with_readers(node, topic, &[qos])
+    }
+
+    /// A subscription that accepts writers of ROS 2's default profile (reliable, volatile), the
+    /// sensor-data profile (best effort) and latched ones (transient local): a reliable volatile
+    /// reader, which gets reliable delivery from reliable writers, beside a best-effort volatile
+    /// one, which matches every writer (a best-effort reader accepts reliable writers, a volatile
+    /// reader accepts transient-local writers). Duplicates are dropped by writer and sequence
+    /// number. Latching is the node's business (the e-stop latches in the node, not in DDS).
+    pub fn from_any(node: &mut Node, topic: &str, depth: usize) -> Result<Self, RuntimeError> {
+        Self::with_readers(node, topic, &[qos::reliable_reader(depth), qos::best_effort_reader(depth)])
+    }
+
+    fn with_readers(node: &mut Node, topic: &str, profiles: &[QosProfile]) -> Result<Self, RuntimeError> {
+        let health = TopicHealth::new(topic, profiles.len());
+        let mut readers = Vec::new();
+        for qos in profiles {
+            let dds_topic = node
+                .create_topic(&topic_name(topic)?, M::message_type_name(), qos)
+                .map_err(|e| RuntimeError::Dds(format!("topic {topic}: {e:?}")))?;
+            let reader = node
+                .create_subscription(&dds_topic, Some(qos.clone()))
+                .map_err(|e| RuntimeError::Dds(format!("subscription to {topic}: {e:?}")))?;
+            QosWatch::global().register(reader.guid(), health.clone());
+            readers.push(reader);
+        }
+        Ok(Subscription {
+            readers,
+            topic: topic.to_string(),
+            newest: HashMap::new(),
+            last_writer: None,
+            last_source_time: None,
+            received: 0,
+            malformed: 0,
+            rejections: RejectLog::new(topic),
+            health,
+        })
+    }
+
+    /// Whether this sample is new: not a copy through the other reader, not older than one taken.
+    fn fresh(&mut self, info: &MessageInfo) -> bool {
+        let writer = info.publisher_gid();
+        let seq = info.sequence_number();
+        match self.newest.get(&writer) {
+            Some(&newest) if seq <= newest => return false,
+            _ => {}
+        }
+        if self.newest.len() >= MAX_WRITERS && !self.newest.contains_key(&writer) {
+            self.newest.clear();
+        }
+        self.newest.insert(writer, seq);
+        self.last_writer = Some(writer);
+        self.last_source_time = info.source_timestamp().map(|t| t.to_nanos());
+        true
     }
 
     /// The next well-formed sample, if one is waiting. Malformed ones are skipped and counted.
     pub fn try_take(&mut self) -> Option<M> {
-        loop {
-            match self.inner.take() {
-                Ok(Some((message, _info))) => {
-                    self.received += 1;
-                    return Some(message);
+        for k in 0..self.readers.len() {
+            loop {
+                match self.readers[k].take() {
+                    Ok(Some((message, info))) => {
+                        if self.fresh(&info) {
+                            self.received += 1;
+                            return Some(message);
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(e) => self.on_malformed(&e),
                 }
-                Ok(None) => return None,
-                Err(e) => self.reject(&e),
             }
         }
+        None
     }
 
-    /// Every waiting well-formed sample, oldest first.
+    /// Every waiting well-formed sample, oldest first (per reader).
     pub fn drain(&mut self) -> Vec<M> {
         std::iter::from_fn(|| self.try_take()).collect()
     }
@@ -95,17 +169,43 @@ impl<M: RosMessage> Subscription<M> {
         std::iter::from_fn(|| self.try_take()).last()
     }
 
-    /// Waits for the next well-formed sample.
+    /// Hands every waiting sample to `check`, which refuses one by returning why: the refusal is
+    /// counted and logged (first per writer, then summaries) against the sample's writer.
+    pub fn for_each(&mut self, mut check: impl FnMut(M) -> Result<(), String>) {
+        while let Some(sample) = self.try_take() {
+            if let Err(reason) = check(sample) {
+                self.refuse(&reason);
+            }
+        }
+    }
+
+    /// Counts a refusal of the sample taken last (its writer is named in the log).
+    pub fn refuse(&mut self, reason: &str) {
+        let writer = self.last_writer.map_or_else(|| "unknown".to_string(), |g| format!("{g:?}"));
+        emit(self.rejections.note(&writer, reason, Instant::now()));
+    }
+
+    /// Waits for the next well-formed sample (on any reader).
     pub async fn next(&mut self) -> Result<M, RuntimeError> {
         loop {
-            match self.inner.async_take().await {
-                Ok((message, _info)) => {
-                    self.received += 1;
-                    return Ok(message);
+            if let Some(sample) = self.try_take() {
+                return Ok(sample);
+            }
+            // Wait until any reader has something, then take it through `try_take` (which also
+            // drops duplicates and counts malformed samples).
+            let ready = self.readers.iter().map(|r| Box::pin(r.async_take())).collect::<Vec<_>>();
+            let (result, _, pending) = futures::future::select_all(ready).await;
+            drop(pending);
+            match result {
+                Ok((message, info)) => {
+                    if self.fresh(&info) {
+                        self.received += 1;
+                        return Ok(message);
+                    }
                 }
                 Err(ros2_client::ReadError::Closed) => return Err(RuntimeError::Dds(format!("{} closed", self.topic))),
                 Err(e) => {
-                    self.reject(&e);
+                    self.on_malformed(&e);
                     // A flood of malformed samples must not starve a caller's timeout.
                     smol::future::yield_now().await;
                 }
@@ -151,19 +251,26 @@ impl<M: RosMessage> Subscription<M> {
         }
     }
 
-    fn reject(&mut self, error: &ros2_client::ReadError) {
+    fn on_malformed(&mut self, error: &ros2_client::ReadError) {
         self.malformed += 1;
-        log::warn!(
-            "rejected a malformed {} sample on {} ({} so far): {error}",
-            M::ros_type_name(),
-            self.topic,
-            self.malformed
-        );
+        // A sample that did not decode carries no writer we can read here.
+        let reason = format!("malformed {}: {error}", M::ros_type_name());
+        emit(self.rejections.note("unknown", &reason, Instant::now()));
     }
 
-    /// Samples rejected as malformed since start.
+    /// When the writer sent the sample taken last (its DDS source timestamp, Unix ns), if it said.
+    pub fn last_source_time(&self) -> Option<crate::Nanos> {
+        self.last_source_time
+    }
+
+    /// Samples that did not decode, since start.
     pub fn malformed(&self) -> u64 {
         self.malformed
+    }
+
+    /// Samples refused since start: malformed on the wire, or refused by the node.
+    pub fn rejected(&self) -> u64 {
+        self.rejections.total()
     }
 
     /// Well-formed samples received since start.
@@ -173,5 +280,11 @@ impl<M: RosMessage> Subscription<M> {
 
     pub fn topic(&self) -> &str {
         &self.topic
+    }
+
+    /// The status entry: counts, writers, QoS mismatches. Also flushes a due rejection summary.
+    pub fn stats(&mut self) -> InputStats {
+        emit(self.rejections.flush(Instant::now()));
+        crate::inputs::stats(&self.topic, self.received, &self.rejections, &self.health)
     }
 }

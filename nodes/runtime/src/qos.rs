@@ -39,6 +39,16 @@ pub fn latched() -> QosProfile {
     command().durability(Durability::TransientLocal)
 }
 
+/// The reliable half of `Subscription::from_any`: reliable, volatile, keep last `depth`.
+pub fn reliable_reader(depth: usize) -> QosProfile {
+    ros_default().history(History::KeepLast { depth })
+}
+
+/// The best-effort half of `Subscription::from_any`: best effort, volatile, keep last `depth`.
+pub fn best_effort_reader(depth: usize) -> QosProfile {
+    sensor().history(History::KeepLast { depth })
+}
+
 /// A preset by its launch-config name.
 pub fn by_name(name: &str) -> Option<QosProfile> {
     Some(match name {

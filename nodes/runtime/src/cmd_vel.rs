@@ -1,0 +1,52 @@
+//! `/cmd_vel` as a nav stack sends it: `geometry_msgs/Twist`, or `geometry_msgs/TwistStamped`
+//! (Nav2 on Jazzy can publish stamped velocities), chosen by the node's `cmd_vel_stamped`
+//! parameter. Either way the node sees a `Twist` in the robot's base frame.
+
+use abot_msgs::abot_msgs::msg::InputStats;
+use abot_msgs::geometry_msgs::msg::{Twist, TwistStamped};
+use ros2_client::Node;
+
+use crate::{RuntimeError, Subscription};
+
+/// Frames a stamped velocity may be given in: the robot's base (REP 105 `base_link`), or none.
+pub const BASE_FRAMES: [&str; 3] = ["", "base_link", "base"];
+
+/// A velocity-command subscription that accepts every sensible publisher (`Subscription::from_any`).
+pub enum CmdVelSubscription {
+    Plain(Subscription<Twist>),
+    Stamped(Subscription<TwistStamped>),
+}
+
+impl CmdVelSubscription {
+    pub fn new(node: &mut Node, topic: &str, stamped: bool) -> Result<Self, RuntimeError> {
+        Ok(if stamped {
+            CmdVelSubscription::Stamped(Subscription::from_any(node, topic, 10)?)
+        } else {
+            CmdVelSubscription::Plain(Subscription::from_any(node, topic, 10)?)
+        })
+    }
+
+    /// Hands every waiting command to `check` (which may refuse it, see `Subscription::for_each`).
+    /// A stamped command in another frame is refused here.
+    pub fn for_each(&mut self, mut check: impl FnMut(Twist) -> Result<(), String>) {
+        match self {
+            CmdVelSubscription::Plain(sub) => sub.for_each(check),
+            CmdVelSubscription::Stamped(sub) => sub.for_each(|m| {
+                if !BASE_FRAMES.contains(&m.header.frame_id.as_str()) {
+                    return Err(format!(
+                        "TwistStamped in frame `{}`: velocities must be in the robot's base frame (base_link)",
+                        m.header.frame_id
+                    ));
+                }
+                check(m.twist)
+            }),
+        }
+    }
+
+    pub fn stats(&mut self) -> InputStats {
+        match self {
+            CmdVelSubscription::Plain(sub) => sub.stats(),
+            CmdVelSubscription::Stamped(sub) => sub.stats(),
+        }
+    }
+}

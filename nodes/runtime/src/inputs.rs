@@ -1,0 +1,261 @@
+//! Input health: what each subscription received and refused, from whom, and which writers it could
+//! not match at all.
+//!
+//! Two rules keep a node honest with foreign publishers without flooding its log:
+//! - **Rejected input is counted, not shouted** ([`RejectLog`]): the first refusal per writer of a
+//!   topic is logged with its reason, later ones go into a summary at most every
+//!   [`SUMMARY_EVERY`], and every count reaches the node's status message ([`InputStats`]).
+//! - **An incompatible writer is reported once, by name** ([`QosWatch`]): RustDDS reports each
+//!   requested-incompatible-QoS match attempt; a writer that *none* of a subscription's readers can
+//!   match is logged once, naming the topic, the writer and the policy, and counted.
+
+use std::collections::{BTreeSet, HashMap, HashSet};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use abot_msgs::abot_msgs::msg::InputStats;
+use rustdds::{DomainParticipantStatusEvent, QosPolicies, StatusEvented, GUID};
+
+/// At most one summary line of rejections per topic in this interval.
+pub const SUMMARY_EVERY: Duration = Duration::from_secs(10);
+
+/// Rate-limited logging of refused samples of one topic: the first per writer, then summaries.
+#[derive(Debug)]
+pub struct RejectLog {
+    topic: String,
+    writers_logged: HashSet<String>,
+    unlogged: u64,
+    last_summary: Option<Instant>,
+    total: u64,
+    last_reason: String,
+}
+
+/// What [`RejectLog::note`] decided to print, if anything (returned so it can be tested).
+#[derive(Debug, Clone, PartialEq)]
+pub enum LogLine {
+    /// The first refusal from this writer: logged in full.
+    First(String),
+    /// Refusals since the last line, summarized.
+    Summary(String),
+}
+
+impl RejectLog {
+    pub fn new(topic: &str) -> Self {
+        RejectLog {
+            topic: topic.to_string(),
+            writers_logged: HashSet::new(),
+            unlogged: 0,
+            last_summary: None,
+            total: 0,
+            last_reason: String::new(),
+        }
+    }
+
+    /// Counts one refusal from `writer` (a GUID, or `unknown` for samples that did not decode) and
+    /// returns the line to log, if any.
+    pub fn note(&mut self, writer: &str, reason: &str, now: Instant) -> Option<LogLine> {
+        self.total += 1;
+        self.last_reason = format!("from writer {writer}: {reason}");
+        // Bounded: a participant that invents writers cannot make the set grow without limit.
+        if self.writers_logged.len() < 64 && self.writers_logged.insert(writer.to_string()) {
+            self.last_summary.get_or_insert(now);
+            return Some(LogLine::First(format!(
+                "{}: rejected a sample from writer {writer}: {reason} (further rejections are summarized every {} s)",
+                self.topic,
+                SUMMARY_EVERY.as_secs()
+            )));
+        }
+        self.unlogged += 1;
+        self.flush(now)
+    }
+
+    /// The summary line, if refusals went unlogged and the interval has passed.
+    pub fn flush(&mut self, now: Instant) -> Option<LogLine> {
+        let due = self.last_summary.is_none_or(|t| now.duration_since(t) >= SUMMARY_EVERY);
+        if self.unlogged == 0 || !due {
+            return None;
+        }
+        let line = format!(
+            "{}: {} more samples rejected ({} in all), last {}",
+            self.topic, self.unlogged, self.total, self.last_reason
+        );
+        self.unlogged = 0;
+        self.last_summary = Some(now);
+        Some(LogLine::Summary(line))
+    }
+
+    pub fn total(&self) -> u64 {
+        self.total
+    }
+
+    pub fn last_reason(&self) -> &str {
+        &self.last_reason
+    }
+}
+
+/// Logs a line of [`RejectLog`] at WARN.
+pub fn emit(line: Option<LogLine>) {
+    match line {
+        Some(LogLine::First(text) | LogLine::Summary(text)) => log::warn!("{text}"),
+        None => {}
+    }
+}
+
+/// The writers one subscription (one or more DDS readers on a topic) met, as discovery saw them.
+#[derive(Debug, Default)]
+pub struct TopicHealth {
+    inner: Mutex<HealthInner>,
+}
+
+#[derive(Debug, Default)]
+struct HealthInner {
+    topic: String,
+    readers: usize,
+    matched: HashSet<GUID>,
+    /// Per remote writer, which of our readers refused it.
+    refused_by: HashMap<GUID, BTreeSet<GUID>>,
+    incompatible: HashSet<GUID>,
+}
+
+impl TopicHealth {
+    pub fn new(topic: &str, readers: usize) -> Arc<Self> {
+        Arc::new(TopicHealth {
+            inner: Mutex::new(HealthInner { topic: topic.to_string(), readers, ..Default::default() }),
+        })
+    }
+
+    /// (writers matched, writers no reader could match).
+    pub fn writers(&self) -> (u32, u32) {
+        let h = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        (h.matched.len() as u32, h.incompatible.len() as u32)
+    }
+
+    fn matched(&self, writer: GUID) {
+        let mut h = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        h.matched.insert(writer);
+    }
+
+    /// Reader `reader` of ours refused `writer`. Returns the log line when that makes the writer
+    /// incompatible with every reader of the subscription, the first time only.
+    fn refused(&self, reader: GUID, writer: GUID, requested: &QosPolicies, offered: &QosPolicies) -> Option<String> {
+        let mut h = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        let readers = h.readers;
+        let refusing = h.refused_by.entry(writer).or_default();
+        refusing.insert(reader);
+        if refusing.len() < readers || h.incompatible.contains(&writer) {
+            return None;
+        }
+        h.incompatible.insert(writer);
+        let policy = offered.compliance_failure_wrt(requested).map_or_else(|| "some".to_string(), |p| format!("{p:?}"));
+        Some(format!(
+            "{}: writer {:?} cannot be received: its {policy} QoS policy is incompatible with every reader \
+             here. Any reliability and durability are accepted; leave {policy} at its default.",
+            h.topic,
+            ros2_client::Gid::from(writer),
+        ))
+    }
+}
+
+/// The subscriptions of this process by DDS reader, fed by the participant's discovery events.
+#[derive(Default)]
+pub struct QosWatch {
+    readers: Mutex<HashMap<GUID, Arc<TopicHealth>>>,
+}
+
+static WATCH: OnceLock<QosWatch> = OnceLock::new();
+
+impl QosWatch {
+    /// The process's watch (one DDS participant per node process).
+    pub fn global() -> &'static QosWatch {
+        WATCH.get_or_init(QosWatch::default)
+    }
+
+    pub fn register(&self, reader: GUID, health: Arc<TopicHealth>) {
+        self.readers.lock().unwrap_or_else(|e| e.into_inner()).insert(reader, health);
+    }
+
+    fn health(&self, reader: &GUID) -> Option<Arc<TopicHealth>> {
+        self.readers.lock().unwrap_or_else(|e| e.into_inner()).get(reader).cloned()
+    }
+
+    /// Applies one discovery event; returns the line to log for a newly incompatible writer.
+    pub fn on_event(&self, event: &DomainParticipantStatusEvent) -> Option<String> {
+        match event {
+            DomainParticipantStatusEvent::RemoteWriterMatched { local_reader, remote_writer } => {
+                self.health(local_reader)?.matched(*remote_writer);
+                None
+            }
+            DomainParticipantStatusEvent::RemoteWriterQosIncompatible {
+                local_reader,
+                remote_writer,
+                requested_qos,
+                offered_qos,
+            } => self.health(local_reader)?.refused(*local_reader, *remote_writer, requested_qos, offered_qos),
+            _ => None,
+        }
+    }
+
+    /// Follows the participant's status events on a thread of its own, for the process's life.
+    pub fn follow(participant: rustdds::DomainParticipant) -> std::io::Result<()> {
+        std::thread::Builder::new().name("qos-watch".into()).spawn(move || {
+            let listener = participant.status_listener();
+            loop {
+                while let Some(event) = listener.try_recv_status() {
+                    if let Some(line) = QosWatch::global().on_event(&event) {
+                        log::warn!("{line}");
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        })?;
+        Ok(())
+    }
+}
+
+/// The status entry of one subscription.
+pub fn stats(topic: &str, received: u64, log: &RejectLog, health: &TopicHealth) -> InputStats {
+    let (writers, incompatible_writers) = health.writers();
+    InputStats {
+        topic: topic.to_string(),
+        received,
+        rejected: log.total(),
+        writers,
+        incompatible_writers,
+        last_rejection: log.last_reason().to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_flood_logs_once_per_writer_then_summaries() {
+        let mut log = RejectLog::new("/cmd_vel");
+        let t0 = Instant::now();
+        let mut lines = Vec::new();
+        for k in 0..1000u64 {
+            let writer = if k % 2 == 0 { "a" } else { "b" };
+            let now = t0 + Duration::from_millis(k * 25); // 25 s of flood
+            lines.extend(log.note(writer, "linear.x is NaN", now));
+        }
+        let firsts = lines.iter().filter(|l| matches!(l, LogLine::First(_))).count();
+        let summaries = lines.iter().filter(|l| matches!(l, LogLine::Summary(_))).count();
+        assert_eq!(firsts, 2, "one line per writer: {lines:?}");
+        assert_eq!(summaries, 2, "a summary per 10 s: {lines:?}");
+        assert_eq!(log.total(), 1000);
+        assert!(log.last_reason().contains("NaN"));
+    }
+
+    #[test]
+    fn a_summary_waits_for_the_interval() {
+        let mut log = RejectLog::new("/estop");
+        let t0 = Instant::now();
+        assert!(matches!(log.note("w", "bad", t0), Some(LogLine::First(_))));
+        assert_eq!(log.note("w", "bad", t0 + Duration::from_secs(1)), None);
+        assert_eq!(log.flush(t0 + Duration::from_secs(2)), None);
+        let Some(LogLine::Summary(text)) = log.flush(t0 + SUMMARY_EVERY) else { panic!("no summary") };
+        assert!(text.contains("1 more samples rejected (2 in all)"), "{text}");
+        assert_eq!(log.flush(t0 + SUMMARY_EVERY * 3), None, "nothing new, nothing said");
+    }
+}

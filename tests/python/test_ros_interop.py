@@ -1,0 +1,301 @@
+"""The graph as a ROS 2 user's tools meet it: real ROS 2 Jazzy rclpy (Fast DDS) publishing standard
+types with every writer QoS, a cyclonedds writer for our own types, and a nav stack that sends
+nothing but /cmd_vel. Each test runs the graph on its own ROS_DOMAIN_ID, on loopback.
+
+.venv/bin/python -m pytest tests/python/test_ros_interop.py -s   # -s prints the measured figures
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+from cyclonedds.core import Policy
+from cyclonedds.util import duration
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from std_msgs.msg import Bool
+
+from graph_clients import QOS_MATRIX, Graph, OurTypes, RosClient, cyclone_qos, msgs, rclpy_qos
+
+DEMO = "launch_configs/sim.yaml"  # realtime, every node
+LOCKSTEP_WALK = "launch_configs/sim_walk.yaml"
+STAMPED = {"behavior_arbiter": {"cmd_vel_stamped": True}, "perceptive_locomotion": {"cmd_vel_stamped": True}}
+BRIDGE_PERIOD_MS = 5.0  # the motor loop's 200 Hz (report §4.2)
+
+
+@pytest.fixture
+def demo(ros_domain):
+    with Graph(DEMO, ros_domain) as graph:
+        ours = OurTypes(ros_domain)
+        ros = RosClient(ros_domain)
+        try:
+            ours.wait_for(
+                lambda o: o.get("/behavior/state") and o.get("/motor_bridge/status"), 60, "the graph"
+            )
+            yield graph, ours, ros
+        finally:
+            ros.close()
+            ours.close()
+
+
+def stats(ours: OurTypes, node_status: str, topic: str):
+    s = ours.input_stats(node_status, topic)
+    return (s.received, s.rejected, s.writers, s.incompatible_writers) if s else (0, 0, 0, 0)
+
+
+def wait_matched(ours: OurTypes, node_status: str, topic: str, writers_before: int) -> None:
+    """Until the node's reader matched a new writer, and a moment more for the writer's side of
+    discovery (as `ros2 topic pub` waits for a matching subscription before it publishes)."""
+    ours.wait_for(lambda o: stats(o, node_status, topic)[2] > writers_before, 10, f"{topic} writer matched")
+    time.sleep(0.3)
+
+
+def stand(ours: OurTypes) -> None:
+    cmd = ours.writer("abot_msgs/BehaviorCommand", "/behavior/command", cyclone_qos("reliable", "volatile"))
+    ours.wait_for(
+        lambda o: stats(o, "/behavior/state", "/behavior/command")[2] >= 1, 10, "the command writer matched"
+    )
+    ours.command(cmd, "stand")
+    ours.wait_for(lambda o: o.get("/behavior/state").state == "stand", 20, "state `stand`")
+
+
+# The topics the graph takes from outside and the status topics of the nodes that subscribe them.
+FOREIGN_INPUTS = {
+    "/estop": ["/motor_bridge/status", "/behavior/state"],
+    "/cmd_vel": ["/locomotion/status", "/behavior/state"],
+    "/goal_pose": ["/behavior/state"],
+    "/behavior/command": ["/behavior/state", "/motor_bridge/status"],
+    "/motion_tracker/request": ["/motion_tracker/status"],
+}
+
+
+def publish_once(ros: RosClient, ours: OurTypes, topic: str, reliability: str, durability: str) -> None:
+    """One harmless sample on `topic` from a new writer of the given QoS, once every subscribing node
+    matched it: standard types from rclpy, ours from cyclonedds."""
+    statuses = FOREIGN_INPUTS[topic]
+    before = {s: stats(ours, s, topic)[2] for s in statuses}
+    if topic in ("/estop", "/cmd_vel", "/goal_pose"):
+        sample = {"/estop": Bool, "/cmd_vel": Twist, "/goal_pose": PoseStamped}[topic]()
+        if topic == "/estop":
+            sample.data = True
+        elif topic == "/cmd_vel":
+            sample.linear.x = 0.3
+        else:
+            sample.header.frame_id = "base_link"
+            sample.pose.position.x = 1.0
+        writer = ros.publisher(type(sample), topic, rclpy_qos(reliability, durability))
+        send = writer.publish
+    else:
+        if topic == "/behavior/command":
+            sample = msgs.get("abot_msgs/BehaviorCommand")(skill="damp")
+        else:
+            sample = msgs.get("abot_msgs/MotionReference")(name="bow")
+        writer = ours.writer(type(sample).__ros_name__, topic, cyclone_qos(reliability, durability))
+        send = writer.write
+    for s in statuses:
+        wait_matched(ours, s, topic, before[s])
+    send(sample)
+    ours.keep.append(writer)
+
+
+def reset_estop(ours: OurTypes) -> None:
+    writers = stats(ours, "/motor_bridge/status", "/behavior/command")[2]
+    reset = ours.writer("abot_msgs/BehaviorCommand", "/behavior/command", cyclone_qos("reliable", "volatile"))
+    wait_matched(ours, "/motor_bridge/status", "/behavior/command", writers)
+    ours.command(reset, "estop_reset")
+    ours.wait_for(lambda o: not o.get("/motor_bridge/status").estop_latched, 5, "the e-stop reset")
+    ours.wait_for(lambda o: o.get("/behavior/state").state == "passive", 5, "the arbiter back in `passive`")
+
+
+def acted(ours: OurTypes, topic: str, answered_before: int) -> str:
+    """What the graph did with the sample, or a failed wait."""
+    if topic == "/estop":
+        bridge = ours.wait_for(
+            lambda o: (b := o.get("/motor_bridge/status")).estop_latched and b.watchdog == 2 and b,
+            5,
+            "damping",
+        )
+        ours.wait_for(lambda o: o.get("/behavior/state").state == "estop", 5, "the arbiter in `estop`")
+        reset_estop(ours)
+        return f"damping, {bridge.estop_latency_ms:.2f} ms after sending"
+    if topic in ("/behavior/command", "/goal_pose"):
+        state = ours.wait_for(
+            lambda o: (st := o.get("/behavior/state")).commands_received > answered_before and st,
+            5,
+            "an answer",
+        )
+        return f"answered: {state.reason}"
+    return f"counted by {', '.join(FOREIGN_INPUTS[topic])}"
+
+
+def test_every_foreign_input_is_received_from_every_writer_qos(demo):
+    """For each topic the graph takes from outside, a writer of each of {reliable, best effort} x
+    {volatile, transient local} publishes; every subscribing node counts it as received in its
+    status, and the node acts: the e-stop damps, commands and goals are answered on
+    /behavior/state. A writer no reader can match is reported, not ignored."""
+    graph, ours, ros = demo
+    rows = []
+    for topic, statuses in FOREIGN_INPUTS.items():
+        for reliability, durability in QOS_MATRIX:
+            received = {s: stats(ours, s, topic)[0] for s in statuses}
+            answered = ours.get("/behavior/state").commands_received
+            publish_once(ros, ours, topic, reliability, durability)
+            for s in statuses:
+                ours.wait_for(
+                    lambda o, s=s, t=topic, n=received[s]: stats(o, s, t)[0] > n, 5, f"{s}: a {topic} sample"
+                )
+            rows.append(f"{topic:24} {reliability:12} {durability:16} {acted(ours, topic, answered)}")
+
+    # A writer that no reader can match (it offers a latency budget; ours request none) is reported
+    # once, by name, and counted.
+    budget = cyclone_qos("reliable", "volatile", 10, Policy.LatencyBudget(duration(milliseconds=100)))
+    ours.keep.append(ours.writer("abot_msgs/BehaviorCommand", "/behavior/command", budget))
+    ours.wait_for(
+        lambda o: stats(o, "/behavior/state", "/behavior/command")[3] >= 1,
+        10,
+        "the incompatible writer reported",
+    )
+    time.sleep(1.0)
+    lines = [line for line in graph.log("/behavior/command: writer") if "incompatible" in line]
+    print("\n".join(["", *rows, *lines]))
+    assert len([line for line in lines if "behavior_arbiter" in line]) == 1, lines
+    assert "LatencyBudget" in lines[0]
+
+
+def test_estop_from_a_default_qos_publisher_damps_within_one_bridge_tick(demo):
+    """`ros2 topic pub /estop std_msgs/Bool "data: true"` (reliable, volatile): the standing robot's
+    motors damp at the first bridge tick after the sample arrives."""
+    graph, ours, ros = demo
+    stand(ours)
+    pub = ros.publisher(Bool, "/estop", rclpy_qos("reliable", "volatile"))
+    wait_matched(ours, "/motor_bridge/status", "/estop", 0)
+    pub.publish(Bool(data=True))
+    bridge = ours.wait_for(
+        lambda o: (b := o.get("/motor_bridge/status")).estop_latched and b, 5, "the e-stop latched"
+    )
+    latency = bridge.estop_latency_ms
+    ours.wait_for(lambda o: o.get("/behavior/state").state == "estop", 5, "arbiter in `estop`")
+    print(
+        f"\ne-stop from rclpy (reliable, volatile): damping sent {latency:.2f} ms after the sample was sent"
+    )
+    # Arrival to damping is at most one tick; the rest is the DDS hop and this VM's scheduling.
+    assert latency <= BRIDGE_PERIOD_MS + 2.0, latency
+
+
+def test_a_flood_of_bad_samples_is_counted_and_logged_once_per_writer(demo):
+    """1,000 NaN velocities from one writer: the runner and the arbiter each log the first with its
+    writer, then a summary; every one is counted in their status; the robot stays put."""
+    graph, ours, ros = demo
+    pub = ros.publisher(Twist, "/cmd_vel", rclpy_qos("reliable", "volatile", depth=100))
+    wait_matched(ours, "/locomotion/status", "/cmd_vel", 0)
+    wait_matched(ours, "/behavior/state", "/cmd_vel", 0)
+    bad = Twist()
+    bad.linear.x = math.nan
+    for k in range(1000):
+        pub.publish(bad)
+        if k % 5 == 4:
+            time.sleep(0.02)
+    for status in ("/locomotion/status", "/behavior/state"):
+        ours.wait_for(
+            lambda o, s=status: stats(o, s, "/cmd_vel")[1] >= 1000, 20, f"{status} to count 1000 rejections"
+        )
+    # The summary comes at most every 10 s after the first line.
+    ours.wait_for(
+        lambda o: len([x for x in graph.log("more samples rejected") if "/cmd_vel: " in x]) >= 2,
+        15,
+        "a summary per node",
+    )
+    firsts = graph.log("/cmd_vel: rejected a sample from writer")
+    summaries = [line for line in graph.log("more samples rejected") if "/cmd_vel: " in line]
+    print("", *firsts, *summaries, sep="\n")
+    for node in ("perceptive_locomotion", "behavior_arbiter"):
+        assert len([line for line in firsts if node in line]) == 1, firsts
+        assert 1 <= len([line for line in summaries if node in line]) <= 2, summaries
+    for status in ("/locomotion/status", "/behavior/state"):
+        received, rejected, _, _ = stats(ours, status, "/cmd_vel")
+        assert (received, rejected) == (1000, 1000), (status, received, rejected)
+    assert ours.get("/behavior/state").state == "passive"
+
+
+class GroundTruth:
+    """/sim/ground_truth through rclpy (sensor-data QoS, as the sim publishes it)."""
+
+    def __init__(self, ros: RosClient) -> None:
+        self.samples: list[tuple[float, float, float, float]] = []  # (t, x, y, tilt deg)
+        ros.subscribe(Odometry, "/sim/ground_truth", rclpy_qos("best_effort", "volatile", 1), self._on)
+
+    def _on(self, m: Odometry) -> None:
+        q = m.pose.pose.orientation
+        up_z = 1.0 - 2.0 * (q.x * q.x + q.y * q.y)
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, up_z))))
+        t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        self.samples.append((t, m.pose.pose.position.x, m.pose.pose.position.y, tilt))
+
+    def newest(self):
+        return self.samples[-1] if self.samples else None
+
+
+def drive_two_metres_with_cmd_vel_only(ros_domain: int, stamped: bool) -> None:
+    params = STAMPED if stamped else None
+    with Graph(LOCKSTEP_WALK, ros_domain, params=params) as graph:
+        ours = OurTypes(ros_domain)
+        ros = RosClient(ros_domain, "nav_stack")
+        try:
+            truth = GroundTruth(ros)
+            ours.wait_for(lambda o: o.get("/behavior/state"), 60, "the graph")
+            ours.wait_for(lambda o: truth.newest(), 30, "ground truth")
+            stand(ours)
+            pub = ros.publisher(
+                TwistStamped if stamped else Twist, "/cmd_vel", rclpy_qos("reliable", "volatile")
+            )
+            wait_matched(ours, "/behavior/state", "/cmd_vel", 0)
+            t0, x0, y0, _ = truth.newest()
+            next_send, last_sent = t0, t0
+            # Like a local planner: 0.5 m/s every 50 ms (of sim time: the sim is the clock master).
+            while True:
+                t, x, y, _ = truth.newest()
+                if math.hypot(x - x0, y - y0) >= 2.0:
+                    break
+                assert t - t0 < 15.0, f"only {math.hypot(x - x0, y - y0):.2f} m in {t - t0:.1f} s"
+                if t >= next_send:
+                    twist = Twist()
+                    twist.linear.x = 0.5
+                    if stamped:
+                        msg = TwistStamped()
+                        msg.header.frame_id = "base_link"
+                        msg.twist = twist
+                        pub.publish(msg)
+                    else:
+                        pub.publish(twist)
+                    next_send, last_sent = t + 0.05, t
+                time.sleep(0.001)
+            state = ours.get("/behavior/state")
+            entered = [line for line in graph.log("-> locomotion") if "cmd_vel" in line]
+            # Commands stop: the robot must come to rest and stay upright.
+            ours.wait_for(lambda o: truth.newest()[0] > last_sent + 2.0, 30, "2 s of sim time")
+            window = [s for s in truth.samples if s[0] >= last_sent + 1.5]
+            moved = math.hypot(window[-1][1] - window[0][1], window[-1][2] - window[0][2])
+            speed = moved / max(window[-1][0] - window[0][0], 1e-6)
+            tilt = max(s[3] for s in truth.samples if s[0] >= t0)
+            walked = math.hypot(truth.samples[-1][1] - x0, truth.samples[-1][2] - y0)
+            print(
+                f"\n/cmd_vel{' (TwistStamped)' if stamped else ''} only: {walked:.2f} m walked, "
+                f"{speed:.3f} m/s 1.5 s after the last command, worst tilt {tilt:.1f} deg; {entered[:1]}"
+            )
+            assert entered, "the arbiter never entered locomotion on /cmd_vel"
+            assert state.state == "locomotion", state.state
+            assert speed < 0.05, speed
+            assert tilt < 20.0, tilt
+        finally:
+            ros.close()
+            ours.close()
+
+
+def test_a_nav_stack_walks_the_robot_with_cmd_vel_alone(ros_domain):
+    drive_two_metres_with_cmd_vel_only(ros_domain, stamped=False)
+
+
+def test_a_nav_stack_walks_the_robot_with_twist_stamped(ros_domain):
+    drive_two_metres_with_cmd_vel_only(ros_domain, stamped=True)
