@@ -1,6 +1,7 @@
 # Locomotion in lockstep, for tests and `abot eval locomotion`: MuJoCo sim (clock master) ->
 # motor_bridge (200 Hz) <- behavior_arbiter (50 Hz) <- perceptive_locomotion (50 Hz, /cmd_vel,
-# /odom). The robot boots lying; `stand`, then `walk`, then drive it with /cmd_vel or /goal_pose.
+# /odom). The robot boots lying; `stand`, then drive it with /cmd_vel (from `stand` it walks on the
+# first non-zero command) or /goal_pose.
 graph: sim_walk
 description: Tutu stand -> walk on /cmd_vel and /goal_pose, lockstep on sim time, loopback only
 use_sim_time: true

@@ -90,7 +90,10 @@ pub fn drive(vx: f64, vy: f64, yaw_rate: f64, seconds: f64) -> Result<ExitCode> 
         bail!("no perceptive_locomotion on /locomotion/status: is a walking graph running on this ROS_DOMAIN_ID?");
     };
     if !first.active {
-        eprintln!("note: the locomotion runner is not active (send `abot command walk` from `stand` first)");
+        eprintln!(
+            "note: the locomotion runner is not active yet: from `stand` the arbiter hands over on /cmd_vel \
+             (the graph's cmd_vel_skill); elsewhere stand the robot up first"
+        );
     }
     std::thread::sleep(DISCOVERY_MARGIN);
     let mut twist = Twist::default();

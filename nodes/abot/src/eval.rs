@@ -172,7 +172,9 @@ fn drive(shell: &mut Shell, graph: &mut Child, command: Vector3<f64>, end: Nanos
                 run.transitions.push((from_ros_time(&s.header.stamp), s.state.clone(), s.reason.clone()));
             }
         }
-        if now >= next_cmd {
+        // Commands from the scripted `walk` on (the graph's cmd_vel_skill would otherwise start the
+        // walk on /cmd_vel as soon as the robot stands, before the protocol's instant).
+        if now >= next_cmd && now >= WALK_AT {
             let mut twist = Twist::default();
             (twist.linear.x, twist.linear.y, twist.angular.z) = (command.x, command.y, command.z);
             cmd_vel.publish(twist);

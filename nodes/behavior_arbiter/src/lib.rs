@@ -574,7 +574,8 @@ impl ArbiterCore {
     fn apply_cmd_vel(&mut self, now: Nanos) {
         let Some(skill) = self.graph.cmd_vel_skill.clone() else { return };
         let Some(spec) = self.graph.skills.get(&skill) else { return };
-        if self.estop_latched || !spec.from.iter().any(|f| f == &self.state) {
+        // Only from a settled state: not while blending into it (e.g. the last 0.5 s of a stand-up).
+        if self.estop_latched || self.blend.is_some() || !spec.from.iter().any(|f| f == &self.state) {
             return;
         }
         let to = spec.routes.get(&self.state).unwrap_or(&spec.to).clone();

@@ -216,7 +216,7 @@ fn a_move_commanded_before_any_robot_state_starts_when_the_state_arrives() {
 // ---- Runner states, blending, safety gating and goals, on the shipped graph ----
 
 use abot_msgs::abot_msgs::msg::JointTargets;
-use abot_msgs::geometry_msgs::msg::PoseStamped;
+use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
 
 const SHIPPED: &str = include_str!("../../../launch_configs/behavior_graph.yaml");
@@ -514,4 +514,144 @@ fn unsafe_graphs_are_refused() {
         let error = ArbiterCore::new(RobotModel::tutu(), graph(&yaml), ArbiterConfig::default()).unwrap_err();
         assert!(error.to_string().contains(why), "{why}: {error}");
     }
+}
+
+// ---- Nav2's contract: /cmd_vel alone drives the robot ----
+
+fn twist(vx: f64, vy: f64, wz: f64) -> Twist {
+    let mut t = Twist::default();
+    (t.linear.x, t.linear.y, t.angular.z) = (vx, vy, wz);
+    t
+}
+
+#[test]
+fn a_fresh_cmd_vel_enters_locomotion_from_stand_and_only_from_stand() {
+    // Lying and passive: a planner's /cmd_vel must not get the robot up.
+    let mut a = shipped();
+    tick(&mut a, 0, Some((0.0, 40.0)));
+    a.on_cmd_vel(&twist(0.5, 0.0, 0.0)).unwrap();
+    tick(&mut a, 20 * MS, Some((0.0, 40.0)));
+    assert_eq!(a.state(), "passive");
+
+    // Standing: a zero command is "stop", not "walk".
+    let mut a = standing_arbiter();
+    a.on_cmd_vel(&twist(0.0, 0.0, 0.0)).unwrap();
+    tick(&mut a, 3020 * MS, Some((0.0, 40.0)));
+    assert_eq!(a.state(), "stand");
+    // A non-zero one walks, as if `walk` had been sent; the answer says why.
+    a.on_cmd_vel(&twist(0.0, 0.0, 0.3)).unwrap();
+    let before = a.behavior_state(3040 * MS).commands_received;
+    tick(&mut a, 3040 * MS, Some((0.0, 40.0)));
+    assert_eq!(a.state(), "locomotion");
+    let s = a.behavior_state(3040 * MS);
+    assert!(s.reason.contains("/cmd_vel"), "{}", s.reason);
+    assert_eq!(s.commands_received, before, "not an operator command");
+    // Non-finite commands are refused by name.
+    let err = a.on_cmd_vel(&twist(f64::NAN, 0.0, 0.0)).unwrap_err();
+    assert!(err.contains("NaN"), "{err}");
+}
+
+#[test]
+fn a_cmd_vel_does_not_walk_through_the_guards_or_the_estop() {
+    // The runner went silent at 3 s: the entry guard refuses, reported once, and the robot stands.
+    let mut a = standing_arbiter();
+    for k in 0..10 {
+        let t = (3200 + 20 * k) * MS;
+        a.on_cmd_vel(&twist(0.5, 0.0, 0.0)).unwrap();
+        a.on_lowstate(standing_state(t), t);
+        let out = a.step(t);
+        assert_eq!(a.state(), "stand");
+        assert_eq!(out.changed, k == 0, "the refusal is reported once, not every tick");
+    }
+    let reason = a.behavior_state(3400 * MS).reason;
+    assert!(reason.contains("`/cmd_vel` cannot apply `walk`") && reason.contains("no fresh output"), "{reason}");
+
+    // E-stop latched: no walking on /cmd_vel.
+    let mut a = standing_arbiter();
+    a.on_estop(true);
+    tick(&mut a, 3020 * MS, Some((0.0, 40.0)));
+    a.on_cmd_vel(&twist(0.5, 0.0, 0.0)).unwrap();
+    tick(&mut a, 3040 * MS, Some((0.0, 40.0)));
+    assert_eq!(a.state(), "estop");
+}
+
+#[test]
+fn without_cmd_vel_skill_the_graph_never_walks_unasked() {
+    let mut spec = graph(SHIPPED);
+    spec.cmd_vel_skill = None;
+    let mut a = ArbiterCore::new(RobotModel::tutu(), spec, ArbiterConfig::default()).unwrap();
+    tick(&mut a, 0, Some((0.0, 40.0)));
+    a.on_command(command("stand", 0));
+    let mut t = 0;
+    while t <= 3000 * MS {
+        tick(&mut a, t, Some((0.0, 40.0)));
+        t += 20 * MS;
+    }
+    a.on_cmd_vel(&twist(0.5, 0.0, 0.0)).unwrap();
+    tick(&mut a, 3020 * MS, Some((0.0, 40.0)));
+    assert_eq!(a.state(), "stand");
+
+    let mut bad = graph(SHIPPED);
+    bad.cmd_vel_skill = Some("lie_down".into());
+    let err = ArbiterCore::new(RobotModel::tutu(), bad, ArbiterConfig::default()).unwrap_err();
+    assert!(err.to_string().contains("cmd_vel_skill `lie_down` must lead to a runner state"), "{err}");
+}
+
+#[test]
+fn a_cmd_vel_takes_over_from_a_goal() {
+    let mut a = standing_arbiter();
+    a.on_odometry(odometry_at(0.0));
+    let mut goal = PoseStamped::default();
+    goal.header.frame_id = "base".into();
+    goal.pose.position.x = 2.0;
+    a.on_goal(goal).unwrap();
+    tick(&mut a, 3020 * MS, Some((0.0, 40.0)));
+    assert!(a.goal().is_some());
+    a.on_cmd_vel(&twist(0.2, 0.0, 0.0)).unwrap();
+    let out = a.step(3040 * MS);
+    assert!(a.goal().is_none());
+    assert_eq!(out.goal_velocity.map(|u| u.linear.x), Some(0.0), "the approach stops at once");
+}
+
+#[test]
+fn lie_down_while_walking_settles_on_four_feet_first() {
+    let mut a = standing_arbiter();
+    a.on_command(command("walk", 3020 * MS));
+    let mut t = 3020 * MS;
+    while t <= 4000 * MS {
+        tick(&mut a, t, Some((0.0, 40.0)));
+        t += 20 * MS;
+    }
+    assert_eq!(a.state(), "locomotion");
+    a.on_command(command("lie_down", t));
+    tick(&mut a, t, Some((0.0, 40.0)));
+    assert_eq!(a.state(), "settle");
+    let mut seen = vec![a.state().to_string()];
+    for _ in 0..200 {
+        t += 20 * MS;
+        tick(&mut a, t, Some((0.0, 40.0)));
+        if seen.last().map(String::as_str) != Some(a.state()) {
+            seen.push(a.state().to_string());
+        }
+    }
+    assert_eq!(seen, ["settle", "lie_down", "passive"]);
+}
+
+#[test]
+fn a_goal_whose_orientation_is_not_a_rotation_is_refused() {
+    let mut a = standing_arbiter();
+    a.on_odometry(odometry_at(0.0));
+    for (w, name) in [(0.0, "zero"), (f64::NAN, "NaN"), (5.0, "norm 5")] {
+        let mut goal = PoseStamped::default();
+        goal.header.frame_id = "odom".into();
+        goal.pose.position.x = 1.0;
+        goal.pose.orientation.w = w;
+        let err = a.on_goal(goal).unwrap_err();
+        assert!(err.contains("is not a rotation"), "{name}: {err}");
+        let s = a.behavior_state(3000 * MS);
+        assert!(!s.last_command_accepted && s.last_command == "goal_pose", "{name}: answered");
+    }
+    tick(&mut a, 3020 * MS, Some((0.0, 40.0)));
+    assert_eq!(a.state(), "stand");
+    assert!(a.goal().is_none());
 }

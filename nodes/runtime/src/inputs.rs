@@ -248,6 +248,44 @@ mod tests {
     }
 
     #[test]
+    fn a_writer_is_incompatible_only_when_every_reader_refuses_it_and_is_reported_once() {
+        use rustdds::policy::{LatencyBudget, Reliability};
+        let (reliable, best_effort) = (GUID::new_participant_guid(), GUID::new_participant_guid());
+        let watch = QosWatch::default();
+        let health = TopicHealth::new("/estop", 2);
+        watch.register(reliable, health.clone());
+        watch.register(best_effort, health.clone());
+        let requested = QosPolicies::builder().reliable(rustdds::Duration::ZERO).build();
+        let refuse = |reader, writer, offered: &QosPolicies| {
+            watch.on_event(&DomainParticipantStatusEvent::RemoteWriterQosIncompatible {
+                local_reader: reader,
+                remote_writer: writer,
+                requested_qos: Box::new(requested.clone()),
+                offered_qos: Box::new(offered.clone()),
+            })
+        };
+        // A best-effort writer: the reliable reader refuses it, the best-effort one takes it.
+        let sensor = GUID::new_participant_guid();
+        let offered = QosPolicies::builder().reliability(Reliability::BestEffort).build();
+        assert_eq!(refuse(reliable, sensor, &offered), None);
+        watch.on_event(&DomainParticipantStatusEvent::RemoteWriterMatched {
+            local_reader: best_effort,
+            remote_writer: sensor,
+        });
+        assert_eq!(health.writers(), (1, 0));
+        // A writer both refuse: reported once, naming the topic and the policy, and counted.
+        let odd = GUID::new_participant_guid();
+        let budget = QosPolicies::builder()
+            .latency_budget(LatencyBudget { duration: rustdds::Duration::from_millis(100) })
+            .build();
+        assert_eq!(refuse(reliable, odd, &budget), None);
+        let line = refuse(best_effort, odd, &budget).expect("reported");
+        assert!(line.starts_with("/estop: writer ") && line.contains("LatencyBudget"), "{line}");
+        assert_eq!(refuse(best_effort, odd, &budget), None, "once");
+        assert_eq!(health.writers(), (1, 1));
+    }
+
+    #[test]
     fn a_summary_waits_for_the_interval() {
         let mut log = RejectLog::new("/estop");
         let t0 = Instant::now();
