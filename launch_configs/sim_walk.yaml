@@ -42,9 +42,5 @@ nodes:
       backend: gait
       gait_period_s: 0.4           # one trot cycle
       swing_height: 0.07           # m
-      max_forward_speed: 1.0       # /cmd_vel clip limits
-      max_backward_speed: 1.0
-      max_lateral_speed: 0.5
-      max_yaw_rate: 1.0
       cmd_vel_timeout_ms: 500.0    # no /cmd_vel for 0.5 s -> zero velocity
       engage_after_s: 0.5          # = the arbiter's blend into locomotion (behavior_graph.yaml)

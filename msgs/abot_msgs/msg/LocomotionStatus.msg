@@ -9,7 +9,7 @@ geometry_msgs/Vector3 command   # the velocity being executed: v_x, v_y (m/s), y
 geometry_msgs/Vector3 estimated_velocity  # base linear velocity in the base frame, m/s
 uint64 cmd_vel_received
 uint64 cmd_vel_rejected         # NaN/Inf or absurd components: ignored, the runner keeps the last good one
-uint64 cmd_vel_clipped          # components beyond the configured limits, clipped
+uint64 cmd_vel_projected       # commands outside the robot profile's envelope, scaled back onto it (direction kept)
 uint64 goal_velocity_rejected   # /behavior/cmd_vel samples refused
 uint64 lowstate_rejected        # robot states with NaN/Inf, ignored (the runner goes quiet when none is fresh)
 string last_rejection

@@ -1,20 +1,18 @@
 //! The velocity command the runner executes: `/cmd_vel` from a navigation stack, or the arbiter's
-//! goal-approach output (`/behavior/cmd_vel`), validated, clipped to the configured limits and
-//! dropped to zero when its source goes quiet.
+//! goal-approach output (`/behavior/cmd_vel`), validated, projected into the robot's command
+//! envelope (the robot profile) and dropped to zero when its source goes quiet.
 
 use abot_msgs::geometry_msgs::msg::Twist;
+use abot_robot::profile::CommandEnvelope;
 use abot_runtime::Nanos;
 use nalgebra::Vector3;
 
-/// Limits and timeouts of the velocity input (launch-config parameters).
+/// The envelope (robot profile) and the input's timeouts (launch-config parameters).
 #[derive(Debug, Clone)]
 pub struct CommandLimits {
-    /// Forward / backward / lateral speed limits, m/s, and the yaw-rate limit, rad/s.
-    pub max_forward: f64,
-    pub max_backward: f64,
-    pub max_lateral: f64,
-    pub max_yaw_rate: f64,
-    /// A component beyond this many times its limit is not a command but garbage: rejected.
+    /// The commands the gait supports; anything outside is projected onto its surface.
+    pub envelope: CommandEnvelope,
+    /// A component beyond this many times its axis limit is not a command but garbage: rejected.
     pub reject_factor: f64,
     /// No `/cmd_vel` for this long → zero velocity (the 0.5 s).
     pub cmd_vel_timeout: Nanos,
@@ -22,17 +20,10 @@ pub struct CommandLimits {
     pub goal_timeout: Nanos,
 }
 
-impl Default for CommandLimits {
-    fn default() -> Self {
-        CommandLimits {
-            max_forward: 1.0,
-            max_backward: 1.0,
-            max_lateral: 0.5,
-            max_yaw_rate: 1.0,
-            reject_factor: 10.0,
-            cmd_vel_timeout: 500_000_000,
-            goal_timeout: 200_000_000,
-        }
+impl CommandLimits {
+    /// The envelope of the robot profile, with the default timeouts and garbage bound.
+    pub fn new(envelope: CommandEnvelope) -> Self {
+        CommandLimits { envelope, reject_factor: 10.0, cmd_vel_timeout: 500_000_000, goal_timeout: 200_000_000 }
     }
 }
 
@@ -59,7 +50,8 @@ impl CommandSource {
 pub struct CommandCounts {
     pub received: u64,
     pub rejected: u64,
-    pub clipped: u64,
+    /// Commands outside the envelope, projected into it.
+    pub projected: u64,
     /// The arbiter's goal velocities refused (it clips them itself, so this should stay 0).
     pub goal_rejected: u64,
     pub last_rejection: String,
@@ -78,16 +70,16 @@ impl VelocityInput {
         VelocityInput { limits, cmd_vel: None, goal: None, counts: CommandCounts::default() }
     }
 
-    /// (v_x, v_y, yaw rate) of a Twist, checked and clipped; Err names the bad component.
+    /// (v_x, v_y, yaw rate) of a Twist, checked and projected into the envelope (and whether it
+    /// had to be); Err names the bad component.
     fn checked(&self, twist: &Twist) -> Result<(Vector3<f64>, bool), String> {
-        let l = &self.limits;
+        let (l, e) = (&self.limits, &self.limits.envelope);
         let parts = [
-            ("linear.x", twist.linear.x, -l.max_backward, l.max_forward),
-            ("linear.y", twist.linear.y, -l.max_lateral, l.max_lateral),
-            ("angular.z", twist.angular.z, -l.max_yaw_rate, l.max_yaw_rate),
+            ("linear.x", twist.linear.x, -e.max_backward, e.max_forward),
+            ("linear.y", twist.linear.y, -e.max_lateral, e.max_lateral),
+            ("angular.z", twist.angular.z, -e.max_yaw_rate, e.max_yaw_rate),
         ];
         let mut out = Vector3::zeros();
-        let mut clipped = false;
         for (k, (name, value, lower, upper)) in parts.into_iter().enumerate() {
             if !value.is_finite() {
                 return Err(format!("{name} is {value}"));
@@ -95,10 +87,9 @@ impl VelocityInput {
             if value.abs() > l.reject_factor * upper.max(-lower) {
                 return Err(format!("{name} = {value} is far beyond its limit [{lower}, {upper}]"));
             }
-            clipped |= value < lower || value > upper;
-            out[k] = value.clamp(lower, upper);
+            out[k] = value;
         }
-        Ok((out, clipped))
+        Ok(e.project(&out))
     }
 
     /// A `/cmd_vel` sample received at `now`. A rejected one is counted and changes nothing (the
@@ -106,8 +97,8 @@ impl VelocityInput {
     pub fn on_cmd_vel(&mut self, twist: &Twist, now: Nanos) -> Result<(), String> {
         self.counts.received += 1;
         match self.checked(twist) {
-            Ok((velocity, clipped)) => {
-                self.counts.clipped += clipped as u64;
+            Ok((velocity, projected)) => {
+                self.counts.projected += projected as u64;
                 self.cmd_vel = Some((velocity, now));
                 Ok(())
             }
@@ -154,6 +145,11 @@ impl VelocityInput {
 mod tests {
     use super::*;
 
+    fn limits() -> CommandLimits {
+        let profile = concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/tutu.yaml");
+        CommandLimits::new(abot_robot::profile::RobotProfile::from_file(profile).unwrap().command_envelope)
+    }
+
     fn twist(x: f64, y: f64, wz: f64) -> Twist {
         let mut t = Twist::default();
         (t.linear.x, t.linear.y, t.angular.z) = (x, y, wz);
@@ -162,7 +158,7 @@ mod tests {
 
     #[test]
     fn nan_and_absurd_commands_are_rejected_counted_and_change_nothing() {
-        let mut input = VelocityInput::new(CommandLimits::default());
+        let mut input = VelocityInput::new(limits());
         input.on_cmd_vel(&twist(0.5, 0.0, 0.0), 0).unwrap();
         let nan = input.on_cmd_vel(&twist(f64::NAN, 0.0, 0.0), 1).unwrap_err();
         assert!(nan.contains("linear.x is NaN"), "{nan}");
@@ -173,16 +169,23 @@ mod tests {
     }
 
     #[test]
-    fn commands_beyond_the_limits_are_clipped() {
-        let mut input = VelocityInput::new(CommandLimits::default());
+    fn commands_outside_the_envelope_are_projected_onto_it_and_counted() {
+        let mut input = VelocityInput::new(limits());
+        // Every axis beyond its limit: scaled back along its own direction onto the surface.
         input.on_cmd_vel(&twist(3.0, -0.9, 2.0), 0).unwrap();
-        assert_eq!(input.current(0).0, Vector3::new(1.0, -0.5, 1.0));
-        assert_eq!(input.counts.clipped, 1);
+        let v = input.current(0).0;
+        assert!((limits().envelope.extent(&v) - 1.0).abs() < 1e-12, "{v}");
+        assert!((v.normalize() - Vector3::new(3.0, -0.9, 2.0).normalize()).norm() < 1e-12);
+        assert_eq!(input.counts.projected, 1);
+        // Inside (the combination that tipped the robot before the envelope): passed as sent.
+        input.on_cmd_vel(&twist(0.46, 0.39, 0.29), 1).unwrap();
+        assert_eq!(input.current(1).0, Vector3::new(0.46, 0.39, 0.29));
+        assert_eq!(input.counts.projected, 1);
     }
 
     #[test]
     fn a_quiet_cmd_vel_means_zero_velocity_after_half_a_second() {
-        let mut input = VelocityInput::new(CommandLimits::default());
+        let mut input = VelocityInput::new(limits());
         input.on_cmd_vel(&twist(0.5, 0.0, 0.0), 0).unwrap();
         assert_eq!(input.current(500_000_000).1, CommandSource::CmdVel);
         assert_eq!(input.current(500_000_001), (Vector3::zeros(), CommandSource::None));
@@ -190,7 +193,7 @@ mod tests {
 
     #[test]
     fn a_fresh_goal_velocity_takes_precedence_over_cmd_vel() {
-        let mut input = VelocityInput::new(CommandLimits::default());
+        let mut input = VelocityInput::new(limits());
         input.on_cmd_vel(&twist(0.5, 0.0, 0.0), 0).unwrap();
         input.on_goal_velocity(&twist(0.2, 0.1, 0.0), 0).unwrap();
         assert_eq!(input.current(100_000_000), (Vector3::new(0.2, 0.1, 0.0), CommandSource::Goal));

@@ -41,9 +41,12 @@ pub struct GaitConfig {
     pub max_step: f64,
     /// Roll/pitch feedback on the foot targets (0: none, 1: as much again as the legs' own).
     pub attitude_gain: f64,
-    /// The executed command follows the requested one at most this fast: m/s² (planar), rad/s².
+    /// The executed command follows the requested one at most this fast, speeding up and slowing
+    /// down: m/s² (planar), rad/s² (yaw). Set from the robot profile's command envelope.
     pub max_acceleration: f64,
+    pub max_deceleration: f64,
     pub max_yaw_acceleration: f64,
+    pub max_yaw_deceleration: f64,
 }
 
 impl Default for GaitConfig {
@@ -64,13 +67,26 @@ impl Default for GaitConfig {
             standstill_threshold: 0.05,
             max_step: 0.16,
             attitude_gain: 0.5,
-            max_acceleration: 2.0,
-            max_yaw_acceleration: 4.0,
+            max_acceleration: 1.0,
+            max_deceleration: 2.0,
+            max_yaw_acceleration: 2.0,
+            max_yaw_deceleration: 4.0,
         }
     }
 }
 
 impl GaitConfig {
+    /// The acceleration limits of the robot's command envelope.
+    pub fn with_envelope(self, e: &abot_robot::profile::CommandEnvelope) -> Self {
+        GaitConfig {
+            max_acceleration: e.max_acceleration,
+            max_deceleration: e.max_deceleration,
+            max_yaw_acceleration: e.max_yaw_acceleration,
+            max_yaw_deceleration: e.max_yaw_deceleration,
+            ..self
+        }
+    }
+
     /// Every parameter must make sense before the gait may drive motors.
     pub fn validate(&self) -> Result<(), String> {
         let positive = [
@@ -80,7 +96,9 @@ impl GaitConfig {
             ("swing_kp", self.swing_kp),
             ("max_step", self.max_step),
             ("max_acceleration", self.max_acceleration),
+            ("max_deceleration", self.max_deceleration),
             ("max_yaw_acceleration", self.max_yaw_acceleration),
+            ("max_yaw_deceleration", self.max_yaw_deceleration),
         ];
         for (name, value) in positive {
             if !(value.is_finite() && value > 0.0) {
@@ -232,8 +250,18 @@ impl TrotGait {
         let c = self.config.clone();
         let dt = input.dt.clamp(0.0, 0.1);
         // Acceleration limits: a step in the request becomes a ramp (a sudden stop would leave
-        // the body swinging over planted feet).
-        let step = Vector3::new(c.max_acceleration * dt, c.max_acceleration * dt, c.max_yaw_acceleration * dt);
+        // the body swinging over planted feet; a sudden start into a fast combined walk tipped it
+        // over). Speeding up is gentler than slowing down.
+        let speeding_up = |now: f64, want: f64| want * now >= 0.0 && want.abs() > now.abs();
+        let mut step = Vector3::zeros();
+        for k in 0..3 {
+            let (up, down) = if k < 2 {
+                (c.max_acceleration, c.max_deceleration)
+            } else {
+                (c.max_yaw_acceleration, c.max_yaw_deceleration)
+            };
+            step[k] = if speeding_up(self.smoothed[k], input.command[k]) { up } else { down } * dt;
+        }
         self.smoothed += (input.command - self.smoothed).zip_map(&step, |d, s| d.clamp(-s, s));
         let command = self.smoothed;
         let is_moving = |v: &Vector3<f64>| v.xy().norm() > c.standstill_threshold || v.z.abs() > c.standstill_threshold;

@@ -215,7 +215,7 @@ impl LocomotionCore {
             estimated_velocity: self.estimate.as_ref().map(|e| vector(&e.linear_velocity_body)).unwrap_or_default(),
             cmd_vel_received: counts.received,
             cmd_vel_rejected: counts.rejected,
-            cmd_vel_clipped: counts.clipped,
+            cmd_vel_projected: counts.projected,
             goal_velocity_rejected: counts.goal_rejected,
             lowstate_rejected: self.rejected_states,
             last_rejection: if self.last_backend_error.is_empty() {

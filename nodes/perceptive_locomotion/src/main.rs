@@ -9,6 +9,7 @@ use abot_estimator::EstimatorConfig;
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, LowState};
 use abot_msgs::geometry_msgs::msg::Twist;
 use abot_msgs::nav_msgs::msg::Odometry;
+use abot_robot::profile::{CommandEnvelope, RobotProfile};
 use abot_robot::RobotModel;
 use abot_runtime::cmd_vel::CmdVelSubscription;
 use abot_runtime::rate::RateLoop;
@@ -50,21 +51,17 @@ fn gait_config(p: &mut Parameters) -> Result<GaitConfig> {
         standstill_threshold: p.get_in_range("standstill_threshold", d.standstill_threshold, 0.0, 0.3)?,
         max_step: p.get_in_range("max_step", d.max_step, 0.02, 0.3)?,
         attitude_gain: p.get_in_range("attitude_gain", d.attitude_gain, 0.0, 2.0)?,
-        max_acceleration: p.get_in_range("max_acceleration", d.max_acceleration, 0.1, 20.0)?,
-        max_yaw_acceleration: p.get_in_range("max_yaw_acceleration", d.max_yaw_acceleration, 0.1, 50.0)?,
+        ..d
     })
 }
 
-fn limits(p: &mut Parameters) -> Result<CommandLimits> {
-    let d = CommandLimits::default();
+fn limits(p: &mut Parameters, envelope: CommandEnvelope) -> Result<CommandLimits> {
+    let d = CommandLimits::new(envelope);
     Ok(CommandLimits {
-        max_forward: p.get_in_range("max_forward_speed", d.max_forward, 0.0, 3.0)?,
-        max_backward: p.get_in_range("max_backward_speed", d.max_backward, 0.0, 3.0)?,
-        max_lateral: p.get_in_range("max_lateral_speed", d.max_lateral, 0.0, 3.0)?,
-        max_yaw_rate: p.get_in_range("max_yaw_rate", d.max_yaw_rate, 0.0, 5.0)?,
         reject_factor: p.get_in_range("reject_factor", d.reject_factor, 1.0, 1000.0)?,
         cmd_vel_timeout: (p.get_in_range("cmd_vel_timeout_ms", 500.0, 10.0, 10_000.0)? * 1e6) as Nanos,
         goal_timeout: (p.get_in_range("goal_timeout_ms", 200.0, 10.0, 10_000.0)? * 1e6) as Nanos,
+        ..d
     })
 }
 
@@ -82,8 +79,12 @@ fn run() -> Result<()> {
     let engage_after = p.get_in_range("engage_after_s", 0.5, 0.0, 5.0)?;
     // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
     let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
-    let limits = limits(p)?;
-    let gait = gait_config(p)?;
+    // The robot profile: the command envelope (limits and acceleration) the gait supports.
+    let profile_path: String = p.get("profile", "urdf/tutu.yaml".to_string())?;
+    let profile = RobotProfile::from_file(&profile_path).map_err(anyhow::Error::msg)?;
+    let envelope = profile.command_envelope;
+    let limits = limits(p, envelope.clone())?;
+    let gait = gait_config(p)?.with_envelope(&envelope);
     let defaults = EstimatorConfig::default();
     let estimator = EstimatorConfig {
         contact_force: p.get_in_range("contact_force", defaults.contact_force, 0.0, 500.0)?,

@@ -10,6 +10,7 @@ use std::path::Path;
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 
 mod leg_ik;
+pub mod profile;
 
 pub use leg_ik::LegGeometry;
 
