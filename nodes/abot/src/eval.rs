@@ -23,13 +23,13 @@ use anyhow::{bail, Context, Result};
 use nalgebra::{Quaternion, UnitQuaternion, Vector2, Vector3};
 use serde_yaml::Value;
 
-const SEC: Nanos = 1_000_000_000;
-const BASE_CONFIG: &str = "launch_configs/sim_walk.yaml";
+pub(crate) const SEC: Nanos = 1_000_000_000;
+pub(crate) const BASE_CONFIG: &str = "launch_configs/sim_walk.yaml";
 /// Scripted by stamp, so every run starts walking at the same sim instant.
 const STAND_AT: Nanos = SEC;
-const WALK_AT: Nanos = 4 * SEC;
+pub(crate) const WALK_AT: Nanos = 4 * SEC;
 /// Walking is judged from here (the command ramps up and the gait settles first).
-const SETTLED_AT: Nanos = 6 * SEC;
+pub(crate) const SETTLED_AT: Nanos = 6 * SEC;
 
 /// The standardized lateral impulse: 40 N to the left for 0.2 s (8 N·s, about 0.5 m/s of sideways
 /// velocity change for Tutu's 15 kg), at this sim time.
@@ -46,24 +46,26 @@ const FALL_HEIGHT_M: f64 = 0.15;
 
 /// One ground-truth sample.
 #[derive(Debug, Clone, Copy)]
-struct Sample {
-    t: Nanos,
-    position: Vector3<f64>,
-    yaw: f64,
-    tilt_deg: f64,
-    velocity_body: Vector3<f64>,
+pub(crate) struct Sample {
+    pub t: Nanos,
+    pub position: Vector3<f64>,
+    pub yaw: f64,
+    /// Yaw rate, rad/s (the world z component of the angular velocity).
+    pub yaw_rate: f64,
+    pub tilt_deg: f64,
+    pub velocity_body: Vector3<f64>,
 }
 
 /// What one run recorded.
-struct Run {
-    samples: Vec<Sample>,
-    recovered_by_arbiter: bool,
+pub(crate) struct Run {
+    pub samples: Vec<Sample>,
+    pub recovered_by_arbiter: bool,
     /// The arbiter's state changes: (sim time, state, reason).
-    transitions: Vec<(Nanos, String, String)>,
+    pub transitions: Vec<(Nanos, String, String)>,
 }
 
 impl Run {
-    fn fell(&self) -> bool {
+    pub fn fell(&self) -> bool {
         self.recovered_by_arbiter
             || self
                 .samples
@@ -72,13 +74,13 @@ impl Run {
     }
 }
 
-fn repo_root() -> PathBuf {
+pub(crate) fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
 /// `base` (a launch config) with extra parameters for its node `node`, written to `path` (under
 /// runs/, where `abot launch` finds the project root).
-fn config_with_params(base: &str, node: &str, path: PathBuf, params: &[(&str, Value)]) -> Result<PathBuf> {
+pub(crate) fn config_with_params(base: &str, node: &str, path: PathBuf, params: &[(&str, Value)]) -> Result<PathBuf> {
     let text = std::fs::read_to_string(repo_root().join(base)).context(base.to_string())?;
     let mut config: Value = serde_yaml::from_str(&text)?;
     let nodes = config.get_mut("nodes").and_then(Value::as_sequence_mut).context("config without nodes")?;
@@ -123,13 +125,19 @@ fn wait_for_graph(graph: &mut Child, states: &mut Subscription<BehaviorState>) -
 
 /// Runs one scenario: stand, walk, `(vx, vy, wz)` on /cmd_vel at 20 Hz of sim time until `end`.
 fn run_scenario(config: &Path, run_dir: &Path, command: Vector3<f64>, end: Nanos) -> Result<Run> {
+    run_schedule(config, run_dir, &move |_| Some(command), end)
+}
+
+/// Like [`run_scenario`] with the command a function of sim time (None: send nothing, as a planner
+/// that went quiet); stops early once the robot fell.
+pub(crate) fn run_schedule(config: &Path, run_dir: &Path, schedule: &Schedule, end: Nanos) -> Result<Run> {
     let lease = DomainLease::acquire()?;
     // Our node first, so it has discovered the graph by the time the sim's clock runs.
     let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
     setup.domain = lease.domain;
     let mut shell = Shell::start(&setup)?;
     let mut graph = launch(config, run_dir, lease.domain)?;
-    let result = drive(&mut shell, &mut graph, command, end);
+    let result = drive(&mut shell, &mut graph, schedule, end);
     // SAFETY: SIGINT to the launcher we started.
     unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
     let _ = graph.wait();
@@ -141,7 +149,10 @@ fn run_scenario(config: &Path, run_dir: &Path, command: Vector3<f64>, end: Nanos
     result
 }
 
-fn drive(shell: &mut Shell, graph: &mut Child, command: Vector3<f64>, end: Nanos) -> Result<Run> {
+/// The /cmd_vel a scenario sends at a sim time, if any.
+pub(crate) type Schedule = dyn Fn(Nanos) -> Option<Vector3<f64>>;
+
+fn drive(shell: &mut Shell, graph: &mut Child, schedule: &Schedule, end: Nanos) -> Result<Run> {
     let node = &mut shell.node;
     let mut truth = Subscription::<Odometry>::new(node, "/sim/ground_truth", qos::sensor())?;
     let mut states = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
@@ -175,10 +186,15 @@ fn drive(shell: &mut Shell, graph: &mut Child, command: Vector3<f64>, end: Nanos
         // Commands from the scripted `walk` on (the graph's cmd_vel_skill would otherwise start the
         // walk on /cmd_vel as soon as the robot stands, before the protocol's instant).
         if now >= next_cmd && now >= WALK_AT {
-            let mut twist = Twist::default();
-            (twist.linear.x, twist.linear.y, twist.angular.z) = (command.x, command.y, command.z);
-            cmd_vel.publish(twist);
+            if let Some(command) = schedule(now) {
+                let mut twist = Twist::default();
+                (twist.linear.x, twist.linear.y, twist.angular.z) = (command.x, command.y, command.z);
+                cmd_vel.publish(twist);
+            }
             next_cmd = now + 50_000_000;
+        }
+        if run.fell() {
+            break;
         }
         if last_progress.elapsed() > Duration::from_secs(30) {
             bail!("the sim stalled at {:.2} s", now as f64 / 1e9);
@@ -197,13 +213,14 @@ fn sample(odom: &Odometry) -> Sample {
         t: from_ros_time(&odom.header.stamp),
         position: Vector3::new(p.x, p.y, p.z),
         yaw: q.euler_angles().2,
+        yaw_rate: odom.twist.twist.angular.z,
         tilt_deg: (q * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees(),
         velocity_body: Vector3::new(v.x, v.y, v.z),
     }
 }
 
 /// A one-line progress bar on stderr.
-fn progress(done: usize, total: usize, what: &str) {
+pub(crate) fn progress(done: usize, total: usize, what: &str) {
     let width = 30;
     let filled = done * width / total.max(1);
     eprint!("\r[{}{}] {done}/{total} {what:<60}", "#".repeat(filled), ".".repeat(width - filled));
@@ -213,7 +230,7 @@ fn progress(done: usize, total: usize, what: &str) {
     }
 }
 
-fn mean(values: impl Iterator<Item = f64>) -> f64 {
+pub(crate) fn mean(values: impl Iterator<Item = f64>) -> f64 {
     let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
     if n == 0 {
         f64::NAN
@@ -282,6 +299,9 @@ fn grade_tracking(run: &Run, direction: Vector2<f64>, distance: f64) -> (f64, f6
 pub struct EvalOptions {
     pub quick: bool,
     pub out: Option<PathBuf>,
+    pub envelope_only: bool,
+    pub sequences: u64,
+    pub sequence_minutes: f64,
 }
 
 pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
@@ -298,6 +318,19 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
         "abot eval locomotion: lockstep sim, graph {BASE_CONFIG} (gait backend), results in {}",
         abs_out.display()
     );
+
+    // --- Command envelope: a grid over it, and random command sequences ---
+    let cells = crate::eval_envelope::grid(options.quick, &configs, &work)?;
+    let (seeds, length) = if options.quick {
+        (vec![1], 30 * SEC)
+    } else {
+        ((1..=options.sequences).collect(), (options.sequence_minutes * 60e9) as Nanos)
+    };
+    let sequences = crate::eval_envelope::sequences(&seeds, length, &configs, &work)?;
+    let envelope_held = crate::eval_envelope::report(&cells, &sequences, &abs_out)?;
+    if options.envelope_only {
+        return Ok(if envelope_held { ExitCode::SUCCESS } else { ExitCode::FAILURE });
+    }
 
     // --- Robust baseline ---
     let speeds: &[f64] = if options.quick { &[0.5] } else { &[0.3, 0.6] };
@@ -428,7 +461,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
         "commanded vs achieved velocity: {}",
         if plotted { png.display().to_string() } else { format!("{} (plot failed)", csv.display()) }
     );
-    Ok(if results.iter().any(|(_, r)| r.fell) || tracking.iter().any(|t| t.5) {
+    Ok(if !envelope_held || results.iter().any(|(_, r)| r.fell) || tracking.iter().any(|t| t.5) {
         ExitCode::FAILURE
     } else {
         ExitCode::SUCCESS

@@ -6,6 +6,7 @@ mod bag;
 mod bench;
 mod command;
 mod eval;
+mod eval_envelope;
 mod launch;
 mod ping;
 
@@ -142,12 +143,22 @@ enum Verb {
 
 #[derive(Subcommand)]
 enum EvalCommand {
-    /// Robust baseline (Table 5: payload x CoM x lateral push) and omnidirectional tracking
-    /// (Table 9: 40 m forward, 5 m lateral, 5 m backward).
+    /// Robust baseline (Table 5: payload x CoM x lateral push), omnidirectional tracking
+    /// (Table 9: 40 m forward, 5 m lateral, 5 m backward), and the command envelope (a grid over
+    /// it, and seeded random command sequences).
     Locomotion {
-        /// A smaller grid (4 robust runs, 2 tracking profiles) for a quick look.
+        /// A smaller grid (4 robust runs, 2 tracking profiles, 3 envelope cells, 30 s of random
+        /// commands) for a quick look.
         #[arg(long)]
         quick: bool,
+        /// Only the command envelope (grid and random sequences), not Tables 5 and 9.
+        #[arg(long)]
+        envelope_only: bool,
+        /// Random command sequences: how many (seeds 1..=N) and how long each, in minutes.
+        #[arg(long, default_value_t = 2)]
+        sequences: u64,
+        #[arg(long, default_value_t = 5.0)]
+        sequence_minutes: f64,
         /// Output folder (default runs/eval-locomotion-<time>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -223,8 +234,8 @@ fn main() -> ExitCode {
         Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),
         Verb::Bench { which: BenchCommand::Record { seconds } } => bench::record(seconds),
         Verb::Bench { which: BenchCommand::Tracker { iterations } } => bench::tracker(iterations),
-        Verb::Eval { which: EvalCommand::Locomotion { quick, out } } => {
-            eval::locomotion(eval::EvalOptions { quick, out })
+        Verb::Eval { which: EvalCommand::Locomotion { quick, out, envelope_only, sequences, sequence_minutes } } => {
+            eval::locomotion(eval::EvalOptions { quick, out, envelope_only, sequences, sequence_minutes })
         }
         Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
     };
