@@ -161,12 +161,14 @@ pub fn bridge(seconds: f64) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `abot launch CONFIG` in the background on `domain`, its output discarded.
+/// `abot launch CONFIG` in the background on `domain`, its output in `<run_dir>/launch.log`.
 pub(crate) fn launch_quietly(
     config: impl AsRef<std::path::Path>,
     run_dir: &std::path::Path,
     domain: u16,
 ) -> Result<Child> {
+    std::fs::create_dir_all(run_dir)?;
+    let log = std::fs::File::create(run_dir.join("launch.log"))?;
     Ok(Command::new(std::env::current_exe()?)
         .arg("launch")
         .arg(config.as_ref())
@@ -174,8 +176,8 @@ pub(crate) fn launch_quietly(
         .arg(run_dir)
         .current_dir(repo_root())
         .env("ROS_DOMAIN_ID", domain.to_string())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
         .spawn()?)
 }
 

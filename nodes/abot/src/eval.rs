@@ -123,6 +123,23 @@ fn wait_for_graph(graph: &mut Child, states: &mut Subscription<BehaviorState>) -
     }
 }
 
+/// A DDS domain none of the last few runs used. Back-to-back runs on one domain failed: on the
+/// 8th of 16 four-second runs the sim's cyclonedds participant could not be created (its launch
+/// log: DDS_RETCODE_ERROR), likely as participants of the runs before were still going away. The
+/// recent leases are held, so the next claim gets another domain.
+fn fresh_domain() -> Result<u16> {
+    static RECENT: std::sync::Mutex<std::collections::VecDeque<DomainLease>> =
+        std::sync::Mutex::new(std::collections::VecDeque::new());
+    let lease = DomainLease::acquire()?;
+    let domain = lease.domain;
+    let mut recent = RECENT.lock().unwrap_or_else(|e| e.into_inner());
+    recent.push_back(lease);
+    if recent.len() > 4 {
+        recent.pop_front();
+    }
+    Ok(domain)
+}
+
 /// Runs one scenario: stand, walk, `(vx, vy, wz)` on /cmd_vel at 20 Hz of sim time until `end`.
 fn run_scenario(config: &Path, run_dir: &Path, command: Vector3<f64>, end: Nanos) -> Result<Run> {
     run_schedule(config, run_dir, &move |_| Some(command), end)
@@ -131,12 +148,12 @@ fn run_scenario(config: &Path, run_dir: &Path, command: Vector3<f64>, end: Nanos
 /// Like [`run_scenario`] with the command a function of sim time (None: send nothing, as a planner
 /// that went quiet); stops early once the robot fell.
 pub(crate) fn run_schedule(config: &Path, run_dir: &Path, schedule: &Schedule, end: Nanos) -> Result<Run> {
-    let lease = DomainLease::acquire()?;
+    let lease = fresh_domain()?;
     // Our node first, so it has discovered the graph by the time the sim's clock runs.
     let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
-    setup.domain = lease.domain;
+    setup.domain = lease;
     let mut shell = Shell::start(&setup)?;
-    let mut graph = launch(config, run_dir, lease.domain)?;
+    let mut graph = launch(config, run_dir, lease)?;
     let result = drive(&mut shell, &mut graph, schedule, end);
     // SAFETY: SIGINT to the launcher we started.
     unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
@@ -299,7 +316,8 @@ fn grade_tracking(run: &Run, direction: Vector2<f64>, distance: f64) -> (f64, f6
 pub struct EvalOptions {
     pub quick: bool,
     pub out: Option<PathBuf>,
-    pub envelope_only: bool,
+    /// `all`, `envelope` or `tables`.
+    pub part: String,
     pub sequences: u64,
     pub sequence_minutes: f64,
 }
@@ -319,17 +337,24 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
         abs_out.display()
     );
 
+    let part = options.part.as_str();
+    if !["all", "envelope", "tables"].contains(&part) {
+        bail!("--part `{part}`: one of all, envelope, tables");
+    }
     // --- Command envelope: a grid over it, and random command sequences ---
-    let cells = crate::eval_envelope::grid(options.quick, &configs, &work)?;
-    let (seeds, length) = if options.quick {
-        (vec![1], 30 * SEC)
-    } else {
-        ((1..=options.sequences).collect(), (options.sequence_minutes * 60e9) as Nanos)
-    };
-    let sequences = crate::eval_envelope::sequences(&seeds, length, &configs, &work)?;
-    let envelope_held = crate::eval_envelope::report(&cells, &sequences, &abs_out)?;
-    if options.envelope_only {
-        return Ok(if envelope_held { ExitCode::SUCCESS } else { ExitCode::FAILURE });
+    let mut held = true;
+    if part == "all" || part == "envelope" {
+        let cells = crate::eval_envelope::grid(options.quick, &configs, &work)?;
+        let (seeds, length) = if options.quick {
+            (vec![1], 30 * SEC)
+        } else {
+            ((1..=options.sequences).collect(), (options.sequence_minutes * 60e9) as Nanos)
+        };
+        let sequences = crate::eval_envelope::sequences(&seeds, length, &configs, &work)?;
+        held &= crate::eval_envelope::report(&cells, &sequences, &abs_out)?;
+    }
+    if part != "all" && part != "tables" {
+        return Ok(if held { ExitCode::SUCCESS } else { ExitCode::FAILURE });
     }
 
     // --- Robust baseline ---
@@ -461,7 +486,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
         "commanded vs achieved velocity: {}",
         if plotted { png.display().to_string() } else { format!("{} (plot failed)", csv.display()) }
     );
-    Ok(if !envelope_held || results.iter().any(|(_, r)| r.fell) || tracking.iter().any(|t| t.5) {
+    Ok(if !held || results.iter().any(|(_, r)| r.fell) || tracking.iter().any(|t| t.5) {
         ExitCode::FAILURE
     } else {
         ExitCode::SUCCESS
@@ -492,9 +517,9 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
         run_dir.join("config.yaml"),
         &[("backend", Value::from(backend))],
     )?;
-    let lease = DomainLease::acquire()?;
+    let lease = fresh_domain()?;
     let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
-    setup.domain = lease.domain;
+    setup.domain = lease;
     let mut shell = Shell::start(&setup)?;
     let node = &mut shell.node;
     let record = qos::ros_default().history(ros2_client::qos::History::KeepLast { depth: 5000 });
@@ -503,7 +528,7 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
     let mut tracking = Subscription::<TrackingStatus>::new(node, "/motion_tracker/status", record)?;
     let mut states = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
     let mut skills = Publisher::<BehaviorCommand>::new(node, "/behavior/command", qos::ros_default())?;
-    let mut graph = launch(&config, run_dir, lease.domain)?;
+    let mut graph = launch(&config, run_dir, lease)?;
 
     let result = (|| -> Result<ClipResult> {
         wait_for_graph(&mut graph, &mut states)?;

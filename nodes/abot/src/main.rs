@@ -151,9 +151,9 @@ enum EvalCommand {
         /// commands) for a quick look.
         #[arg(long)]
         quick: bool,
-        /// Only the command envelope (grid and random sequences), not Tables 5 and 9.
-        #[arg(long)]
-        envelope_only: bool,
+        /// Which part: `all`, `envelope` (grid and random sequences) or `tables` (Tables 5 and 9).
+        #[arg(long, default_value = "all")]
+        part: String,
         /// Random command sequences: how many (seeds 1..=N) and how long each, in minutes.
         #[arg(long, default_value_t = 2)]
         sequences: u64,
@@ -234,8 +234,8 @@ fn main() -> ExitCode {
         Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),
         Verb::Bench { which: BenchCommand::Record { seconds } } => bench::record(seconds),
         Verb::Bench { which: BenchCommand::Tracker { iterations } } => bench::tracker(iterations),
-        Verb::Eval { which: EvalCommand::Locomotion { quick, out, envelope_only, sequences, sequence_minutes } } => {
-            eval::locomotion(eval::EvalOptions { quick, out, envelope_only, sequences, sequence_minutes })
+        Verb::Eval { which: EvalCommand::Locomotion { quick, out, part, sequences, sequence_minutes } } => {
+            eval::locomotion(eval::EvalOptions { quick, out, part, sequences, sequence_minutes })
         }
         Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
     };
