@@ -391,10 +391,22 @@ fn abot_eval_locomotion_quick_prints_ours_beside_the_report() {
     let stdout = String::from_utf8_lossy(&result.stdout);
     println!("{stdout}");
     assert!(result.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&result.stderr));
-    for line in ["velocity error (m/s)", "fall rate (%)", "recovery time (s)", "Pure lateral", "Pure backward"] {
+    for line in [
+        "velocity error (m/s)",
+        "fall rate (%)",
+        "recovery time (s)",
+        "Pure lateral",
+        "Pure backward",
+        "Command envelope",
+        "forward-left + turn left (edge)",
+        "Random command sequences",
+        "0 falls, 0 recoveries",
+    ] {
         assert!(stdout.contains(line), "no `{line}` in the report");
     }
     assert!(stdout.contains("0.14") && stdout.contains("0.82"), "the report's figures are printed beside ours");
-    assert!(out.join("velocity.csv").exists() && out.join("velocity.png").exists());
+    assert!(
+        out.join("velocity.csv").exists() && out.join("velocity.png").exists() && out.join("envelope.csv").exists()
+    );
     let _ = std::fs::remove_dir_all(&out);
 }

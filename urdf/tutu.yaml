@@ -9,7 +9,7 @@
 # `abot eval locomotion` drives the whole region (grid and random sequences).
 command_envelope:
   max_forward: 1.0            # m/s
-  max_backward: 1.0           # m/s
+  max_backward: 0.7           # m/s (at 1.0 with 0.45 m/s lateral it fell: abot eval locomotion)
   max_lateral: 0.5            # m/s
   max_yaw_rate: 1.0           # rad/s
   # How fast the executed command may follow the request. Speeding up from a stand into a fast

@@ -398,11 +398,42 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
     progress(grid.len(), grid.len(), "robust: done");
 
     // --- Omnidirectional tracking ---
-    // The gait's lateral limit is 0.5 m/s (launch config): the fastest sideways walk it holds.
+    // Each profile at the report's speed, or at the robot's envelope limit where that is lower
+    // (urdf/tutu.yaml: lateral 0.5 m/s, backward 0.7 m/s, where the report uses 1.0).
+    let envelope = abot_robot::profile::RobotProfile::from_file(repo_root().join("urdf/tutu.yaml"))
+        .map_err(anyhow::Error::msg)?
+        .command_envelope;
+    let (forward, lateral, backward) =
+        (envelope.max_forward.min(1.0), envelope.max_lateral.min(1.0), envelope.max_backward.min(1.0));
+    let label = |axis: &str, v: f64, report: f64| {
+        if v == report.abs() {
+            format!("{axis} = {report})")
+        } else {
+            format!("{axis} = {}; report: {report})", v * report.signum())
+        }
+    };
     let profiles = [
-        ("Forward walk (v_x = 1.0)", Vector3::new(1.0, 0.0, 0.0), 40.0, 1.0, (1.08, 0.13)),
-        ("Pure lateral (v_y = 0.5; report: 1.0)", Vector3::new(0.0, 0.5, 0.0), 5.0, 0.5, (0.31, 0.04)),
-        ("Pure backward (v_x = -1.0)", Vector3::new(-1.0, 0.0, 0.0), 5.0, 1.0, (0.21, 0.16)),
+        (
+            format!("Forward walk ({}", label("v_x", forward, 1.0)),
+            Vector3::new(forward, 0.0, 0.0),
+            40.0,
+            forward,
+            (1.08, 0.13),
+        ),
+        (
+            format!("Pure lateral ({}", label("v_y", lateral, 1.0)),
+            Vector3::new(0.0, lateral, 0.0),
+            5.0,
+            lateral,
+            (0.31, 0.04),
+        ),
+        (
+            format!("Pure backward ({}", label("v_x", backward, -1.0)),
+            Vector3::new(-backward, 0.0, 0.0),
+            5.0,
+            backward,
+            (0.21, 0.16),
+        ),
     ];
     let profiles = if options.quick { &profiles[1..] } else { &profiles[..] };
     let mut tracking = Vec::new();
