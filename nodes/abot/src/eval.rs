@@ -407,9 +407,9 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
         (envelope.max_forward.min(1.0), envelope.max_lateral.min(1.0), envelope.max_backward.min(1.0));
     let label = |axis: &str, v: f64, report: f64| {
         if v == report.abs() {
-            format!("{axis} = {report})")
+            format!("{axis} = {report:.1})")
         } else {
-            format!("{axis} = {}; report: {report})", v * report.signum())
+            format!("{axis} = {:.1}; report: {report:.1})", v * report.signum())
         }
     };
     let profiles = [
