@@ -57,6 +57,8 @@ pub struct Graded {
     /// Mean planar |v − v_cmd|, m/s, and mean |ω_z − ω_cmd|, rad/s.
     pub velocity_error: f64,
     pub yaw_rate_error: f64,
+    /// Mean achieved (v_x, v_y, ω_z) over the settled part, for the commanded-vs-achieved plot.
+    pub achieved: Vector3<f64>,
 }
 
 /// Grades `run` between `from` and `to` against `command` (tracking measured from `settle_from`).
@@ -69,6 +71,11 @@ fn grade(run: &Run, command: &Vector3<f64>, from: Nanos, settle_from: Nanos, to:
         worst_tilt_deg: during().map(|s| s.tilt_deg).fold(0.0, f64::max),
         velocity_error: mean(settled().map(|s| (s.velocity_body.xy() - command.xy()).norm())),
         yaw_rate_error: mean(settled().map(|s| (s.yaw_rate - command.z).abs())),
+        achieved: Vector3::new(
+            mean(settled().map(|s| s.velocity_body.x)),
+            mean(settled().map(|s| s.velocity_body.y)),
+            mean(settled().map(|s| s.yaw_rate)),
+        ),
     }
 }
 
@@ -265,13 +272,19 @@ pub fn report(cells: &[Cell], sequences: &[Sequence], out: &Path) -> Result<bool
     );
 
     let mut file = std::io::BufWriter::new(std::fs::File::create(out.join("envelope.csv"))?);
-    writeln!(file, "kind,label,t_from,t_to,cmd_vx,cmd_vy,cmd_wz,fell,worst_tilt_deg,v_err,wz_err")?;
+    writeln!(file, "kind,label,t_from,t_to,cmd_vx,cmd_vy,cmd_wz,vx,vy,wz,fell,worst_tilt_deg,v_err,wz_err")?;
+    let achieved = |g: &Graded| format!("{:.4},{:.4},{:.4}", g.achieved.x, g.achieved.y, g.achieved.z);
     for c in cells {
         let g = &c.graded;
         let (x, y, z) = (c.command.x, c.command.y, c.command.z);
         let row = format!(
-            "cell,{},,,{x},{y},{z},{},{:.2},{:.4},{:.4}",
-            c.label, g.fell, g.worst_tilt_deg, g.velocity_error, g.yaw_rate_error
+            "cell,{},,,{x},{y},{z},{},{},{:.2},{:.4},{:.4}",
+            c.label,
+            achieved(g),
+            g.fell,
+            g.worst_tilt_deg,
+            g.velocity_error,
+            g.yaw_rate_error
         );
         writeln!(file, "{row}")?;
     }
@@ -281,12 +294,13 @@ pub fn report(cells: &[Cell], sequences: &[Sequence], out: &Path) -> Result<bool
             let label = format!("seed {}{}", s.seed, if segment.command.is_none() { " (silence)" } else { "" });
             writeln!(
                 file,
-                "segment,{label},{:.2},{:.2},{},{},{},{},{:.2},{:.4},{:.4}",
+                "segment,{label},{:.2},{:.2},{},{},{},{},{},{:.2},{:.4},{:.4}",
                 segment.from as f64 / 1e9,
                 segment.to as f64 / 1e9,
                 c.x,
                 c.y,
                 c.z,
+                achieved(g),
                 g.fell,
                 g.worst_tilt_deg,
                 g.velocity_error,
@@ -294,6 +308,18 @@ pub fn report(cells: &[Cell], sequences: &[Sequence], out: &Path) -> Result<bool
             )?;
         }
     }
+    drop(file);
+    let png = out.join("envelope.png");
+    let plotted = std::process::Command::new(repo_root().join(".venv/bin/python"))
+        .arg(repo_root().join("tools/plot_envelope.py"))
+        .arg(out.join("envelope.csv"))
+        .arg(&png)
+        .status()
+        .is_ok_and(|s| s.success());
+    println!(
+        "  commanded vs achieved, every cell and command: {}",
+        if plotted { png.display().to_string() } else { "(plot failed)".into() }
+    );
     let all_up = falls == 0
         && recoveries == 0
         && worst <= TILT_BOUND_DEG
