@@ -136,6 +136,16 @@ def test_every_foreign_input_is_received_from_every_writer_qos(demo):
     status, and the node acts: the e-stop damps, commands and goals are answered on
     /behavior/state. A writer no reader can match is reported, not ignored."""
     graph, ours, ros = demo
+    # What `ros2 topic info -v /estop` shows a ROS 2 user: the bridge and the arbiter each read it
+    # with a reliable and a best-effort reader, both volatile (rclpy names their node
+    # `_CREATED_BY_BARE_DDS_APP_`: it does not match our readers to ros_discovery_info).
+    readers = ours.wait_for(
+        lambda o: len(infos := ros.node.get_subscriptions_info_by_topic("/estop")) >= 4 and infos,
+        10,
+        "/estop readers",
+    )
+    kinds = sorted((i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in readers)
+    assert kinds == [("BEST_EFFORT", "VOLATILE")] * 2 + [("RELIABLE", "VOLATILE")] * 2, kinds
     rows = []
     for topic, statuses in FOREIGN_INPUTS.items():
         for reliability, durability in QOS_MATRIX:
