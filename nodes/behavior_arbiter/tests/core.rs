@@ -615,14 +615,7 @@ fn a_cmd_vel_takes_over_from_a_goal() {
 
 #[test]
 fn lie_down_while_walking_settles_on_four_feet_first() {
-    let mut a = standing_arbiter();
-    a.on_command(command("walk", 3020 * MS));
-    let mut t = 3020 * MS;
-    while t <= 4000 * MS {
-        tick(&mut a, t, Some((0.0, 40.0)));
-        t += 20 * MS;
-    }
-    assert_eq!(a.state(), "locomotion");
+    let (mut a, mut t) = walking_arbiter();
     a.on_command(command("lie_down", t));
     tick(&mut a, t, Some((0.0, 40.0)));
     assert_eq!(a.state(), "settle");
