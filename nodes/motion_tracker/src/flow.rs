@@ -3,7 +3,7 @@
 //! (a_{t−1/D} = a_t − (1/D)·v(a_t, t, o), t = 1, (D−1)/D, …, 1/D), the VAE encoder turns the
 //! lookahead window into the 32-d latent μ (MCRC), and a residual head adds a bounded correction:
 //! a_total = a_flow + s·clip(Δa, ±c). The two graphs are separate so the encoder is not rerun
-//! for every ODE step (ARCHITECTURE.md: ~0.7 ms instead of ~3.3 ms).
+//! for every ODE step (docs/ARCHITECTURE.md: ~0.7 ms instead of ~3.3 ms).
 
 use std::path::Path;
 

@@ -1,4 +1,4 @@
-//! The `gait` backend: an omnidirectional trot that needs no learned weights (ARCHITECTURE.md: a
+//! The `gait` backend: an omnidirectional trot that needs no learned weights (docs/ARCHITECTURE.md: a
 //! heuristic trot with gravity feedforward on the stance legs and an integral velocity term walks a
 //! Go2-sized robot at 0.3–0.8 m/s).
 //!

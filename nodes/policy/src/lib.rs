@@ -1,4 +1,4 @@
-//! Learned-policy runtime shared by the locomotion runner and the motion tracker (ARCHITECTURE.md
+//! Learned-policy runtime shared by the locomotion runner and the motion tracker (docs/ARCHITECTURE.md
 //! `policy`): ONNX inference through tract behind a policy contract held in the model's own
 //! metadata and checked against the URDF at load; observation history; action → joint targets.
 

@@ -2,7 +2,7 @@
 //!
 //! RustDDS sends discovery to every interface unless told otherwise, and this machine's `lo` has no
 //! multicast, so the network is always chosen explicitly: loopback unless a robot config names its
-//! interfaces (ARCHITECTURE.md, "Transport facts").
+//! interfaces (docs/ARCHITECTURE.md, "Decisions").
 
 use std::net::{IpAddr, Ipv4Addr};
 
