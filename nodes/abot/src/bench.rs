@@ -84,7 +84,9 @@ pub fn latency(seconds: f64, rate: f64) -> Result<ExitCode> {
             s.max as f64 / 1e3
         );
     }
-    println!("reference (docs/ARCHITECTURE.md, these VMs): Rust->Rust ~150 us median, Rust->Python->Rust ~350 us median");
+    println!(
+        "reference (docs/ARCHITECTURE.md, these VMs): Rust->Rust ~150 us median, Rust->Python->Rust ~350 us median"
+    );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(ExitCode::SUCCESS)
 }
