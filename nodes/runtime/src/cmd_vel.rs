@@ -11,6 +11,10 @@ use crate::{RuntimeError, Subscription};
 /// Frames a stamped velocity may be given in: the robot's base (REP 105 `base_link`), or none.
 pub const BASE_FRAMES: [&str; 3] = ["", "base_link", "base"];
 
+/// Samples each reader keeps between two 50 Hz ticks: a planner sends one per tick at most, but a
+/// burst (or a flood to be counted) must not be dropped unseen while the node is busy.
+const DEPTH: usize = 32;
+
 /// A velocity-command subscription that accepts every sensible publisher (`Subscription::from_any`).
 pub enum CmdVelSubscription {
     Plain(Subscription<Twist>),
@@ -20,9 +24,9 @@ pub enum CmdVelSubscription {
 impl CmdVelSubscription {
     pub fn new(node: &mut Node, topic: &str, stamped: bool) -> Result<Self, RuntimeError> {
         Ok(if stamped {
-            CmdVelSubscription::Stamped(Subscription::from_any(node, topic, 10)?)
+            CmdVelSubscription::Stamped(Subscription::from_any(node, topic, DEPTH)?)
         } else {
-            CmdVelSubscription::Plain(Subscription::from_any(node, topic, 10)?)
+            CmdVelSubscription::Plain(Subscription::from_any(node, topic, DEPTH)?)
         })
     }
 
