@@ -3,11 +3,12 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, BridgeStatus, LocomotionStatus};
+use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, BridgeStatus, LocomotionStatus, LowState};
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::std_msgs::msg::Bool;
 use abot_runtime::{qos, NodeFile, NodeSetup, Publisher, Shell, Subscription};
 use anyhow::{bail, Result};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 /// Discovery of a new participant's writer by the graph's readers on loopback takes well under
 /// this (RustDDS announces every 100 ms or so).
@@ -81,10 +82,13 @@ pub fn estop() -> Result<ExitCode> {
 }
 
 /// Publishes `/cmd_vel` at 20 Hz for `seconds`, as a navigation stack would, then stops (the runner
-/// brings the robot to a halt when /cmd_vel goes quiet).
+/// brings the robot to a halt when /cmd_vel goes quiet). Reports what the robot did: the worst tilt
+/// of its IMU (`/lowstate`, as the robot itself measures it) and the arbiter's states meanwhile.
 pub fn drive(vx: f64, vy: f64, yaw_rate: f64, seconds: f64) -> Result<ExitCode> {
     let mut shell = shell("abot_drive")?;
     let mut status = Subscription::<LocomotionStatus>::new(&mut shell.node, "/locomotion/status", qos::ros_default())?;
+    let mut states = Subscription::<BehaviorState>::new(&mut shell.node, "/behavior/state", qos::latched())?;
+    let mut lowstate = Subscription::<LowState>::new(&mut shell.node, "/lowstate", qos::sensor())?;
     let mut publisher = Publisher::<Twist>::new(&mut shell.node, "/cmd_vel", qos::ros_default())?;
     let Some(first) = status.next_within(Duration::from_secs(5)) else {
         bail!("no perceptive_locomotion on /locomotion/status: is a walking graph running on this ROS_DOMAIN_ID?");
@@ -98,17 +102,41 @@ pub fn drive(vx: f64, vy: f64, yaw_rate: f64, seconds: f64) -> Result<ExitCode> 
     std::thread::sleep(DISCOVERY_MARGIN);
     let mut twist = Twist::default();
     (twist.linear.x, twist.linear.y, twist.angular.z) = (vx, vy, yaw_rate);
+    let mut worst_tilt: f64 = 0.0;
+    let mut visited: Vec<String> = Vec::new();
+    let mut watch = |lowstate: &mut Subscription<LowState>, states: &mut Subscription<BehaviorState>| {
+        for s in lowstate.drain() {
+            let o = &s.imu_orientation;
+            let up = UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)) * Vector3::z();
+            worst_tilt = worst_tilt.max(up.z.clamp(-1.0, 1.0).acos().to_degrees());
+        }
+        for s in states.drain() {
+            if visited.last() != Some(&s.state) {
+                visited.push(s.state);
+            }
+        }
+    };
     let end = Instant::now() + Duration::from_secs_f64(seconds);
     while Instant::now() < end {
         publisher.publish(twist.clone());
+        watch(&mut lowstate, &mut states);
         std::thread::sleep(Duration::from_millis(50));
     }
+    // The runner's state while it was driven; then its quiet timeout (0.5 s) and the stop follow
+    // the last command: watch them too.
     let last = status.take_latest().unwrap_or(first);
+    let settle = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < settle {
+        watch(&mut lowstate, &mut states);
+        std::thread::sleep(Duration::from_millis(20));
+    }
     println!(
-        "drove ({vx}, {vy}, {yaw_rate}) for {seconds} s; runner: {} `{}`, estimated velocity ({:.2}, {:.2}) m/s, {} /cmd_vel rejected",
-        last.backend, last.gait, last.estimated_velocity.x, last.estimated_velocity.y, last.cmd_vel_rejected
+        "drove ({vx}, {vy}, {yaw_rate}) for {seconds} s; runner: {} `{}`, estimated velocity ({:.2}, {:.2}) m/s, {} /cmd_vel rejected, {} projected into the envelope",
+        last.backend, last.gait, last.estimated_velocity.x, last.estimated_velocity.y, last.cmd_vel_rejected, last.cmd_vel_projected
     );
-    Ok(ExitCode::SUCCESS)
+    println!("worst tilt {worst_tilt:.1} deg (IMU); arbiter states: {}", visited.join(" -> "));
+    let fault = visited.iter().any(|s| s.starts_with("recovery") || s == "damp");
+    Ok(if fault { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }
 
 /// Publishes a `/goal_pose` at (x, y) in `frame` (`base` or `odom`) and reports the arbiter's answer.
