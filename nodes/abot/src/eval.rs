@@ -123,23 +123,6 @@ fn wait_for_graph(graph: &mut Child, states: &mut Subscription<BehaviorState>) -
     }
 }
 
-/// A DDS domain none of the last few runs used. Back-to-back runs on one domain failed: on the
-/// 8th of 16 four-second runs the sim's cyclonedds participant could not be created (its launch
-/// log: DDS_RETCODE_ERROR), likely as participants of the runs before were still going away. The
-/// recent leases are held, so the next claim gets another domain.
-fn fresh_domain() -> Result<u16> {
-    static RECENT: std::sync::Mutex<std::collections::VecDeque<DomainLease>> =
-        std::sync::Mutex::new(std::collections::VecDeque::new());
-    let lease = DomainLease::acquire()?;
-    let domain = lease.domain;
-    let mut recent = RECENT.lock().unwrap_or_else(|e| e.into_inner());
-    recent.push_back(lease);
-    if recent.len() > 4 {
-        recent.pop_front();
-    }
-    Ok(domain)
-}
-
 /// Runs one scenario: stand, walk, `(vx, vy, wz)` on /cmd_vel at 20 Hz of sim time until `end`.
 fn run_scenario(config: &Path, run_dir: &Path, command: Vector3<f64>, end: Nanos) -> Result<Run> {
     run_schedule(config, run_dir, &move |_| Some(command), end)
@@ -148,12 +131,12 @@ fn run_scenario(config: &Path, run_dir: &Path, command: Vector3<f64>, end: Nanos
 /// Like [`run_scenario`] with the command a function of sim time (None: send nothing, as a planner
 /// that went quiet); stops early once the robot fell.
 pub(crate) fn run_schedule(config: &Path, run_dir: &Path, schedule: &Schedule, end: Nanos) -> Result<Run> {
-    let lease = fresh_domain()?;
+    let lease = DomainLease::acquire()?;
     // Our node first, so it has discovered the graph by the time the sim's clock runs.
     let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
-    setup.domain = lease;
+    setup.domain = lease.domain;
     let mut shell = Shell::start(&setup)?;
-    let mut graph = launch(config, run_dir, lease)?;
+    let mut graph = launch(config, run_dir, lease.domain)?;
     let result = drive(&mut shell, &mut graph, schedule, end);
     // SAFETY: SIGINT to the launcher we started.
     unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
@@ -548,9 +531,9 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
         run_dir.join("config.yaml"),
         &[("backend", Value::from(backend))],
     )?;
-    let lease = fresh_domain()?;
+    let lease = DomainLease::acquire()?;
     let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
-    setup.domain = lease;
+    setup.domain = lease.domain;
     let mut shell = Shell::start(&setup)?;
     let node = &mut shell.node;
     let record = qos::ros_default().history(ros2_client::qos::History::KeepLast { depth: 5000 });
@@ -559,7 +542,7 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
     let mut tracking = Subscription::<TrackingStatus>::new(node, "/motion_tracker/status", record)?;
     let mut states = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
     let mut skills = Publisher::<BehaviorCommand>::new(node, "/behavior/command", qos::ros_default())?;
-    let mut graph = launch(&config, run_dir, lease)?;
+    let mut graph = launch(&config, run_dir, lease.domain)?;
 
     let result = (|| -> Result<ClipResult> {
         wait_for_graph(&mut graph, &mut states)?;

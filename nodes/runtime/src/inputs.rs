@@ -10,6 +10,7 @@
 //!   match is logged once, naming the topic, the writer and the policy, and counted.
 
 use std::collections::{BTreeSet, HashMap, HashSet};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -195,11 +196,12 @@ impl QosWatch {
         }
     }
 
-    /// Follows the participant's status events on a thread of its own, for the process's life.
-    pub fn follow(participant: rustdds::DomainParticipant) -> std::io::Result<()> {
+    /// Follows the participant's status events on a thread of its own until `stop` is set (the
+    /// shell sets it when dropped: the thread holds the participant, which must not outlive it).
+    pub fn follow(participant: rustdds::DomainParticipant, stop: Arc<AtomicBool>) -> std::io::Result<()> {
         std::thread::Builder::new().name("qos-watch".into()).spawn(move || {
             let listener = participant.status_listener();
-            loop {
+            while !stop.load(Ordering::Relaxed) {
                 while let Some(event) = listener.try_recv_status() {
                     if let Some(line) = QosWatch::global().on_event(&event) {
                         log::warn!("{line}");

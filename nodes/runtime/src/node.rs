@@ -97,13 +97,16 @@ pub struct Shell {
     pub node: Node,
     pub clock: Clock,
     shutdown: Arc<AtomicBool>,
+    /// Ends the QoS-watch thread (and its hold on the participant) when the shell is dropped.
+    watch_stop: Arc<AtomicBool>,
 }
 
 impl Shell {
     pub fn start(setup: &NodeSetup) -> Result<Shell, RuntimeError> {
         let context = create_context(&setup.dds, setup.domain)?;
         // Writers that no reader of ours can match are reported once, by name (inputs.rs).
-        crate::inputs::QosWatch::follow(context.domain_participant())
+        let watch_stop = Arc::new(AtomicBool::new(false));
+        crate::inputs::QosWatch::follow(context.domain_participant(), watch_stop.clone())
             .map_err(|e| RuntimeError::Config(format!("qos-watch thread: {e}")))?;
         let mut node = create_node(&context, &setup.namespace, &setup.name)?;
         let clock = if setup.use_sim_time {
@@ -137,7 +140,7 @@ impl Shell {
             if setup.dds.is_loopback_only() { "loopback only" } else { "robot networks" },
             if setup.use_sim_time { "sim" } else { "wall" }
         );
-        Ok(Shell { context, node, clock, shutdown })
+        Ok(Shell { context, node, clock, shutdown, watch_stop })
     }
 
     /// True once SIGINT or SIGTERM arrived.
@@ -163,6 +166,7 @@ pub fn shutting_down() -> bool {
 impl Drop for Shell {
     fn drop(&mut self) {
         DROPPED.store(true, Ordering::Relaxed);
+        self.watch_stop.store(true, Ordering::Relaxed);
     }
 }
 
