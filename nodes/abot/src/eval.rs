@@ -64,13 +64,16 @@ pub(crate) struct Run {
     pub transitions: Vec<(Nanos, String, String)>,
 }
 
+impl Sample {
+    /// Tipped or down once walking was asked for.
+    fn is_fall(&self) -> bool {
+        self.t >= WALK_AT && (self.tilt_deg > FALL_TILT_DEG || self.position.z < FALL_HEIGHT_M)
+    }
+}
+
 impl Run {
     pub fn fell(&self) -> bool {
-        self.recovered_by_arbiter
-            || self
-                .samples
-                .iter()
-                .any(|s| s.t >= WALK_AT && (s.tilt_deg > FALL_TILT_DEG || s.position.z < FALL_HEIGHT_M))
+        self.recovered_by_arbiter || self.samples.iter().any(Sample::is_fall)
     }
 }
 
@@ -171,10 +174,14 @@ fn drive(shell: &mut Shell, graph: &mut Child, schedule: &Schedule, end: Nanos) 
     let mut next_cmd: Nanos = 0;
     let mut last_progress = Instant::now();
     let mut now: Nanos = 0;
+    // Run::fell() as the samples come in (checking every sample every loop is quadratic).
+    let mut fell = false;
     while now < end {
         for odom in truth.drain() {
             now = from_ros_time(&odom.header.stamp);
-            run.samples.push(sample(&odom));
+            let s = sample(&odom);
+            fell |= s.is_fall();
+            run.samples.push(s);
             last_progress = Instant::now();
         }
         for s in states.drain() {
@@ -193,7 +200,7 @@ fn drive(shell: &mut Shell, graph: &mut Child, schedule: &Schedule, end: Nanos) 
             }
             next_cmd = now + 50_000_000;
         }
-        if run.fell() {
+        if fell || run.recovered_by_arbiter {
             break;
         }
         if last_progress.elapsed() > Duration::from_secs(30) {
