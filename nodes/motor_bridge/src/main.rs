@@ -98,12 +98,11 @@ fn run() -> Result<()> {
 /// Commands, e-stops and resets that arrived since the last tick.
 fn take_inputs(core: &mut BridgeCore, io: &mut Io, now: Nanos, estop_sent: &mut Option<Nanos>) -> Option<Nanos> {
     let mut newest_input_stamp = None;
-    while let Some(command) = io.command.try_take() {
+    io.command.for_each(|command| {
         newest_input_stamp = Some(from_ros_time(&command.input_stamp));
-        if let Err(reason) = core.on_command(&command, now) {
-            io.command.refuse(&format!("command from `{}`: {reason}", command.source));
-        }
-    }
+        core.on_command(&command, now).map_err(|reason| format!("command from `{}`: {reason}", command.source))
+    });
+    // Not `for_each`: the sample's source timestamp is read from the subscription.
     while let Some(estop) = io.estop.try_take() {
         if estop.data && !core.estop_latched() {
             log::warn!("e-stop: damping");
@@ -139,9 +138,7 @@ impl Publishing {
     fn new() -> Self {
         Publishing { ticks: 0, last_watchdog: Watchdog::Passive, estop_sent: None, estop_latency_ms: f64::NAN }
     }
-}
 
-impl Publishing {
     fn publish(&mut self, core: &BridgeCore, io: &mut Io, out: TickOutput, now: Nanos, stats: Option<&RateLoop>) {
         let damping = out.watchdog == Watchdog::Damping;
         io.lowcmd.publish(out.lowcmd);
