@@ -271,7 +271,11 @@ fn tick(a: &mut ArbiterCore, t: Nanos, runner: Option<(f64, f64)>) -> Option<Joi
 
 /// The shipped graph, stood up and holding, at t = 3 s; the runner is alive throughout.
 fn standing_arbiter() -> ArbiterCore {
-    let mut a = shipped();
+    stood_up(shipped())
+}
+
+/// `a` stood up and holding at t = 3 s, the runner alive throughout.
+fn stood_up(mut a: ArbiterCore) -> ArbiterCore {
     tick(&mut a, 0, Some((0.0, 40.0)));
     a.on_command(command("stand", 0));
     let mut t = 0;
@@ -579,14 +583,7 @@ fn a_cmd_vel_does_not_walk_through_the_guards_or_the_estop() {
 fn without_cmd_vel_skill_the_graph_never_walks_unasked() {
     let mut spec = graph(SHIPPED);
     spec.cmd_vel_skill = None;
-    let mut a = ArbiterCore::new(RobotModel::tutu(), spec, ArbiterConfig::default()).unwrap();
-    tick(&mut a, 0, Some((0.0, 40.0)));
-    a.on_command(command("stand", 0));
-    let mut t = 0;
-    while t <= 3000 * MS {
-        tick(&mut a, t, Some((0.0, 40.0)));
-        t += 20 * MS;
-    }
+    let mut a = stood_up(ArbiterCore::new(RobotModel::tutu(), spec, ArbiterConfig::default()).unwrap());
     a.on_cmd_vel(&twist(0.5, 0.0, 0.0)).unwrap();
     tick(&mut a, 3020 * MS, Some((0.0, 40.0)));
     assert_eq!(a.state(), "stand");
