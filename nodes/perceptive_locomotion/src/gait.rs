@@ -67,10 +67,12 @@ impl Default for GaitConfig {
             standstill_threshold: 0.05,
             max_step: 0.16,
             attitude_gain: 0.5,
-            max_acceleration: 1.0,
-            max_deceleration: 2.0,
-            max_yaw_acceleration: 2.0,
-            max_yaw_deceleration: 4.0,
+            // The robot profile's command envelope holds these (`with_envelope`); until it is
+            // applied they are unset, and `validate` refuses the config.
+            max_acceleration: f64::NAN,
+            max_deceleration: f64::NAN,
+            max_yaw_acceleration: f64::NAN,
+            max_yaw_deceleration: f64::NAN,
         }
     }
 }
@@ -102,7 +104,12 @@ impl GaitConfig {
         ];
         for (name, value) in positive {
             if !(value.is_finite() && value > 0.0) {
-                return Err(format!("gait.{name} must be > 0, got {value}"));
+                let hint = if name.contains("celeration") {
+                    " (from the robot profile: GaitConfig::with_envelope)"
+                } else {
+                    ""
+                };
+                return Err(format!("gait.{name} must be > 0, got {value}{hint}"));
             }
         }
         // Below 0.5 both diagonal pairs would be in the air at once.
@@ -447,6 +454,13 @@ mod tests {
         }
     }
 
+    /// The defaults with the acceleration limits of Tutu's profile (urdf/tutu.yaml).
+    fn config() -> GaitConfig {
+        let profile = concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/tutu.yaml");
+        GaitConfig::default()
+            .with_envelope(&abot_robot::profile::RobotProfile::from_file(profile).unwrap().command_envelope)
+    }
+
     fn run(gait: &mut TrotGait, command: Vector3<f64>, seconds: f64) -> Vec<JointCommand> {
         let q0 = RobotModel::tutu().nominal_pose();
         let estimate = level_estimate(Vector3::new(command.x, command.y, 0.0));
@@ -458,7 +472,7 @@ mod tests {
     #[test]
     fn standing_still_holds_the_nominal_pose_with_the_weight_on_four_feet() {
         let model = RobotModel::tutu();
-        let mut gait = TrotGait::new(model.clone(), GaitConfig::default()).unwrap();
+        let mut gait = TrotGait::new(model.clone(), config()).unwrap();
         let out = run(&mut gait, Vector3::zeros(), 1.0);
         let last = out.last().unwrap();
         for (a, b) in last.q.iter().zip(model.nominal_pose()) {
@@ -472,7 +486,7 @@ mod tests {
 
     #[test]
     fn a_command_starts_a_diagonal_trot_with_two_feet_always_down() {
-        let mut gait = TrotGait::new(RobotModel::tutu(), GaitConfig::default()).unwrap();
+        let mut gait = TrotGait::new(RobotModel::tutu(), config()).unwrap();
         let legs: Vec<&str> = RobotModel::tutu().legs().iter().map(|l| l.name).collect();
         let mut swings = [0; 4];
         let q0 = RobotModel::tutu().nominal_pose();
@@ -501,7 +515,7 @@ mod tests {
     fn stance_feet_move_backwards_at_the_commanded_speed() {
         // Without the integral term: the fixed "measured" velocity here would wind it up while the
         // command ramps.
-        let config = GaitConfig { integral_gain: 0.0, ..Default::default() };
+        let config = GaitConfig { integral_gain: 0.0, ..config() };
         let mut gait = TrotGait::new(RobotModel::tutu(), config).unwrap();
         let command = Vector3::new(0.5, 0.0, 0.0);
         run(&mut gait, command, 0.5);
@@ -517,7 +531,7 @@ mod tests {
     #[test]
     fn a_zero_command_steps_in_place_then_stands_on_the_nominal_footprint() {
         let model = RobotModel::tutu();
-        let mut gait = TrotGait::new(model.clone(), GaitConfig::default()).unwrap();
+        let mut gait = TrotGait::new(model.clone(), config()).unwrap();
         run(&mut gait, Vector3::new(0.6, 0.0, 0.3), 1.0);
         assert_eq!(gait.mode(), GaitMode::Trotting);
         let out = run(&mut gait, Vector3::zeros(), 1.2);
@@ -530,7 +544,7 @@ mod tests {
 
     #[test]
     fn swing_feet_clear_the_ground_and_land_softly() {
-        let mut gait = TrotGait::new(RobotModel::tutu(), GaitConfig::default()).unwrap();
+        let mut gait = TrotGait::new(RobotModel::tutu(), config()).unwrap();
         let mut apex: f64 = 0.0;
         let q0 = RobotModel::tutu().nominal_pose();
         let estimate = level_estimate(Vector3::new(0.3, 0.0, 0.0));
@@ -553,7 +567,7 @@ mod tests {
 
     #[test]
     fn bad_parameters_are_refused_by_name() {
-        let err = TrotGait::new(RobotModel::tutu(), GaitConfig { duty: 0.95, ..Default::default() }).unwrap_err();
+        let err = TrotGait::new(RobotModel::tutu(), GaitConfig { duty: 0.95, ..config() }).unwrap_err();
         assert!(err.contains("gait.duty"), "{err}");
     }
 }
