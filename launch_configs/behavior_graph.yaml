@@ -12,8 +12,7 @@ initial: passive
 cmd_vel_skill: walk
 estop_state: estop
 estop_reset_skill: estop_reset
-poses:
-  lying: {hip: 0.0, thigh: 1.2, calf: -2.7}   # the folded pose the robot boots in
+# Poses: the robot profile's (urdf/tutu.yaml: nominal, lying); a `poses:` mapping here adds more.
 states:
   passive:  {behavior: damping}
   # A robot on its side must not be pushed up: stand-up gives up beyond 45 deg of tilt.

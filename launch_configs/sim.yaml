@@ -22,11 +22,9 @@ nodes:
     params:
       mode: realtime
       watchdog_s: 0.1      # firmware watchdog: no LowCmd for 100 ms -> damping
-      damping_kd: 1.0
   - name: motor_bridge
     exec: [motor_bridge]
     params:
-      damping_kd: 2.0
       hold_after_ms: 50.0
       damp_after_ms: 200.0
       lowstate_debounce_ticks: 10
@@ -34,16 +32,12 @@ nodes:
     exec: [behavior_arbiter]
     required: false        # its death is the bridge watchdog's to handle: hold, then damp
     params:
-      posture_kp: 40.0
-      posture_kd: 1.0
-      damping_kd: 2.0
       graph: launch_configs/behavior_graph.yaml
   - name: perceptive_locomotion
     exec: [perceptive_locomotion]
     required: false        # its death is the arbiter's to handle: recovery (damp, fold)
     params:
       backend: gait
-      engage_after_s: 0.5  # = the arbiter's blend into locomotion (behavior_graph.yaml)
   - name: motion_tracker
     exec: [motion_tracker]
     required: false        # its death is the arbiter's to handle: recovery (damp, fold)

@@ -16,18 +16,13 @@ nodes:
     exec: [motor_bridge]
     params:
       position_margin: 0.02        # rad inside the URDF limits
-      damping_kd: 2.0              # Nm s/rad when damping
       hold_after_ms: 50.0          # stale command -> hold last targets
       damp_after_ms: 200.0         # lost command -> damping
       lowstate_debounce_ticks: 10  # 50 ms without robot state -> passive
-      sync_period_ms: 20.0         # the arbiter's 50 Hz decision tick (lockstep sync)
   - name: behavior_arbiter
     exec: [behavior_arbiter]
     # Not required: if the arbiter dies the graph must go on, so the bridge's watchdog can hold and
     # then damp the motors instead of the whole stack going away under a standing robot.
     required: false
     params:
-      posture_kp: 40.0
-      posture_kd: 1.0
-      damping_kd: 2.0
       graph: launch_configs/behavior_graph.yaml

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,9 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "msgs" / "python"))
+
+from abot_msgs_py.profile import RobotProfile  # noqa: E402
 
 OPSET = 17
 IR_VERSION = 8
@@ -32,18 +36,18 @@ CONTRACT_FORMAT = "abot-policy-contract/1"
 REFERENCE_FORMAT = "abot-policy-reference/1"
 PRODUCER = "abot policies/make_policies.py"
 
-# The policies list joints in the Unitree order (FR, FL, RR, RL), unlike the URDF (FL, FR, RL, RR), so
-# the runtime must map joints by name, never by position.
-LEGS = ("FR", "FL", "RR", "RL")
-PARTS = ("hip", "thigh", "calf")
-JOINT_NAMES = [f"{leg}_{part}_joint" for leg in LEGS for part in PARTS]
-NOMINAL = {"hip": 0.0, "thigh": 0.8, "calf": -1.5}
-DEFAULT_POSE = [NOMINAL[part] for _ in LEGS for part in PARTS]
+# Robot facts from the robot profile (urdf/tutu.yaml). The policies list joints in the driver's motor
+# order (FR, FL, RR, RL), unlike the URDF (FL, FR, RL, RR), so the runtime must map joints by name,
+# never by position; the default pose is the profile's `nominal`, the PD gains its stand gains.
+PROFILE = RobotProfile.load()
+JOINT_NAMES = list(PROFILE.motor_order)
+DEFAULT_POSE = PROFILE.pose("nominal", JOINT_NAMES)
 # Technical report §3.1.3: q_tar = q0 + α a, α = 0.25.
 ACTION_SCALE = 0.25
-KP = [40.0] * 12
-KD = [1.0] * 12
-RATE_HZ = 50
+KP = [PROFILE.stand_kp] * len(JOINT_NAMES)
+KD = [PROFILE.stand_kd] * len(JOINT_NAMES)
+# The decision rate; a whole number is written as an integer (50, not 50.0), as the contract always had.
+RATE_HZ = int(PROFILE.decision_hz) if PROFILE.decision_hz.is_integer() else PROFILE.decision_hz
 
 # Locomotion: one 45-value frame = these terms in order, each value = raw * scale; the policy input is
 # 10 frames, oldest first (§3.2.1's 10-step proprioceptive buffer).

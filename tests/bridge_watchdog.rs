@@ -1,6 +1,7 @@
 //! The motor bridge on the wall clock with the test playing the robot: single lost robot states are
 //! ridden out, a stopped `/tutu/lowstate` turns the motors passive after the debounce.
 
+use abot_msgs::topics;
 use std::time::{Duration, Instant};
 
 use abot_integration::graph::GraphRun;
@@ -17,10 +18,10 @@ fn stopped_robot_state_turns_the_motors_passive_after_the_debounce() {
     let mut graph = GraphRun::start("tests/fixtures/launch/bridge_only.yaml");
     let context = loopback_context(graph.lease.domain);
     let mut node = create_node(&context, "/", "fake_robot").unwrap();
-    let mut lowstate = Publisher::<LowState>::new(&mut node, "/tutu/lowstate", qos::ros_default()).unwrap();
-    let mut command = Publisher::<JointTargets>::new(&mut node, "/arbiter/command", qos::command()).unwrap();
+    let mut lowstate = Publisher::<LowState>::new(&mut node, topics::TUTU_LOWSTATE.name, qos::ros_default()).unwrap();
+    let mut command = Publisher::<JointTargets>::new(&mut node, topics::ARBITER_COMMAND.name, qos::command()).unwrap();
     let record = qos::ros_default().history(History::KeepLast { depth: 5000 });
-    let mut lowcmd = Subscription::<LowCmd>::new(&mut node, "/tutu/lowcmd", record).unwrap();
+    let mut lowcmd = Subscription::<LowCmd>::new(&mut node, topics::TUTU_LOWCMD.name, record).unwrap();
 
     let model = RobotModel::tutu();
     let stand = motor_bridge::posture_command(model.joint_names(), &model.nominal_pose(), 40.0, 1.0, "test");

@@ -33,14 +33,7 @@ fn since(obs: &Observer, from: Nanos) -> Vec<Truth> {
     obs.truth.iter().filter(|t| t.time >= from).copied().collect()
 }
 
-fn mean(values: impl Iterator<Item = f64>) -> f64 {
-    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
-    sum / n.max(1) as f64
-}
-
-fn worst_tilt(truth: &[Truth]) -> f64 {
-    truth.iter().map(|t| t.tilt_deg).fold(0.0, f64::max)
-}
+use abot_metrics::{mean, worst_tilt};
 
 /// Drives `(vx, vy, wz)` for 10 s and grades the last 8 s (the first 2 s are acceleration).
 fn grade_velocity(vx: f64, vy: f64, wz: f64) {

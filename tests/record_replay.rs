@@ -2,6 +2,7 @@
 //! tools decode to the values that were published; `abot replay` puts the same stream back on DDS;
 //! damaged files are reported with the offset and what is wrong; recording changes nothing.
 
+use abot_msgs::topics;
 use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::Duration;
@@ -38,7 +39,7 @@ fn recorded_lowcmds(bag: &std::path::Path) -> Vec<LowCmd> {
     recording
         .messages
         .iter()
-        .filter(|m| recording.channel(m).topic == "/tutu/lowcmd")
+        .filter(|m| recording.channel(m).topic == topics::TUTU_LOWCMD.name)
         .map(|m| abot_msgs::decode::<LowCmd>(&m.data).unwrap())
         .collect()
 }
@@ -49,7 +50,14 @@ fn the_recording_decodes_in_mcap_ros2_and_rosbags_to_the_published_values() {
     let recording = abot_recorder::read(&bag).unwrap();
     assert_eq!(recording.profile, "ros2");
     let topics: Vec<&str> = recording.channels.values().map(|c| c.topic.as_str()).collect();
-    for expected in ["/tutu/lowstate", "/tutu/lowcmd", "/lowstate", "/arbiter/command", "/behavior/state", "/clock"] {
+    for expected in [
+        topics::TUTU_LOWSTATE.name,
+        topics::TUTU_LOWCMD.name,
+        topics::LOWSTATE.name,
+        topics::ARBITER_COMMAND.name,
+        topics::BEHAVIOR_STATE.name,
+        topics::CLOCK.name,
+    ] {
         assert!(topics.contains(&expected), "{expected} not recorded: {topics:?}");
     }
     // Everything the observer saw published is in the bag, byte for byte.
@@ -59,7 +67,8 @@ fn the_recording_decodes_in_mcap_ros2_and_rosbags_to_the_published_values() {
     }
     // Both Python readers decode every recorded message of these topics to the values our codec
     // decodes from the same bytes.
-    let check = ["/tutu/lowcmd", "/arbiter/command", "/behavior/state", "/lowstate"];
+    let check =
+        [topics::TUTU_LOWCMD.name, topics::ARBITER_COMMAND.name, topics::BEHAVIOR_STATE.name, topics::LOWSTATE.name];
     let mut command = python_script("tests/python/read_bag.py");
     command.arg(&bag);
     for t in check {
@@ -187,7 +196,7 @@ fn damaged_files_are_reported_with_the_offset_and_the_valid_prefix_is_kept() {
     let info = abot().arg("info").arg(&dir).output().unwrap();
     let text = String::from_utf8_lossy(&info.stdout);
     assert!(!info.status.success());
-    assert!(text.contains("valid up to offset") && text.contains("/tutu/lowcmd"), "{text}");
+    assert!(text.contains("valid up to offset") && text.contains(topics::TUTU_LOWCMD.name), "{text}");
     std::fs::remove_file(&dir).unwrap();
     // Not an MCAP file at all.
     assert!(read_bytes(b"hello, this is not a bag").is_err());

@@ -6,6 +6,7 @@
 //! Regenerate the fixture (after changing a core's behaviour on purpose, a message layout, the
 //! sim or the stand graph) with `tools/make-fixtures.sh`.
 
+use abot_msgs::topics;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -46,10 +47,10 @@ fn load() -> Recording {
 #[test]
 fn the_bridge_core_reproduces_the_recorded_motor_commands() {
     let recording = load();
-    let states: Vec<LowState> = topic(&recording, "/tutu/lowstate");
-    let commands: Vec<JointTargets> = topic(&recording, "/arbiter/command");
+    let states: Vec<LowState> = topic(&recording, topics::TUTU_LOWSTATE.name);
+    let commands: Vec<JointTargets> = topic(&recording, topics::ARBITER_COMMAND.name);
     let recorded: BTreeMap<u32, LowCmd> =
-        topic::<LowCmd>(&recording, "/tutu/lowcmd").into_iter().map(|c| (c.seq, c)).collect();
+        topic::<LowCmd>(&recording, topics::TUTU_LOWCMD.name).into_iter().map(|c| (c.seq, c)).collect();
     assert!(
         states.len() > 400 && commands.len() > 100,
         "fixture too small: {} states, {} commands",
@@ -58,13 +59,7 @@ fn the_bridge_core_reproduces_the_recorded_motor_commands() {
     );
 
     let model = RobotModel::from_urdf_file(root().join("urdf/tutu.urdf")).unwrap();
-    let config = BridgeConfig::with_joint_order(
-        ["FR", "FL", "RR", "RL"]
-            .iter()
-            .flat_map(|l| ["hip", "thigh", "calf"].map(|j| format!("{l}_{j}_joint")))
-            .collect(),
-    );
-    let mut core = BridgeCore::new(&model, BridgeConfig { damping_kd: 2.0, ..config }).unwrap();
+    let mut core = BridgeCore::new(&model, BridgeConfig::for_robot(&model)).unwrap();
     // The lockstep rule of the bridge: the command computed from the state at t is applied from
     // the tick at t + 5 ms on.
     let mut pending = commands.iter().peekable();
@@ -87,10 +82,10 @@ fn the_bridge_core_reproduces_the_recorded_motor_commands() {
 #[test]
 fn the_arbiter_core_reproduces_the_recorded_targets() {
     let recording = load();
-    let states: Vec<LowState> = topic(&recording, "/lowstate");
-    let commands: Vec<BehaviorCommand> = topic(&recording, "/behavior/command");
-    let estops: Vec<Bool> = topic(&recording, "/estop");
-    let recorded: Vec<JointTargets> = topic(&recording, "/arbiter/command");
+    let states: Vec<LowState> = topic(&recording, topics::LOWSTATE.name);
+    let commands: Vec<BehaviorCommand> = topic(&recording, topics::BEHAVIOR_COMMAND.name);
+    let estops: Vec<Bool> = topic(&recording, topics::ESTOP.name);
+    let recorded: Vec<JointTargets> = topic(&recording, topics::ARBITER_COMMAND.name);
     assert!(!commands.is_empty(), "the fixture holds the `stand` command");
 
     let text = std::fs::read_to_string(root().join("launch_configs/behavior_graph.yaml")).unwrap();

@@ -1,6 +1,49 @@
 # Tutu's robot profile: facts about the robot that the URDF cannot hold, read with urdf/tutu.urdf
 # by `abot_robot::profile`. A second robot is a second URDF and profile.
 
+# The driver's motor order (Unitree's FR, FL, RR, RL): index i of LowState.motor_state and
+# LowCmd.motor_cmd is this joint. The URDF's own order (FL, FR, RL, RR) differs, so every node maps
+# joints by name (RobotModel::reorder_from); the policies and the motion library name theirs too.
+motor_order:
+  - FR_hip_joint
+  - FR_thigh_joint
+  - FR_calf_joint
+  - FL_hip_joint
+  - FL_thigh_joint
+  - FL_calf_joint
+  - RR_hip_joint
+  - RR_thigh_joint
+  - RR_calf_joint
+  - RL_hip_joint
+  - RL_thigh_joint
+  - RL_calf_joint
+# The driver's foot order in LowState.foot_force and foot_names: URDF links.
+foot_order: [FR_foot, FL_foot, RR_foot, RL_foot]
+
+# Named joint configurations per joint kind, the same on every leg (rad). Every value must lie
+# inside the URDF limits of every joint of that kind.
+poses:
+  # Standing: a configuration choice for a Go2-class leg (the report gives none), about 0.33 m of
+  # base height on flat ground (urdf/README.md).
+  nominal: {hip: 0.0, thigh: 0.8, calf: -1.5}
+  # Folded, the pose the robot boots in and lies down to (calf against its limit).
+  lying: {hip: 0.0, thigh: 1.2, calf: -2.7}
+
+# PD gains (Nm/rad, Nm s/rad).
+gains:
+  # Posture holding and moves, the reference tracker and the policies' PD (report §3.1.3).
+  stand: {kp: 40.0, kd: 1.0}
+  # No command above these reaches a motor: the bridge refuses it, the arbiter and the policy
+  # contract check too.
+  max: {kp: 200.0, kd: 20.0}
+  # Damping (watchdog, e-stop, fault): kp 0, this kd. The sim's firmware watchdog uses it too.
+  damping_kd: 2.0
+
+# Loop rates (report §4.2: motor loop 200 Hz, decision tick 50 Hz).
+rates:
+  motor_hz: 200.0
+  decision_hz: 50.0
+
 # The velocity commands the locomotion runner accepts (report §3.2.2: omnidirectional locomotion).
 # The region is the ellipsoid (v_x/a_x)² + (v_y/a_y)² + (ω_z/a_ω)² ≤ 1 whose semi-axes are the
 # per-axis limits (a_x the forward or backward limit by the sign of v_x): combined commands get less

@@ -33,8 +33,74 @@ fn main() {
         println!("cargo:rerun-if-changed={}", msgs_root.join(rel).display());
     }
     let code = generate(&defs);
-    let out = PathBuf::from(std::env::var("OUT_DIR").unwrap()).join("generated.rs");
-    std::fs::write(out, code).unwrap();
+    let out_dir = PathBuf::from(std::env::var("OUT_DIR").unwrap());
+    std::fs::write(out_dir.join("generated.rs"), code).unwrap();
+    let topics_file = msgs_root.join("topics.yaml");
+    println!("cargo:rerun-if-changed={}", topics_file.display());
+    match generate_topics(&topics_file, &defs) {
+        Ok(code) => std::fs::write(out_dir.join("topics.rs"), code).unwrap(),
+        Err(e) => panic!("{}: {e}", topics_file.display()),
+    }
+}
+
+/// One entry of `msgs/topics.yaml`.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TopicEntry {
+    key: String,
+    name: String,
+    #[serde(rename = "type")]
+    type_name: String,
+    qos: String,
+    foreign: bool,
+    rate_hz: Option<f64>,
+}
+
+/// `abot_msgs::topics`: one typed constant per declared topic, and `ALL`. Every entry is checked
+/// here (unique key and name, a known type and QoS preset), so a bad declaration fails the build.
+fn generate_topics(path: &Path, defs: &Defs) -> Result<String, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
+    let entries: Vec<TopicEntry> = serde_yaml::from_str(&text).map_err(|e| e.to_string())?;
+    let mut out = String::from("/// The graph's topics, declared once in `msgs/topics.yaml`.\npub mod topics {\n");
+    let (mut keys, mut names) = (BTreeSet::new(), BTreeSet::new());
+    for t in &entries {
+        let (package, name) =
+            t.type_name.split_once('/').ok_or_else(|| format!("{}: type `{}` is not pkg/Name", t.key, t.type_name))?;
+        if !defs.contains_key(&(package.to_string(), name.to_string())) {
+            return Err(format!("{}: unknown message type `{}`", t.key, t.type_name));
+        }
+        let qos = match t.qos.as_str() {
+            "default" => "Default",
+            "sensor" => "Sensor",
+            "command" => "Command",
+            "latched" => "Latched",
+            other => return Err(format!("{}: unknown qos `{other}` (default, sensor, command, latched)", t.key)),
+        };
+        if !t.name.starts_with('/') || !keys.insert(t.key.clone()) || !names.insert(t.name.clone()) {
+            return Err(format!("{}: a topic name starts with `/`, and keys and names are unique", t.key));
+        }
+        if t.rate_hz.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
+            return Err(format!("{}: rate_hz must be > 0 or null", t.key));
+        }
+        let rate = t.rate_hz.map_or("None".to_string(), |r| format!("Some({r:?})"));
+        writeln!(out, "    /// `{}` ({}).", t.name, t.type_name).unwrap();
+        writeln!(
+            out,
+            "    pub const {}: crate::topic::Topic<crate::{package}::msg::{name}> = crate::topic::Topic::new(crate::topic::TopicDecl {{ key: {:?}, name: {:?}, ros_type: \"{package}/msg/{name}\", qos: crate::topic::QosPreset::{qos}, foreign: {}, rate_hz: {rate} }});",
+            t.key.to_uppercase(),
+            t.key,
+            t.name,
+            t.foreign,
+        )
+        .unwrap();
+    }
+    writeln!(out, "    /// Every declared topic, in the file's order.").unwrap();
+    writeln!(out, "    pub const ALL: &[crate::topic::TopicDecl] = &[").unwrap();
+    for t in &entries {
+        writeln!(out, "        {}.decl,", t.key.to_uppercase()).unwrap();
+    }
+    writeln!(out, "    ];\n}}").unwrap();
+    Ok(out)
 }
 
 fn generate(defs: &Defs) -> String {
@@ -223,7 +289,7 @@ fn generate_struct(out: &mut String, def: &MessageDef, defs: &Defs) {
     }
     writeln!(out, "        }}\n    }}\n}}").unwrap();
 
-    writeln!(out, "impl ::ros2_client::Message for {name} {{}}").unwrap();
+    writeln!(out, "#[cfg(feature = \"dds\")]\nimpl ::ros2_client::Message for {name} {{}}").unwrap();
     writeln!(out, "impl crate::RosMessage for {name} {{").unwrap();
     writeln!(out, "    const PACKAGE: &'static str = {:?};", def.package).unwrap();
     writeln!(out, "    const NAME: &'static str = {name:?};").unwrap();

@@ -36,6 +36,7 @@ from cyclonedds.util import duration  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
 import abot_msgs_py as msgs  # noqa: E402
+from abot_msgs_py import topics  # noqa: E402
 
 # The four writer profiles a foreign tool may use: {reliable, best effort} x {volatile, transient local}.
 QOS_MATRIX = [(rel, dur) for rel in ("reliable", "best_effort") for dur in ("volatile", "transient_local")]
@@ -156,12 +157,7 @@ class OurTypes:
     """A cyclonedds participant that reads the graph's status topics (newest of each) and writes
     our own message types with any QoS."""
 
-    STATUS = {
-        "/behavior/state": ("abot_msgs/BehaviorState", "latched"),
-        "/motor_bridge/status": ("abot_msgs/BridgeStatus", "default"),
-        "/locomotion/status": ("abot_msgs/LocomotionStatus", "default"),
-        "/motion_tracker/status": ("abot_msgs/TrackingStatus", "default"),
-    }
+    STATUS = (topics.BEHAVIOR_STATE, topics.BRIDGE_STATUS, topics.LOCOMOTION_STATUS, topics.TRACKING_STATUS)
 
     def __init__(self, domain: int) -> None:
         self.dp = DomainParticipant(domain)
@@ -169,11 +165,11 @@ class OurTypes:
         self.keep: list[object] = []  # writers a test keeps alive
         self._lock = threading.Lock()
         self._readers = []
-        for topic, (type_name, kind) in self.STATUS.items():
-            cls = msgs.get(type_name)
-            qos = cyclone_qos("reliable", "transient_local" if kind == "latched" else "volatile")
-            reader = DataReader(self.dp, Topic(self.dp, msgs.dds_topic(topic), cls), qos=qos)
-            self._readers.append((topic, reader))
+        for topic in self.STATUS:
+            # Reliable, and transient local for a latched topic, to get its current value at once.
+            qos = cyclone_qos("reliable", "transient_local" if topic.qos == "latched" else "volatile")
+            reader = DataReader(self.dp, Topic(self.dp, topic.dds_name, topic.msg_type()), qos=qos)
+            self._readers.append((topic.name, reader))
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, daemon=True)
         self._thread.start()

@@ -29,12 +29,15 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from mujoco_sim import params as sim_params
 from mujoco_sim.model import build_model, joint_efforts
-from mujoco_sim.node import BEST_EFFORT, RELIABLE
 from mujoco_sim.sim import TICK_S, UNITREE_JOINT_ORDER, LowCmd, Sim, SimConfig
 
 import abot_msgs_py as msgs
+from abot_msgs_py import topics
+from abot_msgs_py.profile import RobotProfile
 
-NOMINAL = np.array([0.0, 0.8, -1.5] * 4)  # hip, thigh, calf per leg; same in every leg order
+PROFILE = RobotProfile.load()
+NOMINAL = np.array(PROFILE.pose("nominal", UNITREE_JOINT_ORDER))  # in the sim's (the driver's) order
+STAND_KP, STAND_KD = PROFILE.stand_kp, PROFILE.stand_kd
 NOMINAL_HEIGHT = 0.3333  # urdf/README.md: base above flat ground at the nominal pose
 URDF_EFFORT = {"hip": 23.7, "thigh": 23.7, "calf": 45.4}
 
@@ -76,7 +79,7 @@ class GravityFF:
         return tau[self.sim.dadr]
 
 
-def stand_up_cmds(sim: Sim, ticks: int, ramp_s: float = 2.0, kp: float = 40.0, kd: float = 1.0):
+def stand_up_cmds(sim: Sim, ticks: int, ramp_s: float = 2.0, kp: float = STAND_KP, kd: float = STAND_KD):
     """Yields the stand-up LowCmd of each tick: smoothstep from the boot pose to the nominal pose
     over ramp_s, gravity feedforward scaled in with the same ramp, then hold."""
     ff = GravityFF(sim)
@@ -119,7 +122,7 @@ def test_robot_order_maps_by_name():
     state = sim.lowstate()
     q_by_name = {n: sim.data.joint(n).qpos[0] for n in UNITREE_JOINT_ORDER}
     assert [m.q for m in state.motor_state] == [q_by_name[n] for n in UNITREE_JOINT_ORDER]
-    assert list(state.foot_names) == ["FR_foot", "FL_foot", "RR_foot", "RL_foot"]
+    assert list(state.foot_names) == list(PROFILE.foot_order)
 
 
 # --- core sim ---------------------------------------------------------------------------------------
@@ -175,7 +178,7 @@ def test_deterministic():
 
 def test_nan_command_rejected_and_damped():
     sim = Sim()
-    cmd = servo_cmd(0, sim.joint_positions(), 40.0, 1.0)
+    cmd = servo_cmd(0, sim.joint_positions(), STAND_KP, STAND_KD)
     cmd.motor_cmd[3].q = float("nan")
     sim.step_tick(cmd)
     assert sim.rejected_cmds == 1
@@ -200,7 +203,7 @@ def _overflow(cmd):
 )
 def test_unsafe_commands_are_rejected_and_damped(spoil):
     sim = Sim()
-    cmd = servo_cmd(0, sim.joint_positions(), 40.0, 1.0)
+    cmd = servo_cmd(0, sim.joint_positions(), STAND_KP, STAND_KD)
     spoil(cmd)
     sim.step_tick(cmd)
     assert sim.rejected_cmds == 1
@@ -210,7 +213,7 @@ def test_unsafe_commands_are_rejected_and_damped(spoil):
 
 def test_unknown_mode_turns_motors_off_and_is_counted():
     sim = Sim()
-    cmd = servo_cmd(0, sim.joint_positions(), 40.0, 1.0)
+    cmd = servo_cmd(0, sim.joint_positions(), STAND_KP, STAND_KD)
     cmd.mode = 7
     sim.step_tick(cmd)
     assert sim.rejected_cmds == 1
@@ -242,7 +245,7 @@ def test_a_malformed_lowcmd_is_skipped_not_fatal():
 
 def test_realtime_watchdog_damps_after_100ms():
     sim = Sim(SimConfig(watchdog_s=0.1))
-    sim.step_tick(servo_cmd(0, sim.joint_positions(), 40.0, 1.0))
+    sim.step_tick(servo_cmd(0, sim.joint_positions(), STAND_KP, STAND_KD))
     for _ in range(18):
         sim.step_tick(None)
     assert not sim.watchdog_tripped  # 95 ms since the command
@@ -250,7 +253,7 @@ def test_realtime_watchdog_damps_after_100ms():
     sim.step_tick(None)
     assert sim.watchdog_tripped
     assert np.all(sim.model.actuator_biasprm[:, 1] == 0.0)
-    assert np.all(sim.model.actuator_biasprm[:, 2] < 0.0)  # kd > 0
+    assert np.all(sim.model.actuator_biasprm[:, 2] == -PROFILE.damping_kd)  # the profile's damping kd
 
 
 # --- parameters -------------------------------------------------------------------------------------
@@ -259,6 +262,8 @@ def test_realtime_watchdog_damps_after_100ms():
 def test_params_defaults_and_errors():
     p = sim_params.parse({"name": "sim", "params": {"mode": "realtime", "max_ticks": 5}})
     assert p.mode == "realtime" and p.tick_limit() == 5 and p.robot_joint_order == UNITREE_JOINT_ORDER
+    assert p.robot_joint_order == list(PROFILE.motor_order) and p.foot_names == list(PROFILE.foot_order)
+    assert p.damping_kd == PROFILE.damping_kd
     with pytest.raises(sim_params.ParamError, match="lockstep_timeout"):
         sim_params.parse({"params": {"lockstep_timeout": 1.0}})
     with pytest.raises(sim_params.ParamError, match="max_ticks"):
@@ -299,15 +304,14 @@ class LockstepClient:
     def __init__(self, domain: int) -> None:
         self.dp = DomainParticipant(domain)
 
-        def topic(name, cls):
-            return Topic(self.dp, msgs.dds_topic(name), cls)
+        def topic(t: topics.Topic):
+            return Topic(self.dp, t.dds_name, t.msg_type())
 
-        LowState = msgs.get("abot_msgs/LowState")
-        self.states = DataReader(self.dp, topic("/tutu/lowstate", LowState), qos=RELIABLE)
-        self.clock = DataReader(self.dp, topic("/clock", msgs.get("rosgraph_msgs/Clock")), qos=BEST_EFFORT)
-        odom = msgs.get("nav_msgs/Odometry")
-        self.truth = DataReader(self.dp, topic("/sim/ground_truth", odom), qos=BEST_EFFORT)
-        self.cmds = DataWriter(self.dp, topic("/tutu/lowcmd", LowCmd), qos=RELIABLE)
+        # Each endpoint with its topic's declared QoS preset, as the sim's own.
+        self.states = DataReader(self.dp, topic(topics.TUTU_LOWSTATE), qos=topics.TUTU_LOWSTATE.dds_qos())
+        self.clock = DataReader(self.dp, topic(topics.CLOCK), qos=topics.CLOCK.dds_qos())
+        self.truth = DataReader(self.dp, topic(topics.GROUND_TRUTH), qos=topics.GROUND_TRUTH.dds_qos())
+        self.cmds = DataWriter(self.dp, topic(topics.TUTU_LOWCMD), qos=topics.TUTU_LOWCMD.dds_qos())
         self.last_clock_ns: int | None = None
 
     def next_state(self, timeout_s: float):

@@ -16,6 +16,11 @@ import onnxruntime as ort
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "msgs" / "python"))
+
+from abot_msgs_py.profile import RobotProfile
+
+PROFILE = RobotProfile.load()
 POLICIES = REPO / "policies"
 URDF = REPO / "urdf" / "tutu.urdf"
 LOCO = POLICIES / "locomotion_test"
@@ -83,13 +88,13 @@ def test_contract_is_present_and_well_formed(path: Path):
     assert COMMON_FIELDS <= c.keys()
     assert c["format"] == "abot-policy-contract/1"
     assert c["kind"] == KINDS[path]
-    assert c["rate_hz"] == 50
+    assert c["rate_hz"] == PROFILE.decision_hz
     assert c["action_scale"] == 0.25
     assert len(c["joint_names"]) == 12 and len(set(c["joint_names"])) == 12
-    assert c["kp"] == [40.0] * 12 and c["kd"] == [1.0] * 12
-    # hip 0.0, thigh 0.8, calf -1.5 for every leg (each leg's joints are listed hip, thigh, calf).
-    assert c["default_pose"] == [0.0, 0.8, -1.5] * 4
-    pose = {"hip": 0.0, "thigh": 0.8, "calf": -1.5}
+    assert c["kp"] == [PROFILE.stand_kp] * 12 and c["kd"] == [PROFILE.stand_kd] * 12
+    # The profile's nominal pose in the driver's motor order (each leg's joints listed hip, thigh, calf).
+    assert c["default_pose"] == PROFILE.pose("nominal", PROFILE.motor_order)
+    pose = PROFILE.poses["nominal"]
     for name, q in zip(c["joint_names"], c["default_pose"], strict=True):
         assert pose.get(name.split("_")[1], q) == q, name
 
@@ -116,10 +121,10 @@ def test_joint_names_against_the_urdf(path: Path):
         assert "FR_knee_joint" in names and sorted(names) != sorted(urdf)
         return
     assert sorted(names) == sorted(urdf)
-    # The policies use the Unitree leg order (FR, FL, RR, RL), not the URDF's, so the runtime has to
+    # The policies use the driver's motor order (FR, FL, RR, RL), not the URDF's, so the runtime has to
     # match joints by name.
     assert names != urdf
-    assert [n.split("_")[0] for n in names[::3]] == ["FR", "FL", "RR", "RL"]
+    assert names == list(PROFILE.motor_order)
 
 
 def test_wrong_joint_policy_differs_only_in_the_contract():

@@ -17,12 +17,24 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Bool
 
-from graph_clients import QOS_MATRIX, Graph, OurTypes, RosClient, cyclone_qos, msgs, rclpy_qos
+from graph_clients import QOS_MATRIX, Graph, OurTypes, RosClient, cyclone_qos, msgs, rclpy_qos, topics
+
+# The graph's topics this test meets (msgs/topics.yaml).
+BRIDGE_STATUS = topics.BRIDGE_STATUS.name
+BEHAVIOR_COMMAND = topics.BEHAVIOR_COMMAND.name
+BEHAVIOR_STATE = topics.BEHAVIOR_STATE.name
+CMD_VEL = topics.CMD_VEL.name
+GOAL_POSE = topics.GOAL_POSE.name
+LOCOMOTION_STATUS = topics.LOCOMOTION_STATUS.name
+MOTION_REQUEST = topics.MOTION_REQUEST.name
+TRACKING_STATUS = topics.TRACKING_STATUS.name
+ESTOP = topics.ESTOP.name
+GROUND_TRUTH = topics.GROUND_TRUTH.name
 
 DEMO = "launch_configs/sim.yaml"  # realtime, every node
 LOCKSTEP_WALK = "launch_configs/sim_walk.yaml"
 STAMPED = {"behavior_arbiter": {"cmd_vel_stamped": True}, "perceptive_locomotion": {"cmd_vel_stamped": True}}
-BRIDGE_PERIOD_MS = 5.0  # the motor loop's 200 Hz (report §4.2)
+BRIDGE_PERIOD_MS = 1000.0 / topics.TUTU_LOWCMD.rate_hz  # the motor loop's 200 Hz (report §4.2)
 
 
 @pytest.fixture
@@ -31,9 +43,7 @@ def demo(ros_domain):
         ours = OurTypes(ros_domain)
         ros = RosClient(ros_domain)
         try:
-            ours.wait_for(
-                lambda o: o.get("/behavior/state") and o.get("/motor_bridge/status"), 60, "the graph"
-            )
+            ours.wait_for(lambda o: o.get(BEHAVIOR_STATE) and o.get(BRIDGE_STATUS), 60, "the graph")
             yield graph, ours, ros
         finally:
             ros.close()
@@ -53,21 +63,21 @@ def wait_matched(ours: OurTypes, node_status: str, topic: str, writers_before: i
 
 
 def stand(ours: OurTypes) -> None:
-    cmd = ours.writer("abot_msgs/BehaviorCommand", "/behavior/command", cyclone_qos("reliable", "volatile"))
+    cmd = ours.writer("abot_msgs/BehaviorCommand", BEHAVIOR_COMMAND, cyclone_qos("reliable", "volatile"))
     ours.wait_for(
-        lambda o: stats(o, "/behavior/state", "/behavior/command")[2] >= 1, 10, "the command writer matched"
+        lambda o: stats(o, BEHAVIOR_STATE, BEHAVIOR_COMMAND)[2] >= 1, 10, "the command writer matched"
     )
     ours.command(cmd, "stand")
-    ours.wait_for(lambda o: o.get("/behavior/state").state == "stand", 20, "state `stand`")
+    ours.wait_for(lambda o: o.get(BEHAVIOR_STATE).state == "stand", 20, "state `stand`")
 
 
 # The topics the graph takes from outside and the status topics of the nodes that subscribe them.
 FOREIGN_INPUTS = {
-    "/estop": ["/motor_bridge/status", "/behavior/state"],
-    "/cmd_vel": ["/locomotion/status", "/behavior/state"],
-    "/goal_pose": ["/behavior/state"],
-    "/behavior/command": ["/behavior/state", "/motor_bridge/status"],
-    "/motion_tracker/request": ["/motion_tracker/status"],
+    ESTOP: [BRIDGE_STATUS, BEHAVIOR_STATE],
+    CMD_VEL: [LOCOMOTION_STATUS, BEHAVIOR_STATE],
+    GOAL_POSE: [BEHAVIOR_STATE],
+    BEHAVIOR_COMMAND: [BEHAVIOR_STATE, BRIDGE_STATUS],
+    MOTION_REQUEST: [TRACKING_STATUS],
 }
 
 
@@ -76,11 +86,11 @@ def publish_once(ros: RosClient, ours: OurTypes, topic: str, reliability: str, d
     matched it: standard types from rclpy, ours from cyclonedds."""
     statuses = FOREIGN_INPUTS[topic]
     before = {s: stats(ours, s, topic)[2] for s in statuses}
-    if topic in ("/estop", "/cmd_vel", "/goal_pose"):
-        sample = {"/estop": Bool, "/cmd_vel": Twist, "/goal_pose": PoseStamped}[topic]()
-        if topic == "/estop":
+    if topic in (ESTOP, CMD_VEL, GOAL_POSE):
+        sample = {ESTOP: Bool, CMD_VEL: Twist, GOAL_POSE: PoseStamped}[topic]()
+        if topic == ESTOP:
             sample.data = True
-        elif topic == "/cmd_vel":
+        elif topic == CMD_VEL:
             sample.linear.x = 0.3
         else:
             sample.header.frame_id = "base_link"
@@ -88,7 +98,7 @@ def publish_once(ros: RosClient, ours: OurTypes, topic: str, reliability: str, d
         writer = ros.publisher(type(sample), topic, rclpy_qos(reliability, durability))
         send = writer.publish
     else:
-        if topic == "/behavior/command":
+        if topic == BEHAVIOR_COMMAND:
             sample = msgs.get("abot_msgs/BehaviorCommand")(skill="damp")
         else:
             sample = msgs.get("abot_msgs/MotionReference")(name="bow")
@@ -101,28 +111,28 @@ def publish_once(ros: RosClient, ours: OurTypes, topic: str, reliability: str, d
 
 
 def reset_estop(ours: OurTypes) -> None:
-    writers = stats(ours, "/motor_bridge/status", "/behavior/command")[2]
-    reset = ours.writer("abot_msgs/BehaviorCommand", "/behavior/command", cyclone_qos("reliable", "volatile"))
-    wait_matched(ours, "/motor_bridge/status", "/behavior/command", writers)
+    writers = stats(ours, BRIDGE_STATUS, BEHAVIOR_COMMAND)[2]
+    reset = ours.writer("abot_msgs/BehaviorCommand", BEHAVIOR_COMMAND, cyclone_qos("reliable", "volatile"))
+    wait_matched(ours, BRIDGE_STATUS, BEHAVIOR_COMMAND, writers)
     ours.command(reset, "estop_reset")
-    ours.wait_for(lambda o: not o.get("/motor_bridge/status").estop_latched, 5, "the e-stop reset")
-    ours.wait_for(lambda o: o.get("/behavior/state").state == "passive", 5, "the arbiter back in `passive`")
+    ours.wait_for(lambda o: not o.get(BRIDGE_STATUS).estop_latched, 5, "the e-stop reset")
+    ours.wait_for(lambda o: o.get(BEHAVIOR_STATE).state == "passive", 5, "the arbiter back in `passive`")
 
 
 def acted(ours: OurTypes, topic: str, answered_before: int) -> str:
     """What the graph did with the sample, or a failed wait."""
-    if topic == "/estop":
+    if topic == ESTOP:
         bridge = ours.wait_for(
-            lambda o: (b := o.get("/motor_bridge/status")).estop_latched and b.watchdog == 2 and b,
+            lambda o: (b := o.get(BRIDGE_STATUS)).estop_latched and b.watchdog == 2 and b,
             5,
             "damping",
         )
-        ours.wait_for(lambda o: o.get("/behavior/state").state == "estop", 5, "the arbiter in `estop`")
+        ours.wait_for(lambda o: o.get(BEHAVIOR_STATE).state == "estop", 5, "the arbiter in `estop`")
         reset_estop(ours)
         return f"damping, {bridge.estop_latency_ms:.2f} ms after sending"
-    if topic in ("/behavior/command", "/goal_pose"):
+    if topic in (BEHAVIOR_COMMAND, GOAL_POSE):
         state = ours.wait_for(
-            lambda o: (st := o.get("/behavior/state")).commands_received > answered_before and st,
+            lambda o: (st := o.get(BEHAVIOR_STATE)).commands_received > answered_before and st,
             5,
             "an answer",
         )
@@ -140,7 +150,7 @@ def test_every_foreign_input_is_received_from_every_writer_qos(demo):
     # with a reliable and a best-effort reader, both volatile (rclpy names their node
     # `_CREATED_BY_BARE_DDS_APP_`: it does not match our readers to ros_discovery_info).
     readers = ours.wait_for(
-        lambda o: len(infos := ros.node.get_subscriptions_info_by_topic("/estop")) >= 4 and infos,
+        lambda o: len(infos := ros.node.get_subscriptions_info_by_topic(ESTOP)) >= 4 and infos,
         10,
         "/estop readers",
     )
@@ -150,7 +160,7 @@ def test_every_foreign_input_is_received_from_every_writer_qos(demo):
     for topic, statuses in FOREIGN_INPUTS.items():
         for reliability, durability in QOS_MATRIX:
             received = {s: stats(ours, s, topic)[0] for s in statuses}
-            answered = ours.get("/behavior/state").commands_received
+            answered = ours.get(BEHAVIOR_STATE).commands_received
             publish_once(ros, ours, topic, reliability, durability)
             for s in statuses:
                 ours.wait_for(
@@ -161,9 +171,9 @@ def test_every_foreign_input_is_received_from_every_writer_qos(demo):
     # A writer that no reader can match (it offers a latency budget; ours request none) is reported
     # once, by name, and counted.
     budget = cyclone_qos("reliable", "volatile", 10, Policy.LatencyBudget(duration(milliseconds=100)))
-    ours.keep.append(ours.writer("abot_msgs/BehaviorCommand", "/behavior/command", budget))
+    ours.keep.append(ours.writer("abot_msgs/BehaviorCommand", BEHAVIOR_COMMAND, budget))
     ours.wait_for(
-        lambda o: stats(o, "/behavior/state", "/behavior/command")[3] >= 1,
+        lambda o: stats(o, BEHAVIOR_STATE, BEHAVIOR_COMMAND)[3] >= 1,
         10,
         "the incompatible writer reported",
     )
@@ -179,14 +189,12 @@ def test_estop_from_a_default_qos_publisher_damps_within_one_bridge_tick(demo):
     motors damp at the first bridge tick after the sample arrives."""
     graph, ours, ros = demo
     stand(ours)
-    pub = ros.publisher(Bool, "/estop", rclpy_qos("reliable", "volatile"))
-    wait_matched(ours, "/motor_bridge/status", "/estop", 0)
+    pub = ros.publisher(Bool, ESTOP, rclpy_qos("reliable", "volatile"))
+    wait_matched(ours, BRIDGE_STATUS, ESTOP, 0)
     pub.publish(Bool(data=True))
-    bridge = ours.wait_for(
-        lambda o: (b := o.get("/motor_bridge/status")).estop_latched and b, 5, "the e-stop latched"
-    )
+    bridge = ours.wait_for(lambda o: (b := o.get(BRIDGE_STATUS)).estop_latched and b, 5, "the e-stop latched")
     latency = bridge.estop_latency_ms
-    ours.wait_for(lambda o: o.get("/behavior/state").state == "estop", 5, "arbiter in `estop`")
+    ours.wait_for(lambda o: o.get(BEHAVIOR_STATE).state == "estop", 5, "arbiter in `estop`")
     print(
         f"\ne-stop from rclpy (reliable, volatile): damping sent {latency:.2f} ms after the sample was sent"
     )
@@ -199,18 +207,18 @@ def test_a_flood_of_bad_samples_is_counted_and_logged_once_per_writer(demo):
     """1,000 NaN velocities from one writer: the runner and the arbiter each log the first with its
     writer, then a summary; every one is counted in their status; the robot stays put."""
     graph, ours, ros = demo
-    pub = ros.publisher(Twist, "/cmd_vel", rclpy_qos("reliable", "volatile", depth=100))
-    wait_matched(ours, "/locomotion/status", "/cmd_vel", 0)
-    wait_matched(ours, "/behavior/state", "/cmd_vel", 0)
+    pub = ros.publisher(Twist, CMD_VEL, rclpy_qos("reliable", "volatile", depth=100))
+    wait_matched(ours, LOCOMOTION_STATUS, CMD_VEL, 0)
+    wait_matched(ours, BEHAVIOR_STATE, CMD_VEL, 0)
     bad = Twist()
     bad.linear.x = math.nan
     for k in range(1000):
         pub.publish(bad)
         if k % 5 == 4:
             time.sleep(0.02)
-    for status in ("/locomotion/status", "/behavior/state"):
+    for status in (LOCOMOTION_STATUS, BEHAVIOR_STATE):
         ours.wait_for(
-            lambda o, s=status: stats(o, s, "/cmd_vel")[1] >= 1000, 20, f"{status} to count 1000 rejections"
+            lambda o, s=status: stats(o, s, CMD_VEL)[1] >= 1000, 20, f"{status} to count 1000 rejections"
         )
     # The summary comes at most every 10 s after the first line.
     ours.wait_for(
@@ -224,10 +232,10 @@ def test_a_flood_of_bad_samples_is_counted_and_logged_once_per_writer(demo):
     for node in ("perceptive_locomotion", "behavior_arbiter"):
         assert len([line for line in firsts if node in line]) == 1, firsts
         assert 1 <= len([line for line in summaries if node in line]) <= 2, summaries
-    for status in ("/locomotion/status", "/behavior/state"):
-        received, rejected, _, _ = stats(ours, status, "/cmd_vel")
+    for status in (LOCOMOTION_STATUS, BEHAVIOR_STATE):
+        received, rejected, _, _ = stats(ours, status, CMD_VEL)
         assert (received, rejected) == (1000, 1000), (status, received, rejected)
-    assert ours.get("/behavior/state").state == "passive"
+    assert ours.get(BEHAVIOR_STATE).state == "passive"
 
 
 class GroundTruth:
@@ -235,7 +243,7 @@ class GroundTruth:
 
     def __init__(self, ros: RosClient) -> None:
         self.samples: list[tuple[float, float, float, float]] = []  # (t, x, y, tilt deg)
-        ros.subscribe(Odometry, "/sim/ground_truth", rclpy_qos("best_effort", "volatile", 1), self._on)
+        ros.subscribe(Odometry, GROUND_TRUTH, rclpy_qos("best_effort", "volatile", 1), self._on)
 
     def _on(self, m: Odometry) -> None:
         q = m.pose.pose.orientation
@@ -255,13 +263,13 @@ def drive_two_metres_with_cmd_vel_only(ros_domain: int, stamped: bool) -> None:
         ros = RosClient(ros_domain, "nav_stack")
         try:
             truth = GroundTruth(ros)
-            ours.wait_for(lambda o: o.get("/behavior/state"), 60, "the graph")
+            ours.wait_for(lambda o: o.get(BEHAVIOR_STATE), 60, "the graph")
             ours.wait_for(lambda o: truth.newest(), 30, "ground truth")
             stand(ours)
             pub = ros.publisher(
-                TwistStamped if stamped else Twist, "/cmd_vel", rclpy_qos("reliable", "volatile")
+                TwistStamped if stamped else Twist, CMD_VEL, rclpy_qos("reliable", "volatile")
             )
-            wait_matched(ours, "/behavior/state", "/cmd_vel", 0)
+            wait_matched(ours, BEHAVIOR_STATE, CMD_VEL, 0)
             t0, x0, y0, _ = truth.newest()
             next_send, last_sent = t0, t0
             # Like a local planner: 0.5 m/s every 50 ms (of sim time: the sim is the clock master).
@@ -282,7 +290,7 @@ def drive_two_metres_with_cmd_vel_only(ros_domain: int, stamped: bool) -> None:
                         pub.publish(twist)
                     next_send, last_sent = t + 0.05, t
                 time.sleep(0.001)
-            state = ours.get("/behavior/state")
+            state = ours.get(BEHAVIOR_STATE)
             entered = [line for line in graph.log("-> locomotion") if "cmd_vel" in line]
             # Commands stop: the robot must come to rest and stay upright.
             ours.wait_for(lambda o: truth.newest()[0] > last_sent + 2.0, 30, "2 s of sim time")

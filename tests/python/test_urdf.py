@@ -13,6 +13,10 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "msgs" / "python"))
+
+from abot_msgs_py.profile import RobotProfile
+
 URDF = REPO / "urdf" / "tutu.urdf"
 FK_TOOL = Path(__file__).resolve().parent / "mujoco_fk.py"
 
@@ -27,7 +31,7 @@ SPEC = {
 }
 SENSORS = ("imu", "lidar", "camera_front", "camera_left", "camera_right")
 LINKS = ["base", *(f"{leg}_{p}" for leg in LEGS for p in (*PARTS, "foot")), *SENSORS]
-NOMINAL = {"hip": 0.0, "thigh": 0.8, "calf": -1.5}
+NOMINAL = RobotProfile.load().poses["nominal"]  # the robot profile's standing pose, per joint kind
 HIP_X, HIP_Y, THIGH_Y, LEG_LEN = 0.1934, 0.0465, 0.0955, 0.213
 
 

@@ -1,6 +1,7 @@
 //! Running a launch config as a test fixture, and an observer node that watches and pokes it the
 //! way a user's tools would: only through topics.
 
+use abot_msgs::topics;
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{channel, Receiver};
@@ -13,9 +14,8 @@ use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Bool;
 use abot_runtime::dds::create_node;
-use abot_runtime::time::{from_ros_time, to_ros_time, Nanos};
+use abot_runtime::time::{to_ros_time, Nanos};
 use abot_runtime::{qos, Publisher, Subscription};
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use ros2_client::qos::History;
 
 use crate::{loopback_context, root, DomainLease};
@@ -161,20 +161,8 @@ impl Drop for GraphRun {
     }
 }
 
-/// Base pose from the sim's ground truth (evaluation only).
-#[derive(Debug, Clone, Copy)]
-pub struct Truth {
-    pub time: Nanos,
-    pub position: Vector3<f64>,
-    pub tilt_deg: f64,
-    /// Heading, rad.
-    pub yaw: f64,
-    /// Base linear velocity in the base frame, and the yaw rate.
-    pub velocity_body: Vector3<f64>,
-    pub yaw_rate: f64,
-    /// world ← base.
-    pub orientation: UnitQuaternion<f64>,
-}
+/// Base pose from the sim's ground truth (evaluation only): the grading's own sample type.
+pub use abot_metrics::GroundTruth as Truth;
 
 /// A test-side node: records what the graph says, sends what a user would.
 pub struct Observer {
@@ -207,7 +195,7 @@ pub struct Observer {
 
 impl Observer {
     pub fn new(domain: u16) -> Observer {
-        Observer::new_with_lowcmd_topic(domain, "/tutu/lowcmd")
+        Observer::new_with_lowcmd_topic(domain, topics::TUTU_LOWCMD.name)
     }
 
     /// An observer that records the motor commands from `lowcmd_topic` (a replay's remapped name).
@@ -216,25 +204,25 @@ impl Observer {
         let mut node = create_node(&context, "/", "test_observer").unwrap();
         let record = qos::ros_default().history(History::KeepLast { depth: 5000 });
         Observer {
-            truth_sub: Subscription::new(&mut node, "/sim/ground_truth", qos::sensor()).unwrap(),
+            truth_sub: Subscription::new(&mut node, topics::GROUND_TRUTH.name, qos::sensor()).unwrap(),
             lowcmd_sub: Subscription::new(&mut node, lowcmd_topic, record.clone()).unwrap(),
-            lowstate_sub: Subscription::new(&mut node, "/lowstate", record.clone()).unwrap(),
-            state_sub: Subscription::new(&mut node, "/behavior/state", qos::latched()).unwrap(),
-            status_sub: Subscription::new(&mut node, "/motor_bridge/status", qos::ros_default()).unwrap(),
-            arbiter_sub: Subscription::new(&mut node, "/arbiter/command", record).unwrap(),
-            locomotion_sub: Subscription::new(&mut node, "/locomotion/status", qos::ros_default()).unwrap(),
-            odom_sub: Subscription::new(&mut node, "/odom", qos::ros_default()).unwrap(),
+            lowstate_sub: Subscription::new(&mut node, topics::LOWSTATE.name, record.clone()).unwrap(),
+            state_sub: Subscription::new(&mut node, topics::BEHAVIOR_STATE.name, qos::latched()).unwrap(),
+            status_sub: Subscription::new(&mut node, topics::BRIDGE_STATUS.name, qos::ros_default()).unwrap(),
+            arbiter_sub: Subscription::new(&mut node, topics::ARBITER_COMMAND.name, record).unwrap(),
+            locomotion_sub: Subscription::new(&mut node, topics::LOCOMOTION_STATUS.name, qos::ros_default()).unwrap(),
+            odom_sub: Subscription::new(&mut node, topics::ODOM.name, qos::ros_default()).unwrap(),
             tracking_sub: Subscription::new(
                 &mut node,
-                "/motion_tracker/status",
+                topics::TRACKING_STATUS.name,
                 qos::ros_default().history(History::KeepLast { depth: 1000 }),
             )
             .unwrap(),
-            command_pub: Publisher::new(&mut node, "/behavior/command", qos::ros_default()).unwrap(),
-            cmd_vel_pub: Publisher::new(&mut node, "/cmd_vel", qos::ros_default()).unwrap(),
-            goal_pub: Publisher::new(&mut node, "/goal_pose", qos::ros_default()).unwrap(),
-            estop_pub: Publisher::new(&mut node, "/estop", qos::latched()).unwrap(),
-            arbiter_pub: Publisher::new(&mut node, "/arbiter/command", qos::command()).unwrap(),
+            command_pub: Publisher::new(&mut node, topics::BEHAVIOR_COMMAND.name, qos::ros_default()).unwrap(),
+            cmd_vel_pub: Publisher::new(&mut node, topics::CMD_VEL.name, qos::ros_default()).unwrap(),
+            goal_pub: Publisher::new(&mut node, topics::GOAL_POSE.name, qos::ros_default()).unwrap(),
+            estop_pub: Publisher::new(&mut node, topics::ESTOP.name, qos::latched()).unwrap(),
+            arbiter_pub: Publisher::new(&mut node, topics::ARBITER_COMMAND.name, qos::command()).unwrap(),
             _context: context,
             _node: node,
             truth: Vec::new(),
@@ -251,22 +239,7 @@ impl Observer {
 
     /// Takes everything that has arrived.
     pub fn poll(&mut self) {
-        for odom in self.truth_sub.drain() {
-            let o = &odom.pose.pose.orientation;
-            let q = UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z));
-            let up = q * Vector3::z();
-            let p = &odom.pose.pose.position;
-            let (v, w) = (&odom.twist.twist.linear, &odom.twist.twist.angular);
-            self.truth.push(Truth {
-                time: from_ros_time(&odom.header.stamp),
-                position: Vector3::new(p.x, p.y, p.z),
-                tilt_deg: up.z.clamp(-1.0, 1.0).acos().to_degrees(),
-                yaw: q.euler_angles().2,
-                velocity_body: Vector3::new(v.x, v.y, v.z),
-                yaw_rate: w.z,
-                orientation: q,
-            });
-        }
+        self.truth.extend(self.truth_sub.drain().iter().map(Truth::from_odometry));
         self.lowcmds.extend(self.lowcmd_sub.drain());
         self.lowstates.extend(self.lowstate_sub.drain());
         self.states.extend(self.state_sub.drain());

@@ -18,6 +18,9 @@ API::
     m.decode("abot_msgs/LowState", data)          # strict: ValueError on anything malformed
     m.dds_topic("/lowstate") == "rt/lowstate"
 
+The project's other shared declarations live here too: ``abot_msgs_py.topics`` (every topic of the graph,
+from ``msgs/topics.yaml``) and ``abot_msgs_py.profile`` (the robot profile, ``urdf/tutu.yaml``).
+
 Field values: see ``_build`` (uint8/byte/char arrays and sequences are ``bytes``). Encoding details and what
 cyclonedds does about XCDR1/XCDR2 and padding: see ``_cdr``.
 """

@@ -1,19 +1,37 @@
 //! ROS 2 message types of the ABot-C0 graph, generated at build time from the `.msg` files in
 //! `msgs/abot_msgs/msg` and `msgs/std/*/msg` (see `build.rs`). Nothing here repeats a layout by hand.
 //!
-//! Every type implements [`ros2_client::Message`] for DDS, [`RosMessage`] for its names and its
+//! Every type implements [`RosMessage`] for its names and its
 //! `ros2msg` schema (MCAP), and [`Sample`] for deterministic test values. [`encode`] and [`decode`]
 //! give the serialized payload exactly as it travels in a DDS sample or a rosbag2 MCAP record:
 //! the 4-byte encapsulation header followed by little-endian plain CDR (XCDR1).
+//!
+//! With the feature `dds` (enabled by the node shells, `abot-runtime`) every type also implements
+//! `ros2_client::Message`; without it this crate has no DDS dependency, so the pure node cores that
+//! use it build without one. [`topics`] declares the graph's topics (`msgs/topics.yaml`), [`time`]
+//! converts ROS stamps.
 
 use serde::de::DeserializeOwned;
 
 include!(concat!(env!("OUT_DIR"), "/generated.rs"));
+include!(concat!(env!("OUT_DIR"), "/topics.rs"));
+
+pub mod time;
+pub mod topic;
+
+/// What DDS needs of a message type: ros2-client's `Message` with the `dds` feature, serde without.
+#[cfg(feature = "dds")]
+pub trait Wire: ros2_client::Message {}
+#[cfg(feature = "dds")]
+impl<T: ros2_client::Message> Wire for T {}
+/// What DDS needs of a message type: ros2-client's `Message` with the `dds` feature, serde without.
+#[cfg(not(feature = "dds"))]
+pub trait Wire: serde::Serialize + DeserializeOwned {}
+#[cfg(not(feature = "dds"))]
+impl<T: serde::Serialize + DeserializeOwned> Wire for T {}
 
 /// Names and schema of a generated message type.
-pub trait RosMessage:
-    ros2_client::Message + Clone + Default + PartialEq + std::fmt::Debug + Send + Sync + 'static
-{
+pub trait RosMessage: Wire + Clone + Default + PartialEq + std::fmt::Debug + Send + Sync + 'static {
     /// ROS package, e.g. `abot_msgs`.
     const PACKAGE: &'static str;
     /// Message name, e.g. `LowState`.
@@ -34,6 +52,7 @@ pub trait RosMessage:
     }
 
     /// The type name as ros2-client wants it.
+    #[cfg(feature = "dds")]
     fn message_type_name() -> ros2_client::MessageTypeName {
         ros2_client::MessageTypeName::new(Self::PACKAGE, Self::NAME)
     }

@@ -1,5 +1,6 @@
 //! `abot record`, `abot replay`, `abot info`: rosbag2-compatible MCAP bags of the graph.
 
+use abot_msgs::topics;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -157,7 +158,7 @@ pub fn replay(bag: &Path, options: ReplayOptions) -> Result<ExitCode> {
     let mut publishers: BTreeMap<u16, Box<dyn RawPublisher>> = BTreeMap::new();
     for (&id, channel) in &recording.channels {
         // With --clock the replay is the clock: the recorded one would contradict it.
-        if !filter.accepts(&channel.topic) || (options.clock && channel.topic == "/clock") {
+        if !filter.accepts(&channel.topic) || (options.clock && channel.topic == topics::CLOCK.name) {
             continue;
         }
         let topic = remap.get(&channel.topic).cloned().unwrap_or_else(|| channel.topic.clone());
@@ -168,8 +169,11 @@ pub fn replay(bag: &Path, options: ReplayOptions) -> Result<ExitCode> {
             None => log::warn!("not replaying {}: unknown type {}", channel.topic, channel.type_name),
         }
     }
-    let mut clock =
-        if options.clock { Some(Publisher::<ClockMsg>::new(&mut shell.node, "/clock", qos::sensor())?) } else { None };
+    let mut clock = if options.clock {
+        Some(Publisher::<ClockMsg>::new(&mut shell.node, topics::CLOCK.name, qos::sensor())?)
+    } else {
+        None
+    };
     // Let subscribers discover the new writers before the first sample (volatile topics).
     std::thread::sleep(Duration::from_secs_f64(options.wait_s));
     let Some(first) = recording.messages.first().map(|m| m.log_time) else {

@@ -2,6 +2,7 @@
 //! `abot bench bridge` (the motor loop's timing beside a naive sleep loop), `abot bench lockstep`
 //! (real-time factor of the lockstep sim graph).
 
+use abot_msgs::topics;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::Duration;
@@ -117,14 +118,13 @@ pub fn bridge(seconds: f64) -> Result<ExitCode> {
     let mut shell = bench_shell("bench_bridge", lease.domain)?;
     let mut lowcmd = Publisher::<LowCmd>::new(&mut shell.node, "/bench/lowcmd", qos::ros_default())?;
     let model = RobotModel::tutu();
-    let order: Vec<String> = ["FR", "FL", "RR", "RL"]
-        .iter()
-        .flat_map(|l| ["hip", "thigh", "calf"].map(|j| format!("{l}_{j}_joint")))
-        .collect();
-    let mut core = BridgeCore::new(&model, BridgeConfig::with_joint_order(order))?;
-    let command = motor_bridge::posture_command(model.joint_names(), &model.nominal_pose(), 40.0, 1.0, "bench");
-    let period: i64 = 5_000_000;
-    let ticks = (seconds * 200.0) as usize;
+    let mut core = BridgeCore::new(&model, BridgeConfig::for_robot(&model))?;
+    let stand = model.profile().gains.stand;
+    let command =
+        motor_bridge::posture_command(model.joint_names(), &model.nominal_pose(), stand.kp, stand.kd, "bench");
+    let motor_hz = model.profile().rates.motor_hz;
+    let period = (1e9 / motor_hz).round() as i64;
+    let ticks = (seconds * motor_hz) as usize;
     let mut work = |core: &mut BridgeCore| {
         let now = monotonic_ns();
         core.on_command(&command, now).ok();
@@ -144,7 +144,7 @@ pub fn bridge(seconds: f64) -> Result<ExitCode> {
     let naive_missed = ((wakes.last().unwrap() - wakes[0]) / period) as u64 + 1 - wakes.len() as u64;
     report("naive sleep(period)", &naive, period, naive_missed);
     // The bridge's loop: absolute deadlines with clock_nanosleep.
-    let mut rate = RateLoop::new(abot_runtime::Clock::wall(), 200.0);
+    let mut rate = RateLoop::new(abot_runtime::Clock::wall(), motor_hz);
     let mut wakes = Vec::with_capacity(ticks);
     for _ in 0..ticks {
         rate.wait();
@@ -193,7 +193,7 @@ pub fn lockstep(seconds: f64) -> Result<ExitCode> {
     let run_dir = std::env::temp_dir().join(format!("abot-bench-lockstep-{}", std::process::id()));
     let mut graph = launch_quietly("launch_configs/sim_stand.yaml", &run_dir, lease.domain)?;
     let mut shell = bench_shell("bench_clock", lease.domain)?;
-    let mut clock = Subscription::<ClockMsg>::new(&mut shell.node, "/clock", qos::sensor())?;
+    let mut clock = Subscription::<ClockMsg>::new(&mut shell.node, topics::CLOCK.name, qos::sensor())?;
     let first = clock.next_within(Duration::from_secs(30)).context("the lockstep graph never started its clock")?;
     let (t0, w0) = (from_ros_time(&first.clock), std::time::Instant::now());
     let mut last = t0;
@@ -211,7 +211,7 @@ pub fn lockstep(seconds: f64) -> Result<ExitCode> {
     println!(
         "  {sim:.2} s of sim time in {wall:.2} s of wall time: real-time factor {:.2} ({:.0} ticks/s)",
         sim / wall,
-        sim / wall * 200.0
+        sim / wall * abot_robot::RobotModel::tutu().profile().rates.motor_hz
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -1,5 +1,6 @@
 //! `abot command SKILL` and `abot estop`: what an operator types to drive the graph.
 
+use abot_msgs::topics;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -8,7 +9,7 @@ use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::std_msgs::msg::Bool;
 use abot_runtime::{qos, NodeFile, NodeSetup, Publisher, Shell, Subscription};
 use anyhow::{bail, Result};
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Quaternion, UnitQuaternion};
 
 /// Discovery of a new participant's writer by the graph's readers on loopback takes well under
 /// this (RustDDS announces every 100 ms or so).
@@ -26,8 +27,9 @@ fn shell(name: &str) -> Result<Shell> {
 /// Sends a skill to the arbiter and reports its answer from `/behavior/state`.
 pub fn command(skill: &str, motion: Option<String>, timeout: Duration) -> Result<ExitCode> {
     let mut shell = shell("abot_command")?;
-    let mut states = Subscription::<BehaviorState>::new(&mut shell.node, "/behavior/state", qos::latched())?;
-    let mut publisher = Publisher::<BehaviorCommand>::new(&mut shell.node, "/behavior/command", qos::ros_default())?;
+    let mut states = Subscription::<BehaviorState>::new(&mut shell.node, topics::BEHAVIOR_STATE.name, qos::latched())?;
+    let mut publisher =
+        Publisher::<BehaviorCommand>::new(&mut shell.node, topics::BEHAVIOR_COMMAND.name, qos::ros_default())?;
     let deadline = Instant::now() + timeout;
     // The arbiter's latched state tells us it is there; its count of applied commands tells us
     // when ours has been answered.
@@ -66,10 +68,11 @@ pub fn command(skill: &str, motion: Option<String>, timeout: Duration) -> Result
 /// Latches the e-stop (bridge and arbiter damp until `abot command estop_reset`).
 pub fn estop() -> Result<ExitCode> {
     let mut shell = shell("abot_estop")?;
-    let mut publisher = Publisher::<Bool>::new(&mut shell.node, "/estop", qos::latched())?;
+    let mut publisher = Publisher::<Bool>::new(&mut shell.node, topics::ESTOP.name, qos::latched())?;
     // The bridge's latched status shows the graph is there; /estop is latched (transient local),
     // so a subscriber that matches after the write still receives it while we linger.
-    let mut status = Subscription::<BridgeStatus>::new(&mut shell.node, "/motor_bridge/status", qos::ros_default())?;
+    let mut status =
+        Subscription::<BridgeStatus>::new(&mut shell.node, topics::BRIDGE_STATUS.name, qos::ros_default())?;
     if status.next_within(Duration::from_secs(5)).is_none() {
         bail!("no motor_bridge on /motor_bridge/status: is the graph running on this ROS_DOMAIN_ID?");
     }
@@ -86,10 +89,11 @@ pub fn estop() -> Result<ExitCode> {
 /// of its IMU (`/lowstate`, as the robot itself measures it) and the arbiter's states meanwhile.
 pub fn drive(vx: f64, vy: f64, yaw_rate: f64, seconds: f64) -> Result<ExitCode> {
     let mut shell = shell("abot_drive")?;
-    let mut status = Subscription::<LocomotionStatus>::new(&mut shell.node, "/locomotion/status", qos::ros_default())?;
-    let mut states = Subscription::<BehaviorState>::new(&mut shell.node, "/behavior/state", qos::latched())?;
-    let mut lowstate = Subscription::<LowState>::new(&mut shell.node, "/lowstate", qos::sensor())?;
-    let mut publisher = Publisher::<Twist>::new(&mut shell.node, "/cmd_vel", qos::ros_default())?;
+    let mut status =
+        Subscription::<LocomotionStatus>::new(&mut shell.node, topics::LOCOMOTION_STATUS.name, qos::ros_default())?;
+    let mut states = Subscription::<BehaviorState>::new(&mut shell.node, topics::BEHAVIOR_STATE.name, qos::latched())?;
+    let mut lowstate = Subscription::<LowState>::new(&mut shell.node, topics::LOWSTATE.name, qos::sensor())?;
+    let mut publisher = Publisher::<Twist>::new(&mut shell.node, topics::CMD_VEL.name, qos::ros_default())?;
     let Some(first) = status.next_within(Duration::from_secs(5)) else {
         bail!("no perceptive_locomotion on /locomotion/status: is a walking graph running on this ROS_DOMAIN_ID?");
     };
@@ -107,8 +111,8 @@ pub fn drive(vx: f64, vy: f64, yaw_rate: f64, seconds: f64) -> Result<ExitCode> 
     let mut watch = |lowstate: &mut Subscription<LowState>, states: &mut Subscription<BehaviorState>| {
         for s in lowstate.drain() {
             let o = &s.imu_orientation;
-            let up = UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)) * Vector3::z();
-            worst_tilt = worst_tilt.max(up.z.clamp(-1.0, 1.0).acos().to_degrees());
+            let tilt = abot_robot::tilt_deg(&UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)));
+            worst_tilt = worst_tilt.max(tilt);
         }
         for s in states.drain() {
             if visited.last() != Some(&s.state) {
@@ -142,8 +146,8 @@ pub fn drive(vx: f64, vy: f64, yaw_rate: f64, seconds: f64) -> Result<ExitCode> 
 /// Publishes a `/goal_pose` at (x, y) in `frame` (`base` or `odom`) and reports the arbiter's answer.
 pub fn goal(x: f64, y: f64, frame: &str, timeout: Duration) -> Result<ExitCode> {
     let mut shell = shell("abot_goal")?;
-    let mut states = Subscription::<BehaviorState>::new(&mut shell.node, "/behavior/state", qos::latched())?;
-    let mut publisher = Publisher::<PoseStamped>::new(&mut shell.node, "/goal_pose", qos::ros_default())?;
+    let mut states = Subscription::<BehaviorState>::new(&mut shell.node, topics::BEHAVIOR_STATE.name, qos::latched())?;
+    let mut publisher = Publisher::<PoseStamped>::new(&mut shell.node, topics::GOAL_POSE.name, qos::ros_default())?;
     if states.next_within(timeout).is_none() {
         bail!("no behavior_arbiter answered on /behavior/state within {timeout:?}");
     }

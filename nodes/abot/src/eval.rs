@@ -8,6 +8,7 @@
 //! - Omnidirectional tracking (§5.3.2, Table 9): forward 40 m at 1.0 m/s, lateral 5 m, backward
 //!   5 m at −1.0 m/s → position deviation and heading drift.
 
+use abot_msgs::topics;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode};
@@ -40,21 +41,8 @@ const ROBUST_END: Nanos = 14 * SEC;
 /// The gait's cycle (launch config `gait_period_s`), the window of the averaged velocity.
 const GAIT_CYCLE: Nanos = 400_000_000;
 
-/// A fall: tipped beyond this, the base this low, or the arbiter's recovery.
-const FALL_TILT_DEG: f64 = 45.0;
-const FALL_HEIGHT_M: f64 = 0.15;
-
-/// One ground-truth sample.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Sample {
-    pub t: Nanos,
-    pub position: Vector3<f64>,
-    pub yaw: f64,
-    /// Yaw rate, rad/s (the world z component of the angular velocity).
-    pub yaw_rate: f64,
-    pub tilt_deg: f64,
-    pub velocity_body: Vector3<f64>,
-}
+/// One ground-truth sample (the grading's own type, shared with the tests).
+pub(crate) type Sample = abot_metrics::GroundTruth;
 
 /// What one run recorded.
 pub(crate) struct Run {
@@ -64,16 +52,15 @@ pub(crate) struct Run {
     pub transitions: Vec<(Nanos, String, String)>,
 }
 
-impl Sample {
-    /// Tipped or down once walking was asked for.
-    fn is_fall(&self) -> bool {
-        self.t >= WALK_AT && (self.tilt_deg > FALL_TILT_DEG || self.position.z < FALL_HEIGHT_M)
-    }
+/// Tipped or down once walking was asked for.
+fn is_fall(s: &Sample) -> bool {
+    s.time >= WALK_AT && abot_metrics::is_fall(s)
 }
 
 impl Run {
+    /// A fall: tipped, down, or the arbiter's recovery.
     pub fn fell(&self) -> bool {
-        self.recovered_by_arbiter || self.samples.iter().any(Sample::is_fall)
+        self.recovered_by_arbiter || self.samples.iter().any(is_fall)
     }
 }
 
@@ -157,10 +144,10 @@ pub(crate) type Schedule = dyn Fn(Nanos) -> Option<Vector3<f64>>;
 
 fn drive(shell: &mut Shell, graph: &mut Child, schedule: &Schedule, end: Nanos) -> Result<Run> {
     let node = &mut shell.node;
-    let mut truth = Subscription::<Odometry>::new(node, "/sim/ground_truth", qos::sensor())?;
-    let mut states = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
-    let mut skills = Publisher::<BehaviorCommand>::new(node, "/behavior/command", qos::ros_default())?;
-    let mut cmd_vel = Publisher::<Twist>::new(node, "/cmd_vel", qos::ros_default())?;
+    let mut truth = Subscription::<Odometry>::new(node, topics::GROUND_TRUTH.name, qos::sensor())?;
+    let mut states = Subscription::<BehaviorState>::new(node, topics::BEHAVIOR_STATE.name, qos::latched())?;
+    let mut skills = Publisher::<BehaviorCommand>::new(node, topics::BEHAVIOR_COMMAND.name, qos::ros_default())?;
+    let mut cmd_vel = Publisher::<Twist>::new(node, topics::CMD_VEL.name, qos::ros_default())?;
 
     // Wait for the arbiter (its latched state) and let it discover our writer, then script the
     // stand-up and the switch to walking by stamp.
@@ -179,8 +166,8 @@ fn drive(shell: &mut Shell, graph: &mut Child, schedule: &Schedule, end: Nanos) 
     while now < end {
         for odom in truth.drain() {
             now = from_ros_time(&odom.header.stamp);
-            let s = sample(&odom);
-            fell |= s.is_fall();
+            let s = Sample::from_odometry(&odom);
+            fell |= is_fall(&s);
             run.samples.push(s);
             last_progress = Instant::now();
         }
@@ -211,21 +198,6 @@ fn drive(shell: &mut Shell, graph: &mut Child, schedule: &Schedule, end: Nanos) 
     Ok(run)
 }
 
-fn sample(odom: &Odometry) -> Sample {
-    let o = &odom.pose.pose.orientation;
-    let q = UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z));
-    let p = &odom.pose.pose.position;
-    let v = &odom.twist.twist.linear;
-    Sample {
-        t: from_ros_time(&odom.header.stamp),
-        position: Vector3::new(p.x, p.y, p.z),
-        yaw: q.euler_angles().2,
-        yaw_rate: odom.twist.twist.angular.z,
-        tilt_deg: (q * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees(),
-        velocity_body: Vector3::new(v.x, v.y, v.z),
-    }
-}
-
 /// A one-line progress bar on stderr.
 pub(crate) fn progress(done: usize, total: usize, what: &str) {
     let width = 30;
@@ -237,14 +209,7 @@ pub(crate) fn progress(done: usize, total: usize, what: &str) {
     }
 }
 
-pub(crate) fn mean(values: impl Iterator<Item = f64>) -> f64 {
-    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
-    if n == 0 {
-        f64::NAN
-    } else {
-        sum / n as f64
-    }
-}
+pub(crate) use abot_metrics::mean;
 
 /// Robust-baseline metrics of one run.
 struct Robust {
@@ -260,24 +225,28 @@ fn grade_robust(run: &Run, command: Vector3<f64>) -> Robust {
     let undisturbed = run
         .samples
         .iter()
-        .filter(|s| s.t >= SETTLED_AT && (s.t < PUSH_AT || s.t >= push_end + 2 * SEC) && s.t < ROBUST_END);
+        .filter(|s| s.time >= SETTLED_AT && (s.time < PUSH_AT || s.time >= push_end + 2 * SEC) && s.time < ROBUST_END);
     let velocity_error = mean(undisturbed.map(|s| (s.velocity_body.xy() - command.xy()).norm()));
     // Recovery: from the end of the push until the velocity, averaged over one gait cycle (the
     // trot's own sway is not a disturbance), is back within 0.15 m/s of the command and the base
     // within 10 deg of level, for 0.5 s.
     let cycle_mean = |t: Nanos| {
-        let v: Vec<Vector2<f64>> =
-            run.samples.iter().filter(|u| u.t > t - GAIT_CYCLE && u.t <= t).map(|u| u.velocity_body.xy()).collect();
+        let v: Vec<Vector2<f64>> = run
+            .samples
+            .iter()
+            .filter(|u| u.time > t - GAIT_CYCLE && u.time <= t)
+            .map(|u| u.velocity_body.xy())
+            .collect();
         v.iter().sum::<Vector2<f64>>() / v.len().max(1) as f64
     };
-    let after: Vec<&Sample> = run.samples.iter().filter(|s| s.t >= push_end).collect();
-    let ok = |s: &Sample| (cycle_mean(s.t) - command.xy()).norm() < 0.15 && s.tilt_deg < 10.0;
+    let after: Vec<&Sample> = run.samples.iter().filter(|s| s.time >= push_end).collect();
+    let ok = |s: &Sample| (cycle_mean(s.time) - command.xy()).norm() < 0.15 && s.tilt_deg < 10.0;
     let mut recovery_s = None;
     if !run.fell() {
         for (k, s) in after.iter().enumerate() {
-            let window: Vec<&&Sample> = after[k..].iter().take_while(|u| u.t <= s.t + SEC / 2).collect();
-            if window.last().is_some_and(|u| u.t >= s.t + SEC / 2 - 10_000_000) && window.iter().all(|u| ok(u)) {
-                recovery_s = Some((s.t - push_end) as f64 / 1e9);
+            let window: Vec<&&Sample> = after[k..].iter().take_while(|u| u.time <= s.time + SEC / 2).collect();
+            if window.last().is_some_and(|u| u.time >= s.time + SEC / 2 - 10_000_000) && window.iter().all(|u| ok(u)) {
+                recovery_s = Some((s.time - push_end) as f64 / 1e9);
                 break;
             }
         }
@@ -289,7 +258,7 @@ fn grade_robust(run: &Run, command: Vector3<f64>) -> Robust {
 /// commanded direction (or at the end), its distance from the straight line it was told to walk,
 /// and how far its heading turned.
 fn grade_tracking(run: &Run, direction: Vector2<f64>, distance: f64) -> (f64, f64, f64) {
-    let walking: Vec<&Sample> = run.samples.iter().filter(|s| s.t >= WALK_AT).collect();
+    let walking: Vec<&Sample> = run.samples.iter().filter(|s| s.time >= WALK_AT).collect();
     let start = walking[0];
     let (sin, cos) = start.yaw.sin_cos();
     // The commanded direction in the world, from the heading at the start.
@@ -381,7 +350,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
         let command = Vector3::new(v, 0.0, 0.0);
         let run = run_scenario(&config, &work.join(&name), command, ROBUST_END)?;
         if k == 0 {
-            velocity_rows.extend(run.samples.iter().map(|s| (name.clone(), s.t, command, s.velocity_body)));
+            velocity_rows.extend(run.samples.iter().map(|s| (name.clone(), s.time, command, s.velocity_body)));
         }
         results.push(((v, payload, com), grade_robust(&run, command)));
     }
@@ -433,7 +402,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
         let config = config_with_params(BASE_CONFIG, "mujoco_sim", configs.join(format!("{name}.yaml")), &[])?;
         let end = SETTLED_AT + ((distance / speed + 3.0) * 1e9) as Nanos;
         let run = run_scenario(&config, &work.join(&name), *command, end)?;
-        velocity_rows.extend(run.samples.iter().map(|s| (label.to_string(), s.t, *command, s.velocity_body)));
+        velocity_rows.extend(run.samples.iter().map(|s| (label.to_string(), s.time, *command, s.velocity_body)));
         let (deviation, drift, covered) = grade_tracking(&run, command.xy().normalize(), *distance);
         tracking.push((label, *distance, covered, deviation, drift, run.fell(), *report));
     }
@@ -544,11 +513,11 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
     let mut shell = Shell::start(&setup)?;
     let node = &mut shell.node;
     let record = qos::ros_default().history(ros2_client::qos::History::KeepLast { depth: 5000 });
-    let mut truth = Subscription::<Odometry>::new(node, "/sim/ground_truth", qos::sensor())?;
-    let mut lowstate = Subscription::<LowState>::new(node, "/lowstate", record.clone())?;
-    let mut tracking = Subscription::<TrackingStatus>::new(node, "/motion_tracker/status", record)?;
-    let mut states = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
-    let mut skills = Publisher::<BehaviorCommand>::new(node, "/behavior/command", qos::ros_default())?;
+    let mut truth = Subscription::<Odometry>::new(node, topics::GROUND_TRUTH.name, qos::sensor())?;
+    let mut lowstate = Subscription::<LowState>::new(node, topics::LOWSTATE.name, record.clone())?;
+    let mut tracking = Subscription::<TrackingStatus>::new(node, topics::TRACKING_STATUS.name, record)?;
+    let mut states = Subscription::<BehaviorState>::new(node, topics::BEHAVIOR_STATE.name, qos::latched())?;
+    let mut skills = Publisher::<BehaviorCommand>::new(node, topics::BEHAVIOR_COMMAND.name, qos::ros_default())?;
     let mut graph = launch(&config, run_dir, lease.domain)?;
 
     let result = (|| -> Result<ClipResult> {

@@ -63,8 +63,8 @@ pub struct Graded {
 
 /// Grades `run` between `from` and `to` against `command` (tracking measured from `settle_from`).
 fn grade(run: &Run, command: &Vector3<f64>, from: Nanos, settle_from: Nanos, to: Nanos) -> Graded {
-    let during = || run.samples.iter().filter(|s| s.t >= from && s.t < to);
-    let settled = || run.samples.iter().filter(|s| s.t >= settle_from && s.t < to);
+    let during = || run.samples.iter().filter(|s| s.time >= from && s.time < to);
+    let settled = || run.samples.iter().filter(|s| s.time >= settle_from && s.time < to);
     Graded {
         fell: run.fell(),
         recovered: run.recovered_by_arbiter,
@@ -183,7 +183,7 @@ pub fn sequences(seeds: &[u64], length: Nanos, configs: &Path, work: &Path) -> R
             move |t: Nanos| segments.iter().find(|s| s.from <= t && t < s.to).and_then(|s| s.command)
         };
         let run = run_schedule(&config, &work.join(&name), &schedule, WALK_AT + length)?;
-        let last = run.samples.last().map_or(WALK_AT, |s| s.t);
+        let last = run.samples.last().map_or(WALK_AT, |s| s.time);
         let graded: Vec<(Segment, Graded)> = segments
             .into_iter()
             .filter(|s| s.from < last)
@@ -194,7 +194,7 @@ pub fn sequences(seeds: &[u64], length: Nanos, configs: &Path, work: &Path) -> R
                 (s, g)
             })
             .collect();
-        let worst_tilt_deg = run.samples.iter().filter(|s| s.t >= WALK_AT).map(|s| s.tilt_deg).fold(0.0, f64::max);
+        let worst_tilt_deg = run.samples.iter().filter(|s| s.time >= WALK_AT).map(|s| s.tilt_deg).fold(0.0, f64::max);
         out.push(Sequence {
             seed,
             driven_s: (last - WALK_AT) as f64 / 1e9,

@@ -1,6 +1,7 @@
 //! Echo and ping nodes: the smallest real DDS nodes, used by the latency benchmark and by the
 //! launcher's own tests.
 
+use abot_msgs::topics;
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -21,8 +22,8 @@ fn setup(params: Option<PathBuf>, default_name: &str) -> Result<NodeSetup> {
 
 pub fn echo_main(params: Option<PathBuf>) -> Result<ExitCode> {
     let mut setup = setup(params, "echo")?;
-    let sub_topic: String = setup.params.get("sub_topic", "/ping".to_string())?;
-    let pub_topic: String = setup.params.get("pub_topic", "/pong".to_string())?;
+    let sub_topic: String = setup.params.get("sub_topic", topics::PING.name.to_string())?;
+    let pub_topic: String = setup.params.get("pub_topic", topics::PONG.name.to_string())?;
     let count: u64 = setup.params.get("count", 0)?;
     setup.params.clone().finish()?;
     let mut shell = Shell::start(&setup)?;
@@ -112,8 +113,8 @@ pub fn run_pinger(
 
 pub fn ping_main(params: Option<PathBuf>) -> Result<ExitCode> {
     let mut setup = setup(params, "ping")?;
-    let sub_topic: String = setup.params.get("sub_topic", "/pong".to_string())?;
-    let pub_topic: String = setup.params.get("pub_topic", "/ping".to_string())?;
+    let sub_topic: String = setup.params.get("sub_topic", topics::PONG.name.to_string())?;
+    let pub_topic: String = setup.params.get("pub_topic", topics::PING.name.to_string())?;
     let rate_hz = setup.params.get_in_range("rate_hz", 200.0, 0.1, 10_000.0)?;
     let seconds = setup.params.get_in_range("seconds", 0.0, 0.0, 86_400.0)?;
     setup.params.clone().finish()?;

@@ -6,14 +6,7 @@ use std::collections::BTreeMap;
 
 use serde::Deserialize;
 
-/// A joint configuration given per joint kind, the same on every leg.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LegPose {
-    pub hip: f64,
-    pub thigh: f64,
-    pub calf: f64,
-}
+use abot_robot::profile::LegPose;
 
 /// What a state does with the motors.
 #[derive(Debug, Clone, PartialEq)]
@@ -150,7 +143,7 @@ pub struct GraphSpec {
     /// The state `/estop` forces; only `estop_reset_skill` leaves it.
     pub estop_state: String,
     pub estop_reset_skill: String,
-    /// Named poses; `nominal` is the robot model's standing pose and need not be listed.
+    /// Named poses beyond the robot profile's (`nominal`, `lying`, ...), which the arbiter adds.
     #[serde(default)]
     pub poses: BTreeMap<String, LegPose>,
     pub states: BTreeMap<String, StateSpec>,
@@ -294,7 +287,7 @@ impl GraphSpec {
     }
 
     fn pose_exists(&self, pose: &str, state: &str) -> Result<(), String> {
-        if pose == "nominal" || self.poses.contains_key(pose) {
+        if self.poses.contains_key(pose) {
             Ok(())
         } else {
             Err(format!("state `{state}` uses unknown pose `{pose}`"))

@@ -1,8 +1,6 @@
-//! behavior_arbiter node: the I/O shell around `ArbiterCore`, ticking at 50 Hz (report §4.2:
-//! "the decision tick ... run[s] at 50 Hz"). On sim time each tick waits (bounded) for the robot
-//! state of that instant, so lockstep runs are deterministic.
-
-use std::time::Duration;
+//! behavior_arbiter node: the I/O shell around `ArbiterCore`, ticking at the decision rate (report
+//! §4.2: "the decision tick ... run[s] at 50 Hz"). On sim time each tick waits (bounded) for the
+//! robot state of that instant, so lockstep runs are deterministic.
 
 use abot_msgs::abot_msgs::msg::{
     BehaviorCommand, BehaviorState, JointTargets, LowState, MotionReference, TrackingStatus,
@@ -10,13 +8,39 @@ use abot_msgs::abot_msgs::msg::{
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Bool;
-use abot_robot::RobotModel;
+use abot_msgs::time::{from_ros_time, Nanos};
+use abot_msgs::topic::Topic;
+use abot_msgs::topics;
 use abot_runtime::cmd_vel::CmdVelSubscription;
-use abot_runtime::rate::RateLoop;
-use abot_runtime::time::{from_ros_time, Nanos};
-use abot_runtime::{qos, NodeSetup, Publisher, Shell, Subscription};
+use abot_runtime::node_main::{NodeMain, Schedule, Tick};
+use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
 use anyhow::{Context, Result};
 use behavior_arbiter::{ApproachConfig, ArbiterConfig, ArbiterCore, GraphSpec};
+
+struct Arbiter {
+    core: ArbiterCore,
+    rate_hz: f64,
+    newest_state: Nanos,
+    lowstate: Subscription<LowState>,
+    commands: Subscription<BehaviorCommand>,
+    estop: Subscription<Bool>,
+    cmd_vel: CmdVelSubscription,
+    odometry: Subscription<Odometry>,
+    goals: Subscription<PoseStamped>,
+    tracker_status: Subscription<TrackingStatus>,
+    /// One per runner the graph forwards: `/joint_targets/<runner>`.
+    runners: Vec<(String, Subscription<JointTargets>)>,
+    targets: Publisher<JointTargets>,
+    state: Publisher<BehaviorState>,
+    goal_velocity: Publisher<Twist>,
+    motion_requests: Publisher<MotionReference>,
+}
+
+struct Config {
+    core: ArbiterCore,
+    rate_hz: f64,
+    cmd_vel_stamped: bool,
+}
 
 fn load_graph(param: serde_yaml::Value) -> Result<GraphSpec> {
     let (value, origin) = match param {
@@ -30,7 +54,7 @@ fn load_graph(param: serde_yaml::Value) -> Result<GraphSpec> {
 }
 
 /// §3.3.2's approach law, parameters `approach_*`.
-fn approach_config(p: &mut abot_runtime::Parameters) -> Result<ApproachConfig> {
+fn approach_config(p: &mut Parameters) -> Result<ApproachConfig> {
     let d = ApproachConfig::default();
     Ok(ApproachConfig {
         k_xy: p.get_in_range("approach_k_xy", d.k_xy, 0.01, 10.0)?,
@@ -61,93 +85,122 @@ fn motion_names(folder: &str) -> Result<Vec<String>> {
         .with_context(|| format!("{}: a clip without a name", path.display()))
 }
 
-fn main() -> std::process::ExitCode {
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("behavior_arbiter: {e:#}");
-            std::process::ExitCode::FAILURE
+impl NodeMain for Arbiter {
+    const NAME: &'static str = "behavior_arbiter";
+    type Config = Config;
+
+    fn configure(p: &mut Parameters) -> Result<Config> {
+        let model = p.robot()?;
+        let defaults = ArbiterConfig::default();
+        let config = ArbiterConfig {
+            state_stale_after: p.millis("state_stale_ms", 100.0, 1.0, 10_000.0)?.as_nanos() as Nanos,
+            limit_margin: p.get_in_range("limit_margin", defaults.limit_margin, 0.0, 0.5)?,
+            goal_skill: p.get("goal_skill", defaults.goal_skill.clone())?,
+            approach: approach_config(p)?,
+        };
+        // The state graph: inline in the launch config, or the path of a YAML file holding it.
+        let graph = load_graph(p.require("graph")?)?;
+        // The motion library's folder: `play` commands are checked against its index.
+        let motions = motion_names(&p.get::<String>("motions", "motions".to_string())?)?;
+        // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
+        let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
+        let rate_hz = model.profile().rates.decision_hz;
+        let mut core = ArbiterCore::new(model, graph, config)?;
+        core.set_motions(motions);
+        Ok(Config { core, rate_hz, cmd_vel_stamped })
+    }
+
+    fn connect(c: Config, node: &mut DdsNode) -> Result<Self> {
+        let mut runners = Vec::new();
+        for runner in c.core.runners() {
+            let topic =
+                Topic::<JointTargets>::lookup(&format!("/joint_targets/{runner}")).map_err(anyhow::Error::msg)?;
+            runners.push((runner, Subscription::on(node, topic, 10)?));
+        }
+        log::info!("state graph ready, starting in `{}`", c.core.state());
+        // Topics a foreign ROS 2 tool may write accept every sensible QoS (their declaration).
+        Ok(Arbiter {
+            lowstate: Subscription::on(node, topics::LOWSTATE, 10)?,
+            commands: Subscription::on(node, topics::BEHAVIOR_COMMAND, 10)?,
+            estop: Subscription::on(node, topics::ESTOP, 10)?,
+            cmd_vel: CmdVelSubscription::new(node, topics::CMD_VEL.name, c.cmd_vel_stamped)?,
+            odometry: Subscription::on(node, topics::ODOM, 10)?,
+            goals: Subscription::on(node, topics::GOAL_POSE, 10)?,
+            tracker_status: Subscription::on(node, topics::TRACKING_STATUS, 10)?,
+            runners,
+            targets: Publisher::on(node, topics::ARBITER_COMMAND)?,
+            state: Publisher::on(node, topics::BEHAVIOR_STATE)?,
+            goal_velocity: Publisher::on(node, topics::BEHAVIOR_CMD_VEL)?,
+            motion_requests: Publisher::on(node, topics::MOTION_REQUEST)?,
+            core: c.core,
+            rate_hz: c.rate_hz,
+            newest_state: Nanos::MIN,
+        })
+    }
+
+    fn schedule(&self, _sim_clock: bool) -> Schedule {
+        Schedule::Rate(self.rate_hz)
+    }
+
+    fn tick(&mut self, tick: &Tick) {
+        let now = tick.now;
+        self.take_inputs(now, tick.sync_wait);
+        let core = &mut self.core;
+        let before = core.state().to_string();
+        let out = core.step(now);
+        if let Some((skill, accepted, reason)) = &out.answer {
+            if *accepted {
+                log::info!("command `{skill}` accepted");
+            } else if skill == "goal_pose" {
+                // Counted and rate-limited like any refused input (a flood must not hide the log).
+                self.goals.refuse(&format!("goal rejected: {reason}"));
+            } else {
+                self.commands.refuse(&format!("`{skill}` rejected: {reason}"));
+            }
+        }
+        if core.state() != before {
+            log::info!("{before} -> {}: {}", core.state(), core.behavior_state(now).reason);
+        }
+        if let Some(t) = out.targets {
+            self.targets.publish(t);
+        }
+        if let Some(u) = out.goal_velocity {
+            self.goal_velocity.publish(u);
+        }
+        if let Some(request) = out.motion_request {
+            log::info!("asking the tracker for `{}`", request.name);
+            self.motion_requests.publish(request);
+        }
+        if out.changed || tick.every(5) {
+            let mut state = self.core.behavior_state(now);
+            state.inputs = vec![self.lowstate.stats(), self.commands.stats(), self.estop.stats(), self.cmd_vel.stats()];
+            state.inputs.extend([self.odometry.stats(), self.goals.stats(), self.tracker_status.stats()]);
+            state.inputs.extend(self.runners.iter_mut().map(|(_, sub)| sub.stats()));
+            self.state.publish(state);
         }
     }
 }
 
-fn run() -> Result<()> {
-    let mut setup = NodeSetup::from_args("behavior_arbiter")?;
-    let p = &mut setup.params;
-    let urdf: String = p.get("urdf", "urdf/tutu.urdf".to_string())?;
-    let defaults = ArbiterConfig::default();
-    let config = ArbiterConfig {
-        posture_kp: p.get_in_range("posture_kp", defaults.posture_kp, 0.0, 200.0)?,
-        posture_kd: p.get_in_range("posture_kd", defaults.posture_kd, 0.0, 20.0)?,
-        damping_kd: p.get_in_range("damping_kd", defaults.damping_kd, 0.0, 20.0)?,
-        state_stale_after: (p.get_in_range("state_stale_ms", 100.0, 1.0, 10_000.0)? * 1e6) as Nanos,
-        limit_margin: p.get_in_range("limit_margin", defaults.limit_margin, 0.0, 0.5)?,
-        goal_skill: p.get("goal_skill", defaults.goal_skill.clone())?,
-        approach: approach_config(p)?,
-        max_kp: p.get_in_range("max_kp", defaults.max_kp, 0.0, 1000.0)?,
-        max_kd: p.get_in_range("max_kd", defaults.max_kd, 0.0, 100.0)?,
-    };
-    let rate_hz = p.get_in_range("rate_hz", 50.0, 1.0, 1000.0)?;
-    let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
-    // The state graph: inline in the launch config, or the path of a YAML file holding it.
-    let graph_param: serde_yaml::Value = p.require("graph")?;
-    // The motion library's folder: `play` commands are checked against its index.
-    let motions: String = p.get("motions", "motions".to_string())?;
-    // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
-    let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
-    setup.params.clone().finish()?;
-    let graph = load_graph(graph_param)?;
-    let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading {urdf}"))?;
-    let core_runners = graph.runners();
-    let mut core = ArbiterCore::new(model, graph, config)?;
-    core.set_motions(motion_names(&motions)?);
-
-    let mut shell = Shell::start(&setup)?;
-    let node = &mut shell.node;
-    // Topics a foreign ROS 2 tool may write accept every sensible QoS (Subscription::from_any).
-    let mut lowstate = Subscription::<LowState>::new(node, "/lowstate", qos::ros_default())?;
-    let mut commands = Subscription::<BehaviorCommand>::from_any(node, "/behavior/command", 10)?;
-    let mut estop = Subscription::<Bool>::from_any(node, "/estop", 10)?;
-    let mut cmd_vel = CmdVelSubscription::new(node, "/cmd_vel", cmd_vel_stamped)?;
-    let mut targets = Publisher::<JointTargets>::new(node, "/arbiter/command", qos::command())?;
-    let mut state_pub = Publisher::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
-    let mut odometry = Subscription::<Odometry>::new(node, "/odom", qos::ros_default())?;
-    let mut goals = Subscription::<PoseStamped>::from_any(node, "/goal_pose", 10)?;
-    let mut goal_velocity = Publisher::<Twist>::new(node, "/behavior/cmd_vel", qos::ros_default())?;
-    let mut motion_requests = Publisher::<MotionReference>::new(node, "/motion_tracker/request", qos::ros_default())?;
-    let mut tracker_status = Subscription::<TrackingStatus>::new(node, "/motion_tracker/status", qos::ros_default())?;
-    // One subscription per runner the graph forwards: /joint_targets/<runner>.
-    let mut runners = Vec::new();
-    for runner in core_runners {
-        let topic = format!("/joint_targets/{runner}");
-        runners.push((runner, Subscription::<JointTargets>::new(node, &topic, qos::command())?));
-    }
-    log::info!("state graph ready, starting in `{}`", core.state());
-
-    let mut rate = RateLoop::new(shell.clock.clone(), rate_hz);
-    let mut ticks: u64 = 0;
-    let mut newest_state: Nanos = Nanos::MIN;
-    while !shell.should_stop() {
-        let Some(tick) = rate.wait() else { continue };
-        let now = if shell.clock.is_sim() { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
-        // Lockstep: decide on the state of this very instant, and on the active runner's output
-        // computed from it (bounded waits); otherwise on the newest of each.
-        let wait = if shell.clock.is_sim() { sync_timeout } else { Duration::ZERO };
-        lowstate.feed_until(
+impl Arbiter {
+    /// Lockstep: decide on the state of this very instant, and on the active runner's output
+    /// computed from it (bounded waits); otherwise on the newest of each.
+    fn take_inputs(&mut self, now: Nanos, wait: std::time::Duration) {
+        let (core, newest_state) = (&mut self.core, &mut self.newest_state);
+        self.lowstate.feed_until(
             now,
             wait,
             |s| from_ros_time(&s.header.stamp),
             |s| {
-                newest_state = newest_state.max(from_ros_time(&s.header.stamp));
+                *newest_state = (*newest_state).max(from_ros_time(&s.header.stamp));
                 core.on_lowstate(s, now)
             },
         );
         let in_use = core.runners_in_use();
-        for (runner, sub) in &mut runners {
-            let wait = if in_use.contains(runner) { wait } else { Duration::ZERO };
+        for (runner, sub) in &mut self.runners {
+            let wait = if in_use.contains(runner) { wait } else { std::time::Duration::ZERO };
             let mut refused = Vec::new();
             sub.feed_until(
-                newest_state,
+                *newest_state,
                 wait,
                 |t| from_ros_time(&t.input_stamp),
                 |t| {
@@ -160,61 +213,29 @@ fn run() -> Result<()> {
                 sub.refuse(&reason);
             }
         }
-        for status in tracker_status.drain() {
+        for status in self.tracker_status.drain() {
             if status.done {
                 core.on_runner_done("tracking", &status.motion);
             }
         }
-        for odom in odometry.drain() {
+        for odom in self.odometry.drain() {
             core.on_odometry(odom);
         }
-        goals.for_each(|goal| {
+        self.goals.for_each(|goal| {
             log::info!("goal ({:.2}, {:.2}) in `{}`", goal.pose.position.x, goal.pose.position.y, goal.header.frame_id);
             core.on_goal(goal)
         });
-        estop.for_each(|stop| {
+        self.estop.for_each(|stop| {
             core.on_estop(stop.data);
             Ok(())
         });
-        cmd_vel.for_each(|twist| core.on_cmd_vel(&twist));
-        for command in commands.drain() {
+        self.cmd_vel.for_each(|twist| core.on_cmd_vel(&twist));
+        for command in self.commands.drain() {
             core.on_command(command);
         }
-        let before = core.state().to_string();
-        let out = core.step(now);
-        if let Some((skill, accepted, reason)) = &out.answer {
-            if *accepted {
-                log::info!("command `{skill}` accepted");
-            } else {
-                // Counted and rate-limited like any refused input (a flood must not hide the log).
-                if skill == "goal_pose" {
-                    goals.refuse(&format!("goal rejected: {reason}"));
-                } else {
-                    commands.refuse(&format!("`{skill}` rejected: {reason}"));
-                }
-            }
-        }
-        if core.state() != before {
-            log::info!("{before} -> {}: {}", core.state(), core.behavior_state(now).reason);
-        }
-        if let Some(t) = out.targets {
-            targets.publish(t);
-        }
-        if let Some(u) = out.goal_velocity {
-            goal_velocity.publish(u);
-        }
-        if let Some(request) = out.motion_request {
-            log::info!("asking the tracker for `{}`", request.name);
-            motion_requests.publish(request);
-        }
-        if out.changed || ticks.is_multiple_of(5) {
-            let mut state = core.behavior_state(now);
-            state.inputs = vec![lowstate.stats(), commands.stats(), estop.stats(), cmd_vel.stats(), odometry.stats()];
-            state.inputs.extend([goals.stats(), tracker_status.stats()]);
-            state.inputs.extend(runners.iter_mut().map(|(_, sub)| sub.stats()));
-            state_pub.publish(state);
-        }
-        ticks += 1;
     }
-    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    run_node::<Arbiter>()
 }

@@ -2,16 +2,15 @@
 //! scheduling, and the posture behaviours' targets.
 
 use abot_msgs::abot_msgs::msg::{BehaviorCommand, LowState};
+use abot_msgs::time::{to_ros_time, Nanos};
+use abot_msgs::topics;
 use abot_robot::RobotModel;
-use abot_runtime::time::{to_ros_time, Nanos};
 use behavior_arbiter::{min_jerk, ArbiterConfig, ArbiterCore, GraphSpec};
 
 const GRAPH: &str = r#"
 initial: passive
 estop_state: estop
 estop_reset_skill: estop_reset
-poses:
-  lying: {hip: 0.0, thigh: 1.2, calf: -2.7}
 states:
   passive:  {behavior: damping}
   stand_up: {behavior: move_to, pose: nominal, duration_s: 2.0, next: stand}
@@ -186,12 +185,21 @@ fn a_bad_graph_is_refused_naming_the_problem() {
         ("{behavior: hold, pose: nominal}", "{behavior: hold}", "needs a `pose`"),
         ("duration_s: 2.0, next: stand}", "duration_s: 0.0, next: stand}", "duration_s must be > 0"),
         ("initial: passive", "initial: flying", "initial names unknown state `flying`"),
+        // The robot's poses are its profile's; a graph adds poses but may not redefine them.
+        (
+            "states:",
+            "poses:\n  lying: {hip: 0.0, thigh: 1.0, calf: -2.0}\nstates:",
+            "pose `lying` is the robot profile's",
+        ),
     ] {
         let yaml = GRAPH.replacen(from, to, 1);
         assert_ne!(yaml, GRAPH, "pattern {from}");
         let error = ArbiterCore::new(RobotModel::tutu(), graph(&yaml), ArbiterConfig::default()).unwrap_err();
         assert!(error.to_string().contains(why), "{error}");
     }
+    let crouch = GRAPH.replacen("states:", "poses:\n  crouch: {hip: 0.0, thigh: 1.0, calf: -2.0}\nstates:", 1);
+    let crouch = crouch.replacen("pose: lying, duration_s", "pose: crouch, duration_s", 1);
+    assert!(ArbiterCore::new(RobotModel::tutu(), graph(&crouch), ArbiterConfig::default()).is_ok());
     // Unknown keys are a YAML error, not silently ignored.
     assert!(serde_yaml::from_str::<GraphSpec>(&GRAPH.replace("next: passive", "nxt: passive")).is_err());
 }
@@ -548,7 +556,7 @@ fn a_fresh_cmd_vel_enters_locomotion_from_stand_and_only_from_stand() {
     tick(&mut a, 3040 * MS, Some((0.0, 40.0)));
     assert_eq!(a.state(), "locomotion");
     let s = a.behavior_state(3040 * MS);
-    assert!(s.reason.contains("/cmd_vel"), "{}", s.reason);
+    assert!(s.reason.contains(topics::CMD_VEL.name), "{}", s.reason);
     assert_eq!(s.commands_received, before, "not an operator command");
     // Non-finite commands are refused by name.
     let err = a.on_cmd_vel(&twist(f64::NAN, 0.0, 0.0)).unwrap_err();

@@ -79,7 +79,7 @@ fn planted_feet(model: &RobotModel, motion: &Motion) -> Vec<Vector3<f64>> {
 fn point_foot_tutu() -> RobotModel {
     let urdf = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/tutu.urdf")).unwrap();
     let urdf = urdf.replace(r#"<sphere radius="0.022"/>"#, r#"<box size="0.01 0.01 0.01"/>"#);
-    let model = RobotModel::from_urdf_str(&urdf).unwrap();
+    let model = RobotModel::from_urdf_str(&urdf, RobotModel::tutu().profile().clone()).unwrap();
     assert!(model.legs().iter().all(|l| l.foot_radius == 0.0));
     model
 }

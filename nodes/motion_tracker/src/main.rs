@@ -1,90 +1,91 @@
-//! motion_tracker node: the I/O shell around `TrackerCore`, ticking at 50 Hz (§4.2). On sim time
-//! each tick waits (bounded) for the robot state of that instant, so lockstep runs repeat.
+//! motion_tracker node: the I/O shell around `TrackerCore`, ticking at the decision rate (§4.2:
+//! 50 Hz). On sim time each tick waits (bounded) for the robot state of that instant.
 
 use std::path::Path;
-use std::time::Duration;
 
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LowState, MotionReference, TrackingStatus};
-use abot_robot::RobotModel;
-use abot_runtime::rate::RateLoop;
-use abot_runtime::time::from_ros_time;
-use abot_runtime::{qos, NodeSetup, Publisher, Shell, Subscription};
-use anyhow::{bail, Context, Result};
+use abot_msgs::time::from_ros_time;
+use abot_msgs::topics;
+use abot_runtime::node_main::{NodeMain, Schedule, Tick};
+use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
+use anyhow::{bail, Result};
 use motion_tracker::flow::FlowPolicy;
 use motion_tracker::tracker::{Backend, FlowState, TrackerCore};
 use motion_tracker::Library;
 
-fn main() -> std::process::ExitCode {
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("motion_tracker: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+struct Tracker {
+    core: TrackerCore,
+    lowstate: Subscription<LowState>,
+    behavior: Subscription<BehaviorState>,
+    requests: Subscription<MotionReference>,
+    targets: Publisher<JointTargets>,
+    status: Publisher<TrackingStatus>,
 }
 
-fn run() -> Result<()> {
-    let mut setup = NodeSetup::from_args("motion_tracker")?;
-    let p = &mut setup.params;
-    let urdf: String = p.get("urdf", "urdf/tutu.urdf".to_string())?;
-    let motions: String = p.get("motions", "motions".to_string())?;
-    let backend_name: String = p.get("backend", "reference".to_string())?;
-    let policy: String = p.get("policy", "policies/tracking_random".to_string())?;
-    let seed: u64 = p.get("seed", 0)?;
-    let kp = p.get_in_range("reference_kp", 40.0, 0.0, 200.0)?;
-    let kd = p.get_in_range("reference_kd", 1.0, 0.0, 20.0)?;
-    let rate_hz = p.get_in_range("rate_hz", 50.0, 1.0, 1000.0)?;
-    let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
-    setup.params.clone().finish()?;
-    let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading {urdf}"))?;
-    let library = Library::load(Path::new(&motions), &model)?;
-    let backend = match backend_name.as_str() {
-        "reference" => Backend::Reference { kp, kd },
-        "flow" => {
-            let policy = FlowPolicy::load(Path::new(&policy), &model, seed).map_err(anyhow::Error::msg)?;
-            if (policy.contract.rate_hz - rate_hz).abs() > 1e-9 {
-                bail!(
-                    "policy contract: field `rate_hz`: {} Hz, the tracker runs at {rate_hz} Hz",
-                    policy.contract.rate_hz
-                );
+impl NodeMain for Tracker {
+    const NAME: &'static str = "motion_tracker";
+    type Config = TrackerCore;
+
+    fn configure(p: &mut Parameters) -> Result<TrackerCore> {
+        let model = p.robot()?;
+        let library = Library::load(Path::new(&p.get("motions", "motions".to_string())?), &model)?;
+        let rate_hz = model.profile().rates.decision_hz;
+        let backend = match p.get("backend", "reference".to_string())?.as_str() {
+            "reference" => {
+                Backend::Reference { kp: model.profile().gains.stand.kp, kd: model.profile().gains.stand.kd }
             }
-            Backend::Flow(Box::new(FlowState::new(policy)))
-        }
-        other => bail!("parameter `backend`: unknown backend `{other}` (reference, flow)"),
-    };
-    let mut core = TrackerCore::new(model, library, backend, rate_hz);
+            "flow" => {
+                let folder: String = p.get("policy", "policies/tracking_random".to_string())?;
+                let policy =
+                    FlowPolicy::load(Path::new(&folder), &model, p.get("seed", 0)?).map_err(anyhow::Error::msg)?;
+                if (policy.contract.rate_hz - rate_hz).abs() > 1e-9 {
+                    bail!(
+                        "policy contract: field `rate_hz`: {} Hz, the tracker runs at {rate_hz} Hz",
+                        policy.contract.rate_hz
+                    );
+                }
+                Backend::Flow(Box::new(FlowState::new(policy)))
+            }
+            other => bail!("parameter `backend`: unknown backend `{other}` (reference, flow)"),
+        };
+        Ok(TrackerCore::new(model, library, backend, rate_hz))
+    }
 
-    let mut shell = Shell::start(&setup)?;
-    let node = &mut shell.node;
-    let mut lowstate = Subscription::<LowState>::new(node, "/lowstate", qos::ros_default())?;
-    let mut behavior = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
-    // Requests may come from outside the graph (an agent, a text-to-motion model): any QoS.
-    let mut requests = Subscription::<MotionReference>::from_any(node, "/motion_tracker/request", 10)?;
-    let mut targets = Publisher::<JointTargets>::new(node, "/joint_targets/tracking", qos::command())?;
-    let mut status = Publisher::<TrackingStatus>::new(node, "/motion_tracker/status", qos::ros_default())?;
-    log::info!("motion tracker ready: backend `{backend_name}`, {} clips", core.library().clips.len());
+    fn connect(core: TrackerCore, node: &mut DdsNode) -> Result<Self> {
+        log::info!("motion tracker ready: {} clips", core.library().clips.len());
+        Ok(Tracker {
+            lowstate: Subscription::on(node, topics::LOWSTATE, 10)?,
+            behavior: Subscription::on(node, topics::BEHAVIOR_STATE, 10)?,
+            // Requests may come from outside the graph (an agent, a text-to-motion model).
+            requests: Subscription::on(node, topics::MOTION_REQUEST, 10)?,
+            targets: Publisher::on(node, topics::JOINT_TARGETS_TRACKING)?,
+            status: Publisher::on(node, topics::TRACKING_STATUS)?,
+            core,
+        })
+    }
 
-    let mut rate = RateLoop::new(shell.clock.clone(), rate_hz);
-    while !shell.should_stop() {
-        let Some(tick) = rate.wait() else { continue };
-        let now = if shell.clock.is_sim() { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
-        let wait = if shell.clock.is_sim() { sync_timeout } else { Duration::ZERO };
-        lowstate.feed_until(now, wait, |s| from_ros_time(&s.header.stamp), |s| core.on_lowstate(s, now));
-        for state in behavior.drain() {
-            core.on_behavior_state(&state);
-        }
-        requests.for_each(|request| {
+    fn schedule(&self, _sim_clock: bool) -> Schedule {
+        Schedule::Rate(self.core.rate_hz())
+    }
+
+    fn tick(&mut self, tick: &Tick) {
+        let (now, core) = (tick.now, &mut self.core);
+        self.lowstate.feed_until(now, tick.sync_wait, |s| from_ros_time(&s.header.stamp), |s| core.on_lowstate(s, now));
+        self.behavior.drain().iter().for_each(|state| core.on_behavior_state(state));
+        self.requests.for_each(|request| {
             core.on_request(request, now).map_err(|e| format!("request refused: {e}"))?;
             log::info!("playing `{}`", core.status().motion);
             Ok(())
         });
         if let Some(t) = core.step(now) {
-            targets.publish(t);
+            self.targets.publish(t);
             let mut out = core.status().clone();
-            out.inputs = vec![lowstate.stats(), behavior.stats(), requests.stats()];
-            status.publish(out);
+            out.inputs = vec![self.lowstate.stats(), self.behavior.stats(), self.requests.stats()];
+            self.status.publish(out);
         }
     }
-    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    run_node::<Tracker>()
 }

@@ -7,9 +7,9 @@ use std::collections::VecDeque;
 
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LowState, MotionReference, TrackingStatus};
 use abot_msgs::std_msgs::msg::Header;
+use abot_msgs::time::to_ros_time;
+use abot_msgs::time::Nanos;
 use abot_robot::RobotModel;
-use abot_runtime::time::to_ros_time;
-use abot_runtime::Nanos;
 use nalgebra::{Isometry3, Quaternion, UnitQuaternion, Vector3};
 
 use crate::flow::FlowPolicy;
@@ -76,6 +76,11 @@ fn orientation_of(state: &LowState) -> UnitQuaternion<f64> {
 }
 
 impl TrackerCore {
+    /// The tick rate, Hz.
+    pub fn rate_hz(&self) -> f64 {
+        self.rate_hz
+    }
+
     pub fn new(model: RobotModel, library: Library, backend: Backend, rate_hz: f64) -> Self {
         let q0 = model.nominal_pose();
         let idle = Clip {

@@ -4,9 +4,9 @@
 use std::path::Path;
 
 use abot_msgs::abot_msgs::msg::{BehaviorState, LowState, MotionFrame, MotionReference};
+use abot_msgs::time::to_ros_time;
+use abot_msgs::time::Nanos;
 use abot_robot::RobotModel;
-use abot_runtime::time::to_ros_time;
-use abot_runtime::Nanos;
 use motion_tracker::flow::FlowPolicy;
 use motion_tracker::tracker::{Backend, FlowState, TrackerCore};
 use motion_tracker::Library;

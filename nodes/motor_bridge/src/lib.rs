@@ -15,8 +15,8 @@
 //! No I/O here: the binary feeds it messages and the time.
 
 use abot_msgs::abot_msgs::msg::{BridgeStatus, JointTargets, LowCmd, LowState, MotorCmd};
-use abot_robot::{JointLimits, RobotModel};
-use abot_runtime::time::{to_ros_time, Nanos};
+use abot_msgs::time::{to_ros_time, Nanos};
+use abot_robot::{JointCommand, JointLimits, NamedTargets, RobotModel};
 
 /// Watchdog states, as published in `BridgeStatus.watchdog`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -53,7 +53,7 @@ pub fn posture_command(joint_names: &[String], q: &[f64], kp: f64, kd: f64, sour
     }
 }
 
-/// Bridge settings (launch-config parameters).
+/// Bridge settings: the robot's facts from its profile, the watchdog timing from the launch config.
 #[derive(Debug, Clone)]
 pub struct BridgeConfig {
     /// Joint names of the robot's motor slots, in LowState/LowCmd order.
@@ -64,9 +64,6 @@ pub struct BridgeConfig {
     pub velocity_guard_factor: f64,
     /// Damping gain of the damping mode, Nm·s/rad.
     pub damping_kd: f64,
-    /// Largest accepted gains.
-    pub max_kp: f64,
-    pub max_kd: f64,
     /// Command age after which the last targets are held.
     pub hold_after: Nanos,
     /// Command age after which the robot damps.
@@ -76,16 +73,15 @@ pub struct BridgeConfig {
 }
 
 impl BridgeConfig {
-    /// Defaults of the hardware-loop design: hold after 50 ms, damp after 200 ms, passive after
-    /// 10 missed 5 ms ticks.
-    pub fn with_joint_order(robot_joint_order: Vec<String>) -> Self {
+    /// The robot's motor order and damping (its profile), and the defaults of the
+    /// hardware-loop design: hold after 50 ms, damp after 200 ms, passive after 10 missed ticks.
+    pub fn for_robot(model: &RobotModel) -> Self {
+        let gains = model.profile().gains;
         BridgeConfig {
-            robot_joint_order,
+            robot_joint_order: model.motor_order().to_vec(),
             position_margin: 0.02,
             velocity_guard_factor: 1.0,
-            damping_kd: 2.0,
-            max_kp: 200.0,
-            max_kd: 20.0,
+            damping_kd: gains.damping_kd,
             hold_after: 50_000_000,
             damp_after: 200_000_000,
             lowstate_debounce_ticks: 10,
@@ -112,14 +108,7 @@ pub struct Counters {
 }
 
 /// Joint targets in URDF order.
-#[derive(Debug, Clone, PartialEq)]
-struct Targets {
-    q: Vec<f64>,
-    dq: Vec<f64>,
-    kp: Vec<f64>,
-    kd: Vec<f64>,
-    tau_ff: Vec<f64>,
-}
+type Targets = JointCommand;
 
 /// What one tick produced.
 #[derive(Debug, Clone)]
@@ -134,6 +123,7 @@ pub struct TickOutput {
 #[derive(Debug)]
 pub struct BridgeCore {
     config: BridgeConfig,
+    model: RobotModel,
     /// URDF limits, in URDF order.
     limits: Vec<JointLimits>,
     joint_names: Vec<String>,
@@ -172,6 +162,7 @@ impl BridgeCore {
         Ok(BridgeCore {
             limits: (0..n).map(|j| *model.limits(j)).collect(),
             joint_names: model.joint_names().to_vec(),
+            model: model.clone(),
             slot_to_urdf,
             config,
             command: None,
@@ -210,49 +201,16 @@ impl BridgeCore {
         }
     }
 
+    /// The robot's input check (names, finite values, the profile's gain limits).
     fn validate(&self, c: &JointTargets) -> Result<Targets, String> {
-        let n = c.joint_names.len();
-        for (field, len) in
-            [("q", c.q.len()), ("dq", c.dq.len()), ("kp", c.kp.len()), ("kd", c.kd.len()), ("tau_ff", c.tau_ff.len())]
-        {
-            if len != n {
-                return Err(format!("{field} has {len} values for {n} joint names"));
-            }
-        }
-        let mut targets = Targets {
-            q: vec![f64::NAN; self.joint_names.len()],
-            dq: vec![0.0; self.joint_names.len()],
-            kp: vec![0.0; self.joint_names.len()],
-            kd: vec![0.0; self.joint_names.len()],
-            tau_ff: vec![0.0; self.joint_names.len()],
-        };
-        for (k, name) in c.joint_names.iter().enumerate() {
-            let Some(j) = self.joint_names.iter().position(|n| n == name) else {
-                return Err(format!("unknown joint `{name}`"));
-            };
-            if !targets.q[j].is_nan() {
-                return Err(format!("joint `{name}` given twice"));
-            }
-            let values = [c.q[k], c.dq[k], c.kp[k], c.kd[k], c.tau_ff[k]];
-            if values.iter().any(|v| !v.is_finite()) {
-                return Err(format!("non-finite target for `{name}`"));
-            }
-            if !(0.0..=self.config.max_kp).contains(&c.kp[k]) || !(0.0..=self.config.max_kd).contains(&c.kd[k]) {
-                return Err(format!(
-                    "gains of `{name}` (kp {}, kd {}) outside [0, {}] / [0, {}]",
-                    c.kp[k], c.kd[k], self.config.max_kp, self.config.max_kd
-                ));
-            }
-            targets.q[j] = c.q[k];
-            targets.dq[j] = c.dq[k];
-            targets.kp[j] = c.kp[k];
-            targets.kd[j] = c.kd[k];
-            targets.tau_ff[j] = c.tau_ff[k];
-        }
-        if let Some(missing) = targets.q.iter().position(|v| v.is_nan()) {
-            return Err(format!("joint `{}` missing", self.joint_names[missing]));
-        }
-        Ok(targets)
+        self.model.joint_command(NamedTargets {
+            joint_names: &c.joint_names,
+            q: &c.q,
+            dq: &c.dq,
+            kp: &c.kp,
+            kd: &c.kd,
+            tau_ff: &c.tau_ff,
+        })
     }
 
     /// `/estop` true latches damping from the next tick; false does not release it.

@@ -1,25 +1,25 @@
 //! motor_bridge node: the I/O shell around `BridgeCore`.
 //!
-//! Wall clock: a 200 Hz loop on absolute deadlines (report §4.2) that takes the newest arbiter
-//! command without ever blocking. Sim clock (lockstep): one tick per `/tutu/lowstate` from the sim,
-//! answered with the `LowCmd` of the same `seq`; on the ticks right after an arbiter tick it waits
-//! (bounded) for the arbiter's command computed from that tick's state, so a lockstep run is
-//! deterministic. There the robot-state watchdog never fires: the sim does not advance without the
-//! bridge's answer, so its state cannot be late.
+//! Wall clock: a loop at the robot's motor rate (its profile; report §4.2: 200 Hz) on absolute
+//! deadlines that takes the newest arbiter command without ever blocking. Sim clock (lockstep):
+//! one tick per `/tutu/lowstate` from the sim, answered with the `LowCmd` of the same `seq`; on
+//! the ticks right after an arbiter tick (the decision period of the profile) it waits (bounded)
+//! for the arbiter's command computed from that tick's state, so a lockstep run is deterministic.
+//! There the robot-state watchdog never fires: the sim does not advance without the bridge's
+//! answer, so its state cannot be late.
 
 use std::time::Duration;
 
 use abot_msgs::abot_msgs::msg::{BehaviorCommand, BridgeStatus, JointTargets, LowCmd, LowState};
 use abot_msgs::sensor_msgs::msg::JointState;
 use abot_msgs::std_msgs::msg::{Bool, Header};
-use abot_robot::RobotModel;
+use abot_msgs::time::{from_ros_time, to_ros_time, Nanos};
+use abot_msgs::topics;
+use abot_runtime::node_main::{NodeMain, Schedule, Tick};
 use abot_runtime::rate::{summarize, RateLoop};
-use abot_runtime::time::{from_ros_time, to_ros_time, Nanos};
-use abot_runtime::{qos, NodeSetup, Publisher, Shell, Subscription};
-use anyhow::{Context, Result};
+use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
+use anyhow::Result;
 use motor_bridge::{BridgeConfig, BridgeCore, TickOutput, Watchdog};
-
-const UNITREE_ORDER: [&str; 4] = ["FR", "FL", "RR", "RL"];
 
 struct Io {
     lowstate: Subscription<LowState>,
@@ -32,66 +32,142 @@ struct Io {
     status: Publisher<BridgeStatus>,
 }
 
-struct Settings {
-    rate_hz: f64,
-    sync_period: Nanos,
-    sync_timeout: Duration,
+struct Bridge {
+    core: BridgeCore,
+    io: Io,
+    publishing: Publishing,
+    motor_hz: f64,
+    /// The arbiter's decision period, ns (lockstep sync).
+    decision_period: Nanos,
+    /// Lockstep: the robot state this tick answers.
+    pending: Option<LowState>,
+    /// Lockstep: whether the arbiter answers (waiting for an absent arbiter would only slow the
+    /// sim down).
+    arbiter_present: bool,
 }
 
-fn main() -> std::process::ExitCode {
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            log::error!("{e:#}");
-            eprintln!("motor_bridge: {e:#}");
-            std::process::ExitCode::FAILURE
+struct Config {
+    core: BridgeCore,
+    motor_hz: f64,
+    decision_period: Nanos,
+}
+
+impl NodeMain for Bridge {
+    const NAME: &'static str = "motor_bridge";
+    type Config = Config;
+
+    fn configure(p: &mut Parameters) -> Result<Config> {
+        let model = p.robot()?;
+        // Motor order, damping and gain limits: the robot's profile.
+        let mut config = BridgeConfig::for_robot(&model);
+        config.position_margin = p.get_in_range("position_margin", config.position_margin, 0.0, 0.5)?;
+        config.velocity_guard_factor =
+            p.get_in_range("velocity_guard_factor", config.velocity_guard_factor, 0.1, 2.0)?;
+        config.hold_after = p.millis("hold_after_ms", 50.0, 1.0, 1000.0)?.as_nanos() as Nanos;
+        config.damp_after = p.millis("damp_after_ms", 200.0, 1.0, 5000.0)?.as_nanos() as Nanos;
+        config.lowstate_debounce_ticks = p.get_in_range("lowstate_debounce_ticks", 10.0, 1.0, 1000.0)? as u32;
+        let rates = model.profile().rates;
+        log::info!(
+            "bridging {} joints at {} Hz, robot order {:?}",
+            model.num_joints(),
+            rates.motor_hz,
+            model.motor_order()
+        );
+        Ok(Config {
+            core: BridgeCore::new(&model, config)?,
+            motor_hz: rates.motor_hz,
+            decision_period: rates.decision_period_ns(),
+        })
+    }
+
+    fn connect(c: Config, node: &mut DdsNode) -> Result<Self> {
+        // The robot's driver, operators' e-stop buttons and their tools: any sensible QoS (their
+        // declarations). The e-stop latches here, in the node, not in DDS.
+        let io = Io {
+            lowstate: Subscription::on(node, topics::TUTU_LOWSTATE, 10)?,
+            command: Subscription::on(node, topics::ARBITER_COMMAND, 10)?,
+            estop: Subscription::on(node, topics::ESTOP, 10)?,
+            behavior: Subscription::on(node, topics::BEHAVIOR_COMMAND, 10)?,
+            lowcmd: Publisher::on(node, topics::TUTU_LOWCMD)?,
+            relay: Publisher::on(node, topics::LOWSTATE)?,
+            joint_states: Publisher::on(node, topics::JOINT_STATES)?,
+            status: Publisher::on(node, topics::BRIDGE_STATUS)?,
+        };
+        let (core, motor_hz, decision_period) = (c.core, c.motor_hz, c.decision_period);
+        Ok(Bridge {
+            core,
+            io,
+            publishing: Publishing::new(),
+            motor_hz,
+            decision_period,
+            pending: None,
+            arbiter_present: false,
+        })
+    }
+
+    fn schedule(&self, sim_clock: bool) -> Schedule {
+        if sim_clock {
+            Schedule::Events
+        } else {
+            Schedule::Rate(self.motor_hz)
         }
+    }
+
+    /// Lockstep: the next robot state. The sim does not move on without our answer, so a state
+    /// cannot be late: waiting longer only means the sim is starting or has stopped.
+    fn next_event(&mut self, timeout: Duration) -> Option<Nanos> {
+        let state = self.io.lowstate.next_within(timeout)?;
+        let now = from_ros_time(&state.header.stamp);
+        self.pending = Some(state);
+        Some(now)
+    }
+
+    fn tick(&mut self, tick: &Tick) {
+        let now = tick.now;
+        let (core, io) = (&mut self.core, &mut self.io);
+        let mut newest = take_inputs(core, io, now, &mut self.publishing.estop_sent);
+        let state = match self.pending.take() {
+            Some(state) => {
+                self.arbiter_present |= newest.is_some();
+                self.wait_for_arbiter(now, &mut newest, tick.sync_wait);
+                Some(state)
+            }
+            None => self.io.lowstate.take_latest(),
+        };
+        let out = self.core.tick(now, state.as_ref());
+        self.publishing.publish(&self.core, &mut self.io, out, now, tick.rate);
+    }
+
+    fn stopped(&mut self, ticks: u64) {
+        log::info!("stopped after {ticks} ticks ({} core ticks)", self.core.counters().ticks);
     }
 }
 
-fn run() -> Result<()> {
-    let mut setup = NodeSetup::from_args("motor_bridge")?;
-    let p = &mut setup.params;
-    let default_order: Vec<String> =
-        UNITREE_ORDER.iter().flat_map(|leg| ["hip", "thigh", "calf"].map(|j| format!("{leg}_{j}_joint"))).collect();
-    let urdf: String = p.get("urdf", "urdf/tutu.urdf".to_string())?;
-    let mut config = BridgeConfig::with_joint_order(p.get("robot_joint_order", default_order)?);
-    config.position_margin = p.get_in_range("position_margin", config.position_margin, 0.0, 0.5)?;
-    config.velocity_guard_factor = p.get_in_range("velocity_guard_factor", config.velocity_guard_factor, 0.1, 2.0)?;
-    config.damping_kd = p.get_in_range("damping_kd", config.damping_kd, 0.0, 20.0)?;
-    config.max_kp = p.get_in_range("max_kp", config.max_kp, 0.0, 1000.0)?;
-    config.max_kd = p.get_in_range("max_kd", config.max_kd, 0.0, 100.0)?;
-    config.hold_after = (p.get_in_range("hold_after_ms", 50.0, 1.0, 1000.0)? * 1e6) as Nanos;
-    config.damp_after = (p.get_in_range("damp_after_ms", 200.0, 1.0, 5000.0)? * 1e6) as Nanos;
-    config.lowstate_debounce_ticks = p.get_in_range("lowstate_debounce_ticks", 10.0, 1.0, 1000.0)? as u32;
-    let settings = Settings {
-        rate_hz: p.get_in_range("rate_hz", 200.0, 1.0, 2000.0)?,
-        sync_period: (p.get_in_range("sync_period_ms", 20.0, 0.0, 1000.0)? * 1e6) as Nanos,
-        sync_timeout: Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3),
-    };
-    setup.params.clone().finish()?;
-    let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading {urdf}"))?;
-    let mut core = BridgeCore::new(&model, config)?;
-
-    let mut shell = Shell::start(&setup)?;
-    let node = &mut shell.node;
-    let mut io = Io {
-        // The robot's driver, operators' e-stop buttons and their tools: any sensible QoS
-        // (Subscription::from_any). The e-stop latches here, in the node, not in DDS.
-        lowstate: Subscription::from_any(node, "/tutu/lowstate", 10)?,
-        command: Subscription::new(node, "/arbiter/command", qos::command())?,
-        estop: Subscription::from_any(node, "/estop", 10)?,
-        behavior: Subscription::from_any(node, "/behavior/command", 10)?,
-        lowcmd: Publisher::new(node, "/tutu/lowcmd", qos::ros_default())?,
-        relay: Publisher::new(node, "/lowstate", qos::ros_default())?,
-        joint_states: Publisher::new(node, "/joint_states", qos::ros_default())?,
-        status: Publisher::new(node, "/motor_bridge/status", qos::ros_default())?,
-    };
-    log::info!("bridging {} joints at {} Hz, robot order {:?}", model.num_joints(), settings.rate_hz, UNITREE_ORDER);
-    if shell.clock.is_sim() {
-        run_lockstep(&shell, &mut core, &mut io, &settings)
-    } else {
-        run_wall(&shell, &mut core, &mut io, &settings)
+impl Bridge {
+    /// Lockstep: the arbiter ticks on multiples of its period from the state of that tick; the
+    /// bridge applies that command from the following tick on, so it waits (bounded) for it.
+    fn wait_for_arbiter(&mut self, now: Nanos, newest: &mut Option<Nanos>, timeout: Duration) {
+        let arbiter_tick = now - (1e9 / self.motor_hz).round() as Nanos;
+        if !self.arbiter_present || arbiter_tick < 0 || arbiter_tick % self.decision_period != 0 {
+            return;
+        }
+        let deadline = std::time::Instant::now() + timeout;
+        while newest.is_none_or(|stamp| stamp < arbiter_tick) {
+            let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) else {
+                log::warn!(
+                    "no arbiter command for the state at {:.3} s: not waiting for it any more",
+                    arbiter_tick as f64 / 1e9
+                );
+                self.arbiter_present = false;
+                return;
+            };
+            if let Some(command) = self.io.command.next_within(left) {
+                *newest = Some(from_ros_time(&command.input_stamp));
+                if let Err(reason) = self.core.on_command(&command, now) {
+                    self.io.command.refuse(&format!("command from `{}`: {reason}", command.source));
+                }
+            }
+        }
     }
 }
 
@@ -202,59 +278,6 @@ fn status(core: &BridgeCore, watchdog: Watchdog, now: Nanos, rate: Option<&RateL
     }
 }
 
-fn run_wall(shell: &Shell, core: &mut BridgeCore, io: &mut Io, settings: &Settings) -> Result<()> {
-    let mut rate = RateLoop::new(shell.clock.clone(), settings.rate_hz);
-    let mut publishing = Publishing::new();
-    while !shell.should_stop() {
-        let Some(_tick) = rate.wait() else { continue };
-        let now = shell.clock.now().unwrap_or(0);
-        take_inputs(core, io, now, &mut publishing.estop_sent);
-        let state = io.lowstate.take_latest();
-        let out = core.tick(now, state.as_ref());
-        publishing.publish(core, io, out, now, Some(&rate));
-    }
-    log::info!("stopped after {} ticks, {} overruns", core.counters().ticks, rate.overruns());
-    Ok(())
-}
-
-fn run_lockstep(shell: &Shell, core: &mut BridgeCore, io: &mut Io, settings: &Settings) -> Result<()> {
-    let mut publishing = Publishing::new();
-    let tick_period = (1e9 / settings.rate_hz).round() as Nanos;
-    // Whether the arbiter answers: waiting for an absent arbiter would only slow the sim down.
-    let mut arbiter_present = false;
-    while !shell.should_stop() {
-        // In lockstep the sim does not move on without our answer, so a state cannot be late:
-        // waiting longer only means the sim is starting or has stopped.
-        let Some(state) = io.lowstate.next_within(Duration::from_millis(50)) else { continue };
-        let now = from_ros_time(&state.header.stamp);
-        let mut newest = take_inputs(core, io, now, &mut publishing.estop_sent);
-        arbiter_present |= newest.is_some();
-        // The arbiter ticks on multiples of its period from the state of that tick; the bridge
-        // applies that command from the following tick on.
-        let arbiter_tick = now - tick_period;
-        if arbiter_present && settings.sync_period > 0 && arbiter_tick >= 0 && arbiter_tick % settings.sync_period == 0
-        {
-            let deadline = std::time::Instant::now() + settings.sync_timeout;
-            while newest.is_none_or(|stamp| stamp < arbiter_tick) {
-                let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) else {
-                    log::warn!(
-                        "no arbiter command for the state at {:.3} s: not waiting for it any more",
-                        arbiter_tick as f64 / 1e9
-                    );
-                    arbiter_present = false;
-                    break;
-                };
-                if let Some(command) = io.command.next_within(left) {
-                    newest = Some(from_ros_time(&command.input_stamp));
-                    if let Err(reason) = core.on_command(&command, now) {
-                        io.command.refuse(&format!("command from `{}`: {reason}", command.source));
-                    }
-                }
-            }
-        }
-        let out = core.tick(now, Some(&state));
-        publishing.publish(core, io, out, now, None);
-    }
-    log::info!("stopped after {} ticks", core.counters().ticks);
-    Ok(())
+fn main() -> std::process::ExitCode {
+    run_node::<Bridge>()
 }

@@ -6,17 +6,14 @@ use motor_bridge::{posture_command, BridgeConfig, BridgeCore, Watchdog};
 
 const TICK: i64 = 5_000_000;
 
-/// The Unitree order the sim uses: FR, FL, RR, RL.
+/// The robot's motor order (its profile: FR, FL, RR, RL, unlike the URDF's FL, FR, RL, RR).
 fn robot_order() -> Vec<String> {
-    ["FR", "FL", "RR", "RL"]
-        .iter()
-        .flat_map(|leg| ["hip", "thigh", "calf"].map(|p| format!("{leg}_{p}_joint")))
-        .collect()
+    RobotModel::tutu().motor_order().to_vec()
 }
 
 fn bridge() -> (RobotModel, BridgeCore) {
     let model = RobotModel::tutu();
-    let core = BridgeCore::new(&model, BridgeConfig::with_joint_order(robot_order())).unwrap();
+    let core = BridgeCore::new(&model, BridgeConfig::for_robot(&model)).unwrap();
     (model, core)
 }
 
@@ -204,11 +201,9 @@ fn a_joint_order_that_is_not_the_robots_is_refused() {
     let model = RobotModel::tutu();
     let mut order = robot_order();
     order[3] = order[0].clone();
-    assert!(BridgeCore::new(&model, BridgeConfig::with_joint_order(order)).is_err());
+    let config = |robot_joint_order| BridgeConfig { robot_joint_order, ..BridgeConfig::for_robot(&model) };
+    assert!(BridgeCore::new(&model, config(order)).is_err());
     let mut order = robot_order();
     order[0] = "FR_knee_joint".into();
-    assert!(BridgeCore::new(&model, BridgeConfig::with_joint_order(order))
-        .unwrap_err()
-        .to_string()
-        .contains("FR_knee_joint"));
+    assert!(BridgeCore::new(&model, config(order)).unwrap_err().to_string().contains("FR_knee_joint"));
 }

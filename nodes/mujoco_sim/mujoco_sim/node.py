@@ -14,31 +14,25 @@ import time
 from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.pub import DataWriter
-from cyclonedds.qos import Policy, Qos
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
-import abot_msgs_py as msgs
+from abot_msgs_py import topics
 
 from .params import NodeParams
 from .sim import TICK_S, Sim
 
 log = logging.getLogger("mujoco_sim")
 
-# Lockstep needs every LowState and LowCmd delivered: reliable, ROS default depth 10.
-RELIABLE = Qos(
-    Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)),
-    Policy.Durability.Volatile,
-    Policy.History.KeepLast(10),
-)
-# Sensor-style streams: only the newest value matters.
-BEST_EFFORT = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile, Policy.History.KeepLast(1))
+# Names, types and QoS presets from msgs/topics.yaml. Lockstep needs every LowState and LowCmd
+# delivered: /tutu/lowstate and /tutu/lowcmd are `default` (reliable, volatile, keep last 10);
+# /clock and /sim/ground_truth are `sensor` (best effort, keep last 1: only the newest matters).
+CLOCK, GROUND_TRUTH = topics.CLOCK, topics.GROUND_TRUTH
+LOWSTATE, LOWCMD = topics.TUTU_LOWSTATE, topics.TUTU_LOWCMD
 
-Clock = msgs.get("rosgraph_msgs/Clock")
-Odometry = msgs.get("nav_msgs/Odometry")
-LowState = msgs.get("abot_msgs/LowState")
-LowCmd = msgs.get("abot_msgs/LowCmd")
+Clock = CLOCK.msg_type()
+Odometry = GROUND_TRUTH.msg_type()
 
 
 def _require_loopback_config() -> None:
@@ -62,16 +56,19 @@ class SimNode:
         _require_loopback_config()
         domain = int(os.environ.get("ROS_DOMAIN_ID") or 0)
         self.dp = DomainParticipant(domain)
-        self.w_clock = self._writer("/clock", Clock, BEST_EFFORT)
-        self.w_truth = self._writer("/sim/ground_truth", Odometry, BEST_EFFORT)
-        self.w_state = self._writer("/tutu/lowstate", LowState, RELIABLE)
-        self.r_cmd = DataReader(self.dp, Topic(self.dp, msgs.dds_topic("/tutu/lowcmd"), LowCmd), qos=RELIABLE)
+        self.w_clock = self._writer(CLOCK)
+        self.w_truth = self._writer(GROUND_TRUTH)
+        self.w_state = self._writer(LOWSTATE)
+        self.r_cmd = DataReader(self.dp, self._topic(LOWCMD), qos=LOWCMD.dds_qos())
         self.waitset = WaitSet(self.dp)
         cond = ReadCondition(self.r_cmd, SampleState.NotRead | ViewState.Any | InstanceState.Any)
         self.waitset.attach(cond)
 
-    def _writer(self, topic: str, cls: type, qos: Qos) -> DataWriter:
-        return DataWriter(self.dp, Topic(self.dp, msgs.dds_topic(topic), cls), qos=qos)
+    def _topic(self, topic: topics.Topic) -> Topic:
+        return Topic(self.dp, topic.dds_name, topic.msg_type())
+
+    def _writer(self, topic: topics.Topic) -> DataWriter:
+        return DataWriter(self.dp, self._topic(topic), qos=topic.dds_qos())
 
     # --- I/O --------------------------------------------------------------------------------------
 

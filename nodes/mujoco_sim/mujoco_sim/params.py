@@ -15,7 +15,7 @@ from typing import Any
 import yaml
 
 from .model import DEFAULT_URDF
-from .sim import TICK_S, UNITREE_FOOT_NAMES, UNITREE_JOINT_ORDER, Push
+from .sim import PROFILE, TICK_S, UNITREE_FOOT_NAMES, UNITREE_JOINT_ORDER, Push
 from .terrain import check_scene
 
 MODES = ("lockstep", "realtime")
@@ -37,7 +37,9 @@ class NodeParams:
     duration_s: float = 0.0  # sim seconds; 0: run until stopped
     wait_for_peer_s: float = 10.0  # lockstep: wait this long for a LowCmd writer before tick 0
     watchdog_s: float = 0.1
-    damping_kd: float = 1.0
+    # The damping mode's kd (SimConfig.damping_kd): the firmware watchdog's (realtime) and a refused
+    # command's. Default: the robot profile's damping_kd.
+    damping_kd: float = PROFILE.damping_kd
     urdf: str = str(DEFAULT_URDF)
     robot_joint_order: list[str] = field(default_factory=lambda: list(UNITREE_JOINT_ORDER))
     foot_names: list[str] = field(default_factory=lambda: list(UNITREE_FOOT_NAMES))

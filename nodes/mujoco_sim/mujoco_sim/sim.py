@@ -1,8 +1,10 @@
-"""The simulator core: one 5 ms tick of Tutu's "hardware" per call, no I/O.
+"""The simulator core: one motor tick (5 ms at the profile's 200 Hz) of Tutu's "hardware" per call,
+no I/O.
 
 ``Sim.step_tick(lowcmd_or_None)`` applies the command (or keeps the previous one), advances five
 1 kHz physics steps with the PD evaluated inside MuJoCo, and returns the LowState of the new tick.
-Motors are addressed in the robot's own order (Unitree FR, FL, RR, RL), mapped to MuJoCo by name.
+Motors are addressed in the driver's order (the robot profile's ``motor_order``: FR, FL, RR, RL),
+mapped to MuJoCo by name. Robot facts come from the profile, ``urdf/tutu.yaml``.
 """
 
 from __future__ import annotations
@@ -14,22 +16,26 @@ import mujoco
 import numpy as np
 
 import abot_msgs_py as msgs
+from abot_msgs_py.profile import RobotProfile
 
 from .model import TIMESTEP_S, ModelConfig, actuator_ids, build_model
 
 LowState = msgs.get("abot_msgs/LowState")
 LowCmd = msgs.get("abot_msgs/LowCmd")
 
-TICK_S = 0.005
+PROFILE = RobotProfile.load()
+
+# One tick per motor period (1 / motor_hz), a whole number of physics steps.
+TICK_S = PROFILE.motor_period_s
 STEPS_PER_TICK = round(TICK_S / TIMESTEP_S)
+if STEPS_PER_TICK < 1 or not math.isclose(STEPS_PER_TICK * TIMESTEP_S, TICK_S, rel_tol=1e-12):
+    raise ValueError(f"motor_hz {PROFILE.motor_hz} is not a whole number of {TIMESTEP_S} s physics steps")
 
-UNITREE_JOINT_ORDER = [
-    f"{leg}_{part}_joint" for leg in ("FR", "FL", "RR", "RL") for part in ("hip", "thigh", "calf")
-]
-UNITREE_FOOT_NAMES = ["FR_foot", "FL_foot", "RR_foot", "RL_foot"]
+UNITREE_JOINT_ORDER = list(PROFILE.motor_order)
+UNITREE_FOOT_NAMES = list(PROFILE.foot_order)
 
-# Boot pose: legs folded (thigh forward-up, calf against its limit), like a robot switched off.
-BOOT_THIGH, BOOT_CALF = 1.2, -2.7
+# Boot pose: the profile's `lying` (legs folded, calf against its limit), like a robot switched off.
+BOOT_POSE = "lying"
 # Passive settling before t = 0, so tick 0 already shows the robot at rest on the floor.
 SETTLE_S = 1.0
 MOTOR_TEMPERATURE_C = 30.0
@@ -42,7 +48,9 @@ class SimConfig:
     # Firmware watchdog: no new LowCmd for this long -> damping. None disables it (lockstep, where
     # the clock only moves when commands arrive).
     watchdog_s: float | None = None
-    damping_kd: float = 1.0  # Nm s/rad of the watchdog's damping mode
+    # Nm s/rad of the damping mode (kp 0): entered when the firmware watchdog trips (realtime runs
+    # only, see watchdog_s) and when a command is refused (non-finite, negative gains), in any mode.
+    damping_kd: float = PROFILE.damping_kd
     model: ModelConfig = field(default_factory=ModelConfig)
     # Scripted pushes on the base (disturbances): applied as xfrc_applied at the base's CoM.
     pushes: tuple[Push, ...] = ()
@@ -86,6 +94,10 @@ class Sim:
         if len(cfg.robot_joint_order) != 12 or len(set(cfg.robot_joint_order)) != 12:
             raise ValueError("robot_joint_order must name 12 distinct joints")
         self.act = actuator_ids(self.model, cfg.robot_joint_order)  # robot index -> actuator
+        try:
+            self._boot_q = np.array(PROFILE.pose(BOOT_POSE, cfg.robot_joint_order))
+        except ValueError as exc:  # a joint the profile's poses do not cover: a joint-order problem
+            raise KeyError(str(exc)) from exc
         self.qadr = self.model.jnt_qposadr[self.model.actuator_trnid[self.act, 0]]
         self.dadr = self.model.jnt_dofadr[self.model.actuator_trnid[self.act, 0]]
         self.foot_sensors = [self._sensor_adr(f"{foot}_force") for foot in cfg.foot_names]
@@ -114,9 +126,7 @@ class Sim:
         """Deterministic power-on state: legs folded, dropped from just above the floor, motors off,
         left to settle passively; then the clock is set to 0."""
         d = self.data
-        for i, name in enumerate(self.cfg.robot_joint_order):
-            part = name.split("_")[1]
-            d.qpos[self.qadr[i]] = {"hip": 0.0, "thigh": BOOT_THIGH, "calf": BOOT_CALF}.get(part, 0.0)
+        d.qpos[self.qadr] = self._boot_q
         d.qpos[2] = 0.0
         mujoco.mj_kinematics(self.model, d)
         # Lift so the lowest bounding sphere of any robot geom just clears the ground.

@@ -3,8 +3,8 @@
 //! envelope (the robot profile) and dropped to zero when its source goes quiet.
 
 use abot_msgs::geometry_msgs::msg::Twist;
+use abot_msgs::time::Nanos;
 use abot_robot::profile::CommandEnvelope;
-use abot_runtime::Nanos;
 use nalgebra::Vector3;
 
 /// The envelope (robot profile) and the input's timeouts (launch-config parameters).

@@ -14,9 +14,9 @@ use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, L
 use abot_msgs::geometry_msgs::msg::{Twist, Vector3 as RosVector3};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Header;
+use abot_msgs::time::Nanos;
+use abot_msgs::time::{from_ros_time, to_ros_time};
 use abot_robot::RobotModel;
-use abot_runtime::time::{from_ros_time, to_ros_time};
-use abot_runtime::Nanos;
 use nalgebra::Vector3;
 
 pub use command::{CommandLimits, CommandSource, VelocityInput};
@@ -80,8 +80,9 @@ pub struct LocomotionCore {
     active: bool,
     /// Seconds this runner has been active (from the arbiter's `time_in_state`, then counted).
     active_for: f64,
-    /// Commands wait this long after activation: the arbiter's `blend_s` into locomotion.
-    pub engage_after: f64,
+    /// Commands wait this long after activation: the arbiter's blend into this runner
+    /// (`BehaviorState.blend_s`).
+    engage_after: f64,
     latest: Option<LowState>,
     latest_received: Nanos,
     /// Robot state older than this (on the runner's clock) produces no targets.
@@ -111,7 +112,7 @@ impl LocomotionCore {
             input: VelocityInput::new(limits),
             active: false,
             active_for: 0.0,
-            engage_after: 0.5,
+            engage_after: 0.0,
             latest: None,
             latest_received: Nanos::MIN / 2,
             state_stale_after: 100_000_000,
@@ -161,6 +162,7 @@ impl LocomotionCore {
     pub fn on_behavior_state(&mut self, state: &BehaviorState) {
         self.active = state.active_runner == RUNNER_NAME;
         self.active_for = if self.active { state.time_in_state } else { 0.0 };
+        self.engage_after = state.blend_s;
     }
 
     /// One runner tick at `now`; None until robot state has arrived, when it is stale (targets

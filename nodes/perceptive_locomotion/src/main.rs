@@ -1,31 +1,39 @@
-//! perceptive_locomotion node: the I/O shell around `LocomotionCore`, ticking at 50 Hz (§4.2).
-//! The estimator sees every `/lowstate`; on sim time each tick waits (bounded) for the robot state
-//! of that instant, so lockstep runs are deterministic.
+//! perceptive_locomotion node: the I/O shell around `LocomotionCore`, ticking at the decision rate
+//! (§4.2: 50 Hz). The estimator sees every `/lowstate`; on sim time each tick waits (bounded) for
+//! the robot state of that instant, so lockstep runs are deterministic.
 
 use std::path::Path;
-use std::time::Duration;
 
 use abot_estimator::EstimatorConfig;
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, LowState};
 use abot_msgs::geometry_msgs::msg::Twist;
 use abot_msgs::nav_msgs::msg::Odometry;
-use abot_robot::profile::{CommandEnvelope, RobotProfile};
-use abot_robot::RobotModel;
+use abot_msgs::time::{from_ros_time, Nanos};
+use abot_msgs::topics;
+use abot_robot::profile::CommandEnvelope;
 use abot_runtime::cmd_vel::CmdVelSubscription;
-use abot_runtime::rate::RateLoop;
-use abot_runtime::time::{from_ros_time, Nanos};
-use abot_runtime::{qos, NodeSetup, Parameters, Publisher, Shell, Subscription};
-use anyhow::{bail, Context, Result};
+use abot_runtime::node_main::{NodeMain, Schedule, Tick};
+use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
+use anyhow::{bail, Result};
 use perceptive_locomotion::{CommandLimits, GaitConfig, LocomotionBackend, LocomotionCore, OnnxLocomotion, TrotGait};
 
-fn main() -> std::process::ExitCode {
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("perceptive_locomotion: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+struct Locomotion {
+    core: LocomotionCore,
+    rate_hz: f64,
+    lowstate: Subscription<LowState>,
+    cmd_vel: CmdVelSubscription,
+    goal_vel: Subscription<Twist>,
+    behavior: Subscription<BehaviorState>,
+    targets: Publisher<JointTargets>,
+    odom: Publisher<Odometry>,
+    status: Publisher<LocomotionStatus>,
+}
+
+/// The core, and how `/cmd_vel` arrives.
+struct Config {
+    core: LocomotionCore,
+    rate_hz: f64,
+    cmd_vel_stamped: bool,
 }
 
 fn gait_config(p: &mut Parameters) -> Result<GaitConfig> {
@@ -59,84 +67,85 @@ fn limits(p: &mut Parameters, envelope: CommandEnvelope) -> Result<CommandLimits
     let d = CommandLimits::new(envelope);
     Ok(CommandLimits {
         reject_factor: p.get_in_range("reject_factor", d.reject_factor, 1.0, 1000.0)?,
-        cmd_vel_timeout: (p.get_in_range("cmd_vel_timeout_ms", 500.0, 10.0, 10_000.0)? * 1e6) as Nanos,
-        goal_timeout: (p.get_in_range("goal_timeout_ms", 200.0, 10.0, 10_000.0)? * 1e6) as Nanos,
+        cmd_vel_timeout: p.millis("cmd_vel_timeout_ms", 500.0, 10.0, 10_000.0)?.as_nanos() as Nanos,
+        goal_timeout: p.millis("goal_timeout_ms", 200.0, 10.0, 10_000.0)?.as_nanos() as Nanos,
         ..d
     })
 }
 
-fn run() -> Result<()> {
-    let mut setup = NodeSetup::from_args("perceptive_locomotion")?;
-    let p = &mut setup.params;
-    let urdf: String = p.get("urdf", "urdf/tutu.urdf".to_string())?;
-    let backend_name: String = p.get("backend", "gait".to_string())?;
-    // The learned policy of the `onnx` backend, its contract in the model's metadata.
-    let policy: String = p.get("policy", "policies/locomotion_test/policy.onnx".to_string())?;
-    let rate_hz = p.get_in_range("rate_hz", 50.0, 1.0, 1000.0)?;
-    let sync_timeout = Duration::from_secs_f64(p.get_in_range("sync_timeout_ms", 100.0, 1.0, 10_000.0)? / 1e3);
-    let state_stale_ms = p.get_in_range("state_stale_ms", 100.0, 1.0, 10_000.0)?;
-    // The arbiter's blend into locomotion (behavior_graph.yaml `blend_s`): commands wait for it.
-    let engage_after = p.get_in_range("engage_after_s", 0.5, 0.0, 5.0)?;
-    // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
-    let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
-    // The robot profile: the command envelope (limits and acceleration) the gait supports.
-    let profile_path: String = p.get("profile", "urdf/tutu.yaml".to_string())?;
-    let profile = RobotProfile::from_file(&profile_path).map_err(anyhow::Error::msg)?;
-    let envelope = profile.command_envelope;
-    let limits = limits(p, envelope.clone())?;
-    let gait = gait_config(p)?.with_envelope(&envelope);
-    let defaults = EstimatorConfig::default();
-    let estimator = EstimatorConfig {
-        contact_force: p.get_in_range("contact_force", defaults.contact_force, 0.0, 500.0)?,
-        accel_noise: p.get_in_range("accel_noise", defaults.accel_noise, 1e-6, 100.0)?,
-        leg_velocity_noise: p.get_in_range("leg_velocity_noise", defaults.leg_velocity_noise, 1e-6, 10.0)?,
-    };
-    setup.params.clone().finish()?;
-    let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading {urdf}"))?;
-    let backend: Box<dyn LocomotionBackend> = match backend_name.as_str() {
-        "gait" => Box::new(TrotGait::new(model.clone(), gait).map_err(anyhow::Error::msg)?),
-        "onnx" => Box::new(OnnxLocomotion::load(Path::new(&policy), &model, rate_hz).map_err(anyhow::Error::msg)?),
-        other => bail!("parameter `backend`: unknown backend `{other}` (gait, onnx)"),
-    };
-    let mut core = LocomotionCore::new(model, backend, limits, estimator);
-    core.state_stale_after = (state_stale_ms * 1e6) as Nanos;
-    core.engage_after = engage_after;
+impl NodeMain for Locomotion {
+    const NAME: &'static str = "perceptive_locomotion";
+    type Config = Config;
 
-    let mut shell = Shell::start(&setup)?;
-    let node = &mut shell.node;
-    let mut lowstate = Subscription::<LowState>::new(node, "/lowstate", qos::ros_default())?;
-    // Written by nav stacks, teleop and `ros2 topic pub`: any sensible QoS (Subscription::from_any).
-    let mut cmd_vel = CmdVelSubscription::new(node, "/cmd_vel", cmd_vel_stamped)?;
-    let mut goal_vel = Subscription::<Twist>::new(node, "/behavior/cmd_vel", qos::ros_default())?;
-    let mut behavior = Subscription::<BehaviorState>::new(node, "/behavior/state", qos::latched())?;
-    let mut targets = Publisher::<JointTargets>::new(node, "/joint_targets/locomotion", qos::command())?;
-    let mut odom = Publisher::<Odometry>::new(node, "/odom", qos::ros_default())?;
-    let mut status = Publisher::<LocomotionStatus>::new(node, "/locomotion/status", qos::ros_default())?;
-    log::info!("locomotion runner ready, backend `{backend_name}`");
-
-    let mut rate = RateLoop::new(shell.clock.clone(), rate_hz);
-    let mut ticks: u64 = 0;
-    while !shell.should_stop() {
-        let Some(tick) = rate.wait() else { continue };
-        let now = if shell.clock.is_sim() { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
-        // Lockstep: act on the state of this very instant (bounded wait); otherwise on the newest.
-        let wait = if shell.clock.is_sim() { sync_timeout } else { Duration::ZERO };
-        lowstate.feed_until(now, wait, |s| from_ros_time(&s.header.stamp), |s| core.on_lowstate(s, now));
-        for state in behavior.drain() {
-            core.on_behavior_state(&state);
-        }
-        cmd_vel.for_each(|twist| core.on_cmd_vel(&twist, now));
-        goal_vel.for_each(|twist| core.on_goal_velocity(&twist, now));
-        if let Some(out) = core.step(now) {
-            targets.publish(out.targets);
-            odom.publish(out.odometry);
-        }
-        if ticks.is_multiple_of(5) {
-            let mut out = core.status(now);
-            out.inputs = vec![lowstate.stats(), cmd_vel.stats(), goal_vel.stats(), behavior.stats()];
-            status.publish(out);
-        }
-        ticks += 1;
+    fn configure(p: &mut Parameters) -> Result<Config> {
+        let model = p.robot()?;
+        let rate_hz = model.profile().rates.decision_hz;
+        let backend_name: String = p.get("backend", "gait".to_string())?;
+        // The learned policy of the `onnx` backend, its contract in the model's metadata.
+        let policy: String = p.get("policy", "policies/locomotion_test/policy.onnx".to_string())?;
+        let state_stale = p.millis("state_stale_ms", 100.0, 1.0, 10_000.0)?;
+        // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
+        let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
+        // The robot's command envelope (its profile): the limits and accelerations the gait supports.
+        let envelope = model.profile().command_envelope.clone();
+        let limits = limits(p, envelope.clone())?;
+        let gait = gait_config(p)?.with_envelope(&envelope);
+        let d = EstimatorConfig::default();
+        let estimator = EstimatorConfig {
+            contact_force: p.get_in_range("contact_force", d.contact_force, 0.0, 500.0)?,
+            accel_noise: p.get_in_range("accel_noise", d.accel_noise, 1e-6, 100.0)?,
+            leg_velocity_noise: p.get_in_range("leg_velocity_noise", d.leg_velocity_noise, 1e-6, 10.0)?,
+        };
+        let backend: Box<dyn LocomotionBackend> = match backend_name.as_str() {
+            "gait" => Box::new(TrotGait::new(model.clone(), gait).map_err(anyhow::Error::msg)?),
+            "onnx" => Box::new(OnnxLocomotion::load(Path::new(&policy), &model, rate_hz).map_err(anyhow::Error::msg)?),
+            other => bail!("parameter `backend`: unknown backend `{other}` (gait, onnx)"),
+        };
+        log::info!("locomotion runner: backend `{backend_name}`");
+        let mut core = LocomotionCore::new(model, backend, limits, estimator);
+        core.state_stale_after = state_stale.as_nanos() as Nanos;
+        Ok(Config { core, rate_hz, cmd_vel_stamped })
     }
-    Ok(())
+
+    fn connect(c: Config, node: &mut DdsNode) -> Result<Self> {
+        Ok(Locomotion {
+            lowstate: Subscription::on(node, topics::LOWSTATE, 10)?,
+            // Written by nav stacks, teleop and `ros2 topic pub`: any sensible QoS.
+            cmd_vel: CmdVelSubscription::new(node, topics::CMD_VEL.name, c.cmd_vel_stamped)?,
+            goal_vel: Subscription::on(node, topics::BEHAVIOR_CMD_VEL, 10)?,
+            behavior: Subscription::on(node, topics::BEHAVIOR_STATE, 10)?,
+            targets: Publisher::on(node, topics::JOINT_TARGETS_LOCOMOTION)?,
+            odom: Publisher::on(node, topics::ODOM)?,
+            status: Publisher::on(node, topics::LOCOMOTION_STATUS)?,
+            core: c.core,
+            rate_hz: c.rate_hz,
+        })
+    }
+
+    fn schedule(&self, _sim_clock: bool) -> Schedule {
+        Schedule::Rate(self.rate_hz)
+    }
+
+    fn tick(&mut self, tick: &Tick) {
+        let (now, core) = (tick.now, &mut self.core);
+        // Lockstep: act on the state of this very instant (bounded wait); otherwise on the newest.
+        self.lowstate.feed_until(now, tick.sync_wait, |s| from_ros_time(&s.header.stamp), |s| core.on_lowstate(s, now));
+        self.behavior.drain().iter().for_each(|state| core.on_behavior_state(state));
+        self.cmd_vel.for_each(|twist| core.on_cmd_vel(&twist, now));
+        self.goal_vel.for_each(|twist| core.on_goal_velocity(&twist, now));
+        if let Some(out) = core.step(now) {
+            self.targets.publish(out.targets);
+            self.odom.publish(out.odometry);
+        }
+        if tick.every(5) {
+            let mut out = core.status(now);
+            out.inputs =
+                vec![self.lowstate.stats(), self.cmd_vel.stats(), self.goal_vel.stats(), self.behavior.stats()];
+            self.status.publish(out);
+        }
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    run_node::<Locomotion>()
 }

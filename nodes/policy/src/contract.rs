@@ -11,10 +11,6 @@ use serde::Deserialize;
 pub const CONTRACT_KEY: &str = "abot.policy_contract";
 pub const CONTRACT_FORMAT: &str = "abot-policy-contract/1";
 
-/// The bridge's gain limits: a contract asking for more would have every command refused there.
-const MAX_KP: f64 = 200.0;
-const MAX_KD: f64 = 20.0;
-
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TensorSpec {
@@ -188,8 +184,11 @@ impl PolicyContract {
             }
             Ok(())
         };
-        per_joint("kp", &self.kp, 0.0, MAX_KP)?;
-        per_joint("kd", &self.kd, 0.0, MAX_KD)?;
+        // The robot's gain limits (its profile): a contract asking for more would have every
+        // command refused at the bridge.
+        let max = robot.profile().gains.max;
+        per_joint("kp", &self.kp, 0.0, max.kp)?;
+        per_joint("kd", &self.kd, 0.0, max.kd)?;
         per_joint("default_pose", &self.default_pose, f64::MIN, f64::MAX)?;
         for (k, &j) in to_urdf.iter().enumerate() {
             let l = robot.limits(j);

@@ -1,5 +1,6 @@
-//! The Tutu robot model, read from `urdf/tutu.urdf` (the one source of robot geometry): joint table
-//! by name with limits, the nominal standing pose, forward kinematics of every link, foot Jacobians,
+//! The Tutu robot model, read from `urdf/tutu.urdf` (the one source of robot geometry) and its
+//! profile `urdf/tutu.yaml` (motor order, poses, gains, rates): joint table by name with limits,
+//! named poses, forward kinematics of every link, foot Jacobians,
 //! analytic leg IK and gravity-compensation torques for a given set of stance feet.
 //!
 //! All poses are in the base frame unless a function says otherwise.
@@ -9,9 +10,11 @@ use std::path::Path;
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 
+mod command;
 mod leg_ik;
 pub mod profile;
 
+pub use command::{JointCommand, NamedTargets};
 pub use leg_ik::LegGeometry;
 
 /// Standard gravity, m/s².
@@ -25,14 +28,14 @@ pub fn min_jerk(tau: f64) -> (f64, f64) {
     (10.0 * t3 - 15.0 * t3 * t + 6.0 * t3 * t2, 30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2)
 }
 
+/// The angle between the base's up axis and the world's, deg (0 level, 180 on its back): the one
+/// tilt of the arbiter's fault guard, `abot drive` and the evaluations.
+pub fn tilt_deg(orientation: &UnitQuaternion<f64>) -> f64 {
+    (orientation * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees()
+}
+
 /// Leg names in the model's leg order.
 pub const LEG_NAMES: [&str; 4] = ["FL", "FR", "RL", "RR"];
-
-/// Nominal standing pose per joint kind (rad): a configuration choice for a Go2-class leg (the
-/// report does not give one), about 0.33 m of base height on flat ground (urdf/README.md).
-pub const NOMINAL_HIP: f64 = 0.0;
-pub const NOMINAL_THIGH: f64 = 0.8;
-pub const NOMINAL_CALF: f64 = -1.5;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ModelError {
@@ -50,6 +53,8 @@ pub enum ModelError {
     OutsideLimits { leg: String, joint: String, value: f64, lower: f64, upper: f64 },
     #[error("non-finite input: {0}")]
     NonFinite(&'static str),
+    #[error("robot profile: {0}")]
+    Profile(String),
 }
 
 /// Limits of an actuated joint, from the URDF.
@@ -117,6 +122,7 @@ pub struct RobotModel {
     actuated_tree_joint: Vec<usize>,
     legs: Vec<Leg>,
     total_mass: f64,
+    profile: profile::RobotProfile,
 }
 
 /// Link poses from one FK evaluation, in the base frame.
@@ -135,10 +141,20 @@ fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
 }
 
 impl RobotModel {
+    /// The URDF at `path` and the robot profile beside it (same name, `.yaml`), checked against
+    /// each other.
     pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Self, ModelError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| ModelError::Urdf(format!("{}: {e}", path.display())))?;
-        Self::from_urdf_str(&text)
+        let profile_path = path.with_extension("yaml");
+        let profile = profile::RobotProfile::from_file(&profile_path).map_err(ModelError::Profile)?;
+        Self::from_urdf_str(&text, profile).map_err(|e| {
+            if let ModelError::Profile(e) = e {
+                ModelError::Profile(format!("{}: {e}", profile_path.display()))
+            } else {
+                e
+            }
+        })
     }
 
     /// The repository's `urdf/tutu.urdf`.
@@ -147,7 +163,8 @@ impl RobotModel {
         Self::from_urdf_file(path).expect("urdf/tutu.urdf is a valid Tutu model")
     }
 
-    pub fn from_urdf_str(text: &str) -> Result<Self, ModelError> {
+    /// A URDF's text with its profile.
+    pub fn from_urdf_str(text: &str, profile: profile::RobotProfile) -> Result<Self, ModelError> {
         let urdf = urdf_rs::read_from_string(text).map_err(|e| ModelError::Urdf(e.to_string()))?;
         let link_index: HashMap<String, usize> =
             urdf.links.iter().enumerate().map(|(i, l)| (l.name.clone(), i)).collect();
@@ -234,9 +251,70 @@ impl RobotModel {
             actuated_tree_joint,
             legs: Vec::new(),
             total_mass,
+            profile,
         };
         model.legs = LEG_NAMES.iter().map(|leg| model.find_leg(leg)).collect::<Result<_, _>>()?;
+        model.check_profile().map_err(ModelError::Profile)?;
         Ok(model)
+    }
+
+    /// Every name of the profile a joint or link of the URDF, every pose inside the joint limits.
+    fn check_profile(&self) -> Result<(), String> {
+        let p = &self.profile;
+        let mut seen = vec![false; self.num_joints()];
+        for name in &p.motor_order {
+            let j = self.joint_index(name).map_err(|_| format!("motor_order: `{name}` is not a joint of the URDF"))?;
+            if std::mem::replace(&mut seen[j], true) {
+                return Err(format!("motor_order: `{name}` appears twice"));
+            }
+        }
+        if let Some(missing) = seen.iter().position(|s| !s) {
+            return Err(format!("motor_order: joint `{}` is missing", self.joint_names[missing]));
+        }
+        if p.foot_order.len() != self.legs.len() {
+            return Err(format!("foot_order: {} feet, the robot has {}", p.foot_order.len(), self.legs.len()));
+        }
+        for name in &p.foot_order {
+            if !self.legs.iter().any(|l| self.links[l.foot_link].name == *name) {
+                return Err(format!("foot_order: `{name}` is not a foot link of the URDF"));
+            }
+        }
+        for (name, pose) in &p.poses {
+            for leg in &self.legs {
+                for (&j, value) in leg.joints.iter().zip(pose.values()) {
+                    let l = &self.limits[j];
+                    if !(l.lower..=l.upper).contains(&value) {
+                        return Err(format!(
+                            "poses.{name}: {value} rad is outside the limits [{}, {}] of `{}`",
+                            l.lower, l.upper, self.joint_names[j]
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The robot profile loaded with the URDF.
+    pub fn profile(&self) -> &profile::RobotProfile {
+        &self.profile
+    }
+
+    /// The driver's motor order (joint names).
+    pub fn motor_order(&self) -> &[String] {
+        &self.profile.motor_order
+    }
+
+    /// A named pose of the profile, in joint order.
+    pub fn pose(&self, name: &str) -> Option<Vec<f64>> {
+        let pose = self.profile.poses.get(name)?;
+        let mut q = vec![0.0; self.num_joints()];
+        for leg in &self.legs {
+            for (&j, value) in leg.joints.iter().zip(pose.values()) {
+                q[j] = value;
+            }
+        }
+        Some(q)
     }
 
     fn find_leg(&self, leg: &'static str) -> Result<Leg, ModelError> {
@@ -310,15 +388,9 @@ impl RobotModel {
         Ok(out)
     }
 
-    /// The nominal standing pose, in joint order.
+    /// The nominal standing pose (the profile's `nominal`), in joint order.
     pub fn nominal_pose(&self) -> Vec<f64> {
-        let mut q = vec![0.0; self.num_joints()];
-        for leg in &self.legs {
-            q[leg.joints[0]] = NOMINAL_HIP;
-            q[leg.joints[1]] = NOMINAL_THIGH;
-            q[leg.joints[2]] = NOMINAL_CALF;
-        }
-        q
+        self.pose("nominal").expect("the profile was checked to have `nominal`")
     }
 
     fn check_q(&self, q: &[f64]) -> Result<(), ModelError> {

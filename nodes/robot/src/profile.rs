@@ -1,6 +1,9 @@
-//! The robot profile (`urdf/<robot>.yaml`): robot facts the URDF cannot hold. Today: the velocity
-//! command envelope of the locomotion runner.
+//! The robot profile (`urdf/<robot>.yaml`, read with the URDF beside it): the robot facts the URDF
+//! cannot hold — the driver's motor and foot order, named poses, gains and gain limits, loop rates,
+//! and the velocity command envelope of the locomotion runner. `RobotModel::from_urdf_file` loads
+//! both and validates one against the other.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::Vector3;
@@ -10,17 +13,117 @@ use serde::Deserialize;
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotProfile {
+    /// The driver's motor order: index i of `LowState.motor_state` / `LowCmd.motor_cmd` is this
+    /// joint. A permutation of the URDF's actuated joints.
+    pub motor_order: Vec<String>,
+    /// The driver's foot order in `LowState.foot_force`: URDF links.
+    pub foot_order: Vec<String>,
+    /// Named poses per joint kind; `nominal` (standing) and `lying` must be there.
+    pub poses: BTreeMap<String, LegPose>,
+    pub gains: Gains,
+    pub rates: Rates,
     pub command_envelope: CommandEnvelope,
 }
 
+/// A joint configuration given per joint kind, the same on every leg (rad).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LegPose {
+    pub hip: f64,
+    pub thigh: f64,
+    pub calf: f64,
+}
+
+impl LegPose {
+    /// hip, thigh, calf.
+    pub fn values(&self) -> [f64; 3] {
+        [self.hip, self.thigh, self.calf]
+    }
+}
+
+/// Proportional and derivative gains (Nm/rad, Nm s/rad).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pd {
+    pub kp: f64,
+    pub kd: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    /// Posture holding and moves, the reference tracker, the policies' PD.
+    pub stand: Pd,
+    /// No command above these reaches a motor.
+    pub max: Pd,
+    /// Damping (watchdog, e-stop, fault): kp 0 and this kd.
+    pub damping_kd: f64,
+}
+
+/// Loop rates, Hz.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rates {
+    /// The motor loop (bridge, robot driver, sim).
+    pub motor_hz: f64,
+    /// The decision tick (arbiter, runners, policies).
+    pub decision_hz: f64,
+}
+
+impl Rates {
+    /// The decision period, ns.
+    pub fn decision_period_ns(&self) -> i64 {
+        (1e9 / self.decision_hz).round() as i64
+    }
+}
+
 impl RobotProfile {
-    /// Reads and validates a profile; every error names the file and the field.
+    /// Reads and checks a profile on its own (`RobotModel::from_urdf_file` also checks it against
+    /// the URDF); every error names the file and the field.
     pub fn from_file(path: impl AsRef<Path>) -> Result<RobotProfile, String> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let profile: RobotProfile = serde_yaml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        profile.command_envelope.validate().map_err(|e| format!("{}: command_envelope.{e}", path.display()))?;
+        Self::parse(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    pub fn parse(text: &str) -> Result<RobotProfile, String> {
+        let profile: RobotProfile = serde_yaml::from_str(text).map_err(|e| e.to_string())?;
+        profile.validate()?;
         Ok(profile)
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        self.command_envelope.validate().map_err(|e| format!("command_envelope.{e}"))?;
+        for name in ["nominal", "lying"] {
+            if !self.poses.contains_key(name) {
+                return Err(format!("poses: `{name}` is missing"));
+            }
+        }
+        let g = &self.gains;
+        for (name, v, max) in [
+            ("gains.stand.kp", g.stand.kp, g.max.kp),
+            ("gains.stand.kd", g.stand.kd, g.max.kd),
+            ("gains.damping_kd", g.damping_kd, g.max.kd),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= max) {
+                return Err(format!("{name} must be in (0, gains.max], got {v}"));
+            }
+        }
+        for (name, v) in [("rates.motor_hz", self.rates.motor_hz), ("rates.decision_hz", self.rates.decision_hz)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be > 0, got {v}"));
+            }
+        }
+        let ratio = self.rates.motor_hz / self.rates.decision_hz;
+        if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {
+            return Err(format!("rates: motor_hz must be a multiple of decision_hz, got {ratio}x"));
+        }
+        Ok(())
+    }
+
+    /// The stand gains as the arbiter and runners send them, and their bounds.
+    pub fn stand(&self) -> Pd {
+        self.gains.stand
     }
 }
 
@@ -111,5 +214,12 @@ mod tests {
         let mut e = tutu();
         e.max_lateral = 0.0;
         assert!(e.validate().unwrap_err().contains("max_lateral"));
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/tutu.yaml")).unwrap();
+        let error = RobotProfile::parse(&text.replace("damping_kd: 2.0", "damping_kd: 50.0")).unwrap_err();
+        assert!(error.contains("gains.damping_kd"), "{error}");
+        let error = RobotProfile::parse(&text.replace("  lying:", "  folded:")).unwrap_err();
+        assert!(error.contains("`lying` is missing"), "{error}");
+        let error = RobotProfile::parse(&text.replace("decision_hz: 50.0", "decision_hz: 60.0")).unwrap_err();
+        assert!(error.contains("multiple"), "{error}");
     }
 }

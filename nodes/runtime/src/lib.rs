@@ -9,6 +9,7 @@ pub mod dds;
 pub mod inputs;
 pub mod logging;
 pub mod node;
+pub mod node_main;
 pub mod params;
 pub mod pubsub;
 pub mod qos;
@@ -17,9 +18,12 @@ pub mod time;
 
 pub use dds::{DdsConfig, MAX_PARTICIPANTS_PER_HOST};
 pub use node::{NodeFile, NodeSetup, Shell};
+pub use node_main::{run_node, NodeMain, Schedule};
 pub use params::Parameters;
 pub use pubsub::{Publisher, Subscription};
 pub use rate::{RateLoop, Tick};
+/// The ROS node a shell declares its topics on.
+pub use ros2_client::Node as DdsNode;
 pub use time::{Clock, Nanos};
 
 /// Why the shell could not start or go on.

@@ -2,6 +2,9 @@
 //! start. An unknown or ill-typed parameter stops the node with a message naming it.
 
 use std::collections::BTreeMap;
+use std::time::Duration;
+
+use abot_robot::RobotModel;
 
 use serde::de::DeserializeOwned;
 use serde_yaml::Value;
@@ -58,6 +61,17 @@ impl Parameters {
             )));
         }
         Ok(value)
+    }
+
+    /// Declares a duration given in milliseconds, which must lie in `[min_ms, max_ms]`.
+    pub fn millis(&mut self, name: &str, default_ms: f64, min_ms: f64, max_ms: f64) -> Result<Duration, RuntimeError> {
+        Ok(Duration::from_secs_f64(self.get_in_range(name, default_ms, min_ms, max_ms)? / 1e3))
+    }
+
+    /// Declares `urdf` (default `urdf/tutu.urdf`) and loads the robot: the URDF and its profile.
+    pub fn robot(&mut self) -> Result<RobotModel, RuntimeError> {
+        let urdf: String = self.get("urdf", "urdf/tutu.urdf".to_string())?;
+        RobotModel::from_urdf_file(&urdf).map_err(|e| RuntimeError::Config(format!("loading {urdf}: {e}")))
     }
 
     fn get_optional<T: DeserializeOwned>(&mut self, name: &str) -> Result<Option<T>, RuntimeError> {

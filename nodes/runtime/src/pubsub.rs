@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use abot_msgs::abot_msgs::msg::InputStats;
+use abot_msgs::topic::Topic;
 use abot_msgs::RosMessage;
 use ros2_client::{Gid, MessageInfo, Name, Node, QosProfile};
 
@@ -36,6 +37,11 @@ impl<M: RosMessage> Publisher<M> {
 
     /// Publishes; a failure (e.g. a full reliable window) is logged and counted, never blocking
     /// the caller for longer than the QoS's short wait.
+    /// A publisher on a declared topic, with its declared QoS.
+    pub fn on(node: &mut Node, topic: Topic<M>) -> Result<Self, RuntimeError> {
+        Self::new(node, topic.name, qos::preset(topic.qos))
+    }
+
     pub fn publish(&mut self, message: M) -> bool {
         match self.inner.publish(message) {
             Ok(()) => true,
@@ -93,6 +99,16 @@ impl<M: RosMessage> Subscription<M> {
     /// one, which matches every writer (a best-effort reader accepts reliable writers, a volatile
     /// reader accepts transient-local writers). Duplicates are dropped by writer and sequence
     /// number. Latching is the node's business (the e-stop latches in the node, not in DDS).
+    /// A subscription on a declared topic: any sensible QoS if outside writers are expected
+    /// (`from_any`, keeping `depth` samples between takes), else the declared QoS.
+    pub fn on(node: &mut Node, topic: Topic<M>, depth: usize) -> Result<Self, RuntimeError> {
+        if topic.foreign {
+            Self::from_any(node, topic.name, depth)
+        } else {
+            Self::new(node, topic.name, qos::preset(topic.qos))
+        }
+    }
+
     pub fn from_any(node: &mut Node, topic: &str, depth: usize) -> Result<Self, RuntimeError> {
         Self::with_readers(node, topic, &[qos::reliable_reader(depth), qos::best_effort_reader(depth)])
     }

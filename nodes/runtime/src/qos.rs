@@ -2,6 +2,7 @@
 
 use std::time::Duration;
 
+use abot_msgs::topic::QosPreset;
 use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
 
 /// How long a reliable publish may wait for send-window space before it fails: short, because a
@@ -47,6 +48,16 @@ pub fn reliable_reader(depth: usize) -> QosProfile {
 /// The best-effort half of `Subscription::from_any`: best effort, volatile, keep last `depth`.
 pub fn best_effort_reader(depth: usize) -> QosProfile {
     sensor().history(History::KeepLast { depth })
+}
+
+/// A declared topic's preset (`msgs/topics.yaml`).
+pub fn preset(preset: QosPreset) -> QosProfile {
+    match preset {
+        QosPreset::Default => ros_default(),
+        QosPreset::Sensor => sensor(),
+        QosPreset::Command => command(),
+        QosPreset::Latched => latched(),
+    }
 }
 
 /// A preset by its launch-config name.

@@ -3,18 +3,7 @@
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
-use abot_msgs::builtin_interfaces::msg::Time;
-
-/// Nanoseconds since the epoch (wall) or since the simulation started (sim).
-pub type Nanos = i64;
-
-pub fn to_ros_time(ns: Nanos) -> Time {
-    Time { sec: ns.div_euclid(1_000_000_000) as i32, nanosec: ns.rem_euclid(1_000_000_000) as u32 }
-}
-
-pub fn from_ros_time(t: &Time) -> Nanos {
-    t.sec as i64 * 1_000_000_000 + t.nanosec as i64
-}
+pub use abot_msgs::time::{from_ros_time, to_ros_time, Nanos};
 
 /// CLOCK_MONOTONIC in nanoseconds.
 pub fn monotonic_ns() -> Nanos {
@@ -108,14 +97,6 @@ impl Clock {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn ros_time_round_trips_including_negative() {
-        for ns in [0, 1, 999_999_999, 1_000_000_000, 1_734_000_000_123_456_789, -1, -1_500_000_000] {
-            assert_eq!(from_ros_time(&to_ros_time(ns)), ns);
-        }
-        assert_eq!(to_ros_time(-1), Time { sec: -1, nanosec: 999_999_999 });
-    }
 
     #[test]
     fn sim_clock_waits_for_clock_messages_and_never_goes_back() {

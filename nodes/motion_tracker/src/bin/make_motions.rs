@@ -11,27 +11,23 @@ use anyhow::{Context, Result};
 use motion_tracker::authoring::{build, starter_library};
 use motion_tracker::library::{frame_values, ClipFile, Index, IndexEntry, Library, Source};
 
-/// Frames per second of the clips: the tracker's own 50 Hz (§4.2).
-const FPS: f64 = 50.0;
-
-/// The clips store joints in the Unitree order (FR, FL, RR, RL), as AMP-style quadruped datasets
-/// do; index.yaml names them, and the loader matches by name.
-const JOINT_ORDER: [&str; 4] = ["FR", "FL", "RR", "RL"];
-
 fn main() -> Result<()> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let folder = std::env::args().nth(1).map(PathBuf::from).unwrap_or_else(|| root.join("motions"));
     let robot = RobotModel::from_urdf_file(root.join("urdf/tutu.urdf"))?;
-    let joint_order: Vec<String> =
-        JOINT_ORDER.iter().flat_map(|leg| ["hip", "thigh", "calf"].map(|part| format!("{leg}_{part}_joint"))).collect();
+    // Frames per second of the clips: the tracker's own decision rate (§4.2: 50 Hz).
+    let fps = robot.profile().rates.decision_hz;
+    // The clips store joints in the robot's motor order (FR, FL, RR, RL), as AMP-style quadruped
+    // datasets do; index.yaml names them, and the loader matches by name.
+    let joint_order = robot.motor_order().to_vec();
     let urdf_index: Vec<usize> = joint_order.iter().map(|n| robot.joint_index(n)).collect::<Result<_, _>>()?;
     std::fs::create_dir_all(&folder)?;
     let mut entries = Vec::new();
     for spec in starter_library() {
-        let frames = build(&spec, &robot, FPS).map_err(anyhow::Error::msg)?;
+        let frames = build(&spec, &robot, fps).map_err(anyhow::Error::msg)?;
         let file = ClipFile {
             loop_mode: "Clamp".into(),
-            frame_duration: 1.0 / FPS,
+            frame_duration: 1.0 / fps,
             enable_cycle_offset_position: None,
             enable_cycle_offset_rotation: None,
             frames: frames.iter().map(|f| frame_values(f, &urdf_index).iter().map(|v| round(*v)).collect()).collect(),
@@ -44,7 +40,7 @@ fn main() -> Result<()> {
             source: Source::Ik,
             text: spec.text.into(),
             tags: spec.tags.iter().map(|t| t.to_string()).collect(),
-            duration_s: (frames.len() - 1) as f64 / FPS,
+            duration_s: (frames.len() - 1) as f64 / fps,
         });
     }
     let index = Index { joint_order, clips: entries };

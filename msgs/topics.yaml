@@ -1,0 +1,33 @@
+# Every topic of the graph, declared once: name, message type, the QoS preset its writers in this
+# repository use, whether writers from outside the graph are expected (then every subscription of
+# ours accepts any sensible QoS: `abot_runtime::Subscription::from_any`), and its nominal rate.
+# Rust reads it at build time (msgs/rust/build.rs → `abot_msgs::topics`), Python at import
+# (`abot_msgs_py.topics`); a test holds the README's topic table to it.
+#
+# qos: default (ROS 2's: reliable, volatile, keep last 10) | sensor (best effort, keep last 1) |
+#      command (reliable, volatile, keep last 1) | latched (reliable, transient local, keep last 1)
+# rate_hz: the writer's nominal rate; null when on demand.
+# key: the constant's name in both languages (upper case in Rust, as is in Python).
+
+- {key: tutu_lowstate, name: /tutu/lowstate, type: abot_msgs/LowState, qos: default, foreign: true, rate_hz: 200}
+- {key: tutu_lowcmd, name: /tutu/lowcmd, type: abot_msgs/LowCmd, qos: default, foreign: false, rate_hz: 200}
+- {key: lowstate, name: /lowstate, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}
+- {key: joint_states, name: /joint_states, type: sensor_msgs/JointState, qos: default, foreign: false, rate_hz: 50}
+- {key: arbiter_command, name: /arbiter/command, type: abot_msgs/JointTargets, qos: command, foreign: false, rate_hz: 50}
+- {key: bridge_status, name: /motor_bridge/status, type: abot_msgs/BridgeStatus, qos: default, foreign: false, rate_hz: 10}
+- {key: behavior_command, name: /behavior/command, type: abot_msgs/BehaviorCommand, qos: default, foreign: true, rate_hz: null}
+- {key: behavior_state, name: /behavior/state, type: abot_msgs/BehaviorState, qos: latched, foreign: false, rate_hz: 10}
+- {key: cmd_vel, name: /cmd_vel, type: geometry_msgs/Twist, qos: default, foreign: true, rate_hz: null}
+- {key: goal_pose, name: /goal_pose, type: geometry_msgs/PoseStamped, qos: default, foreign: true, rate_hz: null}
+- {key: behavior_cmd_vel, name: /behavior/cmd_vel, type: geometry_msgs/Twist, qos: default, foreign: false, rate_hz: 50}
+- {key: joint_targets_locomotion, name: /joint_targets/locomotion, type: abot_msgs/JointTargets, qos: command, foreign: false, rate_hz: 50}
+- {key: odom, name: /odom, type: nav_msgs/Odometry, qos: default, foreign: false, rate_hz: 50}
+- {key: locomotion_status, name: /locomotion/status, type: abot_msgs/LocomotionStatus, qos: default, foreign: false, rate_hz: 10}
+- {key: motion_request, name: /motion_tracker/request, type: abot_msgs/MotionReference, qos: default, foreign: true, rate_hz: null}
+- {key: joint_targets_tracking, name: /joint_targets/tracking, type: abot_msgs/JointTargets, qos: command, foreign: false, rate_hz: 50}
+- {key: tracking_status, name: /motion_tracker/status, type: abot_msgs/TrackingStatus, qos: default, foreign: false, rate_hz: 50}
+- {key: estop, name: /estop, type: std_msgs/Bool, qos: latched, foreign: true, rate_hz: null}
+- {key: clock, name: /clock, type: rosgraph_msgs/Clock, qos: sensor, foreign: false, rate_hz: 200}
+- {key: ground_truth, name: /sim/ground_truth, type: nav_msgs/Odometry, qos: sensor, foreign: false, rate_hz: 200}
+- {key: ping, name: /ping, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}
+- {key: pong, name: /pong, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}

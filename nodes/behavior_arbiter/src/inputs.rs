@@ -1,0 +1,134 @@
+//! The arbiter's inputs: each checked as it arrives (robot state, runner targets through the
+//! robot's own check, goals, velocity commands) and kept or queued for the next tick.
+
+use super::*;
+
+impl ArbiterCore {
+    /// Robot state in URDF joint order (`/lowstate`), received at `now` on the arbiter's clock.
+    pub fn on_lowstate(&mut self, state: LowState, now: Nanos) {
+        let o = &state.imu_orientation;
+        let finite = state.motor_state.iter().all(|m| m.q.is_finite() && m.dq.is_finite())
+            && [o.w, o.x, o.y, o.z].iter().all(|v| v.is_finite())
+            && (o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z) > 0.5;
+        if !finite {
+            // Ignored: the previous state ages and goes stale as if this one never came.
+            self.rejected_inputs += 1;
+            return;
+        }
+        self.latest = Some(state);
+        self.latest_received = now;
+    }
+
+    /// Queues a command; it takes effect at the first tick at or after its stamp.
+    pub fn on_command(&mut self, command: BehaviorCommand) {
+        let at = from_ros_time(&command.header.stamp);
+        let index = self.pending.partition_point(|c| from_ros_time(&c.header.stamp) <= at);
+        self.pending.insert(index, command);
+    }
+
+    pub fn on_estop(&mut self, stop: bool) {
+        if stop {
+            self.estop_requested = true;
+            // Nothing queued before the stop may act after it (a reset must come after it).
+            self.pending.clear();
+            self.pending_goal = None;
+        }
+    }
+
+    /// A runner's targets (`/joint_targets/<runner>`), matched to the robot's joints by name. A
+    /// malformed one is rejected and counted; the runner's previous output ages as usual.
+    pub fn on_runner_targets(&mut self, runner: &str, targets: JointTargets, now: Nanos) -> Result<(), String> {
+        let checked = self.checked_runner_targets(targets);
+        let feed = self.runners.entry(runner.to_string()).or_default();
+        match checked {
+            Ok(targets) => {
+                feed.targets = Some(targets);
+                feed.received = now;
+                Ok(())
+            }
+            Err(e) => {
+                feed.rejected += 1;
+                feed.last_error = format!("runner `{runner}`: {e}");
+                Err(feed.last_error.clone())
+            }
+        }
+    }
+
+    pub fn runner_feed(&self, runner: &str) -> Option<&RunnerFeed> {
+        self.runners.get(runner)
+    }
+
+    /// The robot's input check (names, finite values, the profile's gain limits), shared with the
+    /// bridge; the targets come back in URDF order.
+    pub(crate) fn checked_runner_targets(&self, t: JointTargets) -> Result<JointTargets, String> {
+        let c = self.model.joint_command(NamedTargets {
+            joint_names: &t.joint_names,
+            q: &t.q,
+            dq: &t.dq,
+            kp: &t.kp,
+            kd: &t.kd,
+            tau_ff: &t.tau_ff,
+        })?;
+        let joint_names = self.model.joint_names().to_vec();
+        Ok(JointTargets { q: c.q, dq: c.dq, kp: c.kp, kd: c.kd, tau_ff: c.tau_ff, joint_names, ..t })
+    }
+
+    /// The clips of the motion library (names from its index), for checking `play` commands.
+    pub fn set_motions(&mut self, names: Vec<String>) {
+        self.known_motions = Some(names);
+    }
+
+    /// A runner reports the motion it was asked for finished (the tracker's `done`).
+    pub fn on_runner_done(&mut self, runner: &str, motion: &str) {
+        self.done_signals.push((runner.to_string(), motion.to_string()));
+    }
+
+    /// The estimator's odometry (`/odom`), for goal approach.
+    pub fn on_odometry(&mut self, odometry: Odometry) {
+        let (p, o) = (&odometry.pose.pose.position, &odometry.pose.pose.orientation);
+        if [p.x, p.y, p.z, o.w, o.x, o.y, o.z].iter().all(|v| v.is_finite()) {
+            self.odometry = Some(odometry);
+        } else {
+            self.rejected_inputs += 1;
+        }
+    }
+
+    /// A spatial goal (`/goal_pose`, frame `base` or `odom`); applied at the next tick. A goal
+    /// whose pose is not a pose (non-finite position, zero or non-finite orientation) is refused
+    /// at once, answered on `/behavior/state` (`reason`), and its reason returned for the shell to count.
+    pub fn on_goal(&mut self, goal: PoseStamped) -> Result<(), String> {
+        match approach::check_pose(&goal) {
+            Ok(()) => {
+                self.pending_goal = Some(goal);
+                Ok(())
+            }
+            Err(reason) => {
+                self.last_command = "goal_pose".into();
+                self.commands_applied = self.commands_applied.wrapping_add(1);
+                self.last_accepted = false;
+                self.reason = reason.clone();
+                self.changed = true;
+                Err(reason)
+            }
+        }
+    }
+
+    /// A velocity command (`/cmd_vel`) as the runner will see it. With the graph's
+    /// `cmd_vel_skill`, a fresh non-zero one applies that skill at the next tick where the skill
+    /// is allowed (Nav2 sends nothing but `/cmd_vel`); a non-finite one is refused.
+    pub fn on_cmd_vel(&mut self, twist: &Twist) -> Result<(), String> {
+        let (l, a) = (&twist.linear, &twist.angular);
+        let values = [l.x, l.y, l.z, a.x, a.y, a.z];
+        if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+            return Err(format!("/cmd_vel holds {v}"));
+        }
+        // Below this a command is "stop": it must not start a walk.
+        const STILL: f64 = 1e-3;
+        if [l.x, l.y, a.z].iter().any(|v| v.abs() > STILL) {
+            self.cmd_vel_request = true;
+            // The planner has taken over: a goal being approached gives way.
+            self.drop_goal();
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,169 @@
+//! The state-graph walker: entering states, applying skills where the graph allows them, entry
+//! guards, faults (tilt, stale runners) and finished behaviours.
+
+use super::*;
+
+impl ArbiterCore {
+    pub(crate) fn enter(&mut self, next: &str, now: Nanos, reason: String) {
+        let from_runner = self.runner_of(&self.state).map(|r| (r, self.stale_after(&self.state)));
+        if next != self.state {
+            self.previous = std::mem::replace(&mut self.state, next.to_string());
+            // A goal, and a requested motion, belong to the state they were given in.
+            self.drop_goal();
+            self.requested_motion = None;
+        }
+        self.blend = match (self.graph.states[next].blend_s, &self.last_output) {
+            (Some(duration_s), Some(from)) => Some(Blend { from: from.clone(), from_runner, start: now, duration_s }),
+            _ => None,
+        };
+
+        self.entered_at = now;
+        self.start_q = self.measured_q();
+        self.reason = reason;
+        self.changed = true;
+    }
+
+    pub(crate) fn apply(&mut self, command: &BehaviorCommand, now: Nanos) {
+        self.last_command = command.skill.clone();
+        self.commands_applied = self.commands_applied.wrapping_add(1);
+        self.changed = true;
+        let verdict = match self.graph.skills.get(&command.skill) {
+            None => Err(format!(
+                "unknown skill `{}` (known: {})",
+                command.skill,
+                self.graph.skills.keys().cloned().collect::<Vec<_>>().join(", ")
+            )),
+            Some(_) if self.estop_latched && command.skill != self.graph.estop_reset_skill => {
+                Err(format!("e-stop latched: only `{}` is accepted", self.graph.estop_reset_skill))
+            }
+            Some(skill)
+                if !skill
+                    .from
+                    .iter()
+                    .any(|f| f == &self.state || (f == "any" && self.state != self.graph.estop_state)) =>
+            {
+                Err(format!("`{}` is not allowed in state `{}`", command.skill, self.state))
+            }
+            Some(skill) if skill.motion && !self.motion_known(&command.motion) => Err(match &self.known_motions {
+                _ if command.motion.is_empty() => format!("`{}` needs a motion name", command.skill),
+                Some(names) => format!("unknown motion `{}` (library: {})", command.motion, names.join(", ")),
+                None => format!("`{}`: no motion library configured", command.skill),
+            }),
+            Some(skill) => {
+                let to = skill.routes.get(&self.state).unwrap_or(&skill.to).clone();
+                self.entry_guard(&to, now).map(|_| to)
+            }
+        };
+        let plays = self.graph.skills.get(&command.skill).is_some_and(|s| s.motion);
+        match verdict {
+            Ok(next) => {
+                if command.skill == self.graph.estop_reset_skill {
+                    self.estop_latched = false;
+                }
+                self.last_accepted = true;
+                // Any new command interrupts a goal being approached.
+                self.drop_goal();
+                self.enter(&next, now, format!("command `{}`", command.skill));
+                if plays {
+                    self.requested_motion = Some(command.motion.clone());
+                    self.motion_request = Some(MotionReference { name: command.motion.clone(), ..Default::default() });
+                    self.reason = format!("command `{}` `{}`", command.skill, command.motion);
+                }
+            }
+            Err(reason) => {
+                self.last_accepted = false;
+                self.reason = reason;
+            }
+        }
+        self.answer = Some((command.skill.clone(), self.last_accepted, self.reason.clone()));
+    }
+
+    pub(crate) fn motion_known(&self, name: &str) -> bool {
+        !name.is_empty() && self.known_motions.as_ref().is_some_and(|names| names.iter().any(|n| n == name))
+    }
+
+    /// Ends a runner state whose runner reported the requested motion done.
+    pub(crate) fn check_done(&mut self, now: Nanos) {
+        let signals = std::mem::take(&mut self.done_signals);
+        let spec = self.graph.states[&self.state].clone();
+        let (Some(next), Some(runner), Some(motion)) =
+            (&spec.next_when_done, self.runner_of(&self.state), self.requested_motion.clone())
+        else {
+            return;
+        };
+        if signals.iter().any(|(r, m)| *r == runner && *m == motion) {
+            self.enter(next, now, format!("`{motion}` done"));
+        }
+    }
+
+    /// The runner a state forwards, if it is a runner state.
+    pub(crate) fn runner_of(&self, state: &str) -> Option<String> {
+        match self.graph.states.get(state)?.behavior() {
+            Ok(Behavior::Runner { runner }) => Some(runner),
+            _ => None,
+        }
+    }
+
+    pub(crate) fn stale_after(&self, state: &str) -> Nanos {
+        let ms = self.graph.states[state].runner_stale_ms.unwrap_or(100.0);
+        (ms * 1e6) as Nanos
+    }
+
+    /// Whether `state` may be entered now: its `enter_near` pose, and a live runner.
+    pub(crate) fn entry_guard(&self, state: &str, now: Nanos) -> Result<(), String> {
+        let spec = &self.graph.states[state];
+        if let Some(near) = &spec.enter_near {
+            let fresh = self.latest.is_some() && now - self.latest_received <= self.config.state_stale_after;
+            let Some(q) = self.measured_q().filter(|_| fresh) else {
+                return Err(format!("`{state}` needs fresh robot state"));
+            };
+            let pose = self.pose(&near.pose);
+            let (worst, joint) = q
+                .iter()
+                .zip(&pose)
+                .enumerate()
+                .map(|(j, (a, b))| ((a - b).abs(), j))
+                .fold((0.0, 0), |best, x| if x.0 > best.0 || x.0.is_nan() { x } else { best });
+            if worst.is_nan() || worst > near.tolerance_rad {
+                return Err(format!(
+                    "`{state}` needs every joint within {} rad of `{}`: {} is {worst:.3} rad away",
+                    near.tolerance_rad,
+                    near.pose,
+                    self.model.joint_names()[joint]
+                ));
+            }
+        }
+        if let Some(runner) = self.runner_of(state) {
+            if self.fresh_runner_targets(&runner, now, self.stale_after(state)).is_none() {
+                return Err(format!("runner `{runner}` has no fresh output"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Safety gating of the current state: tilt and the runner's liveness.
+    pub(crate) fn check_faults(&mut self, now: Nanos) {
+        let spec = self.graph.states[&self.state].clone();
+        let Some(on_fault) = spec.on_fault.clone() else { return };
+        let tilt = self.latest.as_ref().map(|s| {
+            let o = &s.imu_orientation;
+            abot_robot::tilt_deg(&UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)))
+        });
+        let fault = if let (Some(limit), Some(tilt)) = (spec.max_tilt_deg, tilt) {
+            // Written so that a NaN tilt is a fault too.
+            (tilt.is_nan() || tilt > limit).then(|| format!("tilt {tilt:.1} deg beyond {limit} deg"))
+        } else {
+            None
+        };
+        let fault = fault.or_else(|| {
+            let runner = self.runner_of(&self.state)?;
+            let stale = self.stale_after(&self.state);
+            self.fresh_runner_targets(&runner, now, stale)
+                .is_none()
+                .then(|| format!("runner `{runner}` output stale (> {} ms)", stale / 1_000_000))
+        });
+        if let Some(reason) = fault {
+            self.enter(&on_fault, now, format!("fault in `{}`: {reason}", self.state));
+        }
+    }
+}
