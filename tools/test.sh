@@ -20,6 +20,18 @@ cargo fmt --all --check
 .venv/bin/ruff format --check msgs/python tests/python nodes policies tools
 cargo clippy --release --workspace --all-targets --locked -- -D warnings
 
+step "The node cores build without the DDS stack (cargo tree of each core, no default features)"
+for core in abot-msgs abot-robot abot-metrics abot-estimator abot-policy motor-bridge behavior-arbiter \
+  perceptive-locomotion motion-tracker; do
+  if cargo tree --locked -p "$core" --no-default-features -e normal --prefix none | grep -E '^(rustdds|ros2-client) '; then
+    echo "$core depends on the DDS stack without its feature \`node\`" >&2
+    exit 1
+  fi
+done
+echo "no rustdds or ros2-client in the dependency tree of any core"
+cargo build --release --locked --lib --no-default-features -p motor-bridge -p behavior-arbiter \
+  -p perceptive-locomotion -p motion-tracker -p abot-metrics
+
 step "Build (the graph tests launch target/release/{abot,motor_bridge,behavior_arbiter})"
 cargo build --release --workspace --locked
 

@@ -8,8 +8,9 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use abot_msgs::abot_msgs::msg::LowState;
-use abot_runtime::time::{monotonic_ns, to_ros_time};
-use abot_runtime::{qos, NodeFile, NodeSetup, Publisher, RateLoop, Shell, Subscription};
+use abot_runtime::node_main::{run_with, NodeMain, Schedule, Tick};
+use abot_runtime::time::{monotonic_ns, to_ros_time, Nanos};
+use abot_runtime::{qos, DdsNode, NodeFile, NodeSetup, Parameters, Publisher, RateLoop, Shell, Subscription};
 use anyhow::{bail, Context as _, Result};
 
 fn setup(params: Option<PathBuf>, default_name: &str) -> Result<NodeSetup> {
@@ -20,24 +21,70 @@ fn setup(params: Option<PathBuf>, default_name: &str) -> Result<NodeSetup> {
     Ok(NodeSetup::from_node_file(file)?)
 }
 
-pub fn echo_main(params: Option<PathBuf>) -> Result<ExitCode> {
-    let mut setup = setup(params, "echo")?;
-    let sub_topic: String = setup.params.get("sub_topic", topics::PING.name.to_string())?;
-    let pub_topic: String = setup.params.get("pub_topic", topics::PONG.name.to_string())?;
-    let count: u64 = setup.params.get("count", 0)?;
-    setup.params.clone().finish()?;
-    let mut shell = Shell::start(&setup)?;
-    let mut sub = Subscription::<LowState>::new(&mut shell.node, &sub_topic, qos::ros_default())?;
-    let mut publisher = Publisher::<LowState>::new(&mut shell.node, &pub_topic, qos::ros_default())?;
-    log::info!("echoing {sub_topic} -> {pub_topic}");
-    let mut echoed = 0;
-    while !shell.should_stop() && (count == 0 || echoed < count) {
-        if let Some(message) = sub.next_within(Duration::from_millis(100)) {
-            publisher.publish(message);
-            echoed += 1;
+/// `abot echo`: sends every sample of `sub_topic` back on `pub_topic` — the smallest node of the
+/// design, a `NodeMain` like every node.
+pub struct Echo {
+    sub: Subscription<LowState>,
+    publisher: Publisher<LowState>,
+    pending: Option<LowState>,
+    echoed: u64,
+    /// Stop after this many (0: never).
+    count: u64,
+}
+
+pub struct EchoConfig {
+    sub_topic: String,
+    pub_topic: String,
+    count: u64,
+}
+
+impl NodeMain for Echo {
+    const NAME: &'static str = "echo";
+    type Config = EchoConfig;
+
+    fn configure(p: &mut Parameters) -> Result<EchoConfig> {
+        let sub_topic = p.get("sub_topic", topics::PING.name.to_string())?;
+        Ok(EchoConfig {
+            sub_topic,
+            pub_topic: p.get("pub_topic", topics::PONG.name.to_string())?,
+            count: p.get("count", 0)?,
+        })
+    }
+
+    fn connect(c: EchoConfig, node: &mut DdsNode) -> Result<Self> {
+        log::info!("echoing {} -> {}", c.sub_topic, c.pub_topic);
+        let sub = Subscription::new(node, &c.sub_topic, qos::ros_default())?;
+        let publisher = Publisher::new(node, &c.pub_topic, qos::ros_default())?;
+        Ok(Echo { sub, publisher, pending: None, echoed: 0, count: c.count })
+    }
+
+    fn schedule(&self, _sim_clock: bool) -> Schedule {
+        Schedule::Events
+    }
+
+    fn next_event(&mut self, timeout: Duration) -> Option<Nanos> {
+        self.pending = Some(self.sub.next_within(timeout)?);
+        Some(monotonic_ns())
+    }
+
+    fn tick(&mut self, _tick: &Tick) {
+        if let Some(message) = self.pending.take() {
+            self.publisher.publish(message);
+            self.echoed += 1;
         }
     }
-    log::info!("echoed {echoed} samples, rejected {} malformed", sub.malformed());
+
+    fn done(&self) -> bool {
+        self.count > 0 && self.echoed >= self.count
+    }
+
+    fn stopped(&mut self, _ticks: u64) {
+        log::info!("echoed {} samples, rejected {} malformed", self.echoed, self.sub.malformed());
+    }
+}
+
+pub fn echo_main(params: Option<PathBuf>) -> Result<ExitCode> {
+    run_with::<Echo>(setup(params, Echo::NAME)?)?;
     Ok(ExitCode::SUCCESS)
 }
 

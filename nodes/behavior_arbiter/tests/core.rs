@@ -245,14 +245,11 @@ fn standing_state(t: Nanos) -> LowState {
     s
 }
 
-/// Runner targets in the robot's Unitree order (FR, FL, RR, RL): matched by name, not position.
-/// Every joint's q is nominal + `offset`, with gain `kp`.
+/// Runner targets in the robot's motor order (FR, FL, RR, RL, unlike the URDF): matched by name,
+/// not position. Every joint's q is nominal + `offset`, with gain `kp`.
 fn runner_targets(input: Nanos, offset: f64, kp: f64) -> JointTargets {
     let model = RobotModel::tutu();
-    let names: Vec<String> = ["FR", "FL", "RR", "RL"]
-        .iter()
-        .flat_map(|leg| ["hip", "thigh", "calf"].map(|part| format!("{leg}_{part}_joint")))
-        .collect();
+    let names: Vec<String> = model.motor_order().to_vec();
     let q0 = model.nominal_pose();
     let q = names.iter().map(|n| q0[model.joint_index(n).unwrap()] + offset).collect();
     let mut t = JointTargets {

@@ -27,6 +27,12 @@ fn standing_state(t: Nanos) -> LowState {
     s
 }
 
+/// The reference backend with the robot's stand gains (its profile), as the node builds it.
+fn stand_gains() -> Backend {
+    let stand = RobotModel::tutu().profile().gains.stand;
+    Backend::Reference { kp: stand.kp, kd: stand.kd }
+}
+
 fn tracker(backend: Backend) -> TrackerCore {
     let robot = RobotModel::tutu();
     let library = Library::load(&root().join("motions"), &robot).unwrap();
@@ -40,7 +46,7 @@ fn active(core: &mut TrackerCore, yes: bool) {
 
 #[test]
 fn idle_it_tracks_the_standing_pose_and_unknown_clips_are_refused() {
-    let mut core = tracker(Backend::Reference { kp: 40.0, kd: 1.0 });
+    let mut core = tracker(stand_gains());
     core.on_lowstate(standing_state(0), 0);
     let out = core.step(0).unwrap();
     let q0 = RobotModel::tutu().nominal_pose();
@@ -52,7 +58,7 @@ fn idle_it_tracks_the_standing_pose_and_unknown_clips_are_refused() {
 
 #[test]
 fn a_clip_plays_to_its_end_reports_done_and_stops_when_handed_back() {
-    let mut core = tracker(Backend::Reference { kp: 40.0, kd: 1.0 });
+    let mut core = tracker(stand_gains());
     active(&mut core, true);
     core.on_lowstate(standing_state(0), 0);
     core.on_request(MotionReference { name: "nod".into(), ..Default::default() }, 0).unwrap();
@@ -64,7 +70,7 @@ fn a_clip_plays_to_its_end_reports_done_and_stops_when_handed_back() {
         let out = core.step(t).unwrap();
         let reference = nod.sample(t as f64 / 1e9);
         assert!(out.q.iter().zip(&reference.q).all(|(a, b)| (a - b).abs() < 1e-12), "targets are the reference");
-        assert_eq!(out.kp, vec![40.0; 12]);
+        assert_eq!(out.kp, vec![RobotModel::tutu().profile().gains.stand.kp; 12]);
         t += 20 * MS;
         assert!(t < 5000 * MS, "never done");
     }
@@ -80,7 +86,7 @@ fn a_clip_plays_to_its_end_reports_done_and_stops_when_handed_back() {
 
 #[test]
 fn a_reference_from_ik_is_validated_like_a_library_clip() {
-    let mut core = tracker(Backend::Reference { kp: 40.0, kd: 1.0 });
+    let mut core = tracker(stand_gains());
     core.on_lowstate(standing_state(0), 0);
     let robot = RobotModel::tutu();
     let frame = |calf: f64| {

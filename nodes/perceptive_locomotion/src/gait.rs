@@ -150,15 +150,8 @@ pub struct GaitInput<'a> {
     pub dt: f64,
 }
 
-/// Joint-space targets, URDF order.
-#[derive(Debug, Clone, PartialEq)]
-pub struct JointCommand {
-    pub q: Vec<f64>,
-    pub dq: Vec<f64>,
-    pub kp: Vec<f64>,
-    pub kd: Vec<f64>,
-    pub tau_ff: Vec<f64>,
-}
+/// Joint-space targets, URDF order (the robot crate's type, the one the arbiter and bridge check).
+pub use abot_robot::JointCommand;
 
 /// The trot's planner state.
 #[derive(Debug, Clone)]

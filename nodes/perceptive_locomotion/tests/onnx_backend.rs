@@ -52,8 +52,8 @@ fn the_observation_frame_follows_the_contract_term_by_term() {
     // velocity_command × (2, 2, 0.25)
     assert!(close(frame[6], 1.0) && close(frame[7], 0.4) && close(frame[8], 0.075));
     // joint_position (q − q0) and joint_velocity × 0.05, in the POLICY's order (FR, FL, RR, RL).
-    let policy_order = ["FR", "FL", "RR", "RL"].map(|leg| ["hip", "thigh", "calf"].map(|p| format!("{leg}_{p}_joint")));
-    for (k, name) in policy_order.iter().flatten().enumerate() {
+    // The test policy lists its joints in the robot's motor order (policies/make_policies.py).
+    for (k, name) in robot.motor_order().iter().enumerate() {
         let j = robot.joint_index(name).unwrap() as f64;
         assert!(close(frame[9 + k], 0.01 * (j + 1.0)), "joint_position[{k}] ({name}) = {}", frame[9 + k]);
         assert!(close(frame[21 + k], 0.05 * 0.1 * (j + 1.0)), "joint_velocity[{k}] ({name}) = {}", frame[21 + k]);

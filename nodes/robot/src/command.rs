@@ -47,8 +47,8 @@ impl RobotModel {
             }
             if !(0.0..=max.kp).contains(&t.kp[k]) || !(0.0..=max.kd).contains(&t.kd[k]) {
                 return Err(format!(
-                    "gains of `{name}` (kp {}, kd {}) outside [0, {}] / [0, {}]",
-                    t.kp[k], t.kd[k], max.kp, max.kd
+                    "gains outside kp [0, {}], kd [0, {}]: `{name}` has kp {}, kd {}",
+                    max.kp, max.kd, t.kp[k], t.kd[k]
                 ));
             }
         }
@@ -89,7 +89,7 @@ mod tests {
         let nan: Vec<f64> = q.iter().map(|v| if *v > 0.05 { f64::NAN } else { *v }).collect();
         assert!(model.joint_command(NamedTargets { q: &nan, ..t }).unwrap_err().contains("non-finite q"));
         let hot = vec![500.0; 12];
-        assert!(model.joint_command(NamedTargets { kp: &hot, ..t }).unwrap_err().contains("outside [0, 200]"));
+        assert!(model.joint_command(NamedTargets { kp: &hot, ..t }).unwrap_err().contains("outside kp [0, 200]"));
         assert!(model.joint_command(NamedTargets { q: &q[..11], ..t }).unwrap_err().contains("11 values"));
     }
 }

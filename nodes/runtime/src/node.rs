@@ -13,7 +13,7 @@ use crate::dds::{create_context, create_node, domain_id_from_env, DdsConfig};
 use crate::params::Parameters;
 use crate::pubsub::Subscription;
 use crate::time::{from_ros_time, Clock};
-use crate::{qos, RuntimeError};
+use crate::RuntimeError;
 
 /// The per-node file written by the launcher.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -111,7 +111,7 @@ impl Shell {
         let mut node = create_node(&context, &setup.namespace, &setup.name)?;
         let clock = if setup.use_sim_time {
             let clock = Clock::sim();
-            let mut sub = Subscription::<ClockMsg>::new(&mut node, "/clock", qos::sensor())?;
+            let mut sub = Subscription::<ClockMsg>::on(&mut node, abot_msgs::topics::CLOCK, 1)?;
             let feed = clock.clone();
             std::thread::Builder::new()
                 .name("sim-clock".into())

@@ -67,6 +67,11 @@ pub trait NodeMain: Sized {
     /// One tick: take the inputs, step the core, publish.
     fn tick(&mut self, tick: &Tick);
 
+    /// True when the node has done its job and should stop (as if asked to).
+    fn done(&self) -> bool {
+        false
+    }
+
     /// After the last tick (a final log line).
     fn stopped(&mut self, ticks: u64) {
         log::info!("stopped after {ticks} ticks");
@@ -75,7 +80,7 @@ pub trait NodeMain: Sized {
 
 /// The whole `main` of a node binary.
 pub fn run_node<N: NodeMain>() -> ExitCode {
-    match run::<N>() {
+    match NodeSetup::from_args(N::NAME).map_err(anyhow::Error::from).and_then(run_with::<N>) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             log::error!("{e:#}");
@@ -85,8 +90,9 @@ pub fn run_node<N: NodeMain>() -> ExitCode {
     }
 }
 
-fn run<N: NodeMain>() -> anyhow::Result<()> {
-    let mut setup = NodeSetup::from_args(N::NAME)?;
+/// Runs `N` with settings from elsewhere (a subcommand of a tool, a test) until it is asked to
+/// stop or is done.
+pub fn run_with<N: NodeMain>(mut setup: NodeSetup) -> anyhow::Result<()> {
     let sync_timeout = setup.params.millis("sync_timeout_ms", 100.0, 1.0, 10_000.0)?;
     let config = N::configure(&mut setup.params)?;
     setup.params.clone().finish()?;
@@ -98,7 +104,7 @@ fn run<N: NodeMain>() -> anyhow::Result<()> {
     match node.schedule(sim) {
         Schedule::Rate(hz) => {
             let mut rate = RateLoop::new(shell.clock.clone(), hz);
-            while !shell.should_stop() {
+            while !shell.should_stop() && !node.done() {
                 let Some(tick) = rate.wait() else { continue };
                 let now = if sim { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
                 node.tick(&Tick { now, index, sync_wait, rate: Some(&rate) });
@@ -109,7 +115,7 @@ fn run<N: NodeMain>() -> anyhow::Result<()> {
             }
         }
         Schedule::Events => {
-            while !shell.should_stop() {
+            while !shell.should_stop() && !node.done() {
                 // Bounded, so a stop request is seen while no event comes.
                 let Some(now) = node.next_event(Duration::from_millis(50)) else { continue };
                 node.tick(&Tick { now, index, sync_wait, rate: None });
