@@ -29,8 +29,9 @@ for core in abot-msgs abot-robot abot-metrics abot-estimator abot-policy motor-b
   fi
 done
 echo "no rustdds or ros2-client in the dependency tree of any core"
-cargo build --release --locked --lib --no-default-features -p motor-bridge -p behavior-arbiter \
-  -p perceptive-locomotion -p motion-tracker -p abot-metrics
+# And the cores without ONNX build so (the ones with it share tract, whose second feature set would
+# cost minutes to build).
+cargo build --release --locked --lib --no-default-features -p motor-bridge -p behavior-arbiter -p abot-metrics
 
 step "Build (the graph tests launch target/release/{abot,motor_bridge,behavior_arbiter})"
 cargo build --release --workspace --locked

@@ -151,7 +151,8 @@ def test_every_foreign_input_is_received_from_every_writer_qos(demo):
     # `_CREATED_BY_BARE_DDS_APP_`: it does not match our readers to ros_discovery_info).
     readers = ours.wait_for(
         lambda o: len(infos := ros.node.get_subscriptions_info_by_topic(ESTOP)) >= 4 and infos,
-        10,
+        # rclpy's graph cache learns of remote readers by discovery: seconds on a busy 2-core host.
+        30,
         "/estop readers",
     )
     kinds = sorted((i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in readers)
