@@ -3,8 +3,11 @@
 # States name a behaviour (damping, move_to a pose over a duration, hold a pose, or forward a
 # runner's /joint_targets/<runner>); `blend_s` blends the previous output into the state's own
 # (min-jerk); `enter_near` guards entry on the measured joints; `max_tilt_deg` / `runner_stale_ms`
-# send the robot to `on_fault`. Skills of /behavior/command move between states and are accepted
-# only from the states listed in `from` (`routes` picks another target per starting state).
+# send the robot to `on_fault`; `on_stale` (with `upright_deg`) is where a runner state goes when
+# only its runner went quiet while the robot is upright ("safely recovering to a stable standing
+# state", report §6.1), falls and lost robot state still going to `on_fault`. Skills of
+# /behavior/command move between states and are accepted only from the states listed in `from`
+# (`routes` picks another target per starting state).
 # /estop forces `estop_state`, which only `estop_reset_skill` leaves. `cmd_vel_skill`: a fresh
 # non-zero /cmd_vel applies that skill where it is allowed (Nav2 and VLN planners send nothing but
 # /cmd_vel); remove it for a robot that must not walk unasked.
@@ -31,6 +34,9 @@ states:
     max_tilt_deg: 30.0
     runner_stale_ms: 100.0
     on_fault: recovery
+    # Only the runner went quiet and the robot is upright: stand (blended from its last output).
+    on_stale: stand
+    upright_deg: 20.0
   tracking:
     behavior: runner
     runner: tracking
@@ -39,6 +45,8 @@ states:
     max_tilt_deg: 35.0
     runner_stale_ms: 100.0
     on_fault: recovery
+    on_stale: stand
+    upright_deg: 20.0
     next_when_done: stand      # the tracker reports the clip done: blend back to standing
   # Recovery after a fault: damp (the safe way down), fold the legs, then wait for `stand`.
   recovery:          {behavior: damping, duration_s: 0.5, next: recovery_fold}

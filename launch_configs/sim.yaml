@@ -35,12 +35,12 @@ nodes:
       graph: launch_configs/behavior_graph.yaml
   - name: perceptive_locomotion
     exec: [perceptive_locomotion]
-    required: false        # its death is the arbiter's to handle: recovery (damp, fold)
+    required: false        # its death is the arbiter's to handle: stand if upright, else recovery
     params:
       backend: gait
   - name: motion_tracker
     exec: [motion_tracker]
-    required: false        # its death is the arbiter's to handle: recovery (damp, fold)
+    required: false        # its death is the arbiter's to handle: stand if upright, else recovery
     params:
       backend: reference
       motions: motions

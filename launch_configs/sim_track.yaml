@@ -29,7 +29,8 @@ nodes:
       graph: launch_configs/behavior_graph.yaml
   - name: motion_tracker
     exec: [motion_tracker]
-    # Not required: if the tracker dies the arbiter sees its output go stale and recovers.
+    # Not required: if the tracker dies the arbiter sees its output go stale and stands the robot
+    # (upright) or recovers it (damp, fold).
     required: false
     params:
       backend: reference           # PD on the reference with gravity feedforward (no learned weights)

@@ -30,8 +30,8 @@ nodes:
       graph: launch_configs/behavior_graph.yaml
   - name: perceptive_locomotion
     exec: [perceptive_locomotion]
-    # Not required: if the runner dies the arbiter sees its output go stale and recovers the robot
-    # (damp, fold, wait for `stand`); the graph must not go away under a walking robot.
+    # Not required: if the runner dies the arbiter sees its output go stale and stands the robot
+    # (upright) or recovers it (damp, fold); the graph must not go away under a walking robot.
     required: false
     params:
       backend: gait

@@ -343,31 +343,35 @@ fn trace() {
 }
 
 #[test]
-fn a_killed_runner_leads_to_recovery_not_a_fall() {
+fn a_runner_killed_while_walking_leaves_the_robot_standing() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (mut graph, mut obs) = walking();
     let start = obs.sim_time();
-    obs.drive(0.4, 0.0, 0.0, start + 2 * SEC, WALL);
+    obs.drive(0.5, 0.0, 0.0, start + 2 * SEC, WALL);
     graph.kill_node("perceptive_locomotion");
     let killed_at = obs.sim_time();
-    assert!(
-        obs.wait_until(WALL, |o| o.states.last().is_some_and(|s| s.state == "passive")),
-        "no recovery to rest after the runner died\n{}",
-        graph.dump()
-    );
+    let stood = |o: &Observer| o.state_since(killed_at, "stand").is_some();
+    assert!(obs.wait_until(WALL, stood), "not back to standing after the runner died\n{}", graph.dump());
+    let stand = obs.state_since(killed_at, "stand").unwrap().clone();
+    obs.wait_sim_time(obs.sim_time() + 2 * SEC, WALL);
     let after = since(&obs, killed_at);
-    let tilt = worst_tilt(&after);
-    let recovery = obs.states.iter().find(|s| s.state == "recovery").expect("went through recovery");
-    let noticed = (abot_runtime::time::from_ros_time(&recovery.header.stamp) - killed_at) as f64 / 1e9;
+    let (tilt, last) = (worst_tilt(&after), *after.last().unwrap());
+    let noticed = (abot_runtime::time::from_ros_time(&stand.header.stamp) - killed_at) as f64 / 1e9;
     print_transitions(&obs);
     println!(
-        "runner killed while walking at 0.4 m/s: recovery {:.2} s later ({}), down to {:.3} m, worst tilt {tilt:.1} deg",
-        noticed,
-        recovery.reason,
-        after.last().unwrap().position.z
+        "runner killed while walking at 0.5 m/s: standing {noticed:.2} s later ({}), base at {:.3} m, worst tilt {tilt:.1} deg",
+        stand.reason, last.position.z
     );
+    let later: Vec<&str> = obs
+        .states
+        .iter()
+        .filter(|s| abot_runtime::time::from_ros_time(&s.header.stamp) >= killed_at)
+        .map(|s| s.state.as_str())
+        .collect();
+    assert!(!later.iter().any(|s| ["recovery", "recovery_fold", "passive"].contains(s)), "went down: {later:?}");
+    assert!(stand.reason.contains("stale") && stand.reason.contains("upright"), "{}", stand.reason);
     assert!(noticed < 0.5, "took {noticed:.2} s to notice");
-    assert!(tilt < 30.0, "tipped to {tilt:.1} deg");
+    assert!(tilt < 20.0 && last.tilt_deg < 5.0 && last.position.z > 0.30, "not standing: {last:?}");
     graph.stop(); // the launcher reports the killed node: not a clean exit, by design
 }
 

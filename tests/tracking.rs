@@ -121,3 +121,30 @@ fn stand_interrupts_a_clip_and_blends_out_without_a_fall() {
     assert!(tilt < 20.0 && last.position.z > 0.28, "did not blend back to standing safely");
     assert!(graph.stop(), "{}", graph.dump());
 }
+
+#[test]
+fn a_tracker_killed_mid_clip_leaves_the_robot_standing() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = standing();
+    obs.play("wave_front_left");
+    assert!(obs.wait_until(WALL, |o| o.states.last().is_some_and(|s| s.state == "tracking")));
+    // Killed with the paw in the air.
+    let lifted = obs.sim_time() + 2 * SEC;
+    obs.wait_sim_time(lifted, WALL);
+    graph.kill_node("motion_tracker");
+    let killed_at = obs.sim_time();
+    let stood = |o: &Observer| o.state_since(killed_at, "stand").is_some();
+    assert!(obs.wait_until(WALL, stood), "not back to standing\n{}", graph.dump());
+    let reason = obs.state_since(killed_at, "stand").unwrap().reason.clone();
+    obs.wait_sim_time(obs.sim_time() + 2 * SEC, WALL);
+    let tilt = obs.truth.iter().filter(|s| s.time >= killed_at).map(|s| s.tilt_deg).fold(0.0, f64::max);
+    let last = *obs.truth.last().unwrap();
+    let down = obs
+        .states
+        .iter()
+        .any(|s| from_ros_time(&s.header.stamp) >= killed_at && ["recovery", "passive"].contains(&s.state.as_str()));
+    println!("tracker killed mid-wave: `stand` ({reason}), worst tilt {tilt:.1} deg, base at {:.3} m", last.position.z);
+    assert!(!down && reason.contains("upright"), "went down or for another reason: {reason}");
+    assert!(tilt < 20.0 && last.tilt_deg < 5.0 && last.position.z > 0.28, "not standing: {last:?}");
+    graph.stop(); // the launcher reports the killed node: not a clean exit, by design
+}

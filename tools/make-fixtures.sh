@@ -5,6 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup-python.sh
+tools/patch-crates.sh
 cargo build --release --workspace --locked
 cargo test --release -p abot-integration --test replay_cores -- --ignored regenerate_stand_fixture --nocapture
 du -sh tests/fixtures/stand_lockstep

@@ -5,5 +5,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup-python.sh
+tools/patch-crates.sh
 cargo build --release --locked
 exec target/release/abot launch launch_configs/sim.yaml "$@"

@@ -13,6 +13,7 @@ if ! ldconfig -p | grep -q 'libEGL.so.1'; then
   apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri libgles2 >/dev/null
 fi
 tools/setup-python.sh
+tools/patch-crates.sh
 
 step "Formatting and lints"
 cargo fmt --all --check

@@ -327,6 +327,11 @@ impl Observer {
     }
 
     /// The newest behavior state answering `skill`.
+    /// The first `/behavior/state` in `state` stamped at or after `t`.
+    pub fn state_since(&self, t: Nanos, state: &str) -> Option<&BehaviorState> {
+        self.states.iter().find(|s| abot_runtime::time::from_ros_time(&s.header.stamp) >= t && s.state == state)
+    }
+
     pub fn answer_to(&self, skill: &str) -> Option<&BehaviorState> {
         self.states.iter().rev().find(|s| s.last_command == skill)
     }

@@ -227,49 +227,18 @@ fn grade_robust(run: &Run, command: Vector3<f64>) -> Robust {
         .iter()
         .filter(|s| s.time >= SETTLED_AT && (s.time < PUSH_AT || s.time >= push_end + 2 * SEC) && s.time < ROBUST_END);
     let velocity_error = mean(undisturbed.map(|s| (s.velocity_body.xy() - command.xy()).norm()));
-    // Recovery: from the end of the push until the velocity, averaged over one gait cycle (the
-    // trot's own sway is not a disturbance), is back within 0.15 m/s of the command and the base
-    // within 10 deg of level, for 0.5 s.
-    let cycle_mean = |t: Nanos| {
-        let v: Vec<Vector2<f64>> = run
-            .samples
-            .iter()
-            .filter(|u| u.time > t - GAIT_CYCLE && u.time <= t)
-            .map(|u| u.velocity_body.xy())
-            .collect();
-        v.iter().sum::<Vector2<f64>>() / v.len().max(1) as f64
-    };
-    let after: Vec<&Sample> = run.samples.iter().filter(|s| s.time >= push_end).collect();
-    let ok = |s: &Sample| (cycle_mean(s.time) - command.xy()).norm() < 0.15 && s.tilt_deg < 10.0;
-    let mut recovery_s = None;
-    if !run.fell() {
-        for (k, s) in after.iter().enumerate() {
-            let window: Vec<&&Sample> = after[k..].iter().take_while(|u| u.time <= s.time + SEC / 2).collect();
-            if window.last().is_some_and(|u| u.time >= s.time + SEC / 2 - 10_000_000) && window.iter().all(|u| ok(u)) {
-                recovery_s = Some((s.time - push_end) as f64 / 1e9);
-                break;
-            }
-        }
-    }
+    // Recovery: averaged over one gait cycle (the trot's own sway is not a disturbance), back
+    // within 0.15 m/s of the command and 10 deg of level for 0.5 s.
+    let recovery = abot_metrics::Recovery { window: GAIT_CYCLE, tolerance: 0.15, max_tilt_deg: 10.0, hold: SEC / 2 };
+    let recovery_s = if run.fell() { None } else { recovery.time(&run.samples, push_end, command.xy()) };
     Robust { velocity_error, fell: run.fell(), recovery_s }
 }
 
-/// Omnidirectional-tracking metrics: where the robot is when it has covered `distance` along the
-/// commanded direction (or at the end), its distance from the straight line it was told to walk,
-/// and how far its heading turned.
+/// Omnidirectional-tracking metrics of the walk from `WALK_AT` (deviation, heading drift, covered).
 fn grade_tracking(run: &Run, direction: Vector2<f64>, distance: f64) -> (f64, f64, f64) {
-    let walking: Vec<&Sample> = run.samples.iter().filter(|s| s.time >= WALK_AT).collect();
-    let start = walking[0];
-    let (sin, cos) = start.yaw.sin_cos();
-    // The commanded direction in the world, from the heading at the start.
-    let axis = Vector2::new(cos * direction.x - sin * direction.y, sin * direction.x + cos * direction.y);
-    let along = |s: &Sample| (s.position.xy() - start.position.xy()).dot(&axis);
-    let end = walking.iter().find(|s| along(s) >= distance).copied().unwrap_or(*walking.last().unwrap());
-    let offset = end.position.xy() - start.position.xy();
-    let deviation = (offset - axis * offset.dot(&axis)).norm();
-    let mut drift = end.yaw - start.yaw;
-    drift = (drift + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    (deviation, drift.abs(), along(end))
+    let walking: Vec<Sample> = run.samples.iter().filter(|s| s.time >= WALK_AT).copied().collect();
+    let t = abot_metrics::line_tracking(&walking, direction, distance);
+    (t.deviation, t.heading_drift, t.covered)
 }
 
 pub struct EvalOptions {

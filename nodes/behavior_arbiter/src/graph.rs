@@ -61,6 +61,13 @@ pub struct StateSpec {
     pub runner_stale_ms: Option<f64>,
     #[serde(default)]
     pub on_fault: Option<String>,
+    /// Where a runner state goes when only its runner's output went stale while the robot is
+    /// upright (tilt under `upright_deg`, robot state fresh): e.g. `stand`, blended from the last
+    /// output. A tilt fault, or a stale runner with the robot not upright, still goes to `on_fault`.
+    #[serde(default)]
+    pub on_stale: Option<String>,
+    #[serde(default)]
+    pub upright_deg: Option<f64>,
     /// A runner state's successor when its runner reports the requested motion done.
     #[serde(default)]
     pub next_when_done: Option<String>,
@@ -219,6 +226,22 @@ impl GraphSpec {
                     return Err(format!("state `{name}`: on_fault must lead elsewhere"));
                 }
             }
+            if spec.on_stale.is_some() != spec.upright_deg.is_some() {
+                return Err(format!("state `{name}`: on_stale and upright_deg go together"));
+            }
+            if let Some(target) = &spec.on_stale {
+                state(target, &format!("state `{name}`.on_stale"))?;
+                unguarded(target, &format!("state `{name}`.on_stale"))?;
+                if target == name {
+                    return Err(format!("state `{name}`: on_stale must lead elsewhere"));
+                }
+                if spec.runner_stale_ms.is_none() {
+                    return Err(format!("state `{name}`: on_stale needs runner_stale_ms"));
+                }
+                if spec.upright_deg.zip(spec.max_tilt_deg).is_some_and(|(u, m)| u > m) {
+                    return Err(format!("state `{name}`: upright_deg must not exceed max_tilt_deg"));
+                }
+            }
             let gated = spec.max_tilt_deg.is_some() || spec.runner_stale_ms.is_some();
             if gated != spec.on_fault.is_some() {
                 return Err(format!("state `{name}`: max_tilt_deg / runner_stale_ms need on_fault, and the reverse"));
@@ -227,6 +250,7 @@ impl GraphSpec {
                 ("blend_s", spec.blend_s),
                 ("max_tilt_deg", spec.max_tilt_deg),
                 ("runner_stale_ms", spec.runner_stale_ms),
+                ("upright_deg", spec.upright_deg),
                 ("duration_s", spec.duration_s),
             ] {
                 if value.is_some_and(|v| !(v.is_finite() && v > 0.0)) {

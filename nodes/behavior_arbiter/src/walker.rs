@@ -155,15 +155,25 @@ impl ArbiterCore {
         } else {
             None
         };
-        let fault = fault.or_else(|| {
-            let runner = self.runner_of(&self.state)?;
-            let stale = self.stale_after(&self.state);
-            self.fresh_runner_targets(&runner, now, stale)
-                .is_none()
-                .then(|| format!("runner `{runner}` output stale (> {} ms)", stale / 1_000_000))
-        });
         if let Some(reason) = fault {
             self.enter(&on_fault, now, format!("fault in `{}`: {reason}", self.state));
+            return;
+        }
+        let Some(runner) = self.runner_of(&self.state) else { return };
+        let stale = self.stale_after(&self.state);
+        if self.fresh_runner_targets(&runner, now, stale).is_some() {
+            return;
+        }
+        let reason = format!("runner `{runner}` output stale (> {} ms)", stale / 1_000_000);
+        // Only the runner is gone: an upright robot with fresh state stands instead of going down.
+        let state_fresh = now - self.latest_received <= self.config.state_stale_after;
+        let upright = spec.upright_deg.zip(tilt).filter(|(limit, tilt)| tilt < limit && state_fresh);
+        match (&spec.on_stale, upright) {
+            (Some(target), Some((_, tilt))) => {
+                let why = format!("{reason} with the robot upright ({tilt:.1} deg): {target}");
+                self.enter(target, now, why);
+            }
+            _ => self.enter(&on_fault, now, format!("fault in `{}`: {reason}", self.state)),
         }
     }
 }

@@ -378,7 +378,7 @@ fn walking_arbiter() -> (ArbiterCore, Nanos) {
 }
 
 #[test]
-fn a_stale_runner_sends_the_robot_to_recovery_then_to_rest() {
+fn a_stale_runner_with_the_robot_upright_blends_to_standing() {
     let (mut a, mut t) = walking_arbiter();
     let quiet_from = t;
     while a.state() == "locomotion" {
@@ -386,9 +386,37 @@ fn a_stale_runner_sends_the_robot_to_recovery_then_to_rest() {
         t += 20 * MS;
         assert!(t < quiet_from + 200 * MS, "still forwarding a silent runner");
     }
+    assert_eq!(a.state(), "stand");
+    let reason = a.behavior_state(t).reason;
+    assert!(reason.contains("stale") && reason.contains("upright"), "{reason}");
+    let out = tick(&mut a, t, None).unwrap();
+    assert!(out.kp.iter().all(|k| *k > 0.0), "standing holds, it does not damp");
+    for _ in 0..100 {
+        t += 20 * MS;
+        tick(&mut a, t, None);
+    }
+    assert_eq!(a.state(), "stand");
+}
+
+#[test]
+fn a_stale_runner_with_the_robot_tilted_sends_it_to_recovery_then_to_rest() {
+    let (mut a, mut t) = walking_arbiter();
+    // 25 deg of roll: inside the tilt guard (30), beyond `upright_deg` (20).
+    let q = nalgebra::UnitQuaternion::from_euler_angles(25f64.to_radians(), 0.0, 0.0);
+    let leaning = |t| {
+        let mut s = standing_state(t);
+        (s.imu_orientation.w, s.imu_orientation.x) = (q.w, q.i);
+        s
+    };
+    while a.state() == "locomotion" {
+        a.on_lowstate(leaning(t), t);
+        a.step(t);
+        t += 20 * MS;
+    }
     assert_eq!(a.state(), "recovery");
     assert!(a.behavior_state(t).reason.contains("stale"), "{}", a.behavior_state(t).reason);
-    let out = tick(&mut a, t, None).unwrap();
+    a.on_lowstate(leaning(t), t);
+    let out = a.step(t).targets.unwrap();
     assert!(out.kp.iter().all(|k| *k == 0.0), "recovery damps first");
     for _ in 0..150 {
         t += 20 * MS;
@@ -407,7 +435,8 @@ fn a_runner_fed_from_an_old_robot_state_counts_as_stale() {
         a.step(t);
         t += 20 * MS;
     }
-    assert_eq!(a.state(), "recovery");
+    assert_eq!(a.state(), "stand", "{}", a.behavior_state(t).reason);
+    assert!(a.behavior_state(t).reason.contains("stale"));
 }
 
 #[test]
@@ -512,6 +541,9 @@ fn unsafe_graphs_are_refused() {
         ("next: passive, feedforward: false}", "next: locomotion, feedforward: false}", "must not be a runner state"),
         ("on_fault: recovery", "on_fault: locomotion", "must not be a runner state"),
         ("    runner_stale_ms: 100.0\n", "", "needs runner_stale_ms"),
+        ("    upright_deg: 20.0\n", "", "on_stale and upright_deg go together"),
+        ("upright_deg: 20.0", "upright_deg: 40.0", "must not exceed max_tilt_deg"),
+        ("on_stale: stand", "on_stale: locomotion", "must not be a runner state"),
         (
             "estop_reset: {to: passive, from: [estop]}",
             "estop_reset: {to: passive, from: [damp]}",

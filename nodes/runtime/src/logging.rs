@@ -24,6 +24,9 @@ impl log::Log for Logger {
     }
 
     fn log(&self, record: &log::Record) {
+        if record.level() == log::Level::Error && record.target().starts_with("rustdds") {
+            note_dds_failure(&record.args().to_string());
+        }
         if !self.enabled(record.metadata()) {
             return;
         }
@@ -47,11 +50,29 @@ impl log::Log for Logger {
 
 static LOGGER: OnceLock<Logger> = OnceLock::new();
 
+/// What RustDDS 0.15 logs as its participant event loop or its discovery loop ends (the process
+/// would go on deaf and mute): the node loop sees it and exits non-zero, so the launcher notices.
+const DDS_LOOP_ENDED: [&str; 2] = ["dp_event_loop poll failed", "Failed in waiting of poll in discovery"];
+
+static DDS_FAILURE: OnceLock<String> = OnceLock::new();
+
+fn note_dds_failure(message: &str) {
+    if DDS_LOOP_ENDED.iter().any(|m| message.contains(m)) {
+        let _ = DDS_FAILURE.set(message.to_string());
+    }
+}
+
+/// Why this process's DDS stopped working, once it has.
+pub fn dds_failure() -> Option<&'static str> {
+    DDS_FAILURE.get().map(String::as_str)
+}
+
 /// Installs the logger for this process (once; later calls are ignored).
 pub fn init(node: &str) {
     let level = std::env::var("ABOT_LOG").ok().and_then(|l| l.parse().ok()).unwrap_or(log::LevelFilter::Info);
     let logger = LOGGER.get_or_init(|| Logger { node: node.to_string(), level });
     if log::set_logger(logger).is_ok() {
-        log::set_max_level(logger.level);
+        // Errors always reach the logger (it watches DDS's for a dead event loop), shown or not.
+        log::set_max_level(logger.level.max(log::LevelFilter::Error));
     }
 }

@@ -78,6 +78,14 @@ pub trait NodeMain: Sized {
     }
 }
 
+/// A node whose DDS event loop has ended stops with an error (exit code 1), so the launcher sees it.
+fn dds_alive() -> anyhow::Result<()> {
+    match crate::logging::dds_failure() {
+        Some(why) => anyhow::bail!("DDS stopped working ({why}): exiting so that the launcher sees it"),
+        None => Ok(()),
+    }
+}
+
 /// The whole `main` of a node binary.
 pub fn run_node<N: NodeMain>() -> ExitCode {
     match NodeSetup::from_args(N::NAME).map_err(anyhow::Error::from).and_then(run_with::<N>) {
@@ -105,6 +113,7 @@ pub fn run_with<N: NodeMain>(mut setup: NodeSetup) -> anyhow::Result<()> {
         Schedule::Rate(hz) => {
             let mut rate = RateLoop::new(shell.clock.clone(), hz);
             while !shell.should_stop() && !node.done() {
+                dds_alive()?;
                 let Some(tick) = rate.wait() else { continue };
                 let now = if sim { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
                 node.tick(&Tick { now, index, sync_wait, rate: Some(&rate) });
@@ -116,6 +125,7 @@ pub fn run_with<N: NodeMain>(mut setup: NodeSetup) -> anyhow::Result<()> {
         }
         Schedule::Events => {
             while !shell.should_stop() && !node.done() {
+                dds_alive()?;
                 // Bounded, so a stop request is seen while no event comes.
                 let Some(now) = node.next_event(Duration::from_millis(50)) else { continue };
                 node.tick(&Tick { now, index, sync_wait, rate: None });

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Our fixes to crates we depend on (tools/patches/*.patch, each offered upstream): each crate is
+# unpacked from its published archive into target/patched/<name>-<version>, the patch applied, and
+# Cargo.toml's [patch.crates-io] builds against it. Idempotent; run before any cargo command of a
+# fresh clone (tools/test.sh and tools/run-sim.sh do).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# name version sha256-of-the-published-.crate patch
+CRATES=(
+  "rustdds 0.15.1 42683a88b9dc025d7d45771b88d20846443b4901ec4b045ca78b8dd316ab616f tools/patches/rustdds-0.15.1-retry-interrupted-poll.patch"
+)
+
+for entry in "${CRATES[@]}"; do
+  read -r name version sha patch <<<"$entry"
+  dest="target/patched/$name-$version"
+  stamp="$dest/.abot-patch-$(sha256sum "$patch" | cut -c1-16)"
+  [[ -f "$stamp" ]] && continue
+  archive=$(ls "${CARGO_HOME:-$HOME/.cargo}"/registry/cache/*/"$name-$version.crate" 2>/dev/null | head -1 || true)
+  if [[ -z "$archive" ]]; then
+    mkdir -p target/patched
+    archive="target/patched/$name-$version.crate"
+    curl -sSfL "https://static.crates.io/crates/$name/$name-$version.crate" -o "$archive"
+  fi
+  echo "$sha  $archive" | sha256sum -c --quiet -
+  rm -rf "$dest" && mkdir -p target/patched
+  tar -xzf "$archive" -C target/patched
+  patch -s -d "$dest" -p1 <"$patch"
+  touch "$stamp"
+  echo "patched $name $version with $patch"
+done
