@@ -62,3 +62,6 @@ command_envelope:
   max_deceleration: 2.0       # m/s², planar, slowing down
   max_yaw_acceleration: 2.0   # rad/s², speeding up
   max_yaw_deceleration: 4.0   # rad/s², slowing down
+  # A component beyond this many times its limit is garbage (e.g. 1e300), not a command: refused,
+  # never projected, and it does not start a walk.
+  reject_beyond: 10.0

@@ -32,11 +32,8 @@ pub struct Echo {
     count: u64,
 }
 
-pub struct EchoConfig {
-    sub_topic: String,
-    pub_topic: String,
-    count: u64,
-}
+/// From, to, and how many samples (0: no end).
+pub struct EchoConfig(String, String, u64);
 
 impl NodeMain for Echo {
     const NAME: &'static str = "echo";
@@ -44,18 +41,14 @@ impl NodeMain for Echo {
 
     fn configure(p: &mut Parameters) -> Result<EchoConfig> {
         let sub_topic = p.get("sub_topic", topics::PING.name.to_string())?;
-        Ok(EchoConfig {
-            sub_topic,
-            pub_topic: p.get("pub_topic", topics::PONG.name.to_string())?,
-            count: p.get("count", 0)?,
-        })
+        Ok(EchoConfig(sub_topic, p.get("pub_topic", topics::PONG.name.to_string())?, p.get("count", 0)?))
     }
 
-    fn connect(c: EchoConfig, node: &mut DdsNode) -> Result<Self> {
-        log::info!("echoing {} -> {}", c.sub_topic, c.pub_topic);
-        let sub = Subscription::new(node, &c.sub_topic, qos::ros_default())?;
-        let publisher = Publisher::new(node, &c.pub_topic, qos::ros_default())?;
-        Ok(Echo { sub, publisher, pending: None, echoed: 0, count: c.count })
+    fn connect(EchoConfig(from, to, count): EchoConfig, node: &mut DdsNode) -> Result<Self> {
+        log::info!("echoing {from} -> {to}");
+        let sub = Subscription::new(node, &from, qos::ros_default())?;
+        let publisher = Publisher::new(node, &to, qos::ros_default())?;
+        Ok(Echo { sub, publisher, pending: None, echoed: 0, count })
     }
 
     fn schedule(&self, _sim_clock: bool) -> Schedule {

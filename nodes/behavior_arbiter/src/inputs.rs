@@ -20,6 +20,25 @@ impl ArbiterCore {
     }
 
     /// Queues a command; it takes effect at the first tick at or after its stamp.
+    /// Whether a `/behavior/command` can be queued at all: names of a sane length (skills and
+    /// clips are short words; a 1 MB one would be echoed in every `/behavior/state`), and room in
+    /// the queue (commands stamped far ahead wait there).
+    pub fn check_command(&self, command: &BehaviorCommand) -> Result<(), String> {
+        const MAX_NAME: usize = 64;
+        const MAX_PENDING: usize = 32;
+        if command.skill.len() > MAX_NAME || command.motion.len() > MAX_NAME {
+            return Err(format!(
+                "skill or motion name of {} / {} bytes (at most {MAX_NAME})",
+                command.skill.len(),
+                command.motion.len()
+            ));
+        }
+        if self.pending.len() >= MAX_PENDING {
+            return Err(format!("{MAX_PENDING} commands already wait for their stamps"));
+        }
+        Ok(())
+    }
+
     pub fn on_command(&mut self, command: BehaviorCommand) {
         let at = from_ros_time(&command.header.stamp);
         let index = self.pending.partition_point(|c| from_ros_time(&c.header.stamp) <= at);
@@ -115,13 +134,16 @@ impl ArbiterCore {
 
     /// A velocity command (`/cmd_vel`) as the runner will see it. With the graph's
     /// `cmd_vel_skill`, a fresh non-zero one applies that skill at the next tick where the skill
-    /// is allowed (Nav2 sends nothing but `/cmd_vel`); a non-finite one is refused.
+    /// is allowed (Nav2 sends nothing but `/cmd_vel`); a non-finite or absurd one (the robot's
+    /// command envelope decides, as it does for the runner) is refused and starts nothing.
     pub fn on_cmd_vel(&mut self, twist: &Twist) -> Result<(), String> {
         let (l, a) = (&twist.linear, &twist.angular);
         let values = [l.x, l.y, l.z, a.x, a.y, a.z];
         if let Some(v) = values.iter().find(|v| !v.is_finite()) {
             return Err(format!("/cmd_vel holds {v}"));
         }
+        let planar = nalgebra::Vector3::new(l.x, l.y, a.z);
+        self.model.profile().command_envelope.check(&planar).map_err(|e| format!("/cmd_vel: {e}"))?;
         // Below this a command is "stop": it must not start a walk.
         const STILL: f64 = 1e-3;
         if [l.x, l.y, a.z].iter().any(|v| v.abs() > STILL) {

@@ -230,9 +230,11 @@ impl Arbiter {
             Ok(())
         });
         self.cmd_vel.for_each(|twist| core.on_cmd_vel(&twist));
-        for command in self.commands.drain() {
+        self.commands.for_each(|command| {
+            core.check_command(&command)?;
             core.on_command(command);
-        }
+            Ok(())
+        });
     }
 }
 

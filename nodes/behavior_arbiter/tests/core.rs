@@ -566,6 +566,23 @@ fn twist(vx: f64, vy: f64, wz: f64) -> Twist {
 }
 
 #[test]
+fn huge_names_and_a_flood_of_future_commands_are_refused_before_the_queue() {
+    let mut a = standing_arbiter();
+    let huge = BehaviorCommand { skill: "x".repeat(1 << 20), ..Default::default() };
+    assert!(a.check_command(&huge).unwrap_err().contains("at most 64"));
+    let far = |k: i32| {
+        let mut c = command("stand", 0);
+        c.header.stamp.sec = 1_000_000 + k;
+        c
+    };
+    for k in 0..32 {
+        a.check_command(&far(k)).unwrap();
+        a.on_command(far(k));
+    }
+    assert!(a.check_command(&far(99)).unwrap_err().contains("already wait"));
+}
+
+#[test]
 fn a_fresh_cmd_vel_enters_locomotion_from_stand_and_only_from_stand() {
     // Lying and passive: a planner's /cmd_vel must not get the robot up.
     let mut a = shipped();
@@ -574,9 +591,12 @@ fn a_fresh_cmd_vel_enters_locomotion_from_stand_and_only_from_stand() {
     tick(&mut a, 20 * MS, Some((0.0, 40.0)));
     assert_eq!(a.state(), "passive");
 
-    // Standing: a zero command is "stop", not "walk".
+    // Standing: a zero command is "stop", not "walk"; an absurd one (1e300, found by
+    // tests/fuzz_inputs.rs) is garbage, refused by the envelope's bound, and starts nothing.
     let mut a = standing_arbiter();
     a.on_cmd_vel(&twist(0.0, 0.0, 0.0)).unwrap();
+    let err = a.on_cmd_vel(&twist(1e300, 0.0, 0.0)).unwrap_err();
+    assert!(err.contains("far beyond its limit"), "{err}");
     tick(&mut a, 3020 * MS, Some((0.0, 40.0)));
     assert_eq!(a.state(), "stand");
     // A non-zero one walks, as if `walk` had been sent; the answer says why.

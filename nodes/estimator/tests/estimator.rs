@@ -7,8 +7,10 @@ use abot_robot::RobotModel;
 use nalgebra::{UnitQuaternion, Vector3};
 
 const DT: f64 = 0.005;
-/// The robot's foot order in LowState (Unitree), deliberately not the model's leg order.
-const FOOT_NAMES: [&str; 4] = ["FR_foot", "FL_foot", "RR_foot", "RL_foot"];
+/// The robot's foot order in LowState (its profile: Unitree FR, FL, RR, RL), not the model's leg order.
+fn foot_names() -> [String; 4] {
+    RobotModel::tutu().profile().foot_order.clone().try_into().expect("four feet")
+}
 
 /// Base pose at time t: moving at `v` (world) and turning at `yaw_rate` about world z.
 struct Motion {
@@ -63,7 +65,7 @@ fn state_at(
     s.imu_linear_acceleration.x = specific_force.x;
     s.imu_linear_acceleration.y = specific_force.y;
     s.imu_linear_acceleration.z = specific_force.z;
-    s.foot_names = FOOT_NAMES.map(String::from);
+    s.foot_names = foot_names();
     s.foot_force = [40.0; 4];
     s
 }
@@ -123,7 +125,7 @@ fn stance_legs_hold_the_estimate_against_an_accelerometer_bias() {
 fn contacts_are_matched_to_legs_by_foot_name() {
     let model = RobotModel::tutu();
     let estimator = BaseEstimator::new(model, EstimatorConfig::default());
-    let mut s = LowState { foot_names: FOOT_NAMES.map(String::from), foot_force: [40.0; 4], ..Default::default() };
+    let mut s = LowState { foot_names: foot_names(), foot_force: [40.0; 4], ..Default::default() };
     s.foot_force[0] = 3.0; // FR in the robot's order is the model's second leg
     assert_eq!(estimator.contacts(&s), [true, false, true, true]);
     s.foot_names[0] = "tail".into(); // an unknown foot counts for nothing
@@ -134,7 +136,7 @@ fn contacts_are_matched_to_legs_by_foot_name() {
 fn without_stance_the_filter_integrates_the_accelerometer() {
     let model = RobotModel::tutu();
     let mut estimator = BaseEstimator::new(model.clone(), EstimatorConfig::default());
-    let mut s = LowState { foot_names: FOOT_NAMES.map(String::from), ..Default::default() };
+    let mut s = LowState { foot_names: foot_names(), ..Default::default() };
     for (j, q) in model.nominal_pose().iter().enumerate() {
         s.motor_state[j].q = *q;
     }

@@ -12,8 +12,6 @@ use nalgebra::Vector3;
 pub struct CommandLimits {
     /// The commands the gait supports; anything outside is projected onto its surface.
     pub envelope: CommandEnvelope,
-    /// A component beyond this many times its axis limit is not a command but garbage: rejected.
-    pub reject_factor: f64,
     /// No `/cmd_vel` for this long → zero velocity (the 0.5 s).
     pub cmd_vel_timeout: Nanos,
     /// The arbiter's goal velocity is published every decision tick; older than this it is gone.
@@ -21,9 +19,9 @@ pub struct CommandLimits {
 }
 
 impl CommandLimits {
-    /// The envelope of the robot profile, with the default timeouts and garbage bound.
+    /// The envelope of the robot profile (with its garbage bound), and the default timeouts.
     pub fn new(envelope: CommandEnvelope) -> Self {
-        CommandLimits { envelope, reject_factor: 10.0, cmd_vel_timeout: 500_000_000, goal_timeout: 200_000_000 }
+        CommandLimits { envelope, cmd_vel_timeout: 500_000_000, goal_timeout: 200_000_000 }
     }
 }
 
@@ -73,23 +71,9 @@ impl VelocityInput {
     /// (v_x, v_y, yaw rate) of a Twist, checked and projected into the envelope (and whether it
     /// had to be); Err names the bad component.
     fn checked(&self, twist: &Twist) -> Result<(Vector3<f64>, bool), String> {
-        let (l, e) = (&self.limits, &self.limits.envelope);
-        let parts = [
-            ("linear.x", twist.linear.x, -e.max_backward, e.max_forward),
-            ("linear.y", twist.linear.y, -e.max_lateral, e.max_lateral),
-            ("angular.z", twist.angular.z, -e.max_yaw_rate, e.max_yaw_rate),
-        ];
-        let mut out = Vector3::zeros();
-        for (k, (name, value, lower, upper)) in parts.into_iter().enumerate() {
-            if !value.is_finite() {
-                return Err(format!("{name} is {value}"));
-            }
-            if value.abs() > l.reject_factor * upper.max(-lower) {
-                return Err(format!("{name} = {value} is far beyond its limit [{lower}, {upper}]"));
-            }
-            out[k] = value;
-        }
-        Ok(e.project(&out))
+        let v = Vector3::new(twist.linear.x, twist.linear.y, twist.angular.z);
+        self.limits.envelope.check(&v)?;
+        Ok(self.limits.envelope.project(&v))
     }
 
     /// A `/cmd_vel` sample received at `now`. A rejected one is counted and changes nothing (the

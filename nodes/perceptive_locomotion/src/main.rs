@@ -66,7 +66,6 @@ fn gait_config(p: &mut Parameters) -> Result<GaitConfig> {
 fn limits(p: &mut Parameters, envelope: CommandEnvelope) -> Result<CommandLimits> {
     let d = CommandLimits::new(envelope);
     Ok(CommandLimits {
-        reject_factor: p.get_in_range("reject_factor", d.reject_factor, 1.0, 1000.0)?,
         cmd_vel_timeout: p.millis("cmd_vel_timeout_ms", 500.0, 10.0, 10_000.0)?.as_nanos() as Nanos,
         goal_timeout: p.millis("goal_timeout_ms", 200.0, 10.0, 10_000.0)?.as_nanos() as Nanos,
         ..d

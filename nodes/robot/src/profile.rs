@@ -140,6 +140,9 @@ pub struct CommandEnvelope {
     pub max_deceleration: f64,
     pub max_yaw_acceleration: f64,
     pub max_yaw_deceleration: f64,
+    /// A component beyond this many times its axis limit is garbage, not a command: refused (by
+    /// the locomotion runner, and by the arbiter before it would start a walk on it).
+    pub reject_beyond: f64,
 }
 
 impl CommandEnvelope {
@@ -153,9 +156,29 @@ impl CommandEnvelope {
             ("max_deceleration", self.max_deceleration),
             ("max_yaw_acceleration", self.max_yaw_acceleration),
             ("max_yaw_deceleration", self.max_yaw_deceleration),
+            ("reject_beyond", self.reject_beyond - 1.0),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} must be > 0, got {v}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether (v_x, v_y, ω_z) is a command at all: finite, and no component beyond
+    /// `reject_beyond` times its axis limit. The error names the component.
+    pub fn check(&self, v: &Vector3<f64>) -> Result<(), String> {
+        let parts = [
+            ("linear.x", v.x, -self.max_backward, self.max_forward),
+            ("linear.y", v.y, -self.max_lateral, self.max_lateral),
+            ("angular.z", v.z, -self.max_yaw_rate, self.max_yaw_rate),
+        ];
+        for (name, value, lower, upper) in parts {
+            if !value.is_finite() {
+                return Err(format!("{name} is {value}"));
+            }
+            if value.abs() > self.reject_beyond * upper.max(-lower) {
+                return Err(format!("{name} = {value} is far beyond its limit [{lower}, {upper}]"));
             }
         }
         Ok(())

@@ -31,6 +31,21 @@ pub struct RejectLog {
     last_reason: String,
 }
 
+/// The longest refusal reason kept, in bytes.
+pub const MAX_REASON_BYTES: usize = 240;
+
+/// `text` cut to at most `max` bytes on a character boundary, saying how much was cut.
+pub fn bounded(text: &str, max: usize) -> String {
+    if text.len() <= max {
+        return text.to_string();
+    }
+    let mut end = max;
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}… ({} bytes more)", &text[..end], text.len() - end)
+}
+
 /// What [`RejectLog::note`] decided to print, if anything (returned so it can be tested).
 #[derive(Debug, Clone, PartialEq)]
 pub enum LogLine {
@@ -56,6 +71,9 @@ impl RejectLog {
     /// returns the line to log, if any.
     pub fn note(&mut self, writer: &str, reason: &str, now: Instant) -> Option<LogLine> {
         self.total += 1;
+        // A hostile sample can make a reason of any size (a 1 MB skill name quoted back): the log
+        // and the status message carry a bounded one.
+        let reason = &bounded(reason, MAX_REASON_BYTES);
         self.last_reason = format!("from writer {writer}: {reason}");
         // Bounded: a participant that invents writers cannot make the set grow without limit.
         if self.writers_logged.len() < 64 && self.writers_logged.insert(writer.to_string()) {
@@ -230,6 +248,16 @@ pub fn stats(topic: &str, received: u64, log: &RejectLog, health: &TopicHealth) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_huge_reason_is_kept_bounded() {
+        let mut log = RejectLog::new("/behavior/command");
+        let huge = format!("unknown skill `{}`", "x".repeat(1 << 20));
+        let line = log.note("w", &huge, Instant::now());
+        assert!(matches!(&line, Some(LogLine::First(l)) if l.len() < 2 * MAX_REASON_BYTES), "{line:?}");
+        assert!(log.last_reason().len() < 2 * MAX_REASON_BYTES && log.last_reason().contains("bytes more"));
+        assert_eq!(bounded("ü".repeat(10).as_str(), 5), "üü… (16 bytes more)");
+    }
 
     #[test]
     fn a_flood_logs_once_per_writer_then_summaries() {
