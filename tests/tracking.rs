@@ -100,15 +100,20 @@ fn an_unknown_clip_is_rejected_and_nothing_moves() {
     assert!(graph.stop(), "{}", graph.dump());
 }
 
+/// Standing, then `wave_front_left` played until the paw is in the air; and when that was.
+fn mid_wave() -> (GraphRun, Observer, Nanos) {
+    let (graph, mut obs) = standing();
+    obs.play("wave_front_left");
+    assert!(obs.wait_until(WALL, |o| o.states.last().is_some_and(|s| s.state == "tracking")));
+    let lifted = obs.sim_time() + 2 * SEC;
+    obs.wait_sim_time(lifted, WALL);
+    (graph, obs, lifted)
+}
+
 #[test]
 fn stand_interrupts_a_clip_and_blends_out_without_a_fall() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let (mut graph, mut obs) = standing();
-    obs.play("wave_front_left");
-    assert!(obs.wait_until(WALL, |o| o.states.last().is_some_and(|s| s.state == "tracking")));
-    // Interrupt with the paw in the air.
-    let lifted = obs.sim_time() + 2 * SEC;
-    obs.wait_sim_time(lifted, WALL);
+    let (mut graph, mut obs, lifted) = mid_wave();
     obs.command("stand", 0);
     assert!(obs.wait_until(WALL, |o| o.states.last().is_some_and(|s| s.state == "stand")));
     obs.wait_sim_time(obs.sim_time() + 2 * SEC, WALL);
@@ -125,12 +130,7 @@ fn stand_interrupts_a_clip_and_blends_out_without_a_fall() {
 #[test]
 fn a_tracker_killed_mid_clip_leaves_the_robot_standing() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let (mut graph, mut obs) = standing();
-    obs.play("wave_front_left");
-    assert!(obs.wait_until(WALL, |o| o.states.last().is_some_and(|s| s.state == "tracking")));
-    // Killed with the paw in the air.
-    let lifted = obs.sim_time() + 2 * SEC;
-    obs.wait_sim_time(lifted, WALL);
+    let (mut graph, mut obs, _) = mid_wave();
     graph.kill_node("motion_tracker");
     let killed_at = obs.sim_time();
     let stood = |o: &Observer| o.state_since(killed_at, "stand").is_some();
