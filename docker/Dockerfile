@@ -18,7 +18,7 @@ RUN . /opt/ros/jazzy/setup.sh \
     && mkdir -p /opt/abot_ws/src && cp -r msgs/abot_msgs /opt/abot_ws/src/ \
     && cd /opt/abot_ws && colcon build --packages-select abot_msgs
 
-RUN cargo build --release --locked && cp target/release/abot /usr/local/bin/abot
+RUN tools/patch-crates.sh && cargo build --release --locked && cp target/release/abot /usr/local/bin/abot
 
 # On the robot, launch a robot config that names the robot's own network interfaces (dds.networks);
 # the shipped sim configs stay on loopback.

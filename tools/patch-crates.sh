@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Our fixes to crates we depend on (tools/patches/*.patch, each offered upstream): each crate is
-# unpacked from its published archive into target/patched/<name>-<version>, the patch applied, and
-# Cargo.toml's [patch.crates-io] builds against it. Idempotent; run before any cargo command of a
-# fresh clone (tools/test.sh and tools/run-sim.sh do).
+# unpacked from its published archive into .patched/<name>-<version> (ignored by git, and outside
+# target/ so that `cargo clean` keeps it), the patch applied, and Cargo.toml's [patch.crates-io]
+# builds against it. Idempotent; run before any cargo command of a fresh clone (tools/test.sh,
+# tools/run-sim.sh, tools/make-fixtures.sh and docker/Dockerfile do).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -13,18 +14,19 @@ CRATES=(
 
 for entry in "${CRATES[@]}"; do
   read -r name version sha patch <<<"$entry"
-  dest="target/patched/$name-$version"
+  dest=".patched/$name-$version"
   stamp="$dest/.abot-patch-$(sha256sum "$patch" | cut -c1-16)"
   [[ -f "$stamp" ]] && continue
-  archive=$(ls "${CARGO_HOME:-$HOME/.cargo}"/registry/cache/*/"$name-$version.crate" 2>/dev/null | head -1 || true)
+  cargo_home="${CARGO_HOME:-${HOME:-/nonexistent}/.cargo}"
+  archive=$(ls "$cargo_home"/registry/cache/*/"$name-$version.crate" 2>/dev/null | head -1 || true)
   if [[ -z "$archive" ]]; then
-    mkdir -p target/patched
-    archive="target/patched/$name-$version.crate"
+    mkdir -p .patched
+    archive=".patched/$name-$version.crate"
     curl -sSfL "https://static.crates.io/crates/$name/$name-$version.crate" -o "$archive"
   fi
   echo "$sha  $archive" | sha256sum -c --quiet -
-  rm -rf "$dest" && mkdir -p target/patched
-  tar -xzf "$archive" -C target/patched
+  rm -rf "$dest" && mkdir -p .patched
+  tar -xzf "$archive" -C .patched
   patch -s -d "$dest" -p1 <"$patch"
   touch "$stamp"
   echo "patched $name $version with $patch"

@@ -24,7 +24,8 @@ cargo clippy --release --workspace --all-targets --locked -- -D warnings
 step "The node cores build without the DDS stack (cargo tree of each core, no default features)"
 for core in abot-msgs abot-robot abot-metrics abot-estimator abot-policy motor-bridge behavior-arbiter \
   perceptive-locomotion motion-tracker; do
-  if cargo tree --locked -p "$core" --no-default-features -e normal --prefix none | grep -E '^(rustdds|ros2-client) '; then
+  tree=$(cargo tree --locked -p "$core" --no-default-features -e normal --prefix none)
+  if grep -E '^(rustdds|ros2-client) ' <<<"$tree"; then
     echo "$core depends on the DDS stack without its feature \`node\`" >&2
     exit 1
   fi

@@ -1,5 +1,5 @@
 # Robot state at the motor-loop rate. Motors are listed by position in the robot's own order; the
-# names of that order come from the robot config (motor_bridge `robot_joint_order`), and /lowstate
+# names of that order come from the robot profile (`motor_order` in urdf/tutu.yaml), and /lowstate
 # carries the same message re-ordered into the URDF's joint order.
 std_msgs/Header header
 uint32 seq

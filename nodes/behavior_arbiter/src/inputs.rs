@@ -19,7 +19,6 @@ impl ArbiterCore {
         self.latest_received = now;
     }
 
-    /// Queues a command; it takes effect at the first tick at or after its stamp.
     /// Whether a `/behavior/command` can be queued at all: names of a sane length (skills and
     /// clips are short words; a 1 MB one would be echoed in every `/behavior/state`), and room in
     /// the queue (commands stamped far ahead wait there).
@@ -39,6 +38,7 @@ impl ArbiterCore {
         Ok(())
     }
 
+    /// Queues a command; it takes effect at the first tick at or after its stamp.
     pub fn on_command(&mut self, command: BehaviorCommand) {
         let at = from_ros_time(&command.header.stamp);
         let index = self.pending.partition_point(|c| from_ros_time(&c.header.stamp) <= at);

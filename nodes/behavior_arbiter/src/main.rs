@@ -12,7 +12,7 @@ use abot_msgs::time::{from_ros_time, Nanos};
 use abot_msgs::topic::Topic;
 use abot_msgs::topics;
 use abot_runtime::cmd_vel::CmdVelSubscription;
-use abot_runtime::node_main::{NodeMain, Schedule, Tick};
+use abot_runtime::node_main::{every_nth, NodeMain, Schedule, Tick};
 use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
 use anyhow::{Context, Result};
 use behavior_arbiter::{ApproachConfig, ArbiterConfig, ArbiterCore, GraphSpec};
@@ -171,7 +171,7 @@ impl NodeMain for Arbiter {
             log::info!("asking the tracker for `{}`", request.name);
             self.motion_requests.publish(request);
         }
-        if out.changed || tick.every(5) {
+        if out.changed || tick.every(every_nth(self.rate_hz, &topics::BEHAVIOR_STATE)) {
             let mut state = self.core.behavior_state(now);
             state.inputs = vec![self.lowstate.stats(), self.commands.stats(), self.estop.stats(), self.cmd_vel.stats()];
             state.inputs.extend([self.odometry.stats(), self.goals.stats(), self.tracker_status.stats()]);

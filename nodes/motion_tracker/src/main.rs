@@ -30,14 +30,15 @@ impl NodeMain for Tracker {
         let model = p.robot()?;
         let library = Library::load(Path::new(&p.get("motions", "motions".to_string())?), &model)?;
         let rate_hz = model.profile().rates.decision_hz;
+        // The `flow` backend's policy folder and noise seed, declared whatever the backend.
+        let folder: String = p.get("policy", "policies/tracking_random".to_string())?;
+        let seed: u64 = p.get("seed", 0)?;
         let backend = match p.get("backend", "reference".to_string())?.as_str() {
             "reference" => {
                 Backend::Reference { kp: model.profile().gains.stand.kp, kd: model.profile().gains.stand.kd }
             }
             "flow" => {
-                let folder: String = p.get("policy", "policies/tracking_random".to_string())?;
-                let policy =
-                    FlowPolicy::load(Path::new(&folder), &model, p.get("seed", 0)?).map_err(anyhow::Error::msg)?;
+                let policy = FlowPolicy::load(Path::new(&folder), &model, seed).map_err(anyhow::Error::msg)?;
                 if (policy.contract.rate_hz - rate_hz).abs() > 1e-9 {
                     bail!(
                         "policy contract: field `rate_hz`: {} Hz, the tracker runs at {rate_hz} Hz",

@@ -91,7 +91,7 @@ impl BridgeConfig {
 
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
-    #[error("robot_joint_order: {0}")]
+    #[error("motor order (robot profile `motor_order`): {0}")]
     JointOrder(String),
 }
 

@@ -15,7 +15,7 @@ use abot_msgs::sensor_msgs::msg::JointState;
 use abot_msgs::std_msgs::msg::{Bool, Header};
 use abot_msgs::time::{from_ros_time, to_ros_time, Nanos};
 use abot_msgs::topics;
-use abot_runtime::node_main::{NodeMain, Schedule, Tick};
+use abot_runtime::node_main::{every_nth, NodeMain, Schedule, Tick};
 use abot_runtime::rate::{summarize, RateLoop};
 use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
 use anyhow::Result;
@@ -97,7 +97,7 @@ impl NodeMain for Bridge {
         Ok(Bridge {
             core,
             io,
-            publishing: Publishing::new(),
+            publishing: Publishing::new(motor_hz),
             motor_hz,
             decision_period,
             pending: None,
@@ -208,11 +208,21 @@ struct Publishing {
     estop_sent: Option<Nanos>,
     /// From the newest e-stop's sending to the first damping command sent, ms.
     estop_latency_ms: f64,
+    /// Every how many ticks `/joint_states` and the status go out (their declared rates).
+    joint_states_every: u64,
+    status_every: u64,
 }
 
 impl Publishing {
-    fn new() -> Self {
-        Publishing { ticks: 0, last_watchdog: Watchdog::Passive, estop_sent: None, estop_latency_ms: f64::NAN }
+    fn new(motor_hz: f64) -> Self {
+        Publishing {
+            ticks: 0,
+            last_watchdog: Watchdog::Passive,
+            estop_sent: None,
+            estop_latency_ms: f64::NAN,
+            joint_states_every: every_nth(motor_hz, &topics::JOINT_STATES),
+            status_every: every_nth(motor_hz, &topics::BRIDGE_STATUS),
+        }
     }
 
     fn publish(&mut self, core: &BridgeCore, io: &mut Io, out: TickOutput, now: Nanos, stats: Option<&RateLoop>) {
@@ -229,8 +239,8 @@ impl Publishing {
         }
         if let Some(state) = &out.lowstate_urdf {
             io.relay.publish(state.clone());
-            // /joint_states at 50 Hz for visualizers.
-            if self.ticks.is_multiple_of(4) {
+            // /joint_states for visualizers, at its declared rate.
+            if self.ticks.is_multiple_of(self.joint_states_every) {
                 io.joint_states.publish(JointState {
                     header: Header { stamp: state.header.stamp.clone(), frame_id: String::new() },
                     name: core.joint_names().to_vec(),
@@ -240,8 +250,8 @@ impl Publishing {
                 });
             }
         }
-        // Status at 10 Hz.
-        if self.ticks.is_multiple_of(20) {
+        // Status at its declared rate.
+        if self.ticks.is_multiple_of(self.status_every) {
             let mut message = status(core, out.watchdog, now, stats);
             message.estop_latency_ms = self.estop_latency_ms;
             message.inputs = vec![io.lowstate.stats(), io.command.stats(), io.estop.stats(), io.behavior.stats()];

@@ -12,7 +12,7 @@ use abot_msgs::time::{from_ros_time, Nanos};
 use abot_msgs::topics;
 use abot_robot::profile::CommandEnvelope;
 use abot_runtime::cmd_vel::CmdVelSubscription;
-use abot_runtime::node_main::{NodeMain, Schedule, Tick};
+use abot_runtime::node_main::{every_nth, NodeMain, Schedule, Tick};
 use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
 use anyhow::{bail, Result};
 use perceptive_locomotion::{CommandLimits, GaitConfig, LocomotionBackend, LocomotionCore, OnnxLocomotion, TrotGait};
@@ -136,7 +136,7 @@ impl NodeMain for Locomotion {
             self.targets.publish(out.targets);
             self.odom.publish(out.odometry);
         }
-        if tick.every(5) {
+        if tick.every(every_nth(self.rate_hz, &topics::LOCOMOTION_STATUS)) {
             let mut out = core.status(now);
             out.inputs =
                 vec![self.lowstate.stats(), self.cmd_vel.stats(), self.goal_vel.stats(), self.behavior.stats()];

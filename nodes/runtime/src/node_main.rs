@@ -41,6 +41,12 @@ impl Tick<'_> {
     }
 }
 
+/// Every how many ticks of a `loop_hz` loop a topic declared at a lower rate is published (its
+/// `rate_hz` in `msgs/topics.yaml`; every tick for one on demand or faster).
+pub fn every_nth(loop_hz: f64, topic: &abot_msgs::topic::TopicDecl) -> u64 {
+    topic.rate_hz.map_or(1, |hz| (loop_hz / hz).round().max(1.0) as u64)
+}
+
 /// A node: its declarations and its tick. The logic stays in the node's pure core; this is the
 /// wiring around it.
 pub trait NodeMain: Sized {

@@ -35,13 +35,13 @@ impl<M: RosMessage> Publisher<M> {
         Ok(Publisher { inner, topic: topic.to_string(), failures: 0 })
     }
 
-    /// Publishes; a failure (e.g. a full reliable window) is logged and counted, never blocking
-    /// the caller for longer than the QoS's short wait.
     /// A publisher on a declared topic, with its declared QoS.
     pub fn on(node: &mut Node, topic: Topic<M>) -> Result<Self, RuntimeError> {
         Self::new(node, topic.name, qos::preset(topic.qos))
     }
 
+    /// Publishes; a failure (e.g. a full reliable window) is logged and counted, never blocking
+    /// the caller for longer than the QoS's short wait.
     pub fn publish(&mut self, message: M) -> bool {
         match self.inner.publish(message) {
             Ok(()) => true,
@@ -93,12 +93,6 @@ impl<M: RosMessage> Subscription<M> {
         Self::with_readers(node, topic, &[qos])
     }
 
-    /// A subscription that accepts writers of ROS 2's default profile (reliable, volatile), the
-    /// sensor-data profile (best effort) and latched ones (transient local): a reliable volatile
-    /// reader, which gets reliable delivery from reliable writers, beside a best-effort volatile
-    /// one, which matches every writer (a best-effort reader accepts reliable writers, a volatile
-    /// reader accepts transient-local writers). Duplicates are dropped by writer and sequence
-    /// number. Latching is the node's business (the e-stop latches in the node, not in DDS).
     /// A subscription on a declared topic: any sensible QoS if outside writers are expected
     /// (`from_any`, keeping `depth` samples between takes), else the declared QoS.
     pub fn on(node: &mut Node, topic: Topic<M>, depth: usize) -> Result<Self, RuntimeError> {
@@ -109,6 +103,12 @@ impl<M: RosMessage> Subscription<M> {
         }
     }
 
+    /// A subscription that accepts writers of ROS 2's default profile (reliable, volatile), the
+    /// sensor-data profile (best effort) and latched ones (transient local): a reliable volatile
+    /// reader, which gets reliable delivery from reliable writers, beside a best-effort volatile
+    /// one, which matches every writer (a best-effort reader accepts reliable writers, a volatile
+    /// reader accepts transient-local writers). Duplicates are dropped by writer and sequence
+    /// number. Latching is the node's business (the e-stop latches in the node, not in DDS).
     pub fn from_any(node: &mut Node, topic: &str, depth: usize) -> Result<Self, RuntimeError> {
         Self::with_readers(node, topic, &[qos::reliable_reader(depth), qos::best_effort_reader(depth)])
     }
