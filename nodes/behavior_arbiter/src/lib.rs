@@ -198,6 +198,11 @@ impl ArbiterCore {
     }
 
     /// Joint positions of the newest robot state (URDF order).
+    /// Whether the newest robot state arrived within `state_stale_after` of `now`.
+    fn state_fresh(&self, now: Nanos) -> bool {
+        now - self.latest_received <= self.config.state_stale_after
+    }
+
     fn measured_q(&self) -> Option<Vec<f64>> {
         self.latest.as_ref().map(|s| s.motor_state.iter().map(|m| m.q).collect())
     }

@@ -16,20 +16,13 @@ impl ArbiterCore {
     }
 
     pub(crate) fn pose(&self, name: &str) -> Vec<f64> {
-        let pose = &self.graph.poses[name];
-        let mut q = vec![0.0; self.model.num_joints()];
-        for leg in self.model.legs() {
-            for (&j, value) in leg.joints.iter().zip(pose.values()) {
-                q[j] = value;
-            }
-        }
-        q
+        self.model.leg_pose(&self.graph.poses[name])
     }
 
     pub(crate) fn targets(&mut self, now: Nanos) -> Option<JointTargets> {
         let state = self.latest.clone()?;
         let state = &state;
-        if now - self.latest_received > self.config.state_stale_after {
+        if !self.state_fresh(now) {
             return None;
         }
         let measured: Vec<f64> = state.motor_state.iter().map(|m| m.q).collect();

@@ -113,7 +113,7 @@ impl ArbiterCore {
     pub(crate) fn entry_guard(&self, state: &str, now: Nanos) -> Result<(), String> {
         let spec = &self.graph.states[state];
         if let Some(near) = &spec.enter_near {
-            let fresh = self.latest.is_some() && now - self.latest_received <= self.config.state_stale_after;
+            let fresh = self.latest.is_some() && self.state_fresh(now);
             let Some(q) = self.measured_q().filter(|_| fresh) else {
                 return Err(format!("`{state}` needs fresh robot state"));
             };
@@ -166,8 +166,7 @@ impl ArbiterCore {
         }
         let reason = format!("runner `{runner}` output stale (> {} ms)", stale / 1_000_000);
         // Only the runner is gone: an upright robot with fresh state stands instead of going down.
-        let state_fresh = now - self.latest_received <= self.config.state_stale_after;
-        let upright = spec.upright_deg.zip(tilt).filter(|(limit, tilt)| tilt < limit && state_fresh);
+        let upright = spec.upright_deg.zip(tilt).filter(|(limit, tilt)| tilt < limit && self.state_fresh(now));
         match (&spec.on_stale, upright) {
             (Some(target), Some((_, tilt))) => {
                 let why = format!("{reason} with the robot upright ({tilt:.1} deg): {target}");

@@ -307,14 +307,18 @@ impl RobotModel {
 
     /// A named pose of the profile, in joint order.
     pub fn pose(&self, name: &str) -> Option<Vec<f64>> {
-        let pose = self.profile.poses.get(name)?;
+        Some(self.leg_pose(self.profile.poses.get(name)?))
+    }
+
+    /// A per-joint-kind pose on every leg, in joint order.
+    pub fn leg_pose(&self, pose: &profile::LegPose) -> Vec<f64> {
         let mut q = vec![0.0; self.num_joints()];
         for leg in &self.legs {
             for (&j, value) in leg.joints.iter().zip(pose.values()) {
                 q[j] = value;
             }
         }
-        Some(q)
+        q
     }
 
     fn find_leg(&self, leg: &'static str) -> Result<Leg, ModelError> {
