@@ -1,11 +1,12 @@
 # The behavior arbiter's state graph, shared by the sim and robot graphs (report §4.2: "the state
 # machine is used mainly for arbitration, smooth transition, and safety gating").
-# States name a behaviour (damping, move_to a pose over a duration, hold a pose, or forward a
-# runner's /joint_targets/<runner>); `blend_s` blends the previous output into the state's own
-# (min-jerk); `enter_near` guards entry on the measured joints; `max_tilt_deg` / `runner_stale_ms`
-# send the robot to `on_fault`; `on_stale` (with `upright_deg`) is where a runner state goes when
-# only its runner went quiet while the robot is upright ("safely recovering to a stable standing
-# state", report §6.1), falls and lost robot state still going to `on_fault`. Skills of
+# States name a behaviour (damping, move_to a pose over a duration, hold a pose, sided: one pose
+# on the legs of the side the robot tips towards and another on the rest, or forward a runner's
+# /joint_targets/<runner>); `blend_s` blends the previous output into the state's own (min-jerk);
+# `enter_near` guards entry on the measured joints; `max_tilt_deg` / `runner_stale_ms` send the
+# robot to `on_fault` (a tilt to `on_tilt` where given); `on_stale` (with `upright_deg`) is where a
+# runner state goes when only its runner went quiet while the robot is upright ("safely recovering
+# to a stable standing state", report §6.1), lost robot state still going to `on_fault`. Skills of
 # /behavior/command move between states and are accepted only from the states listed in `from`
 # (`routes` picks another target per starting state).
 # /estop forces `estop_state`, which only `estop_reset_skill` leaves. `cmd_vel_skill`: a fresh
@@ -16,6 +17,10 @@ cmd_vel_skill: walk
 estop_state: estop
 estop_reset_skill: estop_reset
 # Poses: the robot profile's (urdf/tutu.yaml: nominal, lying); a `poses:` mapping here adds more.
+poses:
+  # A falling robot's legs on the side it falls towards, raised above the body: as it rolls past
+  # its side they meet the ground first and roll it back onto its belly.
+  prop: {hip: 0.0, thigh: 3.0, calf: -1.0}
 states:
   passive:  {behavior: damping}
   # A robot on its side must not be pushed up: stand-up gives up beyond 45 deg of tilt.
@@ -34,6 +39,7 @@ states:
     max_tilt_deg: 30.0
     runner_stale_ms: 100.0
     on_fault: recovery
+    on_tilt: fall
     # Only the runner went quiet and the robot is upright: stand (blended from its last output).
     on_stale: stand
     upright_deg: 20.0
@@ -48,6 +54,10 @@ states:
     on_stale: stand
     upright_deg: 20.0
     next_when_done: stand      # the tracker reports the clip done: blend back to standing
+  # Tipping over while walking: damping lets a robot tipped past 30 deg roll on onto its back (12 of
+  # 14 shoves that tripped the guard, `abot eval locomotion --part faults`). Instead the legs of the
+  # low side go up (`prop`), the others stand, for the fall and the roll back; then recovery.
+  fall:              {behavior: sided, low: prop, high: nominal, duration_s: 2.0, next: recovery}
   # Recovery after a fault: damp (the safe way down), fold the legs, then wait for `stand`.
   recovery:          {behavior: damping, duration_s: 0.5, next: recovery_fold}
   recovery_fold:     {behavior: move_to, pose: lying, duration_s: 2.0, next: passive, feedforward: false}

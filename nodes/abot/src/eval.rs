@@ -121,13 +121,24 @@ fn run_scenario(config: &Path, run_dir: &Path, command: Vector3<f64>, end: Nanos
 /// Like [`run_scenario`] with the command a function of sim time (None: send nothing, as a planner
 /// that went quiet); stops early once the robot fell.
 pub(crate) fn run_schedule(config: &Path, run_dir: &Path, schedule: &Schedule, end: Nanos) -> Result<Run> {
+    run_schedule_until(config, run_dir, schedule, end, true)
+}
+
+/// [`run_schedule`], optionally on to `end` after a fall (to see where the robot ends up).
+pub(crate) fn run_schedule_until(
+    config: &Path,
+    run_dir: &Path,
+    schedule: &Schedule,
+    end: Nanos,
+    stop_on_fall: bool,
+) -> Result<Run> {
     let lease = DomainLease::acquire()?;
     // Our node first, so it has discovered the graph by the time the sim's clock runs.
     let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
     setup.domain = lease.domain;
     let mut shell = Shell::start(&setup)?;
     let mut graph = launch(config, run_dir, lease.domain)?;
-    let result = drive(&mut shell, &mut graph, schedule, end);
+    let result = drive(&mut shell, &mut graph, schedule, end, stop_on_fall);
     // SAFETY: SIGINT to the launcher we started.
     unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
     let _ = graph.wait();
@@ -142,7 +153,7 @@ pub(crate) fn run_schedule(config: &Path, run_dir: &Path, schedule: &Schedule, e
 /// The /cmd_vel a scenario sends at a sim time, if any.
 pub(crate) type Schedule = dyn Fn(Nanos) -> Option<Vector3<f64>>;
 
-fn drive(shell: &mut Shell, graph: &mut Child, schedule: &Schedule, end: Nanos) -> Result<Run> {
+fn drive(shell: &mut Shell, graph: &mut Child, schedule: &Schedule, end: Nanos, stop_on_fall: bool) -> Result<Run> {
     let node = &mut shell.node;
     let mut truth = Subscription::<Odometry>::new(node, topics::GROUND_TRUTH.name, qos::sensor())?;
     let mut states = Subscription::<BehaviorState>::new(node, topics::BEHAVIOR_STATE.name, qos::latched())?;
@@ -187,7 +198,7 @@ fn drive(shell: &mut Shell, graph: &mut Child, schedule: &Schedule, end: Nanos) 
             }
             next_cmd = now + 50_000_000;
         }
-        if fell || run.recovered_by_arbiter {
+        if stop_on_fall && (fell || run.recovered_by_arbiter) {
             break;
         }
         if last_progress.elapsed() > Duration::from_secs(30) {
@@ -248,6 +259,8 @@ pub struct EvalOptions {
     pub part: String,
     pub sequences: u64,
     pub sequence_minutes: f64,
+    /// Shoves per fault response (seeds 1..=N).
+    pub fault_seeds: u64,
 }
 
 pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
@@ -266,11 +279,21 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
     );
 
     let part = options.part.as_str();
-    if !["all", "envelope", "tables"].contains(&part) {
-        bail!("--part `{part}`: one of all, envelope, tables");
+    if !["all", "envelope", "tables", "faults"].contains(&part) {
+        bail!("--part `{part}`: one of all, envelope, tables, faults");
+    }
+    let mut held = true;
+    // --- Fault response: shoves that trip the tilt guard, every response on the same seeds ---
+    if part == "all" || part == "faults" {
+        let seeds: Vec<u64> = if options.quick { vec![1, 2] } else { (1..=options.fault_seeds).collect() };
+        let responses = crate::eval_faults::responses();
+        let trials = crate::eval_faults::compare(&responses, &seeds, &configs, &work)?;
+        held &= crate::eval_faults::report(&responses, &trials, &abs_out)?;
+    }
+    if part == "faults" {
+        return Ok(if held { ExitCode::SUCCESS } else { ExitCode::FAILURE });
     }
     // --- Command envelope: a grid over it, and random command sequences ---
-    let mut held = true;
     if part == "all" || part == "envelope" {
         let cells = crate::eval_envelope::grid(options.quick, &configs, &work)?;
         let (seeds, length) = if options.quick {

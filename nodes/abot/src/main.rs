@@ -7,6 +7,7 @@ mod bench;
 mod command;
 mod eval;
 mod eval_envelope;
+mod eval_faults;
 mod launch;
 mod ping;
 
@@ -144,14 +145,15 @@ enum Verb {
 #[derive(Subcommand)]
 enum EvalCommand {
     /// Robust baseline (Table 5: payload x CoM x lateral push), omnidirectional tracking
-    /// (Table 9: 40 m forward, 5 m lateral, 5 m backward), and the command envelope (a grid over
-    /// it, and seeded random command sequences).
+    /// (Table 9: 40 m forward, 5 m lateral, 5 m backward), the command envelope (a grid over
+    /// it, and seeded random command sequences), and the fault response to shoves.
     Locomotion {
         /// A smaller grid (4 robust runs, 2 tracking profiles, 3 envelope cells, 30 s of random
-        /// commands) for a quick look.
+        /// commands, 2 shoves per fault response) for a quick look.
         #[arg(long)]
         quick: bool,
-        /// Which part: `all`, `envelope` (grid and random sequences) or `tables` (Tables 5 and 9).
+        /// Which part: `all`, `envelope` (grid and random sequences), `tables` (Tables 5 and 9) or
+        /// `faults` (the tilt guard's response to shoves, old and new on the same seeds).
         #[arg(long, default_value = "all")]
         part: String,
         /// Random command sequences: how many (seeds 1..=N) and how long each, in minutes.
@@ -159,6 +161,9 @@ enum EvalCommand {
         sequences: u64,
         #[arg(long, default_value_t = 5.0)]
         sequence_minutes: f64,
+        /// Fault responses: how many seeded shoves each (seeds 1..=N).
+        #[arg(long, default_value_t = 16)]
+        fault_seeds: u64,
         /// Output folder (default runs/eval-locomotion-<time>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -234,9 +239,9 @@ fn main() -> ExitCode {
         Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),
         Verb::Bench { which: BenchCommand::Record { seconds } } => bench::record(seconds),
         Verb::Bench { which: BenchCommand::Tracker { iterations } } => bench::tracker(iterations),
-        Verb::Eval { which: EvalCommand::Locomotion { quick, out, part, sequences, sequence_minutes } } => {
-            eval::locomotion(eval::EvalOptions { quick, out, part, sequences, sequence_minutes })
-        }
+        Verb::Eval {
+            which: EvalCommand::Locomotion { quick, out, part, sequences, sequence_minutes, fault_seeds },
+        } => eval::locomotion(eval::EvalOptions { quick, out, part, sequences, sequence_minutes, fault_seeds }),
         Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
     };
     match result {

@@ -21,6 +21,9 @@ pub enum Behavior {
     Hold { pose: String },
     /// Forward the targets of a runner node (`/joint_targets/<runner>`).
     Runner { runner: String },
+    /// Hold pose `low` on the legs of the side the robot tipped towards when the state was
+    /// entered and `high` on the others (no gravity feedforward: the robot is falling).
+    Sided { low: String, high: String },
 }
 
 /// Entry guard: the state may be entered only with every joint within `tolerance_rad` of `pose`.
@@ -61,6 +64,11 @@ pub struct StateSpec {
     pub runner_stale_ms: Option<f64>,
     #[serde(default)]
     pub on_fault: Option<String>,
+    /// Where a tilt beyond `max_tilt_deg` goes instead of `on_fault` (a robot tipping over is not
+    /// helped by damping: see `abot eval locomotion --part faults`). A NaN tilt, a stale runner
+    /// with the robot not upright, still go to `on_fault`.
+    #[serde(default)]
+    pub on_tilt: Option<String>,
     /// Where a runner state goes when only its runner's output went stale while the robot is
     /// upright (tilt under `upright_deg`, robot state fresh): e.g. `stand`, blended from the last
     /// output. A tilt fault, or a stale runner with the robot not upright, still goes to `on_fault`.
@@ -74,6 +82,11 @@ pub struct StateSpec {
     /// Gravity feedforward of posture behaviours (off for folding a robot that may have fallen).
     #[serde(default = "yes")]
     pub feedforward: bool,
+    /// `sided`: the poses of the low and the high side's legs.
+    #[serde(default)]
+    pub low: Option<String>,
+    #[serde(default)]
+    pub high: Option<String>,
 }
 
 fn yes() -> bool {
@@ -122,7 +135,17 @@ impl StateSpec {
                 let runner = self.runner.clone().ok_or("`runner` needs a `runner`")?;
                 Ok(Behavior::Runner { runner })
             }
-            other => Err(format!("unknown behavior `{other}` (damping, move_to, hold, runner)")),
+            "sided" => {
+                no_extra(&["duration_s", "next"])?;
+                if self.duration_s.is_some() != self.next.is_some() {
+                    return Err("`sided` takes `duration_s` and `next` together".into());
+                }
+                match (&self.low, &self.high) {
+                    (Some(low), Some(high)) => Ok(Behavior::Sided { low: low.clone(), high: high.clone() }),
+                    _ => Err("`sided` needs `low` and `high` poses".into()),
+                }
+            }
+            other => Err(format!("unknown behavior `{other}` (damping, move_to, hold, runner, sided)")),
         }
     }
 }
@@ -226,6 +249,13 @@ impl GraphSpec {
                     return Err(format!("state `{name}`: on_fault must lead elsewhere"));
                 }
             }
+            if let Some(tilt) = &spec.on_tilt {
+                state(tilt, &format!("state `{name}`.on_tilt"))?;
+                unguarded(tilt, &format!("state `{name}`.on_tilt"))?;
+                if tilt == name || spec.max_tilt_deg.is_none() {
+                    return Err(format!("state `{name}`: on_tilt needs max_tilt_deg and must lead elsewhere"));
+                }
+            }
             if spec.on_stale.is_some() != spec.upright_deg.is_some() {
                 return Err(format!("state `{name}`: on_stale and upright_deg go together"));
             }
@@ -274,6 +304,10 @@ impl GraphSpec {
                     }
                 }
                 Behavior::Damping => {}
+                Behavior::Sided { low, high } => {
+                    self.pose_exists(&low, name)?;
+                    self.pose_exists(&high, name)?;
+                }
             }
         }
         if let Some(skill) = &self.cmd_vel_skill {

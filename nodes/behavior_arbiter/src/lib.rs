@@ -72,6 +72,8 @@ pub struct ArbiterCore {
     entered_at: Nanos,
     /// Measured joint positions when the state was entered (URDF order).
     start_q: Option<Vec<f64>>,
+    /// The side the robot tipped towards when the state was entered: +1 left, −1 right.
+    low_side: f64,
     pending: Vec<BehaviorCommand>,
     latest: Option<LowState>,
     /// When the newest state arrived, on the arbiter's clock (the robot stamps with its own).
@@ -144,7 +146,10 @@ pub struct StepOutput {
 
 impl ArbiterCore {
     pub fn new(model: RobotModel, mut graph: GraphSpec, config: ArbiterConfig) -> Result<Self, ArbiterError> {
-        // The robot's named poses (its profile) join the graph's own.
+        // The graph's own poses must fit the robot; the robot's named poses (its profile) join them.
+        for (name, pose) in &graph.poses {
+            model.check_pose(name, pose).map_err(ArbiterError::Graph)?;
+        }
         for (name, pose) in &model.profile().poses {
             if graph.poses.insert(name.clone(), *pose).is_some() {
                 return Err(ArbiterError::Graph(format!(
@@ -166,6 +171,7 @@ impl ArbiterCore {
             state: initial,
             entered_at: 0,
             start_q: None,
+            low_side: 1.0,
             pending: Vec::new(),
             latest: None,
             latest_received: 0,

@@ -40,6 +40,7 @@ impl ArbiterCore {
         let (q, dq, kp, kd, support) = match &behavior {
             Behavior::Damping => (measured.clone(), vec![0.0; n], 0.0, gains.damping_kd, 0.0),
             Behavior::Hold { pose } => (self.pose(pose), vec![0.0; n], gains.stand.kp, gains.stand.kd, 1.0),
+            Behavior::Sided { low, high } => (self.sided(low, high), vec![0.0; n], gains.stand.kp, gains.stand.kd, 0.0),
             Behavior::Runner { .. } => unreachable!("handled above"),
             Behavior::MoveTo { pose, duration_s } => {
                 let target = self.pose(pose);
@@ -74,6 +75,21 @@ impl ArbiterCore {
             tau_ff,
         };
         Some(self.blended(own, state, now))
+    }
+
+    /// `low` on the legs of the side the robot tipped towards at the state's entry, `high` on
+    /// the others.
+    fn sided(&self, low: &str, high: &str) -> Vec<f64> {
+        let (low, high) = (self.pose(low), self.pose(high));
+        let mut q = high;
+        for leg in self.model.legs() {
+            if leg.geometry.lateral.signum() == self.low_side {
+                for &j in &leg.joints {
+                    q[j] = low[j];
+                }
+            }
+        }
+        q
     }
 
     pub(crate) fn inside_limits(&self, q: &[f64]) -> Vec<f64> {

@@ -19,6 +19,7 @@ impl ArbiterCore {
 
         self.entered_at = now;
         self.start_q = self.measured_q();
+        self.low_side = self.tipping_side();
         self.reason = reason;
         self.changed = true;
     }
@@ -141,6 +142,18 @@ impl ArbiterCore {
         Ok(())
     }
 
+    /// The side the robot tips towards: the one whose base y axis points down in the level frame
+    /// (+1 left, −1 right; left when level or unknown).
+    fn tipping_side(&self) -> f64 {
+        let Some(o) = self.latest.as_ref().map(|s| &s.imu_orientation) else { return 1.0 };
+        let level = abot_robot::level(&UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)));
+        if (level * nalgebra::Vector3::y()).z > 0.0 {
+            -1.0
+        } else {
+            1.0
+        }
+    }
+
     /// Safety gating of the current state: tilt and the runner's liveness.
     pub(crate) fn check_faults(&mut self, now: Nanos) {
         let spec = self.graph.states[&self.state].clone();
@@ -156,7 +169,9 @@ impl ArbiterCore {
             None
         };
         if let Some(reason) = fault {
-            self.enter(&on_fault, now, format!("fault in `{}`: {reason}", self.state));
+            // A tipping robot goes to `on_tilt`; a tilt the IMU cannot give (NaN) to `on_fault`.
+            let target = spec.on_tilt.filter(|_| tilt.is_some_and(f64::is_finite)).unwrap_or(on_fault);
+            self.enter(&target, now, format!("fault in `{}`: {reason}", self.state));
             return;
         }
         let Some(runner) = self.runner_of(&self.state) else { return };

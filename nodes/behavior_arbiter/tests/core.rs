@@ -191,6 +191,11 @@ fn a_bad_graph_is_refused_naming_the_problem() {
             "poses:\n  lying: {hip: 0.0, thigh: 1.0, calf: -2.0}\nstates:",
             "pose `lying` is the robot profile's",
         ),
+        (
+            "states:",
+            "poses:\n  reach: {hip: 0.0, thigh: 4.0, calf: -2.0}\nstates:",
+            "poses.reach: 4 rad is outside the limits",
+        ),
     ] {
         let yaml = GRAPH.replacen(from, to, 1);
         assert_ne!(yaml, GRAPH, "pattern {from}");
@@ -440,16 +445,44 @@ fn a_runner_fed_from_an_old_robot_state_counts_as_stale() {
 }
 
 #[test]
-fn tilt_beyond_the_limit_or_a_nan_attitude_is_a_fault() {
-    let (mut a, t) = walking_arbiter();
-    let mut tipped = standing_state(t);
-    let q = nalgebra::UnitQuaternion::from_euler_angles(0.6, 0.0, 0.0); // 34 deg of roll
-    (tipped.imu_orientation.w, tipped.imu_orientation.x) = (q.w, q.i);
-    a.on_lowstate(tipped, t);
+fn tipping_over_while_walking_raises_the_low_sides_legs_then_damps_and_a_nan_attitude_damps_at_once() {
+    let model = RobotModel::tutu();
+    let (mut a, mut t) = walking_arbiter();
+    // 34 deg of roll about +x: the left side up, the robot tipping onto its right legs.
+    let q = nalgebra::UnitQuaternion::from_euler_angles(0.6, 0.0, 0.0);
+    let tipped = |t| {
+        let mut s = standing_state(t);
+        (s.imu_orientation.w, s.imu_orientation.x) = (q.w, q.i);
+        s
+    };
+    a.on_lowstate(tipped(t), t);
     a.on_runner_targets("locomotion", runner_targets(t, 0.0, 40.0), t).unwrap();
-    a.step(t);
-    assert_eq!(a.state(), "recovery");
+    let out = a.step(t).targets.unwrap();
+    assert_eq!(a.state(), "fall");
     assert!(a.behavior_state(t).reason.contains("tilt"), "{}", a.behavior_state(t).reason);
+    // The graph's `prop` on the right legs (by name), `nominal` on the left ones, not damping.
+    let thigh = |leg: &str| out.q[model.joint_index(&format!("{leg}_thigh_joint")).unwrap()];
+    for leg in ["FR", "RR"] {
+        assert!((thigh(leg) - 3.0).abs() < 1e-9, "{leg} thigh {}", thigh(leg));
+    }
+    for leg in ["FL", "RL"] {
+        assert!((thigh(leg) - 0.8).abs() < 1e-9, "{leg} thigh {}", thigh(leg));
+    }
+    assert!(out.kp.iter().all(|k| *k > 0.0));
+    // The side is the one of the trip: rolling through level and beyond does not swap the legs.
+    let over = nalgebra::UnitQuaternion::from_euler_angles(-0.3, 0.0, 0.0);
+    let mut s = standing_state(t + 20 * MS);
+    (s.imu_orientation.w, s.imu_orientation.x) = (over.w, over.i);
+    a.on_lowstate(s, t + 20 * MS);
+    let out = a.step(t + 20 * MS).targets.unwrap();
+    assert!((out.q[model.joint_index("FR_thigh_joint").unwrap()] - 3.0).abs() < 1e-9);
+    // Two seconds later: damping, then the fold.
+    for _ in 0..110 {
+        t += 20 * MS;
+        a.on_lowstate(tipped(t), t);
+        a.step(t);
+    }
+    assert_eq!(a.state(), "recovery");
 
     // A NaN attitude is refused outright: the state goes stale and the runner gate trips.
     let (mut a, mut t) = walking_arbiter();
@@ -544,6 +577,11 @@ fn unsafe_graphs_are_refused() {
         ("    upright_deg: 20.0\n", "", "on_stale and upright_deg go together"),
         ("upright_deg: 20.0", "upright_deg: 40.0", "must not exceed max_tilt_deg"),
         ("on_stale: stand", "on_stale: locomotion", "must not be a runner state"),
+        ("on_tilt: fall", "on_tilt: tracking", "must not be a runner state"),
+        ("on_tilt: fall", "on_tilt: falling", "unknown state `falling`"),
+        ("low: prop, high: nominal", "low: prop", "needs `low` and `high`"),
+        ("low: prop, high: nominal", "low: prop, high: crouch", "unknown pose `crouch`"),
+        ("high: nominal, duration_s: 2.0, next: recovery", "high: nominal, duration_s: 2.0", "together"),
         (
             "estop_reset: {to: passive, from: [estop]}",
             "estop_reset: {to: passive, from: [damp]}",

@@ -189,12 +189,6 @@ fn swing_bump(s: f64) -> (f64, f64) {
     (64.0 * s.powi(3) * u.powi(3), 192.0 * s * s * u * u * (u - s))
 }
 
-/// Roll and pitch of `orientation` (world ← base) as a rotation: heading frame ← base.
-pub fn tilt(orientation: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
-    let (_, _, yaw) = orientation.euler_angles();
-    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -yaw) * orientation
-}
-
 impl TrotGait {
     pub fn new(model: RobotModel, config: GaitConfig) -> Result<Self, String> {
         config.validate()?;
@@ -379,7 +373,7 @@ impl TrotGait {
         // Foot targets in the base frame make the stance legs' stiffness hold the body parallel
         // to the ground; `attitude_gain` adds feedback on the IMU's roll and pitch on top (a
         // nose-down body extends its front legs).
-        let correction = tilt(&input.estimate.orientation);
+        let correction = abot_robot::level(&input.estimate.orientation);
         let to_base = UnitQuaternion::identity().slerp(&correction, c.attitude_gain);
         let mut q = self.last_q.clone();
         let mut dq = vec![0.0; n];

@@ -34,6 +34,12 @@ pub fn tilt_deg(orientation: &UnitQuaternion<f64>) -> f64 {
     (orientation * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees()
 }
 
+/// The base's roll and pitch alone: the level frame (gravity-aligned, the base's heading) ← base.
+pub fn level(orientation: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    let (_, _, yaw) = orientation.euler_angles();
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -yaw) * orientation
+}
+
 /// Leg names in the model's leg order.
 pub const LEG_NAMES: [&str; 4] = ["FL", "FR", "RL", "RR"];
 
@@ -280,15 +286,21 @@ impl RobotModel {
             }
         }
         for (name, pose) in &p.poses {
-            for leg in &self.legs {
-                for (&j, value) in leg.joints.iter().zip(pose.values()) {
-                    let l = &self.limits[j];
-                    if !(l.lower..=l.upper).contains(&value) {
-                        return Err(format!(
-                            "poses.{name}: {value} rad is outside the limits [{}, {}] of `{}`",
-                            l.lower, l.upper, self.joint_names[j]
-                        ));
-                    }
+            self.check_pose(name, pose)?;
+        }
+        Ok(())
+    }
+
+    /// A per-joint-kind pose must lie inside the limits of every joint of its kind.
+    pub fn check_pose(&self, name: &str, pose: &profile::LegPose) -> Result<(), String> {
+        for leg in &self.legs {
+            for (&j, value) in leg.joints.iter().zip(pose.values()) {
+                let l = &self.limits[j];
+                if !(l.lower..=l.upper).contains(&value) {
+                    return Err(format!(
+                        "poses.{name}: {value} rad is outside the limits [{}, {}] of `{}`",
+                        l.lower, l.upper, self.joint_names[j]
+                    ));
                 }
             }
         }
