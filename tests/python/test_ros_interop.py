@@ -270,7 +270,11 @@ def drive_two_metres_with_cmd_vel_only(ros_domain: int, stamped: bool) -> None:
             pub = ros.publisher(
                 TwistStamped if stamped else Twist, CMD_VEL, rclpy_qos("reliable", "volatile")
             )
-            wait_matched(ours, BEHAVIOR_STATE, CMD_VEL, 0)
+            # Both readers: the arbiter's (which starts the walk) and the runner's (which walks).
+            # Discovery by the rclpy writer took over 10 s on a busy host once, and the sim clock
+            # does not wait for it.
+            for status in (BEHAVIOR_STATE, LOCOMOTION_STATUS):
+                wait_matched(ours, status, CMD_VEL, 0)
             t0, x0, y0, _ = truth.newest()
             next_send, last_sent = t0, t0
             # Like a local planner: 0.5 m/s every 50 ms (of sim time: the sim is the clock master).
@@ -278,7 +282,14 @@ def drive_two_metres_with_cmd_vel_only(ros_domain: int, stamped: bool) -> None:
                 t, x, y, _ = truth.newest()
                 if math.hypot(x - x0, y - y0) >= 2.0:
                     break
-                assert t - t0 < 15.0, f"only {math.hypot(x - x0, y - y0):.2f} m in {t - t0:.1f} s"
+                if t - t0 >= 15.0:
+                    state, status = ours.get(BEHAVIOR_STATE), ours.get(LOCOMOTION_STATUS)
+                    raise AssertionError(
+                        f"only {math.hypot(x - x0, y - y0):.2f} m in {t - t0:.1f} s; arbiter "
+                        f"`{state.state}` ({state.reason}); runner active {status.active}, gait "
+                        f"{status.gait}, command source {status.command_source}, /cmd_vel "
+                        f"received {status.cmd_vel_received}\n" + "\n".join(graph.log("")[-40:])
+                    )
                 if t >= next_send:
                     twist = Twist()
                     twist.linear.x = 0.5
