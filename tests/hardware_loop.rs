@@ -173,16 +173,71 @@ fn a_nan_command_is_rejected_counted_and_damped() {
     bad.q[4] = f64::NAN;
     obs.poll();
     let before = obs.lowcmds.last().unwrap().seq;
-    // Kill the arbiter so its next valid command does not immediately clear the rejection.
+    // Kill the arbiter: while it lives, the bridge follows it and refuses our writer outright.
+    // Once it has been silent for the damping time, our NaN is the next command tried: refused.
     graph.kill_node("behavior_arbiter");
-    obs.arbiter_pub.publish(bad);
-    assert!(obs.wait_until(Duration::from_secs(30), |o| o.status.as_ref().is_some_and(|s| s.commands_rejected >= 1)));
+    let started = std::time::Instant::now();
+    while obs.status.as_ref().is_none_or(|s| s.commands_rejected == 0) {
+        assert!(started.elapsed() < Duration::from_secs(30), "the bridge never tried our command");
+        obs.arbiter_pub.publish(bad.clone());
+        std::thread::sleep(Duration::from_millis(20));
+        obs.poll();
+    }
     assert!(obs.wait_until(Duration::from_secs(30), |o| o.lowcmds.iter().any(|c| c.seq > before && is_damping(c))));
     let nan_sent = obs.lowcmds.iter().any(|c| c.motor_cmd.iter().any(|m| !m.q.is_finite() || !m.tau_ff.is_finite()));
     assert!(!nan_sent, "a non-finite value reached the motors");
     let since = obs.sim_time();
     obs.wait_sim_time(since + 2 * SEC, Duration::from_secs(60));
     assert_came_down_safely(&obs, since);
+    graph.stop();
+}
+
+#[test]
+fn a_second_publisher_of_commands_or_robot_state_is_refused_and_reported_and_the_robot_stands_on() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = standing();
+    let model = RobotModel::tutu();
+    // A second controller beside the arbiter: valid commands to fold the legs, and one NaN.
+    let lie = model.pose("lying").unwrap();
+    let fold = motor_bridge::posture_command(model.joint_names(), &lie, 40.0, 1.0, "second_controller");
+    let mut nan = fold.clone();
+    nan.q[4] = f64::NAN;
+    // A second robot driver: the robot tipped 40 deg, its joints folded.
+    let mut tipped = abot_msgs::abot_msgs::msg::LowState::default();
+    let q = nalgebra::UnitQuaternion::from_euler_angles(0.7, 0.0, 0.0);
+    (tipped.imu_orientation.w, tipped.imu_orientation.x) = (q.w, q.i);
+    for (j, name) in model.motor_order().iter().enumerate() {
+        tipped.motor_state[j].q = lie[model.joint_index(name).unwrap()];
+    }
+    let mut rogue_state = obs.publisher(abot_msgs::topics::TUTU_LOWSTATE);
+    let since = obs.sim_time();
+    let started = std::time::Instant::now();
+    let mut k = 0u32;
+    while started.elapsed() < Duration::from_secs(3) {
+        obs.arbiter_pub.publish(if k == 50 { nan.clone() } else { fold.clone() });
+        tipped.header.stamp = abot_runtime::time::to_ros_time(obs.sim_time() + 2_500_000);
+        rogue_state.publish(tipped.clone());
+        k += 1;
+        std::thread::sleep(Duration::from_millis(5));
+        obs.poll();
+    }
+    obs.wait_sim_time(obs.sim_time() + SEC, Duration::from_secs(30));
+    let status = obs.status.clone().unwrap();
+    let input = |topic: &str| status.inputs.iter().find(|i| i.topic == topic).unwrap().clone();
+    let (command, state) =
+        (input(abot_msgs::topics::ARBITER_COMMAND.name), input(abot_msgs::topics::TUTU_LOWSTATE.name));
+    println!(
+        "{k} foreign commands and states: refused {} commands ({}), {} states ({})",
+        command.rejected, command.last_rejection, state.rejected, state.last_rejection
+    );
+    assert!(command.rejected >= u64::from(k) / 2 && command.last_rejection.contains("another writer"), "{command:?}");
+    assert!(state.rejected >= u64::from(k) / 2 && state.last_rejection.contains("another writer"), "{state:?}");
+    let after: Vec<_> = obs.lowcmds.iter().filter(|c| c.seq as Nanos * TICK >= since).collect();
+    assert!(!after.is_empty() && !after.iter().any(|c| is_damping(c)), "the bridge damped");
+    let h = nominal_height();
+    let worst = obs.truth.iter().filter(|t| t.time >= since).fold(0.0_f64, |w, t| w.max((t.position.z - h).abs()));
+    assert!(worst < 0.02, "the robot moved {worst:.3} m off its standing height");
+    assert_eq!(obs.states.last().unwrap().state, "stand", "the arbiter saw the foreign state");
     graph.stop();
 }
 

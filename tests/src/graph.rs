@@ -254,6 +254,11 @@ impl Observer {
         self.tracking.extend(self.tracking_sub.drain());
     }
 
+    /// A publisher of this observer's participant on `topic` (a second writer beside the graph's).
+    pub fn publisher<M: abot_msgs::RosMessage>(&mut self, topic: abot_msgs::topic::Topic<M>) -> Publisher<M> {
+        Publisher::on(&mut self._node, topic).unwrap()
+    }
+
     /// Sim time of the newest ground truth.
     pub fn sim_time(&self) -> Nanos {
         self.truth.last().map_or(0, |t| t.time)

@@ -115,7 +115,8 @@ impl NodeMain for Arbiter {
         for runner in c.core.runners() {
             let topic =
                 Topic::<JointTargets>::lookup(&format!("/joint_targets/{runner}")).map_err(anyhow::Error::msg)?;
-            runners.push((runner, Subscription::on(node, topic, 10)?));
+            // One writer followed per runner: a second publisher on its topic is refused and reported.
+            runners.push((runner, Subscription::on(node, topic, 10)?.pinned(RUNNER_HANDOVER)));
         }
         log::info!("state graph ready, starting in `{}`", c.core.state());
         // Topics a foreign ROS 2 tool may write accept every sensible QoS (their declaration).
@@ -192,26 +193,19 @@ impl Arbiter {
             |s| from_ros_time(&s.header.stamp),
             |s| {
                 *newest_state = (*newest_state).max(from_ros_time(&s.header.stamp));
-                core.on_lowstate(s, now)
+                core.on_lowstate(s, now);
+                Ok(())
             },
         );
         let in_use = core.runners_in_use();
         for (runner, sub) in &mut self.runners {
             let wait = if in_use.contains(runner) { wait } else { std::time::Duration::ZERO };
-            let mut refused = Vec::new();
             sub.feed_until(
                 *newest_state,
                 wait,
                 |t| from_ros_time(&t.input_stamp),
-                |t| {
-                    if let Err(e) = core.on_runner_targets(runner, t, now) {
-                        refused.push(e);
-                    }
-                },
+                |t| core.on_runner_targets(runner, t, now),
             );
-            for reason in refused {
-                sub.refuse(&reason);
-            }
         }
         for status in self.tracker_status.drain() {
             if status.done {
@@ -237,6 +231,10 @@ impl Arbiter {
         });
     }
 }
+
+/// A runner's new writer (a restarted runner) is followed once the old one has been silent this
+/// long: longer than any state's `runner_stale_ms`, so the state has gone to its fault first.
+const RUNNER_HANDOVER: std::time::Duration = std::time::Duration::from_millis(200);
 
 fn main() -> std::process::ExitCode {
     run_node::<Arbiter>()

@@ -71,7 +71,15 @@ impl NodeMain for Tracker {
 
     fn tick(&mut self, tick: &Tick) {
         let (now, core) = (tick.now, &mut self.core);
-        self.lowstate.feed_until(now, tick.sync_wait, |s| from_ros_time(&s.header.stamp), |s| core.on_lowstate(s, now));
+        self.lowstate.feed_until(
+            now,
+            tick.sync_wait,
+            |s| from_ros_time(&s.header.stamp),
+            |s| {
+                core.on_lowstate(s, now);
+                Ok(())
+            },
+        );
         self.behavior.drain().iter().for_each(|state| core.on_behavior_state(state));
         self.requests.for_each(|request| {
             core.on_request(request, now).map_err(|e| format!("request refused: {e}"))?;

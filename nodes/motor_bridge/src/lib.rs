@@ -7,7 +7,9 @@
 //!   `kp(q* − q) + kd(dq* − dq) + τ_ff` stays inside the URDF effort limit;
 //! - a joint faster than its velocity limit gets no stiffness that tick (damping only);
 //! - a command with NaN/Inf, unknown or missing joints, ragged arrays or negative/excessive gains is
-//!   rejected, counted, and the robot damps until a valid command arrives;
+//!   rejected and counted, and changes nothing: the last good command goes on under the watchdogs
+//!   below, so one bad sample (from anyone) cannot collapse a standing robot, and a stream of them
+//!   damps it within `damp_after`;
 //! - watchdogs: command older than `hold_after` → hold the last targets; older than `damp_after` →
 //!   damping; robot state missing for `lowstate_debounce_ticks` consecutive ticks → passive;
 //!   e-stop → damping on the next tick, latched until reset.
@@ -130,7 +132,6 @@ pub struct BridgeCore {
     /// For each robot slot, its URDF joint index.
     slot_to_urdf: Vec<usize>,
     command: Option<(Targets, Nanos)>,
-    rejected_latch: Option<String>,
     estop_latched: bool,
     /// Newest robot state, URDF order.
     state: Option<LowState>,
@@ -166,7 +167,6 @@ impl BridgeCore {
             slot_to_urdf,
             config,
             command: None,
-            rejected_latch: None,
             estop_latched: false,
             state: None,
             consecutive_misses: 0,
@@ -182,20 +182,18 @@ impl BridgeCore {
         &self.joint_names
     }
 
-    /// Takes a command from the arbiter. A bad command is rejected with the reason, counted, and
-    /// the robot damps until a valid command arrives.
+    /// Takes a command from the arbiter. A bad command is rejected with the reason and counted;
+    /// the last good one goes on, aging under the hold and damping watchdogs.
     pub fn on_command(&mut self, command: &JointTargets, now: Nanos) -> Result<(), String> {
         self.counters.commands_received += 1;
         match self.validate(command) {
             Ok(targets) => {
                 self.command = Some((targets, now));
-                self.rejected_latch = None;
                 self.state_lost = false;
                 Ok(())
             }
             Err(reason) => {
                 self.counters.commands_rejected += 1;
-                self.rejected_latch = Some(reason.clone());
                 Err(reason)
             }
         }
@@ -285,9 +283,6 @@ impl BridgeCore {
         };
         if self.estop_latched {
             return damping("e-stop latched".into(), self);
-        }
-        if let Some(reason) = self.rejected_latch.clone() {
-            return damping(format!("rejected command: {reason}"), self);
         }
         let Some((targets, received)) = self.command.clone() else {
             return damping("no command yet".into(), self);

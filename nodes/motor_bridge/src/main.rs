@@ -50,6 +50,10 @@ struct Config {
     core: BridgeCore,
     motor_hz: f64,
     decision_period: Nanos,
+    /// A second writer of commands or robot state is taken up only after the followed one has
+    /// been silent this long: the damping time, and the robot-state debounce.
+    command_handover: Duration,
+    state_handover: Duration,
 }
 
 impl NodeMain for Bridge {
@@ -73,19 +77,24 @@ impl NodeMain for Bridge {
             rates.motor_hz,
             model.motor_order()
         );
+        let state_handover = Duration::from_secs_f64(config.lowstate_debounce_ticks as f64 / rates.motor_hz);
+        let command_handover = Duration::from_nanos(config.damp_after as u64);
         Ok(Config {
             core: BridgeCore::new(&model, config)?,
             motor_hz: rates.motor_hz,
             decision_period: rates.decision_period_ns(),
+            command_handover,
+            state_handover,
         })
     }
 
     fn connect(c: Config, node: &mut DdsNode) -> Result<Self> {
         // The robot's driver, operators' e-stop buttons and their tools: any sensible QoS (their
-        // declarations). The e-stop latches here, in the node, not in DDS.
+        // declarations). The e-stop latches here, in the node, not in DDS. Robot state and
+        // commands follow one writer each: a second publisher is refused and reported, not obeyed.
         let io = Io {
-            lowstate: Subscription::on(node, topics::TUTU_LOWSTATE, 10)?,
-            command: Subscription::on(node, topics::ARBITER_COMMAND, 10)?,
+            lowstate: Subscription::on(node, topics::TUTU_LOWSTATE, 10)?.pinned(c.state_handover),
+            command: Subscription::on(node, topics::ARBITER_COMMAND, 10)?.pinned(c.command_handover),
             estop: Subscription::on(node, topics::ESTOP, 10)?,
             behavior: Subscription::on(node, topics::BEHAVIOR_COMMAND, 10)?,
             lowcmd: Publisher::on(node, topics::TUTU_LOWCMD)?,
@@ -117,6 +126,7 @@ impl NodeMain for Bridge {
     /// cannot be late: waiting longer only means the sim is starting or has stopped.
     fn next_event(&mut self, timeout: Duration) -> Option<Nanos> {
         let state = self.io.lowstate.next_within(timeout)?;
+        self.io.lowstate.accept();
         let now = from_ros_time(&state.header.stamp);
         self.pending = Some(state);
         Some(now)
@@ -132,7 +142,13 @@ impl NodeMain for Bridge {
                 self.wait_for_arbiter(now, &mut newest, tick.sync_wait);
                 Some(state)
             }
-            None => self.io.lowstate.take_latest(),
+            None => {
+                let latest = self.io.lowstate.take_latest();
+                if latest.is_some() {
+                    self.io.lowstate.accept();
+                }
+                latest
+            }
         };
         let out = self.core.tick(now, state.as_ref());
         self.publishing.publish(&self.core, &mut self.io, out, now, tick.rate);
@@ -163,8 +179,9 @@ impl Bridge {
             };
             if let Some(command) = self.io.command.next_within(left) {
                 *newest = Some(from_ros_time(&command.input_stamp));
-                if let Err(reason) = self.core.on_command(&command, now) {
-                    self.io.command.refuse(&format!("command from `{}`: {reason}", command.source));
+                match self.core.on_command(&command, now) {
+                    Ok(()) => self.io.command.accept(),
+                    Err(reason) => self.io.command.refuse(&format!("command from `{}`: {reason}", command.source)),
                 }
             }
         }

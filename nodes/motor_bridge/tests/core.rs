@@ -5,6 +5,7 @@ use abot_robot::RobotModel;
 use motor_bridge::{posture_command, BridgeConfig, BridgeCore, Watchdog};
 
 const TICK: i64 = 5_000_000;
+const MS: i64 = 1_000_000;
 
 /// The robot's motor order (its profile: FR, FL, RR, RL, unlike the URDF's FL, FR, RL, RR).
 fn robot_order() -> Vec<String> {
@@ -139,7 +140,7 @@ fn estop_damps_on_the_next_tick_and_stays_latched_until_reset() {
 }
 
 #[test]
-fn bad_commands_are_rejected_counted_and_damp() {
+fn bad_commands_are_rejected_and_counted_the_last_good_one_holds_and_only_a_stream_of_them_damps() {
     let (model, mut core) = bridge();
     let s = state(&model, 1);
     let good = command(&model, &model.nominal_pose(), 30.0);
@@ -169,11 +170,29 @@ fn bad_commands_are_rejected_counted_and_damp() {
         core.on_command(&good, 0).unwrap();
         let reason = core.on_command(&bad, 0).unwrap_err();
         assert!(reason.contains(why), "{reason}");
+        // One bad command changes nothing: the good one before it still drives the motors.
         let out = core.tick(TICK, Some(&s));
+        assert_eq!(out.watchdog, Watchdog::Ok, "{why}");
+        assert!(out.lowcmd.motor_cmd.iter().all(|m| m.kp == 30.0 && m.q.is_finite() && m.tau_ff.is_finite()));
+        // Nothing but bad commands for the damping time: damping, never a bad value.
+        let mut t = TICK;
+        while t < 250 * MS {
+            core.on_command(&bad, t).unwrap_err();
+            let out = core.tick(t, Some(&s));
+            assert!(out.lowcmd.motor_cmd.iter().all(|m| m.q.is_finite() && m.tau_ff.is_finite() && m.kp <= 30.0));
+            t += TICK;
+        }
+        let out = core.tick(t, Some(&s));
         assert_eq!(out.watchdog, Watchdog::Damping, "{why}");
         assert!(out.lowcmd.motor_cmd.iter().all(|m| m.kp == 0.0 && m.q.is_finite() && m.tau_ff == 0.0));
     }
-    assert_eq!(core.counters().commands_rejected, 6);
+    assert!(core.counters().commands_rejected >= 6 * 49);
+    // Before any good command, a bad one leaves the robot damping.
+    let (model, mut core) = bridge();
+    let mut nan = command(&model, &model.nominal_pose(), 30.0);
+    nan.q[0] = f64::NAN;
+    core.on_command(&nan, 0).unwrap_err();
+    assert_eq!(core.tick(TICK, Some(&state(&model, 1))).watchdog, Watchdog::Damping);
 }
 
 #[test]

@@ -128,7 +128,15 @@ impl NodeMain for Locomotion {
     fn tick(&mut self, tick: &Tick) {
         let (now, core) = (tick.now, &mut self.core);
         // Lockstep: act on the state of this very instant (bounded wait); otherwise on the newest.
-        self.lowstate.feed_until(now, tick.sync_wait, |s| from_ros_time(&s.header.stamp), |s| core.on_lowstate(s, now));
+        self.lowstate.feed_until(
+            now,
+            tick.sync_wait,
+            |s| from_ros_time(&s.header.stamp),
+            |s| {
+                core.on_lowstate(s, now);
+                Ok(())
+            },
+        );
         self.behavior.drain().iter().for_each(|state| core.on_behavior_state(state));
         self.cmd_vel.for_each(|twist| core.on_cmd_vel(&twist, now));
         self.goal_vel.for_each(|twist| core.on_goal_velocity(&twist, now));

@@ -8,6 +8,10 @@
 //! - **An incompatible writer is reported once, by name** ([`QosWatch`]): RustDDS reports each
 //!   requested-incompatible-QoS match attempt; a writer that *none* of a subscription's readers can
 //!   match is logged once, naming the topic, the writer and the policy, and counted.
+//!
+//! And one rule keeps a second publisher from taking over a link of the graph ([`SourcePin`]): a
+//! pinned subscription follows the writer whose sample its node accepted, and refuses every other
+//! writer's samples until that one has been silent for a handover time.
 
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -19,6 +23,42 @@ use rustdds::{DomainParticipantStatusEvent, QosPolicies, StatusEvented, GUID};
 
 /// At most one summary line of rejections per topic in this interval.
 pub const SUMMARY_EVERY: Duration = Duration::from_secs(10);
+
+/// Which writer a subscription follows: the one whose sample the node last accepted, for as long
+/// as it keeps sending accepted samples. Another writer's samples are refused while the followed
+/// one is alive; once it has been silent for `handover`, the next writer whose sample the node
+/// accepts is followed instead (a restarted node's new writer). Pure: the caller passes the time.
+#[derive(Debug, Clone)]
+pub struct SourcePin<W> {
+    handover: Duration,
+    source: Option<(W, Instant)>,
+}
+
+impl<W: PartialEq + Copy> SourcePin<W> {
+    pub fn new(handover: Duration) -> Self {
+        SourcePin { handover, source: None }
+    }
+
+    /// The writer followed now, if any (None before the first accepted sample, or once the
+    /// followed writer has been silent for the handover time).
+    pub fn source(&self, now: Instant) -> Option<W> {
+        self.source.filter(|(_, last)| now.duration_since(*last) < self.handover).map(|(w, _)| w)
+    }
+
+    /// Whether a sample of `writer` may go to the node: it is the followed writer, or none is.
+    pub fn admits(&self, writer: W, now: Instant) -> bool {
+        self.source(now).is_none_or(|w| w == writer)
+    }
+
+    /// The node accepted a sample of `writer`: follow it (on).
+    pub fn accepted(&mut self, writer: W, now: Instant) {
+        self.source = Some((writer, now));
+    }
+
+    pub fn handover(&self) -> Duration {
+        self.handover
+    }
+}
 
 /// Rate-limited logging of refused samples of one topic: the first per writer, then summaries.
 #[derive(Debug)]
@@ -248,6 +288,28 @@ pub fn stats(topic: &str, received: u64, log: &RejectLog, health: &TopicHealth) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pinned_source_keeps_a_second_writer_out_until_it_falls_silent() {
+        let t0 = Instant::now();
+        let ms = |k: u64| t0 + Duration::from_millis(k);
+        let mut pin = SourcePin::new(Duration::from_millis(200));
+        // Nobody followed yet: any writer's sample may be tried; the first accepted one is followed.
+        assert!(pin.admits('b', ms(0)) && pin.admits('a', ms(0)));
+        pin.accepted('a', ms(0));
+        assert_eq!(pin.source(ms(10)), Some('a'));
+        // While `a` keeps sending, `b` is refused, however often it sends.
+        for k in 1..=20 {
+            assert!(!pin.admits('b', ms(10 * k)));
+            assert!(pin.admits('a', ms(10 * k)));
+            pin.accepted('a', ms(10 * k));
+        }
+        // `a` silent for the handover time (a restart): the next accepted writer is followed.
+        assert!(!pin.admits('b', ms(399)));
+        assert!(pin.admits('b', ms(400)) && pin.source(ms(400)).is_none());
+        pin.accepted('b', ms(400));
+        assert!(!pin.admits('a', ms(410)), "the old writer is now the other one");
+    }
 
     #[test]
     fn a_huge_reason_is_kept_bounded() {

@@ -10,7 +10,7 @@ use abot_msgs::topic::Topic;
 use abot_msgs::RosMessage;
 use ros2_client::{Gid, MessageInfo, Name, Node, QosProfile};
 
-use crate::inputs::{emit, QosWatch, RejectLog, TopicHealth};
+use crate::inputs::{emit, QosWatch, RejectLog, SourcePin, TopicHealth};
 use crate::{qos, RuntimeError};
 
 fn topic_name(topic: &str) -> Result<Name, RuntimeError> {
@@ -81,6 +81,8 @@ pub struct Subscription<M: RosMessage> {
     malformed: u64,
     rejections: RejectLog,
     health: Arc<TopicHealth>,
+    /// With [`Subscription::pinned`]: the writer followed.
+    pin: Option<SourcePin<Gid>>,
 }
 
 /// Writers the duplicate filter remembers; past this, the oldest entries are forgotten (a writer
@@ -136,7 +138,41 @@ impl<M: RosMessage> Subscription<M> {
             malformed: 0,
             rejections: RejectLog::new(topic),
             health,
+            pin: None,
         })
+    }
+
+    /// Follows one writer ([`SourcePin`]): once the node [`accept`](Self::accept)s a sample, other
+    /// writers' samples are refused (counted, logged by writer) until the followed writer has been
+    /// silent for `handover`. For the graph's command and state links, where a second publisher
+    /// must not take over.
+    pub fn pinned(mut self, handover: std::time::Duration) -> Self {
+        self.pin = Some(SourcePin::new(handover));
+        self
+    }
+
+    /// The node accepted the sample taken last: on a pinned subscription its writer is followed.
+    pub fn accept(&mut self) {
+        if let (Some(pin), Some(writer)) = (&mut self.pin, self.last_writer) {
+            pin.accepted(writer, Instant::now());
+        }
+    }
+
+    /// A pinned subscription's verdict on the sample taken last: refused (and counted) when another
+    /// writer is followed.
+    fn admitted(&mut self) -> bool {
+        let (Some(pin), Some(writer)) = (&self.pin, self.last_writer) else { return true };
+        let now = Instant::now();
+        if pin.admits(writer, now) {
+            return true;
+        }
+        let followed = pin.source(now).map_or_else(String::new, |w| format!("{w:?}"));
+        let reason = format!(
+            "another writer: following {followed} (a new writer is taken up only after it has been silent for {} ms)",
+            pin.handover().as_millis()
+        );
+        self.refuse(&reason);
+        false
     }
 
     /// Whether this sample is new: not a copy through the other reader, not older than one taken.
@@ -164,7 +200,9 @@ impl<M: RosMessage> Subscription<M> {
                     Ok(Some((message, info))) => {
                         if self.fresh(&info) {
                             self.received += 1;
-                            return Some(message);
+                            if self.admitted() {
+                                return Some(message);
+                            }
                         }
                     }
                     Ok(None) => break,
@@ -187,10 +225,12 @@ impl<M: RosMessage> Subscription<M> {
 
     /// Hands every waiting sample to `check`, which refuses one by returning why: the refusal is
     /// counted and logged (first per writer, then summaries) against the sample's writer.
+    /// A pinned subscription follows the writer of the samples `check` accepts.
     pub fn for_each(&mut self, mut check: impl FnMut(M) -> Result<(), String>) {
         while let Some(sample) = self.try_take() {
-            if let Err(reason) = check(sample) {
-                self.refuse(&reason);
+            match check(sample) {
+                Ok(()) => self.accept(),
+                Err(reason) => self.refuse(&reason),
             }
         }
     }
@@ -216,7 +256,9 @@ impl<M: RosMessage> Subscription<M> {
                 Ok((message, info)) => {
                     if self.fresh(&info) {
                         self.received += 1;
-                        return Ok(message);
+                        if self.admitted() {
+                            return Ok(message);
+                        }
                     }
                 }
                 Err(ros2_client::ReadError::Closed) => return Err(RuntimeError::Dds(format!("{} closed", self.topic))),
@@ -238,30 +280,34 @@ impl<M: RosMessage> Subscription<M> {
     }
 
     /// Lockstep helper: hands every waiting sample to `feed`, and keeps waiting (up to `timeout` of
-    /// wall time) until one stamped at or after `instant` has come. Returns whether it came.
+    /// wall time) until one stamped at or after `instant` has come. Returns whether it came. A
+    /// sample `feed` refuses is counted and logged; an accepted one is followed if pinned.
     pub fn feed_until(
         &mut self,
         instant: crate::Nanos,
         timeout: std::time::Duration,
         stamp: impl Fn(&M) -> crate::Nanos,
-        mut feed: impl FnMut(M),
+        mut feed: impl FnMut(M) -> Result<(), String>,
     ) -> bool {
         let deadline = std::time::Instant::now() + timeout;
         let mut reached = false;
+        let mut take = |me: &mut Self, sample: M, reached: &mut bool| {
+            *reached |= stamp(&sample) >= instant;
+            match feed(sample) {
+                Ok(()) => me.accept(),
+                Err(reason) => me.refuse(&reason),
+            }
+        };
         loop {
-            for sample in self.drain() {
-                reached |= stamp(&sample) >= instant;
-                feed(sample);
+            while let Some(sample) = self.try_take() {
+                take(self, sample, &mut reached);
             }
             if reached {
                 return true;
             }
             let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) else { return false };
             match self.next_within(left) {
-                Some(sample) => {
-                    reached |= stamp(&sample) >= instant;
-                    feed(sample);
-                }
+                Some(sample) => take(self, sample, &mut reached),
                 None => return false,
             }
         }
