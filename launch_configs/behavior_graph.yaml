@@ -16,6 +16,10 @@ initial: passive
 cmd_vel_skill: walk
 estop_state: estop
 estop_reset_skill: estop_reset
+# A restarted arbiter (the bridge has been driving the motors): where the bridge still holds the
+# last targets with the robot upright, stand (blended from the measured joints); where it damps,
+# finish the recovery (damp, fold, passive). An e-stop the bridge has latched stays latched.
+resume: {holding: stand, damping: recovery}
 # Poses: the robot profile's (urdf/tutu.yaml: nominal, lying); a `poses:` mapping here adds more.
 poses:
   # A falling robot's legs on the side it falls towards, raised above the body: as it rolls past

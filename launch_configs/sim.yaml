@@ -24,6 +24,9 @@ nodes:
       watchdog_s: 0.1      # firmware watchdog: no LowCmd for 100 ms -> damping
   - name: motor_bridge
     exec: [motor_bridge]
+    # Required, never restarted: without the bridge nothing reaches the motors and the robot's own
+    # firmware watchdog damps them; a bridge coming back on its own over a robot would be a surprise.
+    restart: never
     params:
       hold_after_ms: 50.0
       damp_after_ms: 200.0
@@ -31,16 +34,19 @@ nodes:
   - name: behavior_arbiter
     exec: [behavior_arbiter]
     required: false        # its death is the bridge watchdog's to handle: hold, then damp
+    restart: on-failure    # back in 0.5 s (doubling), starting from what the bridge reports
     params:
       graph: launch_configs/behavior_graph.yaml
   - name: perceptive_locomotion
     exec: [perceptive_locomotion]
     required: false        # its death is the arbiter's to handle: stand if upright, else recovery
+    restart: on-failure    # resident again after a restart: `walk` works once it is back
     params:
       backend: gait
   - name: motion_tracker
     exec: [motion_tracker]
     required: false        # its death is the arbiter's to handle: stand if upright, else recovery
+    restart: on-failure
     params:
       backend: reference
       motions: motions

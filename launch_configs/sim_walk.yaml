@@ -26,6 +26,7 @@ nodes:
     # Not required: if the arbiter dies the graph must go on, so the bridge's watchdog can hold and
     # then damp the motors instead of the whole stack going away under a standing robot.
     required: false
+    restart: on-failure            # back in 0.5 s (doubling), starting from what the bridge reports
     params:
       graph: launch_configs/behavior_graph.yaml
   - name: perceptive_locomotion
@@ -33,6 +34,7 @@ nodes:
     # Not required: if the runner dies the arbiter sees its output go stale and stands the robot
     # (upright) or recovers it (damp, fold); the graph must not go away under a walking robot.
     required: false
+    restart: on-failure            # resident again after a restart
     params:
       backend: gait
       gait_period_s: 0.4           # one trot cycle

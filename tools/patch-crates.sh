@@ -7,15 +7,16 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# name version sha256-of-the-published-.crate patch
+# name version sha256-of-the-published-.crate patches (comma-separated, applied in order)
 CRATES=(
-  "rustdds 0.15.1 42683a88b9dc025d7d45771b88d20846443b4901ec4b045ca78b8dd316ab616f tools/patches/rustdds-0.15.1-retry-interrupted-poll.patch"
+  "rustdds 0.15.1 42683a88b9dc025d7d45771b88d20846443b4901ec4b045ca78b8dd316ab616f tools/patches/rustdds-0.15.1-retry-interrupted-poll.patch,tools/patches/rustdds-0.15.1-short-lease.patch"
 )
 
 for entry in "${CRATES[@]}"; do
-  read -r name version sha patch <<<"$entry"
+  read -r name version sha patch_list <<<"$entry"
+  IFS=, read -r -a patches <<<"$patch_list"
   dest=".patched/$name-$version"
-  stamp="$dest/.abot-patch-$(sha256sum "$patch" | cut -c1-16)"
+  stamp="$dest/.abot-patch-$(cat "${patches[@]}" | sha256sum | cut -c1-16)"
   [[ -f "$stamp" ]] && continue
   cargo_home="${CARGO_HOME:-${HOME:-/nonexistent}/.cargo}"
   archive=$(ls "$cargo_home"/registry/cache/*/"$name-$version.crate" 2>/dev/null | head -1 || true)
@@ -27,7 +28,9 @@ for entry in "${CRATES[@]}"; do
   echo "$sha  $archive" | sha256sum -c --quiet -
   rm -rf "$dest" && mkdir -p .patched
   tar -xzf "$archive" -C .patched
-  patch -s -d "$dest" -p1 <"$patch"
+  for patch in "${patches[@]}"; do
+    patch -s -d "$dest" -p1 <"$patch"
+    echo "patched $name $version with $patch"
+  done
   touch "$stamp"
-  echo "patched $name $version with $patch"
 done

@@ -100,8 +100,29 @@ impl GraphRun {
 
     /// The pid of a node, from the launcher's `started NAME pid=N` line.
     pub fn pid_of(&mut self, node: &str) -> i32 {
-        let line = self.wait_for(&format!("started {node} pid="), Duration::from_secs(20));
-        line.rsplit("pid=").next().unwrap().trim().parse().unwrap()
+        self.wait_for(&format!("started {node} pid="), Duration::from_secs(20));
+        // The newest process of the node: the launcher's `restarted NAME pid=N` after a restart.
+        let line = self
+            .output
+            .iter()
+            .rev()
+            .find(|l| l.contains(&format!("started {node} pid=")) || l.contains(&format!("restarted {node} pid=")))
+            .unwrap()
+            .clone();
+        line.rsplit("pid=").next().unwrap().split_whitespace().next().unwrap().parse().unwrap()
+    }
+
+    /// How often the launcher has restarted `node`.
+    pub fn restarts_of(&mut self, node: &str) -> usize {
+        self.collect_output();
+        self.output.iter().filter(|l| l.contains(&format!("restarted {node} pid="))).count()
+    }
+
+    /// Sends `signal` to the node's current process.
+    pub fn signal_node(&mut self, node: &str, signal: i32) {
+        let pid = self.pid_of(node);
+        // SAFETY: plain kill(2) to a child of our launcher.
+        unsafe { libc::kill(pid, signal) };
     }
 
     /// Waits for the launcher to exit by itself.

@@ -64,6 +64,38 @@ fn default_participants() -> usize {
     1
 }
 
+fn default_backoff() -> f64 {
+    0.5
+}
+
+fn default_restart_limit() -> u32 {
+    5
+}
+
+/// What the launcher does when a node exits on its own.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Restart {
+    /// Leave it (a required node's exit stops the graph).
+    #[default]
+    Never,
+    /// Start it again when it failed (non-zero exit or a signal), after a backoff that doubles
+    /// with each recent restart (up to 8 times `restart_backoff_s`), at most `restart_limit` times
+    /// within [`RESTART_WINDOW`]; every restart is logged. A clean exit (code 0) is not restarted.
+    OnFailure,
+}
+
+/// Restarts older than this no longer count against a node's `restart_limit`.
+pub const RESTART_WINDOW: Duration = Duration::from_secs(60);
+
+impl Running {
+    /// Restarts within the window, forgetting older ones.
+    fn recent_restarts(&mut self) -> u32 {
+        self.restarted_at.retain(|t| t.elapsed() < RESTART_WINDOW);
+        self.restarted_at.len() as u32
+    }
+}
+
 /// One process of the graph.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -82,6 +114,12 @@ pub struct NodeEntry {
     /// DDS participants the process creates (RustDDS reaches only 12 per host).
     #[serde(default = "default_participants")]
     pub dds_participants: usize,
+    #[serde(default)]
+    pub restart: Restart,
+    #[serde(default = "default_backoff")]
+    pub restart_backoff_s: f64,
+    #[serde(default = "default_restart_limit")]
+    pub restart_limit: u32,
     #[serde(default)]
     pub params: serde_yaml::Value,
 }
@@ -109,6 +147,9 @@ impl LaunchConfig {
             }
             if !node.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
                 bail!("node `{}`: names are letters, digits and _", node.name);
+            }
+            if !(node.restart_backoff_s.is_finite() && (0.0..=60.0).contains(&node.restart_backoff_s)) {
+                bail!("node `{}`: restart_backoff_s must be in [0, 60] s", node.name);
             }
         }
         let participants: usize = self.nodes.iter().map(|n| n.dds_participants).sum();
@@ -154,6 +195,11 @@ struct Running {
     required: bool,
     child: Child,
     status: Option<ExitStatus>,
+    /// Index of its entry in the config, its restarts (when), and when the next one is due.
+    entry: usize,
+    restarts: u32,
+    restarted_at: Vec<Instant>,
+    restart_at: Option<Instant>,
     /// The threads copying its output; joined at the end so a node's last words are printed.
     output: Vec<std::thread::JoinHandle<()>>,
 }
@@ -224,6 +270,9 @@ pub fn run(
             required: false,
             use_sim_time: Some(false),
             dds_participants: 1,
+            restart: Restart::Never,
+            restart_backoff_s: default_backoff(),
+            restart_limit: 0,
             params: serde_yaml::Value::Mapping(params),
         });
         config.validate()?;
@@ -249,11 +298,21 @@ pub fn run(
     let width = config.nodes.iter().map(|n| n.name.len()).max().unwrap_or(6).max(6);
     let mut running: Vec<Running> = Vec::new();
     let mut failure: Option<String> = None;
-    for node in &config.nodes {
+    for (entry, node) in config.nodes.iter().enumerate() {
         match start_node(node, &config, &root, &params_dir, width) {
             Ok((child, output)) => {
                 println!("[launch] started {} pid={}", node.name, child.id());
-                running.push(Running { name: node.name.clone(), required: node.required, child, status: None, output });
+                running.push(Running {
+                    name: node.name.clone(),
+                    required: node.required,
+                    child,
+                    status: None,
+                    output,
+                    entry,
+                    restarts: 0,
+                    restarted_at: Vec::new(),
+                    restart_at: None,
+                });
             }
             Err(e) => {
                 failure = Some(format!("could not start `{}`: {e:#}", node.name));
@@ -268,14 +327,52 @@ pub fn run(
             if let Some(status) = r.child.try_wait()? {
                 r.status = Some(status);
                 println!("[launch] {} exited ({})", r.name, describe(&status));
-                if r.required && !status.success() {
+                let node = &config.nodes[r.entry];
+                let recent = r.recent_restarts();
+                if node.restart == Restart::OnFailure && !status.success() && recent < node.restart_limit {
+                    let backoff = node.restart_backoff_s * f64::from(1u32 << recent.min(3));
+                    r.restart_at = Some(Instant::now() + Duration::from_secs_f64(backoff));
+                    eprintln!(
+                        "[launch] WARN {} failed ({}): restart {} of {} within {} s, in {backoff:.1} s",
+                        r.name,
+                        describe(&status),
+                        recent + 1,
+                        node.restart_limit,
+                        RESTART_WINDOW.as_secs()
+                    );
+                } else if node.restart == Restart::OnFailure && !status.success() {
+                    eprintln!(
+                        "[launch] ERROR {} failed ({}) after {recent} restarts within {} s: not restarting it",
+                        r.name,
+                        describe(&status),
+                        RESTART_WINDOW.as_secs()
+                    );
+                    if r.required {
+                        failure = Some(format!("required node `{}` failed ({})", r.name, describe(&status)));
+                    }
+                } else if r.required && !status.success() {
                     failure = Some(format!("required node `{}` failed ({})", r.name, describe(&status)));
                 } else if r.required {
                     required_finished_cleanly = true;
                 }
             }
         }
-        if required_finished_cleanly || running.iter().all(|r| r.status.is_some()) {
+        for r in running.iter_mut().filter(|r| r.restart_at.is_some_and(|at| Instant::now() >= at)) {
+            r.restart_at = None;
+            r.restarts += 1;
+            r.restarted_at.push(Instant::now());
+            match start_node(&config.nodes[r.entry], &config, &root, &params_dir, width) {
+                Ok((child, output)) => {
+                    eprintln!("[launch] WARN restarted {} pid={} (restart {})", r.name, child.id(), r.restarts);
+                    r.child = child;
+                    r.status = None;
+                    r.output.extend(output);
+                }
+                Err(e) => failure = Some(format!("could not restart `{}`: {e:#}", r.name)),
+            }
+        }
+        let restarting = running.iter().any(|r| r.restart_at.is_some());
+        if required_finished_cleanly || (!restarting && running.iter().all(|r| r.status.is_some())) {
             break;
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -372,5 +469,29 @@ fn shutdown(running: &mut [Running], timeout: Duration) {
         // SAFETY: as above.
         unsafe { libc::kill(-(r.child.id() as i32), libc::SIGKILL) };
         r.status = r.child.wait().ok();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(node: &str) -> Result<LaunchConfig> {
+        let text = format!("graph: g\nnodes:\n  - {{name: a, exec: [a]{node}}}\n");
+        let config: LaunchConfig = serde_yaml::from_str(&text)?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    #[test]
+    fn the_restart_policy_is_read_and_checked() {
+        let never = config("").unwrap();
+        assert_eq!(never.nodes[0].restart, Restart::Never);
+        let restarted = config(", restart: on-failure, restart_backoff_s: 0.2, restart_limit: 3").unwrap();
+        let node = &restarted.nodes[0];
+        assert_eq!((node.restart, node.restart_backoff_s, node.restart_limit), (Restart::OnFailure, 0.2, 3));
+        assert!(config(", restart: always").is_err(), "an unknown policy");
+        let error = config(", restart: on-failure, restart_backoff_s: -1").unwrap_err();
+        assert!(error.to_string().contains("restart_backoff_s"), "{error}");
     }
 }

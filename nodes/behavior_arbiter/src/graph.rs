@@ -183,6 +183,19 @@ pub struct GraphSpec {
     /// changes the state (robots that must not walk unasked).
     #[serde(default)]
     pub cmd_vel_skill: Option<String>,
+    /// Where a restarted arbiter starts, from what the bridge reports it is doing (it has driven
+    /// the motors before): still holding the last targets with the robot upright → `holding`;
+    /// damping (or not upright) → `damping`. Absent, or on a fresh boot: `initial`.
+    #[serde(default)]
+    pub resume: Option<ResumeSpec>,
+}
+
+/// The states a restarted arbiter resumes in (see [`GraphSpec::resume`]).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResumeSpec {
+    pub holding: String,
+    pub damping: String,
 }
 
 impl GraphSpec {
@@ -308,6 +321,12 @@ impl GraphSpec {
                     self.pose_exists(&low, name)?;
                     self.pose_exists(&high, name)?;
                 }
+            }
+        }
+        if let Some(resume) = &self.resume {
+            for (key, name) in [("holding", &resume.holding), ("damping", &resume.damping)] {
+                state(name, &format!("resume.{key}"))?;
+                unguarded(name, &format!("resume.{key}"))?;
             }
         }
         if let Some(skill) = &self.cmd_vel_skill {

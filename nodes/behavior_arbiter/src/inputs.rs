@@ -45,6 +45,61 @@ impl ArbiterCore {
         self.pending.insert(index, command);
     }
 
+    /// What the bridge reports it is doing (`BridgeStatus`), taken before this arbiter's first
+    /// targets and after a stall: an arbiter restarted over a robot the bridge has been driving
+    /// starts where the graph's `resume` says; after a stall it goes on unless the bridge damped
+    /// meanwhile (then `resume.damping`); either way it keeps an e-stop the bridge has latched.
+    pub fn on_bridge_status(&mut self, status: &BridgeStatus, now: Nanos) {
+        let after_stall = std::mem::take(&mut self.after_stall);
+        if std::mem::replace(&mut self.resumed, true) || status.commands_received == 0 {
+            return; // a fresh boot: the bridge has never been commanded
+        }
+        if status.estop_latched {
+            self.on_estop(true);
+        }
+        let Some(resume) = self.graph.resume.clone() else { return };
+        let tilt = self.latest.as_ref().map(|s| {
+            let o = &s.imu_orientation;
+            abot_robot::tilt_deg(&UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)))
+        });
+        let holding = [BridgeStatus::WATCHDOG_OK, BridgeStatus::WATCHDOG_HOLD].contains(&status.watchdog);
+        let upright = tilt.is_some_and(|t| t < RESUME_UPRIGHT_DEG) && self.state_fresh(now);
+        if holding && after_stall {
+            return; // the bridge never let go: carry on where the arbiter was
+        }
+        let (target, why) = if holding && upright {
+            // Blend from where the joints are, with the posture gains, into the target's own.
+            if let Some(q) = self.measured_q() {
+                let n = q.len();
+                let gains = self.model.profile().gains;
+                self.last_output = Some(JointTargets {
+                    joint_names: self.model.joint_names().to_vec(),
+                    q,
+                    dq: vec![0.0; n],
+                    kp: vec![gains.stand.kp; n],
+                    kd: vec![gains.stand.kd; n],
+                    tau_ff: vec![0.0; n],
+                    ..Default::default()
+                });
+            }
+            (resume.holding, "the bridge still holds the last targets with the robot upright")
+        } else {
+            (resume.damping, "the bridge is damping, or the robot is not upright")
+        };
+        let what = if after_stall { "stalled" } else { "restarted" };
+        self.enter(&target, now, format!("{what}: {why} (bridge: {})", status.watchdog_reason));
+    }
+
+    /// Whether the bridge's report has been taken (or given up on).
+    pub fn resumed(&self) -> bool {
+        self.resumed
+    }
+
+    /// Starts from `initial` without the bridge's report (none came).
+    pub fn resume_without_bridge(&mut self) {
+        self.resumed = true;
+    }
+
     pub fn on_estop(&mut self, stop: bool) {
         if stop {
             self.estop_requested = true;

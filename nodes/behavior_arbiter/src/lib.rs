@@ -15,7 +15,9 @@ mod walker;
 
 use std::collections::BTreeMap;
 
-use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, JointTargets, LowState, MotionReference};
+use abot_msgs::abot_msgs::msg::{
+    BehaviorCommand, BehaviorState, BridgeStatus, JointTargets, LowState, MotionReference,
+};
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Header;
@@ -25,7 +27,14 @@ use nalgebra::{Quaternion, UnitQuaternion};
 
 pub use abot_robot::profile::LegPose;
 pub use approach::{ApproachConfig, Goal};
-pub use graph::{Behavior, GraphSpec, NearPose, SkillSpec, StateSpec};
+pub use graph::{Behavior, GraphSpec, NearPose, ResumeSpec, SkillSpec, StateSpec};
+
+/// A restarted arbiter resumes holding only with the robot within this tilt (deg).
+pub const RESUME_UPRIGHT_DEG: f64 = 20.0;
+
+/// A gap between ticks beyond this is a stall: longer than the bridge's hold time (50 ms), so its
+/// watchdog may have acted.
+pub const STALL: Nanos = 100_000_000;
 
 /// Timeouts and the approach law (launch-config parameters). The gains are the robot's (its
 /// profile): posture behaviours use the stand gains, damping the damping kd, and runner targets
@@ -74,6 +83,12 @@ pub struct ArbiterCore {
     start_q: Option<Vec<f64>>,
     /// The side the robot tipped towards when the state was entered: +1 left, −1 right.
     low_side: f64,
+    /// The bridge's report has been taken (see `on_bridge_status`).
+    resumed: bool,
+    /// The previous tick's time: a gap beyond [`STALL`] (the process was stopped, or starved) means
+    /// the bridge may have damped meanwhile, so the arbiter resumes from its report again.
+    last_step: Option<Nanos>,
+    after_stall: bool,
     pending: Vec<BehaviorCommand>,
     latest: Option<LowState>,
     /// When the newest state arrived, on the arbiter's clock (the robot stamps with its own).
@@ -172,6 +187,9 @@ impl ArbiterCore {
             entered_at: 0,
             start_q: None,
             low_side: 1.0,
+            resumed: false,
+            last_step: None,
+            after_stall: false,
             pending: Vec::new(),
             latest: None,
             latest_received: 0,
@@ -222,6 +240,18 @@ impl ArbiterCore {
     pub fn runners_in_use(&self) -> Vec<String> {
         let blended = self.blend.as_ref().and_then(|b| b.from_runner.as_ref().map(|(r, _)| r.clone()));
         self.runner_of(&self.state).into_iter().chain(blended).collect()
+    }
+
+    /// Whether the previous tick was more than [`STALL`] ago (then the bridge's report is taken
+    /// again before any targets go out: `on_bridge_status`).
+    pub fn stalled(&mut self, now: Nanos) -> bool {
+        let stalled = self.last_step.is_some_and(|last| now - last > STALL);
+        if stalled {
+            self.resumed = false;
+            self.after_stall = true;
+        }
+        self.last_step = Some(now);
+        stalled
     }
 
     /// One decision tick at `now`.

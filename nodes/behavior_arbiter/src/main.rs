@@ -3,7 +3,7 @@
 //! robot state of that instant, so lockstep runs are deterministic.
 
 use abot_msgs::abot_msgs::msg::{
-    BehaviorCommand, BehaviorState, JointTargets, LowState, MotionReference, TrackingStatus,
+    BehaviorCommand, BehaviorState, BridgeStatus, JointTargets, LowState, MotionReference, TrackingStatus,
 };
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
@@ -28,6 +28,10 @@ struct Arbiter {
     odometry: Subscription<Odometry>,
     goals: Subscription<PoseStamped>,
     tracker_status: Subscription<TrackingStatus>,
+    /// The bridge's report, read until the first one (a restarted arbiter resumes from it).
+    bridge_status: Subscription<BridgeStatus>,
+    /// No targets go out before the bridge's report has come, or until this (wall) instant.
+    resume_deadline: Option<std::time::Instant>,
     /// One per runner the graph forwards: `/joint_targets/<runner>`.
     runners: Vec<(String, Subscription<JointTargets>)>,
     targets: Publisher<JointTargets>,
@@ -128,6 +132,8 @@ impl NodeMain for Arbiter {
             odometry: Subscription::on(node, topics::ODOM, 10)?,
             goals: Subscription::on(node, topics::GOAL_POSE, 10)?,
             tracker_status: Subscription::on(node, topics::TRACKING_STATUS, 10)?,
+            bridge_status: Subscription::on(node, topics::BRIDGE_STATUS, 10)?,
+            resume_deadline: None,
             runners,
             targets: Publisher::on(node, topics::ARBITER_COMMAND)?,
             state: Publisher::on(node, topics::BEHAVIOR_STATE)?,
@@ -146,6 +152,16 @@ impl NodeMain for Arbiter {
     fn tick(&mut self, tick: &Tick) {
         let now = tick.now;
         self.take_inputs(now, tick.sync_wait);
+        if self.core.stalled(now) {
+            log::warn!(
+                "stalled (no tick for more than {} ms): asking the bridge what it did meanwhile",
+                behavior_arbiter::STALL / 1_000_000
+            );
+            self.resume_deadline = None;
+        }
+        if !self.core.resumed() && !self.take_bridge_report(now) {
+            return;
+        }
         let core = &mut self.core;
         let before = core.state().to_string();
         let out = core.step(now);
@@ -183,6 +199,31 @@ impl NodeMain for Arbiter {
 }
 
 impl Arbiter {
+    /// Before the first targets: the bridge's report (a restarted arbiter must not damp a robot the
+    /// bridge still holds, nor start passive over one it is damping). Waits at most
+    /// `RESUME_WAIT`; returns whether the arbiter may go on.
+    fn take_bridge_report(&mut self, now: Nanos) -> bool {
+        let deadline = *self.resume_deadline.get_or_insert_with(|| std::time::Instant::now() + RESUME_WAIT);
+        if let Some(status) = self.bridge_status.take_latest() {
+            self.core.on_bridge_status(&status, now);
+            if status.commands_received > 0 {
+                log::warn!("the bridge reports `{}`: going on in `{}`", status.watchdog_reason, self.core.state());
+            }
+            return true;
+        }
+        if std::time::Instant::now() >= deadline {
+            log::warn!(
+                "no {} within {} ms: starting in `{}`",
+                topics::BRIDGE_STATUS.name,
+                RESUME_WAIT.as_millis(),
+                self.core.state()
+            );
+            self.core.resume_without_bridge();
+            return true;
+        }
+        false
+    }
+
     /// Lockstep: decide on the state of this very instant, and on the active runner's output
     /// computed from it (bounded waits); otherwise on the newest of each.
     fn take_inputs(&mut self, now: Nanos, wait: std::time::Duration) {
@@ -231,6 +272,9 @@ impl Arbiter {
         });
     }
 }
+
+/// How long a starting arbiter waits for the bridge's report (it comes at 10 Hz).
+const RESUME_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
 
 /// A runner's new writer (a restarted runner) is followed once the old one has been silent this
 /// long: longer than any state's `runner_stale_ms`, so the state has gone to its fault first.

@@ -568,6 +568,61 @@ fn a_goal_walks_from_standing_and_any_command_interrupts_it() {
 }
 
 #[test]
+fn a_restarted_arbiter_starts_from_what_the_bridge_reports() {
+    use abot_msgs::abot_msgs::msg::BridgeStatus;
+    let report = |watchdog: u8, commands: u64, estop: bool| BridgeStatus {
+        watchdog,
+        commands_received: commands,
+        estop_latched: estop,
+        watchdog_reason: "test".into(),
+        ..Default::default()
+    };
+    let started = |status: BridgeStatus, state: LowState| {
+        let mut a = shipped();
+        a.on_lowstate(state, 0);
+        a.on_bridge_status(&status, 0);
+        a.step(0);
+        a
+    };
+    // A fresh boot: the bridge has never been commanded.
+    let a = started(report(BridgeStatus::WATCHDOG_DAMPING, 0, false), standing_state(0));
+    assert_eq!(a.state(), "passive");
+    // Restarted over a robot the bridge still holds upright: stand, blended from the joints.
+    let mut a = started(report(BridgeStatus::WATCHDOG_HOLD, 900, false), standing_state(0));
+    assert_eq!(a.state(), "stand", "{}", a.behavior_state(0).reason);
+    assert!(a.behavior_state(0).reason.contains("restarted"));
+    let out = tick(&mut a, 20 * MS, Some((0.0, 40.0))).unwrap();
+    assert!(out.kp.iter().all(|k| *k > 0.0), "holds, does not damp");
+    // The bridge damping: finish the recovery.
+    let a = started(report(BridgeStatus::WATCHDOG_DAMPING, 900, false), standing_state(0));
+    assert_eq!(a.state(), "recovery");
+    // Holding, but the robot tipped: recovery too.
+    let q = nalgebra::UnitQuaternion::from_euler_angles(0.6, 0.0, 0.0);
+    let mut tipped = standing_state(0);
+    (tipped.imu_orientation.w, tipped.imu_orientation.x) = (q.w, q.i);
+    assert_eq!(started(report(BridgeStatus::WATCHDOG_OK, 900, false), tipped).state(), "recovery");
+    // An e-stop the bridge holds stays latched here.
+    let a = started(report(BridgeStatus::WATCHDOG_DAMPING, 900, true), standing_state(0));
+    assert_eq!(a.state(), "estop");
+    // A stall: the bridge never let go → carry on; the bridge damped meanwhile → recovery.
+    let (mut a, t) = walking_arbiter();
+    assert!(!a.stalled(t) && a.stalled(t + 150 * MS) && !a.resumed());
+    a.on_bridge_status(&report(BridgeStatus::WATCHDOG_HOLD, 900, false), t + 150 * MS);
+    assert_eq!(a.state(), "locomotion");
+    let (mut a, t) = walking_arbiter();
+    a.stalled(t);
+    assert!(a.stalled(t + 300 * MS));
+    a.on_bridge_status(&report(BridgeStatus::WATCHDOG_DAMPING, 900, false), t + 300 * MS);
+    assert_eq!(a.state(), "recovery");
+    assert!(a.behavior_state(t + 300 * MS).reason.contains("stalled"));
+    // Only the first report counts.
+    let mut a = started(report(BridgeStatus::WATCHDOG_DAMPING, 0, false), standing_state(0));
+    a.on_bridge_status(&report(BridgeStatus::WATCHDOG_DAMPING, 900, true), 20 * MS);
+    a.step(20 * MS);
+    assert_eq!(a.state(), "passive");
+}
+
+#[test]
 fn unsafe_graphs_are_refused() {
     for (from, to, why) in [
         ("estop:    {behavior: damping}", "estop:    {behavior: hold, pose: nominal}", "must be plain damping"),
@@ -578,6 +633,7 @@ fn unsafe_graphs_are_refused() {
         ("upright_deg: 20.0", "upright_deg: 40.0", "must not exceed max_tilt_deg"),
         ("on_stale: stand", "on_stale: locomotion", "must not be a runner state"),
         ("on_tilt: fall", "on_tilt: tracking", "must not be a runner state"),
+        ("holding: stand,", "holding: locomotion,", "resume.holding `locomotion` must not be a runner state"),
         ("on_tilt: fall", "on_tilt: falling", "unknown state `falling`"),
         ("low: prop, high: nominal", "low: prop", "needs `low` and `high`"),
         ("low: prop, high: nominal", "low: prop, high: crouch", "unknown pose `crouch`"),

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use abot_msgs::abot_msgs::msg::InputStats;
-use abot_msgs::topic::Topic;
+use abot_msgs::topic::{QosPreset, Topic};
 use abot_msgs::RosMessage;
 use ros2_client::{Gid, MessageInfo, Name, Node, QosProfile};
 
@@ -98,10 +98,12 @@ impl<M: RosMessage> Subscription<M> {
     /// A subscription on a declared topic: any sensible QoS if outside writers are expected
     /// (`from_any`, keeping `depth` samples between takes), else the declared QoS.
     pub fn on(node: &mut Node, topic: Topic<M>, depth: usize) -> Result<Self, RuntimeError> {
-        if topic.foreign {
-            Self::from_any(node, topic.name, depth)
-        } else {
-            Self::new(node, topic.name, qos::preset(topic.qos))
+        match (topic.foreign, topic.qos) {
+            (true, _) => Self::from_any(node, topic.name, depth),
+            // A best-effort stream keeps `depth` samples between takes (the estimator wants every
+            // robot state, not only the newest).
+            (false, QosPreset::Sensor) => Self::new(node, topic.name, qos::best_effort_reader(depth)),
+            (false, preset) => Self::new(node, topic.name, qos::preset(preset)),
         }
     }
 

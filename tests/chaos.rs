@@ -1,0 +1,187 @@
+//! Chaos on the lockstep walking graph (launch_configs/sim_walk.yaml, whose arbiter and runner the
+//! launcher restarts on failure): the arbiter and the locomotion runner are killed (SIGKILL) or
+//! stopped and continued (SIGSTOP, SIGCONT) at seeded random moments while the robot stands and
+//! while it walks. After each fault the graph must recover the way the design says: a runner fault
+//! with the robot upright leaves it standing; losing the arbiter damps it (the bridge's watchdog),
+//! and the arbiter that comes back (restarted or continued) finishes the recovery and stands the
+//! robot up again on `stand`; the faulted node takes up its place (the next walk walks).
+//!
+//! `ABOT_CHAOS_ROUNDS` (default 1) repeats the whole set of faults with new moments: the long
+//! version for a benchmark run.
+
+use std::time::Duration;
+
+use abot_integration::graph::{start_standing, GraphRun, Observer};
+use abot_msgs::abot_msgs::msg::LowCmd;
+use abot_runtime::time::{from_ros_time, Nanos};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+
+const CONFIG: &str = "launch_configs/sim_walk.yaml";
+const SEC: Nanos = 1_000_000_000;
+const WALL: Duration = Duration::from_secs(120);
+const ARBITER: &str = "behavior_arbiter";
+const RUNNER: &str = "perceptive_locomotion";
+
+#[derive(Debug, Clone, Copy)]
+enum Fault {
+    Kill,
+    /// Stopped for this long (wall time), then continued.
+    Stop(Duration),
+}
+
+fn is_damping(cmd: &LowCmd) -> bool {
+    cmd.motor_cmd.iter().all(|m| m.kp == 0.0 && m.kd > 0.0)
+}
+
+fn state(obs: &Observer) -> String {
+    obs.states.last().map(|s| s.state.clone()).unwrap_or_default()
+}
+
+fn latest_state_since(obs: &Observer, t: Nanos) -> Vec<String> {
+    let mut seen: Vec<String> = Vec::new();
+    for s in obs.states.iter().filter(|s| from_ros_time(&s.header.stamp) >= t) {
+        if seen.last() != Some(&s.state) {
+            seen.push(s.state.clone());
+        }
+    }
+    seen
+}
+
+/// Back to `stand` from wherever the last fault left the graph (passive after a recovery).
+fn stand_again(graph: &mut GraphRun, obs: &mut Observer) {
+    let stood = |o: &Observer| state(o) == "stand";
+    let deadline = std::time::Instant::now() + WALL;
+    while !stood(obs) {
+        assert!(std::time::Instant::now() < deadline, "never back to `stand` ({})\n{}", state(obs), graph.dump());
+        if ["passive", "locomotion"].contains(&state(obs).as_str()) {
+            let at = obs.sim_time() + 100_000_000;
+            obs.command("stand", at);
+            obs.wait_sim_time(at + 2_500_000_000, WALL);
+        } else {
+            obs.wait_sim_time(obs.sim_time() + SEC / 2, WALL);
+        }
+    }
+    // Settled: the stand blend is over.
+    obs.wait_sim_time(obs.sim_time() + SEC, WALL);
+    let last = *obs.truth.last().unwrap();
+    assert!(last.tilt_deg < 10.0 && last.position.z > 0.25, "not standing after recovery: {last:?}\n{}", graph.dump());
+}
+
+/// Walks on /cmd_vel until the arbiter forwards the runner and the robot has moved.
+fn walk(graph: &mut GraphRun, obs: &mut Observer, seconds: f64) {
+    // A runner that was restarted must have its /cmd_vel reader matched to our writer first (in
+    // lockstep a 2 s walk is a fraction of a second of wall time, less than discovery takes).
+    let matched = |o: &Observer| {
+        o.locomotion.as_ref().is_some_and(|s| {
+            from_ros_time(&s.header.stamp) > o.sim_time() - SEC / 2
+                && s.inputs.iter().any(|i| i.topic == abot_msgs::topics::CMD_VEL.name && i.writers >= 1)
+        })
+    };
+    assert!(obs.wait_until(WALL, matched), "the runner never matched our /cmd_vel\n{}", graph.dump());
+    let start = obs.sim_time();
+    let x0 = obs.truth.last().unwrap().position;
+    obs.drive(0.4, 0.0, 0.0, start + (seconds * 1e9) as Nanos, WALL);
+    let moved = (obs.truth.last().unwrap().position - x0).xy().norm();
+    assert!(
+        state(obs) == "locomotion" && moved > 0.2,
+        "did not walk: `{}`, {moved:.2} m\n{}",
+        state(obs),
+        graph.dump()
+    );
+}
+
+#[test]
+fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
+    let rounds: u64 = std::env::var("ABOT_CHAOS_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+    let mut rng = StdRng::seed_from_u64(7);
+    let (mut graph, mut obs) = start_standing(CONFIG);
+    let mut kills = [0usize; 2];
+    let mut outcomes = Vec::new();
+    for round in 0..rounds {
+        let mut cases = Vec::new();
+        for node in [RUNNER, ARBITER] {
+            for fault in [Fault::Kill, Fault::Stop(Duration::from_millis(rng.random_range(300..1500)))] {
+                for walking in [false, true] {
+                    cases.push((node, fault, walking));
+                }
+            }
+        }
+        // A seeded order, so faults meet the graph in every kind of aftermath.
+        for k in (1..cases.len()).rev() {
+            cases.swap(k, rng.random_range(0..=k));
+        }
+        for (node, fault, walking) in cases {
+            stand_again(&mut graph, &mut obs);
+            // The faulted node must have taken up its place: the runner walks, the arbiter commands.
+            let delay = rng.random_range(0.3..1.5);
+            if walking {
+                walk(&mut graph, &mut obs, 2.0 + delay);
+            } else {
+                obs.wait_sim_time(obs.sim_time() + (delay * 1e9) as Nanos, WALL);
+            }
+            let at = obs.sim_time();
+            let before = obs.lowcmds.last().map_or(0, |c| c.seq);
+            match fault {
+                Fault::Kill => {
+                    graph.kill_node(node);
+                    kills[usize::from(node == ARBITER)] += 1;
+                }
+                Fault::Stop(pause) => {
+                    graph.signal_node(node, libc::SIGSTOP);
+                    // The rest of the graph runs on meanwhile (lockstep waits are bounded).
+                    let until = std::time::Instant::now() + pause;
+                    while std::time::Instant::now() < until {
+                        obs.poll();
+                        std::thread::sleep(Duration::from_millis(10));
+                    }
+                    graph.signal_node(node, libc::SIGCONT);
+                }
+            }
+            obs.wait_sim_time(obs.sim_time() + 3 * SEC, WALL);
+            if node == ARBITER {
+                // The arbiter that comes back (a restart takes wall time; lockstep runs faster than
+                // real time) finishes the recovery: passive, until `stand`.
+                let recovered = |o: &Observer| latest_state_since(o, at).iter().any(|s| s == "passive");
+                assert!(obs.wait_until(WALL, recovered), "no recovery after {fault:?} {node}\n{}", graph.dump());
+            }
+            let after: Vec<_> = obs.truth.iter().filter(|t| t.time >= at).copied().collect();
+            let worst = abot_metrics::worst_tilt(&after);
+            let damped = obs.lowcmds.iter().any(|c| c.seq > before && is_damping(c));
+            let states = latest_state_since(&obs, at);
+            let line = format!(
+                "round {round}: {fault:?} {node} while {}: states {states:?}, worst tilt {worst:.1} deg, damped {damped}",
+                if walking { "walking" } else { "standing" }
+            );
+            println!("{line}");
+            if node == RUNNER {
+                // Only the runner failed: an upright robot stands, and never goes down.
+                assert!(!damped && worst < 25.0, "{line}\n{}", graph.dump());
+                assert!(!states.iter().any(|s| s.starts_with("recovery") || s == "passive"), "{line}");
+                // Killed while walking: its output went stale, so the arbiter stood the robot. (A
+                // short stop in lockstep may not: the arbiter's bounded wait for the runner slows
+                // sim time down, and the runner can be back within the stale bound.)
+                if walking && matches!(fault, Fault::Kill) {
+                    assert!(states.iter().any(|s| s == "stand"), "{line}");
+                }
+            } else {
+                // The arbiter lost: the bridge damped, and the arbiter that came back finishes the
+                // recovery (the fold, then passive) instead of standing over a robot gone limp.
+                assert!(damped, "{line}");
+                assert!(states.iter().any(|s| s.starts_with("recovery")), "{line}\n{}", graph.dump());
+            }
+            outcomes.push(line);
+        }
+    }
+    stand_again(&mut graph, &mut obs);
+    walk(&mut graph, &mut obs, 2.0);
+    assert_eq!(graph.restarts_of(RUNNER), kills[0], "every killed runner restarted\n{}", graph.dump());
+    assert_eq!(graph.restarts_of(ARBITER), kills[1], "every killed arbiter restarted\n{}", graph.dump());
+    println!(
+        "{} faults, {} runner and {} arbiter restarts: the robot stood and walked again after each",
+        outcomes.len(),
+        kills[0],
+        kills[1]
+    );
+    assert!(graph.stop(), "{}", graph.dump());
+}
