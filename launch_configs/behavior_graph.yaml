@@ -18,7 +18,10 @@ estop_state: estop
 estop_reset_skill: estop_reset
 # A restarted arbiter (the bridge has been driving the motors): where the bridge still holds the
 # last targets with the robot upright, stand (blended from the measured joints); where it damps,
-# finish the recovery (damp, fold, passive). An e-stop the bridge has latched stays latched.
+# the rest of the recovery (damp, fold, passive): the fold leaves the robot in the pose `stand`
+# gets up from (left as it collapsed, it can lie tilted beyond stand-up's 45 deg guard). With the
+# shipped restart backoff (0.5 s) and damping time (200 ms) a restarted arbiter always finds the
+# bridge damping. An e-stop the bridge has latched stays latched.
 resume: {holding: stand, damping: recovery}
 # Poses: the robot profile's (urdf/tutu.yaml: nominal, lying); a `poses:` mapping here adds more.
 poses:

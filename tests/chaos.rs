@@ -166,9 +166,8 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
                 }
             } else {
                 // The arbiter lost: the bridge damped, and the arbiter that came back finishes the
-                // recovery (the fold, then passive) instead of standing over a robot gone limp.
-                assert!(damped, "{line}");
-                assert!(states.iter().any(|s| s.starts_with("recovery")), "{line}\n{}", graph.dump());
+                // recovery (the graph's `resume`: fold, passive) instead of starting passive.
+                assert!(damped && states.iter().any(|s| s.starts_with("recovery")), "{line}");
             }
             outcomes.push(line);
         }

@@ -164,7 +164,7 @@ fn estop_damps_within_a_tick_and_latches_until_reset() {
 }
 
 #[test]
-fn a_nan_command_is_rejected_counted_and_damped() {
+fn after_the_arbiter_dies_a_second_writers_nan_command_is_rejected_and_the_robot_damps_safely() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (mut graph, mut obs) = standing();
     let model = RobotModel::tutu();
@@ -184,6 +184,9 @@ fn a_nan_command_is_rejected_counted_and_damped() {
         obs.poll();
     }
     assert!(obs.wait_until(Duration::from_secs(30), |o| o.lowcmds.iter().any(|c| c.seq > before && is_damping(c))));
+    // The damping is the watchdog's (no good command), the NaN never took effect.
+    let reason = obs.status.as_ref().unwrap().watchdog_reason.clone();
+    assert!(reason.contains("no command for"), "{reason}");
     let nan_sent = obs.lowcmds.iter().any(|c| c.motor_cmd.iter().any(|m| !m.q.is_finite() || !m.tau_ff.is_finite()));
     assert!(!nan_sent, "a non-finite value reached the motors");
     let since = obs.sim_time();

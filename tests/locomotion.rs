@@ -405,16 +405,14 @@ fn abot_eval_locomotion_quick_prints_ours_beside_the_report() {
     assert!(
         out.join("velocity.csv").exists() && out.join("velocity.png").exists() && out.join("envelope.csv").exists()
     );
-    // The fault response: shoves that tip the walking robot past the tilt guard. With the shipped
-    // graph (`fall`) every one ends right side up; damping alone is printed beside it.
+    // The fault response: shoves that tip the walking robot past the tilt guard. The quick run's
+    // two seeds both trip it, and with the shipped graph (`fall`) both end right side up (over 16
+    // seeds, 1 of 14 trips ended on its back: README); damping alone is printed beside it.
     assert!(stdout.contains("Fault response"), "no fault-response table");
     let faults = std::fs::read_to_string(out.join("faults.csv")).unwrap();
-    let shipped: Vec<&str> = faults.lines().filter(|l| l.starts_with("fall,")).collect();
-    assert!(
-        !shipped.is_empty() && shipped.iter().any(|l| l.contains(",true,")),
-        "no shove tripped the guard\n{faults}"
-    );
-    for row in shipped {
+    let tripped: Vec<&str> = faults.lines().filter(|l| l.starts_with("fall,") && l.contains(",true,")).collect();
+    assert!(!tripped.is_empty(), "no shove tripped the guard\n{faults}");
+    for row in tripped {
         assert!(row.contains("right side up") && row.contains("fall > recovery"), "{row}");
     }
     let _ = std::fs::remove_dir_all(&out);

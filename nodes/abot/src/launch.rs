@@ -368,7 +368,8 @@ pub fn run(
                     r.status = None;
                     r.output.extend(output);
                 }
-                Err(e) => failure = Some(format!("could not restart `{}`: {e:#}", r.name)),
+                Err(e) if r.required => failure = Some(format!("could not restart `{}`: {e:#}", r.name)),
+                Err(e) => eprintln!("[launch] ERROR could not restart {}: {e:#}: leaving it down", r.name),
             }
         }
         let restarting = running.iter().any(|r| r.restart_at.is_some());

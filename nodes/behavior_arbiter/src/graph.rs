@@ -64,9 +64,10 @@ pub struct StateSpec {
     pub runner_stale_ms: Option<f64>,
     #[serde(default)]
     pub on_fault: Option<String>,
-    /// Where a tilt beyond `max_tilt_deg` goes instead of `on_fault` (a robot tipping over is not
-    /// helped by damping: see `abot eval locomotion --part faults`). A NaN tilt, a stale runner
-    /// with the robot not upright, still go to `on_fault`.
+    /// Where a sideways tilt beyond `max_tilt_deg` goes instead of `on_fault` (a robot tipping
+    /// over is not helped by damping: see `abot eval locomotion --part faults`). A forward or
+    /// backward tip (roll under `SIDEWAYS_MIN`), a NaN tilt and a stale runner with the robot not
+    /// upright still go to `on_fault`.
     #[serde(default)]
     pub on_tilt: Option<String>,
     /// Where a runner state goes when only its runner's output went stale while the robot is

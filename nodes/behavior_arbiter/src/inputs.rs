@@ -46,9 +46,11 @@ impl ArbiterCore {
     }
 
     /// What the bridge reports it is doing (`BridgeStatus`), taken before this arbiter's first
-    /// targets and after a stall: an arbiter restarted over a robot the bridge has been driving
-    /// starts where the graph's `resume` says; after a stall it goes on unless the bridge damped
-    /// meanwhile (then `resume.damping`); either way it keeps an e-stop the bridge has latched.
+    /// targets and after a stall (the caller passes a report made after the stall): an arbiter
+    /// restarted over a robot the bridge has been driving starts where the graph's `resume` says;
+    /// after a stall it goes on unless the bridge damped meanwhile (then `resume.damping`); either
+    /// way it keeps an e-stop the bridge has latched. An arbiter already stopping (e-stop latched)
+    /// or already damping has nothing to resume.
     pub fn on_bridge_status(&mut self, status: &BridgeStatus, now: Nanos) {
         let after_stall = std::mem::take(&mut self.after_stall);
         if std::mem::replace(&mut self.resumed, true) || status.commands_received == 0 {
@@ -57,11 +59,12 @@ impl ArbiterCore {
         if status.estop_latched {
             self.on_estop(true);
         }
+        let damping_already = self.graph.states[&self.state].behavior().ok() == Some(Behavior::Damping);
+        if self.estop_latched || status.estop_latched || (after_stall && damping_already) {
+            return;
+        }
         let Some(resume) = self.graph.resume.clone() else { return };
-        let tilt = self.latest.as_ref().map(|s| {
-            let o = &s.imu_orientation;
-            abot_robot::tilt_deg(&UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)))
-        });
+        let tilt = self.imu_orientation().map(|o| abot_robot::tilt_deg(&o));
         let holding = [BridgeStatus::WATCHDOG_OK, BridgeStatus::WATCHDOG_HOLD].contains(&status.watchdog);
         let upright = tilt.is_some_and(|t| t < RESUME_UPRIGHT_DEG) && self.state_fresh(now);
         if holding && after_stall {

@@ -32,6 +32,11 @@ pub use graph::{Behavior, GraphSpec, NearPose, ResumeSpec, SkillSpec, StateSpec}
 /// A restarted arbiter resumes holding only with the robot within this tilt (deg).
 pub const RESUME_UPRIGHT_DEG: f64 = 20.0;
 
+/// A tilt fault goes to `on_tilt` only when the robot tips sideways: its base y axis at least this
+/// high or low in the world (sin of the roll: 0.25 ≈ 14.5° of roll; at the 30° guard a pure roll
+/// reads 0.5, a pure pitch 0).
+pub const SIDEWAYS_MIN: f64 = 0.25;
+
 /// A gap between ticks beyond this is a stall: longer than the bridge's hold time (50 ms), so its
 /// watchdog may have acted.
 pub const STALL: Nanos = 100_000_000;
@@ -225,6 +230,17 @@ impl ArbiterCore {
     /// Whether the newest robot state arrived within `state_stale_after` of `now`.
     fn state_fresh(&self, now: Nanos) -> bool {
         now - self.latest_received <= self.config.state_stale_after
+    }
+
+    /// The newest robot state's IMU attitude (world ← base).
+    fn imu_orientation(&self) -> Option<UnitQuaternion<f64>> {
+        let o = &self.latest.as_ref()?.imu_orientation;
+        Some(UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)))
+    }
+
+    /// The longest a runner state waits for its runner before it counts as stale.
+    pub fn longest_stale(&self) -> Nanos {
+        self.graph.states.keys().filter(|s| self.runner_of(s).is_some()).map(|s| self.stale_after(s)).max().unwrap_or(0)
     }
 
     fn measured_q(&self) -> Option<Vec<f64>> {

@@ -28,8 +28,11 @@ struct Arbiter {
     odometry: Subscription<Odometry>,
     goals: Subscription<PoseStamped>,
     tracker_status: Subscription<TrackingStatus>,
-    /// The bridge's report, read until the first one (a restarted arbiter resumes from it).
+    /// The bridge's report (a restarted or stalled arbiter resumes from it), the newest kept.
     bridge_status: Subscription<BridgeStatus>,
+    bridge_report: Option<BridgeStatus>,
+    /// After a stall: only a report made at or after this instant (the stalled tick) counts.
+    report_after: Nanos,
     /// No targets go out before the bridge's report has come, or until this (wall) instant.
     resume_deadline: Option<std::time::Instant>,
     /// One per runner the graph forwards: `/joint_targets/<runner>`.
@@ -116,11 +119,14 @@ impl NodeMain for Arbiter {
 
     fn connect(c: Config, node: &mut DdsNode) -> Result<Self> {
         let mut runners = Vec::new();
+        // A runner's new writer (a restarted runner) is followed once the old one has been silent
+        // for longer than any state waits for it: the state has gone to its fault first.
+        let handover = std::time::Duration::from_nanos(c.core.longest_stale() as u64) + RUNNER_HANDOVER_MARGIN;
         for runner in c.core.runners() {
             let topic =
                 Topic::<JointTargets>::lookup(&format!("/joint_targets/{runner}")).map_err(anyhow::Error::msg)?;
             // One writer followed per runner: a second publisher on its topic is refused and reported.
-            runners.push((runner, Subscription::on(node, topic, 10)?.pinned(RUNNER_HANDOVER)));
+            runners.push((runner, Subscription::on(node, topic, 10)?.pinned(handover)));
         }
         log::info!("state graph ready, starting in `{}`", c.core.state());
         // Topics a foreign ROS 2 tool may write accept every sensible QoS (their declaration).
@@ -133,6 +139,8 @@ impl NodeMain for Arbiter {
             goals: Subscription::on(node, topics::GOAL_POSE, 10)?,
             tracker_status: Subscription::on(node, topics::TRACKING_STATUS, 10)?,
             bridge_status: Subscription::on(node, topics::BRIDGE_STATUS, 10)?,
+            bridge_report: None,
+            report_after: Nanos::MIN,
             resume_deadline: None,
             runners,
             targets: Publisher::on(node, topics::ARBITER_COMMAND)?,
@@ -152,12 +160,16 @@ impl NodeMain for Arbiter {
     fn tick(&mut self, tick: &Tick) {
         let now = tick.now;
         self.take_inputs(now, tick.sync_wait);
+        if let Some(report) = self.bridge_status.take_latest() {
+            self.bridge_report = Some(report);
+        }
         if self.core.stalled(now) {
             log::warn!(
                 "stalled (no tick for more than {} ms): asking the bridge what it did meanwhile",
                 behavior_arbiter::STALL / 1_000_000
             );
             self.resume_deadline = None;
+            self.report_after = now;
         }
         if !self.core.resumed() && !self.take_bridge_report(now) {
             return;
@@ -204,7 +216,8 @@ impl Arbiter {
     /// `RESUME_WAIT`; returns whether the arbiter may go on.
     fn take_bridge_report(&mut self, now: Nanos) -> bool {
         let deadline = *self.resume_deadline.get_or_insert_with(|| std::time::Instant::now() + RESUME_WAIT);
-        if let Some(status) = self.bridge_status.take_latest() {
+        let after = self.report_after;
+        if let Some(status) = self.bridge_report.take().filter(|r| from_ros_time(&r.header.stamp) >= after) {
             self.core.on_bridge_status(&status, now);
             if status.commands_received > 0 {
                 log::warn!("the bridge reports `{}`: going on in `{}`", status.watchdog_reason, self.core.state());
@@ -276,9 +289,8 @@ impl Arbiter {
 /// How long a starting arbiter waits for the bridge's report (it comes at 10 Hz).
 const RESUME_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
 
-/// A runner's new writer (a restarted runner) is followed once the old one has been silent this
-/// long: longer than any state's `runner_stale_ms`, so the state has gone to its fault first.
-const RUNNER_HANDOVER: std::time::Duration = std::time::Duration::from_millis(200);
+/// How much longer than the longest `runner_stale_ms` a runner's writer stays followed.
+const RUNNER_HANDOVER_MARGIN: std::time::Duration = std::time::Duration::from_millis(100);
 
 fn main() -> std::process::ExitCode {
     run_node::<Arbiter>()

@@ -142,26 +142,23 @@ impl ArbiterCore {
         Ok(())
     }
 
-    /// The side the robot tips towards: the one whose base y axis points down in the level frame
-    /// (+1 left, −1 right; left when level or unknown).
+    /// The side the robot tips towards (+1 left, −1 right; left when unknown), and how much: the
+    /// height of the base's y axis in the world (sin of the roll; 0 for a pure pitch).
+    fn tipping(&self) -> (f64, f64) {
+        let Some(orientation) = self.imu_orientation() else { return (1.0, 0.0) };
+        let up = (orientation * nalgebra::Vector3::y()).z;
+        (if up > 0.0 { -1.0 } else { 1.0 }, up.abs())
+    }
+
     fn tipping_side(&self) -> f64 {
-        let Some(o) = self.latest.as_ref().map(|s| &s.imu_orientation) else { return 1.0 };
-        let level = abot_robot::level(&UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)));
-        if (level * nalgebra::Vector3::y()).z > 0.0 {
-            -1.0
-        } else {
-            1.0
-        }
+        self.tipping().0
     }
 
     /// Safety gating of the current state: tilt and the runner's liveness.
     pub(crate) fn check_faults(&mut self, now: Nanos) {
         let spec = self.graph.states[&self.state].clone();
         let Some(on_fault) = spec.on_fault.clone() else { return };
-        let tilt = self.latest.as_ref().map(|s| {
-            let o = &s.imu_orientation;
-            abot_robot::tilt_deg(&UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)))
-        });
+        let tilt = self.imu_orientation().map(|o| abot_robot::tilt_deg(&o));
         let fault = if let (Some(limit), Some(tilt)) = (spec.max_tilt_deg, tilt) {
             // Written so that a NaN tilt is a fault too.
             (tilt.is_nan() || tilt > limit).then(|| format!("tilt {tilt:.1} deg beyond {limit} deg"))
@@ -169,8 +166,10 @@ impl ArbiterCore {
             None
         };
         if let Some(reason) = fault {
-            // A tipping robot goes to `on_tilt`; a tilt the IMU cannot give (NaN) to `on_fault`.
-            let target = spec.on_tilt.filter(|_| tilt.is_some_and(f64::is_finite)).unwrap_or(on_fault);
+            // A robot tipping sideways goes to `on_tilt` (a sided response needs a side); one
+            // pitching forward or back, to `on_fault` (the sided response is not for it).
+            let sideways = self.tipping().1 >= SIDEWAYS_MIN;
+            let target = spec.on_tilt.filter(|_| sideways).unwrap_or(on_fault);
             self.enter(&target, now, format!("fault in `{}`: {reason}", self.state));
             return;
         }

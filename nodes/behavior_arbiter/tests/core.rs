@@ -477,11 +477,22 @@ fn tipping_over_while_walking_raises_the_low_sides_legs_then_damps_and_a_nan_att
     let out = a.step(t + 20 * MS).targets.unwrap();
     assert!((out.q[model.joint_index("FR_thigh_joint").unwrap()] - 3.0).abs() < 1e-9);
     // Two seconds later: damping, then the fold.
+    let mut out = None;
     for _ in 0..110 {
         t += 20 * MS;
         a.on_lowstate(tipped(t), t);
-        a.step(t);
+        out = a.step(t).targets;
     }
+    assert_eq!(a.state(), "recovery");
+    assert!(out.unwrap().kp.iter().all(|k| *k == 0.0), "recovery damps");
+    // Tipping forward (a pure pitch) has no low side: damping at once, as before `on_tilt`.
+    let (mut a, t) = walking_arbiter();
+    let pitch = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.6, 0.0);
+    let mut s = standing_state(t);
+    (s.imu_orientation.w, s.imu_orientation.y) = (pitch.w, pitch.j);
+    a.on_lowstate(s, t);
+    a.on_runner_targets("locomotion", runner_targets(t, 0.0, 40.0), t).unwrap();
+    a.step(t);
     assert_eq!(a.state(), "recovery");
 
     // A NaN attitude is refused outright: the state goes stale and the runner gate trips.
@@ -588,14 +599,22 @@ fn a_restarted_arbiter_starts_from_what_the_bridge_reports() {
     let a = started(report(BridgeStatus::WATCHDOG_DAMPING, 0, false), standing_state(0));
     assert_eq!(a.state(), "passive");
     // Restarted over a robot the bridge still holds upright: stand, blended from the joints.
-    let mut a = started(report(BridgeStatus::WATCHDOG_HOLD, 900, false), standing_state(0));
+    let model = RobotModel::tutu();
+    let mut crouched = standing_state(0);
+    let knee = model.joint_index("FL_calf_joint").unwrap();
+    crouched.motor_state[knee].q -= 0.2;
+    let mut a = shipped();
+    a.on_lowstate(crouched.clone(), 0);
+    a.on_bridge_status(&report(BridgeStatus::WATCHDOG_HOLD, 900, false), 0);
+    let first = a.step(0).targets.unwrap();
     assert_eq!(a.state(), "stand", "{}", a.behavior_state(0).reason);
     assert!(a.behavior_state(0).reason.contains("restarted"));
-    let out = tick(&mut a, 20 * MS, Some((0.0, 40.0))).unwrap();
-    assert!(out.kp.iter().all(|k| *k > 0.0), "holds, does not damp");
-    // The bridge damping: finish the recovery.
+    assert!((first.q[knee] - crouched.motor_state[knee].q).abs() < 1e-3, "starts where the joint is, no jump");
+    assert!(first.kp.iter().all(|k| *k > 0.0), "holds, does not damp");
+    // The bridge damping: the rest of the recovery (damp, fold, passive).
     let a = started(report(BridgeStatus::WATCHDOG_DAMPING, 900, false), standing_state(0));
     assert_eq!(a.state(), "recovery");
+    assert!(a.behavior_state(0).reason.contains("damping"), "{}", a.behavior_state(0).reason);
     // Holding, but the robot tipped: recovery too.
     let q = nalgebra::UnitQuaternion::from_euler_angles(0.6, 0.0, 0.0);
     let mut tipped = standing_state(0);
@@ -615,6 +634,16 @@ fn a_restarted_arbiter_starts_from_what_the_bridge_reports() {
     a.on_bridge_status(&report(BridgeStatus::WATCHDOG_DAMPING, 900, false), t + 300 * MS);
     assert_eq!(a.state(), "recovery");
     assert!(a.behavior_state(t + 300 * MS).reason.contains("stalled"));
+    // A stall in the e-stop state: it stays there, latched (only `estop_reset` leaves it).
+    let (mut a, t) = walking_arbiter();
+    a.on_estop(true);
+    tick(&mut a, t, Some((0.0, 40.0)));
+    assert_eq!(a.state(), "estop");
+    a.stalled(t);
+    assert!(a.stalled(t + 300 * MS));
+    a.on_bridge_status(&report(BridgeStatus::WATCHDOG_DAMPING, 900, true), t + 300 * MS);
+    a.step(t + 300 * MS);
+    assert_eq!(a.state(), "estop");
     // Only the first report counts.
     let mut a = started(report(BridgeStatus::WATCHDOG_DAMPING, 0, false), standing_state(0));
     a.on_bridge_status(&report(BridgeStatus::WATCHDOG_DAMPING, 900, true), 20 * MS);

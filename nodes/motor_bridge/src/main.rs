@@ -51,7 +51,8 @@ struct Config {
     motor_hz: f64,
     decision_period: Nanos,
     /// A second writer of commands or robot state is taken up only after the followed one has
-    /// been silent this long: the damping time, and the robot-state debounce.
+    /// been silent this long: for commands, this long after the bridge damped (the damping time
+    /// again); for robot state, the debounce.
     command_handover: Duration,
     state_handover: Duration,
 }
@@ -134,6 +135,11 @@ impl NodeMain for Bridge {
 
     fn tick(&mut self, tick: &Tick) {
         let now = tick.now;
+        // The arbiter followed stays followed until this bridge has actually damped for lack of
+        // its commands (the handover time runs from then, on any clock).
+        if !matches!(self.publishing.last_watchdog, Watchdog::Damping | Watchdog::Passive) {
+            self.io.command.keep_pinned();
+        }
         let (core, io) = (&mut self.core, &mut self.io);
         let mut newest = take_inputs(core, io, now, &mut self.publishing.estop_sent);
         let state = match self.pending.take() {
@@ -179,10 +185,10 @@ impl Bridge {
             };
             if let Some(command) = self.io.command.next_within(left) {
                 *newest = Some(from_ros_time(&command.input_stamp));
-                match self.core.on_command(&command, now) {
-                    Ok(()) => self.io.command.accept(),
-                    Err(reason) => self.io.command.refuse(&format!("command from `{}`: {reason}", command.source)),
-                }
+                let result = self.core.on_command(&command, now);
+                self.io
+                    .command
+                    .verdict(result.map_err(|reason| format!("command from `{}`: {reason}", command.source)));
             }
         }
     }

@@ -55,6 +55,13 @@ impl<W: PartialEq + Copy> SourcePin<W> {
         self.source = Some((writer, now));
     }
 
+    /// The followed writer counts as heard from now (its node still relies on it).
+    pub fn refresh(&mut self, now: Instant) {
+        if let Some((_, last)) = &mut self.source {
+            *last = now;
+        }
+    }
+
     pub fn handover(&self) -> Duration {
         self.handover
     }
@@ -309,6 +316,9 @@ mod tests {
         assert!(pin.admits('b', ms(400)) && pin.source(ms(400)).is_none());
         pin.accepted('b', ms(400));
         assert!(!pin.admits('a', ms(410)), "the old writer is now the other one");
+        // Kept pinned while its node still relies on it: silence alone does not hand it over.
+        pin.refresh(ms(900));
+        assert!(!pin.admits('a', ms(1000)));
     }
 
     #[test]

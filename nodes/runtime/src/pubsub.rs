@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use abot_msgs::abot_msgs::msg::InputStats;
-use abot_msgs::topic::{QosPreset, Topic};
+use abot_msgs::topic::Topic;
 use abot_msgs::RosMessage;
 use ros2_client::{Gid, MessageInfo, Name, Node, QosProfile};
 
@@ -75,6 +75,8 @@ pub struct Subscription<M: RosMessage> {
     /// sample arrives twice, and per writer samples go out in order.
     newest: HashMap<Gid, i64>,
     last_writer: Option<Gid>,
+    /// The writer of the sample handed out last (a refused foreign sample may have come after it).
+    taken_from: Option<Gid>,
     /// The writer's source timestamp of the sample taken last (Unix ns), when it sent one.
     last_source_time: Option<crate::Nanos>,
     received: u64,
@@ -98,12 +100,10 @@ impl<M: RosMessage> Subscription<M> {
     /// A subscription on a declared topic: any sensible QoS if outside writers are expected
     /// (`from_any`, keeping `depth` samples between takes), else the declared QoS.
     pub fn on(node: &mut Node, topic: Topic<M>, depth: usize) -> Result<Self, RuntimeError> {
-        match (topic.foreign, topic.qos) {
-            (true, _) => Self::from_any(node, topic.name, depth),
-            // A best-effort stream keeps `depth` samples between takes (the estimator wants every
-            // robot state, not only the newest).
-            (false, QosPreset::Sensor) => Self::new(node, topic.name, qos::best_effort_reader(depth)),
-            (false, preset) => Self::new(node, topic.name, qos::preset(preset)),
+        if topic.foreign {
+            Self::from_any(node, topic.name, depth)
+        } else {
+            Self::new(node, topic.name, qos::preset(topic.qos))
         }
     }
 
@@ -135,6 +135,7 @@ impl<M: RosMessage> Subscription<M> {
             topic: topic.to_string(),
             newest: HashMap::new(),
             last_writer: None,
+            taken_from: None,
             last_source_time: None,
             received: 0,
             malformed: 0,
@@ -155,17 +156,39 @@ impl<M: RosMessage> Subscription<M> {
 
     /// The node accepted the sample taken last: on a pinned subscription its writer is followed.
     pub fn accept(&mut self) {
-        if let (Some(pin), Some(writer)) = (&mut self.pin, self.last_writer) {
+        if let (Some(pin), Some(writer)) = (&mut self.pin, self.taken_from) {
             pin.accepted(writer, Instant::now());
+        }
+    }
+
+    /// The node's verdict on the sample taken last: followed if accepted (when pinned), counted
+    /// and logged against its writer if refused.
+    pub fn verdict(&mut self, result: Result<(), String>) {
+        match result {
+            Ok(()) => self.accept(),
+            Err(reason) => self.refuse(&reason),
+        }
+    }
+
+    /// The followed writer is still wanted (its node is still acting on it, e.g. the bridge's
+    /// watchdog has not damped yet): it cannot lapse now, whatever the handover time.
+    pub fn keep_pinned(&mut self) {
+        if let Some(pin) = &mut self.pin {
+            pin.refresh(Instant::now());
         }
     }
 
     /// A pinned subscription's verdict on the sample taken last: refused (and counted) when another
     /// writer is followed.
     fn admitted(&mut self) -> bool {
-        let (Some(pin), Some(writer)) = (&self.pin, self.last_writer) else { return true };
+        let Some(writer) = self.last_writer else { return true };
+        let Some(pin) = &self.pin else {
+            self.taken_from = Some(writer);
+            return true;
+        };
         let now = Instant::now();
         if pin.admits(writer, now) {
+            self.taken_from = Some(writer);
             return true;
         }
         let followed = pin.source(now).map_or_else(String::new, |w| format!("{w:?}"));
@@ -173,7 +196,7 @@ impl<M: RosMessage> Subscription<M> {
             "another writer: following {followed} (a new writer is taken up only after it has been silent for {} ms)",
             pin.handover().as_millis()
         );
-        self.refuse(&reason);
+        emit(self.rejections.note(&format!("{writer:?}"), &reason, Instant::now()));
         false
     }
 
@@ -230,16 +253,14 @@ impl<M: RosMessage> Subscription<M> {
     /// A pinned subscription follows the writer of the samples `check` accepts.
     pub fn for_each(&mut self, mut check: impl FnMut(M) -> Result<(), String>) {
         while let Some(sample) = self.try_take() {
-            match check(sample) {
-                Ok(()) => self.accept(),
-                Err(reason) => self.refuse(&reason),
-            }
+            let result = check(sample);
+            self.verdict(result);
         }
     }
 
     /// Counts a refusal of the sample taken last (its writer is named in the log).
     pub fn refuse(&mut self, reason: &str) {
-        let writer = self.last_writer.map_or_else(|| "unknown".to_string(), |g| format!("{g:?}"));
+        let writer = self.taken_from.map_or_else(|| "unknown".to_string(), |g| format!("{g:?}"));
         emit(self.rejections.note(&writer, reason, Instant::now()));
     }
 
@@ -295,10 +316,8 @@ impl<M: RosMessage> Subscription<M> {
         let mut reached = false;
         let mut take = |me: &mut Self, sample: M, reached: &mut bool| {
             *reached |= stamp(&sample) >= instant;
-            match feed(sample) {
-                Ok(()) => me.accept(),
-                Err(reason) => me.refuse(&reason),
-            }
+            let result = feed(sample);
+            me.verdict(result);
         };
         loop {
             while let Some(sample) = self.try_take() {
