@@ -102,3 +102,55 @@ fn malformed_samples_are_rejected_and_the_subscriber_keeps_running() {
     assert_eq!(received, (0..5).map(|k| LowState::sample(10 + k)).collect::<Vec<_>>());
     assert_eq!(sub.malformed(), 5, "every short sample is counted as rejected");
 }
+
+/// A latched topic (`/estop`: transient local, keep last 1) hands a node that joins late the
+/// writer's current value and nothing older: a node restarted after an e-stop was sent and then
+/// released must not latch it again, and one started while an e-stop is held must latch it.
+/// (RustDDS handed late joiners the whole history, and to volatile readers too: our patch
+/// tools/patches/rustdds-0.15.1-late-joiner-history.patch.)
+#[test]
+fn a_node_joining_late_gets_a_latched_topics_current_value_only() {
+    use abot_msgs::std_msgs::msg::Bool;
+    use abot_msgs::topics::ESTOP;
+    let lease = DomainLease::acquire().unwrap();
+    let context = loopback_context(lease.domain);
+    let mut node = create_node(&context, "/", "estop_writer").unwrap();
+    let mut estop = Publisher::<Bool>::on(&mut node, ESTOP).unwrap();
+    // A node that is there all along, as the bridge is.
+    let early_context = loopback_context(lease.domain);
+    let mut early_node = create_node(&early_context, "/", "early_reader").unwrap();
+    let mut early = Subscription::<Bool>::on(&mut early_node, ESTOP, 10).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut seen = None;
+    while seen.is_none() && Instant::now() < deadline {
+        estop.publish(Bool { data: true });
+        seen = early.next_within(Duration::from_millis(100)).map(|b| b.data);
+    }
+    assert_eq!(seen, Some(true), "the first reader never matched");
+    let late_join = |name: &str| {
+        std::thread::sleep(Duration::from_millis(300));
+        let context = loopback_context(lease.domain);
+        let mut node = create_node(&context, "/", name).unwrap();
+        let mut late = Subscription::<Bool>::on(&mut node, ESTOP, 10).unwrap();
+        let mut got: Vec<bool> = late.next_within(Duration::from_secs(10)).map(|b| b.data).into_iter().collect();
+        std::thread::sleep(Duration::from_millis(500));
+        got.extend(late.drain().iter().map(|b| b.data));
+        got
+    };
+    // Sent and released (true, true..., false): a late joiner sees the release only.
+    estop.publish(Bool { data: false });
+    let released = |sub: &mut Subscription<Bool>| {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < deadline {
+            if sub.next_within(Duration::from_millis(100)).is_some_and(|b| !b.data) {
+                return true;
+            }
+        }
+        false
+    };
+    assert!(released(&mut early), "the release never reached the first reader");
+    assert_eq!(late_join("after_release"), [false], "a released e-stop came back for a late joiner");
+    // Held again: a late joiner sees it.
+    estop.publish(Bool { data: true });
+    assert_eq!(late_join("while_held"), [true], "a held e-stop was not seen by a late joiner");
+}

@@ -132,6 +132,38 @@ fn a_zero_command_brings_the_robot_to_a_standstill() {
     assert!(graph.stop(), "{}", graph.dump());
 }
 
+/// The planner's commands `abot soak` (seed 2) sent when the robot tipped over: a lateral and
+/// a yaw reversal at once, from (-0.18, -0.41, 0.31) to (-0.39, 0.10, -0.76), both inside the
+/// envelope. It tipped the robot in 7 of 8 lockstep runs while the gait's velocity feedback could
+/// carry the executed command outside the envelope and the planar deceleration was 2 m/s²; it is
+/// run twice here (the gait phase at the switch varies from run to run).
+#[test]
+fn a_lateral_and_yaw_reversal_inside_the_envelope_keeps_the_robot_upright() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = walking();
+    let start = obs.sim_time();
+    let commands = [
+        (0.3, 0.0, 0.0, 1.0),
+        (-0.04, 0.18, 0.02, 1.4),
+        (0.0, 0.0, 0.0, 2.6),
+        (-0.18, -0.41, 0.31, 2.9),
+        (-0.39, 0.10, -0.76, 1.8),
+        (0.0, 0.0, 0.0, 2.0),
+    ];
+    for _ in 0..2 {
+        for (vx, vy, wz, seconds) in commands {
+            let until = obs.sim_time() + (seconds * 1e9) as Nanos;
+            obs.drive(vx, vy, wz, until, WALL);
+        }
+    }
+    let tilt = worst_tilt(&since(&obs, start));
+    println!("worst tilt {tilt:.1} deg");
+    print_transitions(&obs);
+    assert!(tilt < 30.0, "tipped to {tilt:.1} deg\n{}", graph.dump());
+    assert_eq!(obs.states.last().map(|s| s.state.as_str()), Some("locomotion"), "{}", graph.dump());
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
 #[test]
 fn when_cmd_vel_goes_quiet_the_robot_stops_within_1_s() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());

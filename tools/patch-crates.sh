@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 
 # name version sha256-of-the-published-.crate patches (comma-separated, applied in order)
 CRATES=(
-  "rustdds 0.15.1 42683a88b9dc025d7d45771b88d20846443b4901ec4b045ca78b8dd316ab616f tools/patches/rustdds-0.15.1-retry-interrupted-poll.patch,tools/patches/rustdds-0.15.1-short-lease.patch"
+  "rustdds 0.15.1 42683a88b9dc025d7d45771b88d20846443b4901ec4b045ca78b8dd316ab616f tools/patches/rustdds-0.15.1-retry-interrupted-poll.patch,tools/patches/rustdds-0.15.1-short-lease.patch,tools/patches/rustdds-0.15.1-late-joiner-history.patch"
 )
 
 for entry in "${CRATES[@]}"; do

@@ -59,7 +59,10 @@ command_envelope:
   # combined walk at 2 m/s² (under one 0.4 s trot cycle) tipped the robot over in the realtime demo
   # (0.46, 0.39, 0.29); at 1 m/s² it walks with ≤ 13° of tilt (README, Evaluation).
   max_acceleration: 1.0       # m/s², planar, speeding up
-  max_deceleration: 2.0       # m/s², planar, slowing down
+  # Slowing down (and a reversal, through zero) at 2 m/s² tipped the robot over on a lateral and
+  # yaw reversal inside the envelope, (-0.18, -0.41, 0.31) -> (-0.39, 0.10, -0.76): 7 of 8
+  # lockstep runs; 0 of 8 at 1 m/s² (`abot soak`, tests/locomotion.rs).
+  max_deceleration: 1.0       # m/s², planar, slowing down
   max_yaw_acceleration: 2.0   # rad/s², speeding up
   max_yaw_deceleration: 4.0   # rad/s², slowing down
   # A component beyond this many times its limit is garbage (e.g. 1e300), not a command: refused,

@@ -227,7 +227,7 @@ impl abot_msgs::TypeVisitor for Decode<'_> {
 }
 
 /// CPU seconds (user + system) of a process so far, from /proc.
-fn cpu_seconds(pid: u32) -> Option<f64> {
+pub(crate) fn cpu_seconds(pid: u32) -> Option<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     // Fields after the parenthesised command name; utime and stime are the 14th and 15th.
     let rest = stat.rsplit_once(')')?.1;
@@ -238,7 +238,7 @@ fn cpu_seconds(pid: u32) -> Option<f64> {
 }
 
 /// The graph's processes: those started with a params file inside `run_dir`.
-fn graph_processes(run_dir: &std::path::Path) -> Vec<(String, u32)> {
+pub(crate) fn graph_processes(run_dir: &std::path::Path) -> Vec<(String, u32)> {
     let needle = run_dir.join("params").display().to_string();
     let mut out = Vec::new();
     for entry in std::fs::read_dir("/proc").into_iter().flatten().flatten() {

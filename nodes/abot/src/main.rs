@@ -10,6 +10,7 @@ mod eval_envelope;
 mod eval_faults;
 mod launch;
 mod ping;
+mod soak;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -135,6 +136,31 @@ enum Verb {
         #[command(subcommand)]
         which: BenchCommand,
     },
+    /// Random but valid operator and nav traffic (skills, /cmd_vel, goals, clips, e-stop, node
+    /// kills and stops) against the realtime demo graph: falls, limit violations, deadline misses,
+    /// message loss, per-node RSS and CPU over time (a plot in the output folder).
+    Soak {
+        #[arg(long, default_value_t = 10.0)]
+        minutes: f64,
+        /// Seed of the operator's choices (the same seed, the same sequence of actions).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// The graph to soak.
+        #[arg(long, default_value = "launch_configs/sim.yaml")]
+        config: PathBuf,
+        /// Fail when a node's RSS grows more than this within one process life, MB.
+        #[arg(long, default_value_t = 32.0)]
+        rss_growth_mb: f64,
+        /// Operator traffic only: no node kills or stops.
+        #[arg(long)]
+        no_faults: bool,
+        /// Seconds between resource samples.
+        #[arg(long, default_value_t = 5.0)]
+        sample_s: f64,
+        /// Output folder (default runs/soak-<time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The report's evaluation protocols in the lockstep sim, our numbers beside the report's.
     Eval {
         #[command(subcommand)]
@@ -242,6 +268,9 @@ fn main() -> ExitCode {
         Verb::Eval {
             which: EvalCommand::Locomotion { quick, out, part, sequences, sequence_minutes, fault_seeds },
         } => eval::locomotion(eval::EvalOptions { quick, out, part, sequences, sequence_minutes, fault_seeds }),
+        Verb::Soak { minutes, seed, config, rss_growth_mb, no_faults, sample_s, out } => {
+            soak::soak(soak::SoakOptions { minutes, seed, config, out, rss_growth_mb, faults: !no_faults, sample_s })
+        }
         Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
     };
     match result {

@@ -47,6 +47,9 @@ pub struct GaitConfig {
     pub max_deceleration: f64,
     pub max_yaw_acceleration: f64,
     pub max_yaw_deceleration: f64,
+    /// The robot profile's command envelope: what the gait executes (the command plus its
+    /// velocity feedback) stays inside it. Set by `with_envelope`.
+    pub envelope: Option<abot_robot::profile::CommandEnvelope>,
 }
 
 impl Default for GaitConfig {
@@ -73,6 +76,7 @@ impl Default for GaitConfig {
             max_deceleration: f64::NAN,
             max_yaw_acceleration: f64::NAN,
             max_yaw_deceleration: f64::NAN,
+            envelope: None,
         }
     }
 }
@@ -85,6 +89,7 @@ impl GaitConfig {
             max_deceleration: e.max_deceleration,
             max_yaw_acceleration: e.max_yaw_acceleration,
             max_yaw_deceleration: e.max_yaw_deceleration,
+            envelope: Some(e.clone()),
             ..self
         }
     }
@@ -111,6 +116,9 @@ impl GaitConfig {
                 };
                 return Err(format!("gait.{name} must be > 0, got {value}{hint}"));
             }
+        }
+        if self.envelope.is_none() {
+            return Err("gait.envelope is unset (from the robot profile: GaitConfig::with_envelope)".into());
         }
         // Below 0.5 both diagonal pairs would be in the air at once.
         if !(self.duty >= 0.5 && self.duty < 0.8) {
@@ -256,8 +264,17 @@ impl TrotGait {
             };
             step[k] = if speeding_up(self.smoothed[k], input.command[k]) { up } else { down } * dt;
         }
+        let before = self.smoothed;
         self.smoothed += (input.command - self.smoothed).zip_map(&step, |d, s| d.clamp(-s, s));
         let command = self.smoothed;
+        // A command that reverses makes the integral of the old direction's error stale: left
+        // in, it drives the reversal on beyond the new command (a lateral and yaw reversal spun
+        // the robot at 1.8 rad/s for a command of 0.76 and tipped it over: `abot soak`).
+        for k in 0..3 {
+            if before[k] * command[k] < 0.0 {
+                self.integral[k] = 0.0;
+            }
+        }
         let is_moving = |v: &Vector3<f64>| v.xy().norm() > c.standstill_threshold || v.z.abs() > c.standstill_threshold;
         let requested = is_moving(&input.command);
         let moving = requested || is_moving(&command);
@@ -308,7 +325,13 @@ impl TrotGait {
         let correction = ((command - measured) * c.velocity_gain)
             .map(|v| v.clamp(-c.velocity_correction_limit, c.velocity_correction_limit));
         let velocity = match (self.mode, moving) {
-            (GaitMode::Trotting, _) => command + self.integral + correction,
+            // The feedback may not take the executed velocity outside the envelope: during a
+            // reversal the error is large by design, and command plus feedback reached 1.4 times
+            // the yaw limit.
+            (GaitMode::Trotting, _) => {
+                let wanted = command + self.integral + correction;
+                c.envelope.as_ref().map_or(wanted, |e| e.project(&wanted).0)
+            }
             (GaitMode::Standing, _) => Vector3::zeros(),
         };
         if !moving {

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use abot_msgs::abot_msgs::msg::InputStats;
-use abot_msgs::topic::Topic;
+use abot_msgs::topic::{QosPreset, Topic};
 use abot_msgs::RosMessage;
 use ros2_client::{Gid, MessageInfo, Name, Node, QosProfile};
 
@@ -100,7 +100,15 @@ impl<M: RosMessage> Subscription<M> {
     /// A subscription on a declared topic: any sensible QoS if outside writers are expected
     /// (`from_any`, keeping `depth` samples between takes), else the declared QoS.
     pub fn on(node: &mut Node, topic: Topic<M>, depth: usize) -> Result<Self, RuntimeError> {
-        if topic.foreign {
+        if topic.foreign && topic.qos == QosPreset::Latched {
+            // A latched topic's writers hold its current value: a reader that asks for it gets
+            // that (and only that) when it joins late, e.g. the e-stop held by an operator's tool.
+            Self::with_readers(
+                node,
+                topic.name,
+                &[qos::reliable_reader(depth), qos::best_effort_reader(depth), qos::latched_reader(depth)],
+            )
+        } else if topic.foreign {
             Self::from_any(node, topic.name, depth)
         } else {
             Self::new(node, topic.name, qos::preset(topic.qos))

@@ -50,6 +50,12 @@ pub fn best_effort_reader(depth: usize) -> QosProfile {
     sensor().history(History::KeepLast { depth })
 }
 
+/// The latched third of a foreign latched topic's subscription: reliable, transient local, keep
+/// last `depth` (as deep as the others, so that none of the three runs ahead and hides a sample).
+pub fn latched_reader(depth: usize) -> QosProfile {
+    latched().history(History::KeepLast { depth })
+}
+
 /// A declared topic's preset (`msgs/topics.yaml`).
 pub fn preset(preset: QosPreset) -> QosProfile {
     match preset {
