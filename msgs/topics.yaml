@@ -14,7 +14,7 @@
 - {key: lowstate, name: /lowstate, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}
 - {key: joint_states, name: /joint_states, type: sensor_msgs/JointState, qos: default, foreign: false, rate_hz: 50}
 - {key: arbiter_command, name: /arbiter/command, type: abot_msgs/JointTargets, qos: command, foreign: false, rate_hz: 50}
-- {key: bridge_status, name: /motor_bridge/status, type: abot_msgs/BridgeStatus, qos: default, foreign: false, rate_hz: 10}
+- {key: bridge_status, name: /motor_bridge/status, type: abot_msgs/BridgeStatus, qos: latched, foreign: false, rate_hz: 10}
 - {key: behavior_command, name: /behavior/command, type: abot_msgs/BehaviorCommand, qos: default, foreign: true, rate_hz: null}
 - {key: behavior_state, name: /behavior/state, type: abot_msgs/BehaviorState, qos: latched, foreign: false, rate_hz: 10}
 - {key: cmd_vel, name: /cmd_vel, type: geometry_msgs/Twist, qos: default, foreign: true, rate_hz: null}

@@ -147,16 +147,19 @@ def test_every_foreign_input_is_received_from_every_writer_qos(demo):
     /behavior/state. A writer no reader can match is reported, not ignored."""
     graph, ours, ros = demo
     # What `ros2 topic info -v /estop` shows a ROS 2 user: the bridge and the arbiter each read it
-    # with a reliable and a best-effort reader, both volatile (rclpy names their node
-    # `_CREATED_BY_BARE_DDS_APP_`: it does not match our readers to ros_discovery_info).
+    # with a reliable and a best-effort reader, both volatile, and a latched one (reliable,
+    # transient local: a node that joins late gets an operator's held e-stop) (rclpy names their
+    # node `_CREATED_BY_BARE_DDS_APP_`: it does not match our readers to ros_discovery_info).
     readers = ours.wait_for(
-        lambda o: len(infos := ros.node.get_subscriptions_info_by_topic(ESTOP)) >= 4 and infos,
+        lambda o: len(infos := ros.node.get_subscriptions_info_by_topic(ESTOP)) >= 6 and infos,
         # rclpy's graph cache learns of remote readers by discovery: seconds on a busy 2-core host.
         30,
         "/estop readers",
     )
     kinds = sorted((i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in readers)
-    assert kinds == [("BEST_EFFORT", "VOLATILE")] * 2 + [("RELIABLE", "VOLATILE")] * 2, kinds
+    assert kinds == sorted(
+        [("BEST_EFFORT", "VOLATILE"), ("RELIABLE", "TRANSIENT_LOCAL"), ("RELIABLE", "VOLATILE")] * 2
+    ), kinds
     rows = []
     for topic, statuses in FOREIGN_INPUTS.items():
         for reliability, durability in QOS_MATRIX:

@@ -128,6 +128,20 @@ pub struct Segment {
     pub to: Nanos,
 }
 
+/// A command uniform in the envelope: uniform in its bounding box, rejecting the outside.
+pub fn uniform_in(envelope: &CommandEnvelope, rng: &mut StdRng) -> Vector3<f64> {
+    loop {
+        let u = Vector3::new(
+            rng.random_range(-envelope.max_backward..envelope.max_forward),
+            rng.random_range(-envelope.max_lateral..envelope.max_lateral),
+            rng.random_range(-envelope.max_yaw_rate..envelope.max_yaw_rate),
+        );
+        if envelope.extent(&u) <= 1.0 {
+            return u;
+        }
+    }
+}
+
 /// A planner's traffic: commands uniform inside the envelope, held 1–5 s; one in eight a stop,
 /// one in twelve a silence (no /cmd_vel: the runner's timeout stops the robot).
 pub fn random_sequence(envelope: &CommandEnvelope, seed: u64, start: Nanos, length: Nanos) -> Vec<Segment> {
@@ -142,17 +156,7 @@ pub fn random_sequence(envelope: &CommandEnvelope, seed: u64, start: Nanos, leng
         } else if roll < 1.0 / 12.0 + 1.0 / 8.0 {
             Some(Vector3::zeros())
         } else {
-            // Uniform in the ellipsoid: uniform in its bounding box, rejecting the outside.
-            loop {
-                let u = Vector3::new(
-                    rng.random_range(-envelope.max_backward..envelope.max_forward),
-                    rng.random_range(-envelope.max_lateral..envelope.max_lateral),
-                    rng.random_range(-envelope.max_yaw_rate..envelope.max_yaw_rate),
-                );
-                if envelope.extent(&u) <= 1.0 {
-                    break Some(u);
-                }
-            }
+            Some(uniform_in(envelope, &mut rng))
         };
         segments.push(Segment { command, from: t, to: (t + hold).min(start + length) });
         t += hold;

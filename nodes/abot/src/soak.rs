@@ -144,16 +144,7 @@ fn commands(rng: &mut StdRng, envelope: &CommandEnvelope, count: usize) -> Vec<(
             } else if roll < 0.25 {
                 Some(Vector3::zeros())
             } else {
-                loop {
-                    let u = Vector3::new(
-                        rng.random_range(-envelope.max_backward..envelope.max_forward),
-                        rng.random_range(-envelope.max_lateral..envelope.max_lateral),
-                        rng.random_range(-envelope.max_yaw_rate..envelope.max_yaw_rate),
-                    );
-                    if envelope.extent(&u) <= 1.0 {
-                        break Some(u);
-                    }
-                }
+                Some(crate::eval_envelope::uniform_in(envelope, rng))
             };
             (command, rng.random_range(1.0..4.0))
         })
