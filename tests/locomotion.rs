@@ -164,6 +164,42 @@ fn a_lateral_and_yaw_reversal_inside_the_envelope_keeps_the_robot_upright() {
     assert!(graph.stop(), "{}", graph.dump());
 }
 
+/// `stand` mid-stride, then `walk`: the runner's trot settled at its first touchdown with the other
+/// pair wherever its stance had carried it, and kept that footprint; the next walk blended the
+/// standing robot into it (up to 0.5 rad from the stand, tipped over twice in `abot soak`). The
+/// runner taking over from `stand` starts from the stand's footprint.
+#[test]
+fn a_walk_after_a_stand_mid_stride_starts_from_the_stand_footprint() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = walking();
+    let start = obs.sim_time();
+    let model = abot_robot::RobotModel::tutu();
+    let nominal = model.nominal_pose();
+    let mut worst_blend: f64 = 0.0;
+    for (vx, vy, wz) in [(0.5, 0.3, 0.7), (-0.4, -0.3, 0.5), (0.6, -0.3, -0.6)] {
+        obs.drive(vx, vy, wz, obs.sim_time() + 2 * SEC, WALL);
+        obs.command("stand", 0);
+        obs.wait_sim_time(obs.sim_time() + 2 * SEC, WALL);
+        let from = obs.arbiter_commands.len();
+        obs.command("walk", 0);
+        obs.drive(0.3, 0.0, 0.2, obs.sim_time() + 2 * SEC, WALL);
+        // The blend into the runner (0.5 s: 25 ticks), before it executes the command.
+        let blend = obs.arbiter_commands[from..].iter().skip_while(|c| c.source == "stand").take(25);
+        for c in blend {
+            for (name, q) in c.joint_names.iter().zip(&c.q) {
+                let j = model.joint_index(name).expect("a joint of the model");
+                worst_blend = worst_blend.max((q - nominal[j]).abs());
+            }
+        }
+    }
+    let tilt = worst_tilt(&since(&obs, start));
+    println!("blend into the runner: at most {worst_blend:.3} rad from the stand pose; worst tilt {tilt:.1} deg");
+    print_transitions(&obs);
+    assert!(worst_blend < 0.1, "the blend into the runner went {worst_blend:.3} rad from the stand pose");
+    assert!(tilt < 15.0, "tilted {tilt:.1} deg\n{}", graph.dump());
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
 #[test]
 fn when_cmd_vel_goes_quiet_the_robot_stops_within_1_s() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());

@@ -82,8 +82,10 @@ impl NodeMain for Tracker {
         );
         self.behavior.drain().iter().for_each(|state| core.on_behavior_state(state));
         self.requests.for_each(|request| {
+            // (The status names the clip from the next tick on.)
+            let name = request.name.clone();
             core.on_request(request, now).map_err(|e| format!("request refused: {e}"))?;
-            log::info!("playing `{}`", core.status().motion);
+            log::info!("playing `{name}`");
             Ok(())
         });
         if let Some(t) = core.step(now) {

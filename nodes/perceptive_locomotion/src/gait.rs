@@ -234,6 +234,23 @@ impl TrotGait {
         self.mode
     }
 
+    /// The arbiter hands the robot over on its nominal stance (it enters the runner only from
+    /// `stand`, near the nominal pose): plan from that footprint, standing, with no history of the
+    /// last walk. A settle stops the trot at the first touchdown with the other pair wherever its
+    /// stance had carried it, and that footprint was kept: the next walk blended the standing
+    /// robot into it and tipped it over (`abot soak`).
+    pub fn take_over(&mut self) {
+        self.mode = GaitMode::Standing;
+        self.phase = 0.0;
+        self.feet = self.nominal;
+        self.liftoff = self.nominal;
+        self.in_swing = [false; 4];
+        self.integral = Vector3::zeros();
+        self.smoothed = Vector3::zeros();
+        self.quiet_for = 0.0;
+        self.last_q = self.model.nominal_pose();
+    }
+
     /// Stance per leg as planned (model leg order).
     pub fn stance(&self) -> [bool; 4] {
         self.in_swing.map(|s| !s)
@@ -492,6 +509,32 @@ mod tests {
         let (tau, _) =
             model.gravity_compensation(&model.nominal_pose(), &UnitQuaternion::identity(), [true; 4]).unwrap();
         assert_eq!(last.tau_ff, tau);
+    }
+
+    #[test]
+    fn a_runner_taken_over_again_stands_on_the_nominal_footprint_not_where_a_settle_left_it() {
+        let model = RobotModel::tutu();
+        let nominal = model.nominal_pose();
+        let mut gait = TrotGait::new(model, config()).unwrap();
+        run(&mut gait, Vector3::new(0.6, 0.3, 0.7), 1.5);
+        // The arbiter takes the robot to `stand`: the runner settles at its first touchdown, the
+        // body still moving.
+        let q0 = nominal.clone();
+        let estimate = level_estimate(Vector3::new(0.6, 0.3, 0.0));
+        let mut settled = None;
+        for _ in 0..50 {
+            let input = GaitInput { q: &q0, estimate: &estimate, command: Vector3::zeros(), settle: true, dt: 0.02 };
+            settled = Some(gait.step(&input));
+        }
+        assert_eq!(gait.mode(), GaitMode::Standing);
+        let off = |q: &[f64]| q.iter().zip(&nominal).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let left = off(&settled.unwrap().q);
+        assert!(left > 0.1, "the settle stopped {left:.3} rad from the stand pose: nothing to test");
+        gait.take_over();
+        for out in run(&mut gait, Vector3::zeros(), 0.5) {
+            assert!(off(&out.q) < 1e-9, "standing {:.3} rad from the stand pose", off(&out.q));
+        }
+        assert_eq!((gait.mode(), gait.phase()), (GaitMode::Standing, 0.0));
     }
 
     #[test]

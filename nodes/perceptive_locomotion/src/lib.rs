@@ -42,6 +42,9 @@ pub trait LocomotionBackend: Send {
         active: bool,
         dt: f64,
     ) -> Result<JointCommand, String>;
+    /// The arbiter starts forwarding this runner (from `stand`): start from standing there. By
+    /// default the state is kept (a learned policy's history has followed the robot all along).
+    fn take_over(&mut self) {}
 }
 
 impl LocomotionBackend for TrotGait {
@@ -63,6 +66,10 @@ impl LocomotionBackend for TrotGait {
     ) -> Result<JointCommand, String> {
         let q: Vec<f64> = state.motor_state.iter().map(|m| m.q).collect();
         Ok(TrotGait::step(self, &gait::GaitInput { q: &q, estimate, command, settle: !active, dt }))
+    }
+
+    fn take_over(&mut self) {
+        TrotGait::take_over(self);
     }
 }
 
@@ -160,7 +167,11 @@ impl LocomotionCore {
 
     /// The arbiter's state: this runner is active when it is the one being forwarded.
     pub fn on_behavior_state(&mut self, state: &BehaviorState) {
-        self.active = state.active_runner == RUNNER_NAME;
+        let active = state.active_runner == RUNNER_NAME;
+        if active && !self.active {
+            self.backend.take_over();
+        }
+        self.active = active;
         self.active_for = if self.active { state.time_in_state } else { 0.0 };
         self.engage_after = state.blend_s;
     }
