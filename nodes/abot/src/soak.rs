@@ -347,6 +347,8 @@ struct FallEvent {
 /// The running soak: the graph, the operator's endpoints, and everything measured so far.
 struct Soak {
     start: Instant,
+    /// Set by SIGINT or SIGTERM (Ctrl-C): the soak ends, stops the graph and reports.
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     graph: Child,
     run_dir: PathBuf,
     model: RobotModel,
@@ -421,7 +423,14 @@ impl Soak {
             && self.watchdog_since.elapsed() >= SETTLED
     }
 
+    fn interrupted(&self) -> bool {
+        self.stop.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
     fn poll(&mut self) -> Result<()> {
+        if self.interrupted() {
+            bail!("interrupted");
+        }
         if let Some(status) = self.graph.try_wait()? {
             bail!(
                 "the graph exited ({status}) at {:.1} s; see {}",
@@ -847,12 +856,14 @@ pub fn soak(options: SoakOptions) -> Result<ExitCode> {
     let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_soak"))?;
     setup.domain = lease.domain;
     let mut shell = Shell::start(&setup)?;
+    let stop = shell.stop_flag();
     let node = &mut shell.node;
     let graph_dir = out.join("graph");
     let graph = launch_quietly(&options.config, &graph_dir, lease.domain)?;
     let now = Instant::now();
     let mut soak = Soak {
         start: now,
+        stop,
         graph,
         run_dir: graph_dir,
         model,
@@ -949,12 +960,16 @@ fn run(
     let mut log = std::io::BufWriter::new(std::fs::File::create(out.join("actions.csv"))?);
     writeln!(log, "t_s,action,state_before,state_after,outcome,detail")?;
     let end = options.minutes * 60.0;
-    while soak.t() < end && soak.stranded.is_none() {
+    while soak.t() < end && soak.stranded.is_none() && !soak.interrupted() {
         let before = soak.arbiter_state().map(String::from);
         let action = next_action(&mut rng, before.as_deref(), clips, envelope, options.faults);
         let t = soak.t();
         soak.action = action.label();
-        let outcome = soak.act(&action)?;
+        let outcome = match soak.act(&action) {
+            // Ctrl-C: the action in flight is not graded.
+            Err(_) if soak.interrupted() => break,
+            other => other?,
+        };
         *actions.entry(action.label()).or_default() += 1;
         let after = soak.arbiter_state().unwrap_or("-").to_string();
         let text = match &outcome {
@@ -1139,9 +1154,21 @@ fn report(
     if !too_big.is_empty() {
         failures.push(format!("RSS grew more than {} MB: {}", options.rss_growth_mb, too_big.join(", ")));
     }
-    line(if failures.is_empty() { "PASS".into() } else { format!("FAIL: {}", failures.join("; ")) });
+    if soak.interrupted() {
+        line(format!("ended early at {minutes:.1} min: interrupted (SIGINT or SIGTERM)"));
+    }
+    line(match (failures.is_empty(), soak.interrupted()) {
+        (true, false) => "PASS".into(),
+        (true, true) => "INTERRUPTED: no failure so far".into(),
+        (false, _) => format!("FAIL: {}", failures.join("; ")),
+    });
     std::fs::write(out.join("summary.txt"), text)?;
-    Ok(if failures.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    Ok(match (failures.is_empty(), soak.interrupted()) {
+        (true, false) => ExitCode::SUCCESS,
+        // 128 + SIGINT, as a shell reports an interrupted command.
+        (true, true) => ExitCode::from(130),
+        (false, _) => ExitCode::FAILURE,
+    })
 }
 
 #[cfg(test)]

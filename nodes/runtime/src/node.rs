@@ -147,6 +147,11 @@ impl Shell {
     pub fn should_stop(&self) -> bool {
         self.shutdown.load(Ordering::Relaxed)
     }
+
+    /// The flag [`Shell::should_stop`] reads, for a loop that no longer holds the shell.
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        self.shutdown.clone()
+    }
 }
 
 mod signal_hook_consts {
