@@ -51,6 +51,10 @@ const RECOVERY_TIMEOUT: Duration = Duration::from_secs(45);
 /// Tipped over this long, the robot is taken as stranded (stand-up refuses beyond 45 deg; on the
 /// real robot a person rights it): the soak ends there.
 const STRANDED: Duration = Duration::from_secs(10);
+/// Tipped beyond this, the robot counts as tipped over for [`STRANDED`]: one lying on its side at
+/// 40–45 deg tips past the stand-up's 45 deg guard when it tries, and drops back below it
+/// (`abot soak --seed 2` tried 40 times).
+const STRANDED_TILT_DEG: f64 = 35.0;
 
 /// What the operator (or the navigation stack) does next.
 #[derive(Debug, Clone, PartialEq)]
@@ -523,7 +527,7 @@ impl Soak {
                     height_m: g.position.z,
                 });
             }
-            match (tipped, self.tipped_since) {
+            match (g.tilt_deg > STRANDED_TILT_DEG, self.tipped_since) {
                 (false, _) => self.tipped_since = None,
                 (true, None) => self.tipped_since = Some(Instant::now()),
                 (true, Some(since)) if since.elapsed() > STRANDED && self.stranded.is_none() => {
