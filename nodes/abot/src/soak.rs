@@ -55,6 +55,9 @@ const STRANDED: Duration = Duration::from_secs(10);
 /// 40–45 deg tips past the stand-up's 45 deg guard when it tries, and drops back below it
 /// (`abot soak --seed 2` tried 40 times).
 const STRANDED_TILT_DEG: f64 = 35.0;
+/// Or this many `stand`s in a row that did not stand the robot up (one lying at ~30 deg rolled
+/// past the stand-up's guard on each try and dropped back below 35 deg: `abot soak --seed 2`).
+const STRANDED_STANDS: u32 = 3;
 
 /// What the operator (or the navigation stack) does next.
 #[derive(Debug, Clone, PartialEq)]
@@ -388,6 +391,8 @@ struct Soak {
     tipped_since: Option<Instant>,
     /// The soak ended early: the robot lay tipped over and cannot right itself.
     stranded: Option<String>,
+    /// `stand`s in a row that did not stand the robot up.
+    failed_stands: u32,
     worst_tilt_deg: f64,
     limits: LimitWorst,
     violations: BTreeMap<&'static str, u64>,
@@ -680,8 +685,17 @@ impl Soak {
             Action::Stand => {
                 let answer = self.skill("stand", "")?;
                 if answer.is_ok() && !self.in_state("stand", 6.0)? {
+                    self.failed_stands += 1;
+                    if self.failed_stands >= STRANDED_STANDS && self.stranded.is_none() {
+                        let tilt = self.last_truth.map_or(f64::NAN, |g| g.tilt_deg);
+                        self.stranded = Some(format!(
+                            "{} `stand`s in a row did not stand the robot up (tilt {tilt:.0} deg)",
+                            self.failed_stands
+                        ));
+                    }
                     Err(format!("not standing 6 s after `stand` ({:?})", self.arbiter_state()))
                 } else {
+                    self.failed_stands = 0;
                     // An operator waits for the robot to settle (the blend from walking) before the
                     // next skill: `walk` and `play` need the joints near `nominal`.
                     self.pump(1.0, |_| {})?;
@@ -897,6 +911,7 @@ pub fn soak(options: SoakOptions) -> Result<ExitCode> {
         last_truth: None,
         tipped_since: None,
         stranded: None,
+        failed_stands: 0,
         worst_tilt_deg: 0.0,
         limits: LimitWorst::default(),
         violations: BTreeMap::new(),
