@@ -286,8 +286,10 @@ impl Arbiter {
     }
 }
 
-/// How long a starting arbiter waits for the bridge's report (it comes at 10 Hz).
-const RESUME_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
+/// How long a starting arbiter waits for the bridge's report (latched, so it comes as soon as
+/// discovery has matched the two; 0.5 s was too short for that on a busy 2-core host:
+/// `tests/chaos.rs` once started passive over a damping robot). The bridge damps meanwhile.
+const RESUME_WAIT: std::time::Duration = std::time::Duration::from_millis(2000);
 
 /// How much longer than the longest `runner_stale_ms` a runner's writer stays followed.
 const RUNNER_HANDOVER_MARGIN: std::time::Duration = std::time::Duration::from_millis(100);
