@@ -120,7 +120,8 @@ impl<M: RosMessage> Subscription<M> {
     /// reader, which gets reliable delivery from reliable writers, beside a best-effort volatile
     /// one, which matches every writer (a best-effort reader accepts reliable writers, a volatile
     /// reader accepts transient-local writers). Duplicates are dropped by writer and sequence
-    /// number. Latching is the node's business (the e-stop latches in the node, not in DDS).
+    /// number. A declared latched topic also gets a transient-local reader (`Subscription::on`): a late
+    /// joiner then receives the current value the writer holds.
     pub fn from_any(node: &mut Node, topic: &str, depth: usize) -> Result<Self, RuntimeError> {
         Self::with_readers(node, topic, &[qos::reliable_reader(depth), qos::best_effort_reader(depth)])
     }
