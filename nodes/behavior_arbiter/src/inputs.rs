@@ -46,13 +46,13 @@ impl ArbiterCore {
     }
 
     /// What the bridge reports it is doing (`BridgeStatus`), taken before this arbiter's first
-    /// targets and after a stall (the caller passes a report made after the stall): an arbiter
+    /// targets and after a stall (the caller passes a report that [`Self::is_current`]): an arbiter
     /// restarted over a robot the bridge has been driving starts where the graph's `resume` says;
     /// after a stall it goes on unless the bridge damped meanwhile (then `resume.damping`); either
     /// way it keeps an e-stop the bridge has latched. An arbiter already stopping (e-stop latched)
     /// or already damping has nothing to resume.
     pub fn on_bridge_status(&mut self, status: &BridgeStatus, now: Nanos) {
-        let after_stall = std::mem::take(&mut self.after_stall);
+        let after_stall = self.stall.take().is_some();
         if std::mem::replace(&mut self.resumed, true) || status.commands_received == 0 {
             return; // a fresh boot: the bridge has never been commanded
         }

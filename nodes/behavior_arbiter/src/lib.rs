@@ -93,7 +93,8 @@ pub struct ArbiterCore {
     /// The previous tick's time: a gap beyond [`STALL`] (the process was stopped, or starved) means
     /// the bridge may have damped meanwhile, so the arbiter resumes from its report again.
     last_step: Option<Nanos>,
-    after_stall: bool,
+    /// The last stall: its last tick before the gap, and the tick that noticed it.
+    stall: Option<(Nanos, Nanos)>,
     pending: Vec<BehaviorCommand>,
     latest: Option<LowState>,
     /// When the newest state arrived, on the arbiter's clock (the robot stamps with its own).
@@ -194,7 +195,7 @@ impl ArbiterCore {
             low_side: 1.0,
             resumed: false,
             last_step: None,
-            after_stall: false,
+            stall: None,
             pending: Vec::new(),
             latest: None,
             latest_received: 0,
@@ -261,13 +262,25 @@ impl ArbiterCore {
     /// Whether the previous tick was more than [`STALL`] ago (then the bridge's report is taken
     /// again before any targets go out: `on_bridge_status`).
     pub fn stalled(&mut self, now: Nanos) -> bool {
-        let stalled = self.last_step.is_some_and(|last| now - last > STALL);
-        if stalled {
+        let began = self.last_step.filter(|last| now - last > STALL);
+        if let Some(began) = began {
             self.resumed = false;
-            self.after_stall = true;
+            self.stall = Some((began, now));
         }
         self.last_step = Some(now);
-        stalled
+        began.is_some()
+    }
+
+    /// Whether a bridge report tells what the bridge is doing now, so the arbiter may resume from
+    /// it. Before any stall every report does (a restarted arbiter takes the latched one). After a
+    /// stall: one made at or after the tick that noticed it, or one made during the stall saying
+    /// the bridge damps (damping lasts until the next command, and none has gone out since; the
+    /// bridge reports each watchdog change at once, so such a report comes within a tick).
+    pub fn is_current(&self, status: &BridgeStatus) -> bool {
+        let made = from_ros_time(&status.header.stamp);
+        self.stall.is_none_or(|(began, noticed)| {
+            made >= noticed || (made > began && status.watchdog == BridgeStatus::WATCHDOG_DAMPING)
+        })
     }
 
     /// One decision tick at `now`.

@@ -31,8 +31,6 @@ struct Arbiter {
     /// The bridge's report (a restarted or stalled arbiter resumes from it), the newest kept.
     bridge_status: Subscription<BridgeStatus>,
     bridge_report: Option<BridgeStatus>,
-    /// After a stall: only a report made at or after this instant (the stalled tick) counts.
-    report_after: Nanos,
     /// No targets go out before the bridge's report has come, or until this (wall) instant.
     resume_deadline: Option<std::time::Instant>,
     /// One per runner the graph forwards: `/joint_targets/<runner>`.
@@ -140,7 +138,6 @@ impl NodeMain for Arbiter {
             tracker_status: Subscription::on(node, topics::TRACKING_STATUS, 10)?,
             bridge_status: Subscription::on(node, topics::BRIDGE_STATUS, 10)?,
             bridge_report: None,
-            report_after: Nanos::MIN,
             resume_deadline: None,
             runners,
             targets: Publisher::on(node, topics::ARBITER_COMMAND)?,
@@ -169,7 +166,6 @@ impl NodeMain for Arbiter {
                 behavior_arbiter::STALL / 1_000_000
             );
             self.resume_deadline = None;
-            self.report_after = now;
         }
         if !self.core.resumed() && !self.take_bridge_report(now) {
             return;
@@ -216,8 +212,7 @@ impl Arbiter {
     /// `RESUME_WAIT`; returns whether the arbiter may go on.
     fn take_bridge_report(&mut self, now: Nanos) -> bool {
         let deadline = *self.resume_deadline.get_or_insert_with(|| std::time::Instant::now() + RESUME_WAIT);
-        let after = self.report_after;
-        if let Some(status) = self.bridge_report.take().filter(|r| from_ros_time(&r.header.stamp) >= after) {
+        if let Some(status) = self.bridge_report.take().filter(|r| self.core.is_current(r)) {
             self.core.on_bridge_status(&status, now);
             if status.commands_received > 0 {
                 log::warn!("the bridge reports `{}`: going on in `{}`", status.watchdog_reason, self.core.state());

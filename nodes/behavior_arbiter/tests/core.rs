@@ -652,6 +652,33 @@ fn a_restarted_arbiter_starts_from_what_the_bridge_reports() {
 }
 
 #[test]
+fn after_a_stall_only_a_report_of_what_the_bridge_does_now_counts() {
+    use abot_msgs::abot_msgs::msg::BridgeStatus;
+    let made = |watchdog: u8, at: i64| BridgeStatus {
+        header: abot_msgs::std_msgs::msg::Header { stamp: to_ros_time(at), frame_id: String::new() },
+        watchdog,
+        commands_received: 900,
+        ..Default::default()
+    };
+    let (mut a, t) = walking_arbiter();
+    a.stalled(t);
+    let noticed = t + 500 * MS;
+    assert!(a.stalled(noticed));
+    // Made before the stall: says nothing of it.
+    assert!(!a.is_current(&made(BridgeStatus::WATCHDOG_OK, t - 10 * MS)));
+    // Holding during the stall: the bridge may have damped since.
+    assert!(!a.is_current(&made(BridgeStatus::WATCHDOG_HOLD, t + 60 * MS)));
+    // Damping during the stall: it still is (no command has gone out since).
+    assert!(a.is_current(&made(BridgeStatus::WATCHDOG_DAMPING, t + 210 * MS)));
+    // Anything made once the stall was noticed.
+    assert!(a.is_current(&made(BridgeStatus::WATCHDOG_HOLD, noticed)));
+    // Taken: the arbiter resumes, and the next report is read as usual.
+    a.on_bridge_status(&made(BridgeStatus::WATCHDOG_DAMPING, t + 210 * MS), noticed);
+    assert_eq!(a.state(), "recovery");
+    assert!(a.is_current(&made(BridgeStatus::WATCHDOG_OK, t - 10 * MS)));
+}
+
+#[test]
 fn unsafe_graphs_are_refused() {
     for (from, to, why) in [
         ("estop:    {behavior: damping}", "estop:    {behavior: hold, pose: nominal}", "must be plain damping"),

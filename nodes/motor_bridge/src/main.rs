@@ -256,7 +256,8 @@ impl Publishing {
             self.estop_sent = None;
             log::warn!("e-stop: damping sent {:.2} ms after the e-stop was sent", self.estop_latency_ms);
         }
-        if out.watchdog != self.last_watchdog {
+        let changed = out.watchdog != self.last_watchdog;
+        if changed {
             log::info!("watchdog {:?} -> {:?}: {}", self.last_watchdog, out.watchdog, core.reason());
             self.last_watchdog = out.watchdog;
         }
@@ -273,8 +274,9 @@ impl Publishing {
                 });
             }
         }
-        // Status at its declared rate.
-        if self.ticks.is_multiple_of(self.status_every) {
+        // Status at its declared rate, and on each watchdog change at once (a stalled arbiter
+        // resumes from the report of what the bridge did meanwhile).
+        if changed || self.ticks.is_multiple_of(self.status_every) {
             let mut message = status(core, out.watchdog, now, stats);
             message.estop_latency_ms = self.estop_latency_ms;
             message.inputs = vec![io.lowstate.stats(), io.command.stats(), io.estop.stats(), io.behavior.stats()];
