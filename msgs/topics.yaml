@@ -27,6 +27,9 @@
 - {key: joint_targets_tracking, name: /joint_targets/tracking, type: abot_msgs/JointTargets, qos: command, foreign: false, rate_hz: 50}
 - {key: tracking_status, name: /motion_tracker/status, type: abot_msgs/TrackingStatus, qos: default, foreign: false, rate_hz: 50}
 - {key: estop, name: /estop, type: std_msgs/Bool, qos: latched, foreign: true, rate_hz: null}
+- {key: tf, name: /tf, type: tf2_msgs/TFMessage, qos: default, foreign: true, rate_hz: 50}
+- {key: tf_static, name: /tf_static, type: tf2_msgs/TFMessage, qos: latched, foreign: true, rate_hz: null}
+- {key: robot_description, name: /robot_description, type: std_msgs/String, qos: latched, foreign: false, rate_hz: null}
 - {key: clock, name: /clock, type: rosgraph_msgs/Clock, qos: sensor, foreign: false, rate_hz: 200}
 - {key: ground_truth, name: /sim/ground_truth, type: nav_msgs/Odometry, qos: sensor, foreign: false, rate_hz: 200}
 - {key: ping, name: /ping, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}

@@ -9,15 +9,18 @@ from __future__ import annotations
 
 import math
 import time
+import xml.etree.ElementTree as ET
 
 import pytest
 from cyclonedds.core import Policy
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, String
 
-from graph_clients import QOS_MATRIX, Graph, OurTypes, RosClient, cyclone_qos, msgs, rclpy_qos, topics
+from graph_clients import QOS_MATRIX, ROOT, Graph, OurTypes, RosClient, cyclone_qos, msgs, rclpy_qos, topics
 
 # The graph's topics this test meets (msgs/topics.yaml).
 BRIDGE_STATUS = topics.BRIDGE_STATUS.name
@@ -333,3 +336,93 @@ def test_a_nav_stack_walks_the_robot_with_cmd_vel_alone(ros_domain):
 
 def test_a_nav_stack_walks_the_robot_with_twist_stamped(ros_domain):
     drive_two_metres_with_cmd_vel_only(ros_domain, stamped=True)
+
+
+def _urdf_fixed_joints() -> dict[str, tuple[str, tuple[float, ...], tuple[float, ...]]]:
+    """child -> (parent, xyz, quaternion wxyz) for every fixed joint of the URDF (ROS's rpy:
+    R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    joints = {}
+    for joint in ET.parse(ROOT / "urdf" / "tutu.urdf").getroot().iter("joint"):
+        if joint.get("type") != "fixed":
+            continue
+        origin = joint.find("origin")
+        xyz = tuple(float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split())
+        r, p, y = (
+            float(v) / 2 for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()
+        )
+        cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+        q = (
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        )
+        joints[joint.find("child").get("link")] = (joint.find("parent").get("link"), xyz, q)
+    return joints
+
+
+def test_tf_and_the_robot_description_give_rviz_and_nav2_the_robot(demo):
+    """What RViz and Nav2 need of the demo graph, read as they read it: `/robot_description` (latched)
+    is urdf/tutu.urdf; `/tf_static` (latched) holds base_link -> base and every fixed joint of the
+    URDF (IMU, LiDAR, cameras, feet) exactly; `/tf` carries odom -> base_link with the very pose and
+    stamp of `/odom`, whose frames agree (REP 105)."""
+    graph, ours, ros = demo
+    latched = cyclone_qos("reliable", "transient_local", 1)
+    tf_type = msgs.get("tf2_msgs/TFMessage")
+    static_reader = DataReader(ours.dp, Topic(ours.dp, topics.TF_STATIC.dds_name, tf_type), qos=latched)
+    tf_reader = DataReader(
+        ours.dp, Topic(ours.dp, topics.TF.dds_name, tf_type), qos=cyclone_qos("reliable", "volatile")
+    )
+    description, odoms = [], []
+    ros.subscribe(
+        String, topics.ROBOT_DESCRIPTION.name, rclpy_qos("reliable", "transient_local", 1), description.append
+    )
+    ros.subscribe(Odometry, topics.ODOM.name, rclpy_qos("reliable", "volatile"), odoms.append)
+
+    statics = ours.wait_for(lambda o: static_reader.take(N=10), 20, "/tf_static")
+    assert len(statics) == 1, "one latched message, as tf2's static broadcaster sends"
+    published = {t.child_frame_id: t for t in statics[0].transforms}
+    expected = {"base": ("base_link", (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)), **_urdf_fixed_joints()}
+    assert set(published) == set(expected), sorted(published)
+    for child, (parent, xyz, q) in expected.items():
+        t = published[child]
+        got_q = (
+            t.transform.rotation.w,
+            t.transform.rotation.x,
+            t.transform.rotation.y,
+            t.transform.rotation.z,
+        )
+        got_xyz = (t.transform.translation.x, t.transform.translation.y, t.transform.translation.z)
+        assert t.header.frame_id == parent, (child, t.header.frame_id)
+        assert max(abs(a - b) for a, b in zip(got_xyz, xyz, strict=True)) < 1e-9, (child, got_xyz, xyz)
+        assert abs(abs(sum(a * b for a, b in zip(got_q, q, strict=True))) - 1.0) < 1e-9, (child, got_q, q)
+    for sensor in ("imu", "lidar", "camera_front", "camera_left", "camera_right"):
+        assert published[sensor].header.frame_id == "base", f"{sensor} hangs from the trunk"
+
+    ours.wait_for(lambda o: description, 20, "/robot_description")
+    assert description[0].data == (ROOT / "urdf" / "tutu.urdf").read_text()
+
+    # /tf's odom -> base_link is /odom's pose, sample for sample (same stamp, same numbers).
+    transforms: list = []
+    ours.wait_for(lambda o: transforms.extend(tf_reader.take(N=100)) or len(transforms) >= 20, 20, "/tf")
+    by_stamp = {}
+    for message in transforms:
+        (t,) = message.transforms
+        assert (t.header.frame_id, t.child_frame_id) == ("odom", "base_link")
+        by_stamp[(t.header.stamp.sec, t.header.stamp.nanosec)] = t.transform
+    ours.wait_for(
+        lambda o: any((m.header.stamp.sec, m.header.stamp.nanosec) in by_stamp for m in odoms), 10, "/odom"
+    )
+    matched = 0
+    for odom in list(odoms):
+        transform = by_stamp.get((odom.header.stamp.sec, odom.header.stamp.nanosec))
+        assert (odom.header.frame_id, odom.child_frame_id) == ("odom", "base_link")
+        if transform is None:
+            continue
+        p, o = odom.pose.pose.position, odom.pose.pose.orientation
+        tr, r = transform.translation, transform.rotation
+        assert max(abs(p.x - tr.x), abs(p.y - tr.y), abs(p.z - tr.z)) < 1e-9
+        assert max(abs(o.w - r.w), abs(o.x - r.x), abs(o.y - r.y), abs(o.z - r.z)) < 1e-9
+        matched += 1
+    print(f"\n/tf_static: {len(published)} frames; /tf and /odom agree on {matched} samples")
+    assert matched >= 1

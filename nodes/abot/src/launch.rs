@@ -31,6 +31,9 @@ pub struct LaunchConfig {
     pub use_sim_time: bool,
     #[serde(default)]
     pub dds: DdsConfig,
+    /// The graph's frame names, for every node (REP 105's `odom` and `base_link` by default).
+    #[serde(default)]
+    pub frames: abot_robot::tf::Frames,
     /// Seconds a node gets to exit after SIGINT before it is killed.
     #[serde(default = "default_shutdown_timeout")]
     pub shutdown_timeout_s: f64,
@@ -134,6 +137,7 @@ impl LaunchConfig {
     }
 
     fn validate(&self) -> Result<()> {
+        self.frames.validate().map_err(anyhow::Error::msg)?;
         if self.nodes.is_empty() {
             bail!("the graph has no nodes");
         }
@@ -416,6 +420,7 @@ fn start_node(
         namespace: node.namespace.clone(),
         use_sim_time: node.use_sim_time.unwrap_or(config.use_sim_time),
         dds: config.dds.clone(),
+        frames: config.frames.clone(),
         params: node.params.clone(),
     };
     let params_path = params_dir.join(format!("{}.yaml", node.name));

@@ -5,6 +5,8 @@
 
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
+use abot_msgs::time::from_ros_time;
+use abot_robot::tf::{Frames, TfBuffer};
 use nalgebra::{Quaternion, UnitQuaternion, Vector2, Vector3};
 
 /// Gains and limits of the approach law (launch-config parameters).
@@ -106,18 +108,42 @@ pub fn check_pose(pose: &PoseStamped) -> Result<(), String> {
     Ok(())
 }
 
+/// Where a goal's frame is: the graph's base and odom frames, or `/tf`.
+pub struct GoalFrames<'a> {
+    pub frames: &'a Frames,
+    /// The URDF's root link (the same rigid body as `frames.base`).
+    pub root: &'a str,
+    pub tf: &'a TfBuffer,
+}
+
 impl Goal {
-    /// The goal of a `/goal_pose` message in the odometry frame; `base` goals need odometry.
-    pub fn from_pose(pose: &PoseStamped, odometry: Option<&Odometry>, config: &ApproachConfig) -> Result<Goal, String> {
+    /// The goal of a `/goal_pose` message in the odometry frame. Goals in the base frame (or the
+    /// URDF's root) are placed with `/odom`; in any other frame, with the transform from it to
+    /// odom that `/tf` gives at the goal's stamp (the newest for stamp zero, tf2's convention), e.g.
+    /// a nav stack's `map` through its map → odom, or a camera's frame.
+    pub fn from_pose(
+        pose: &PoseStamped,
+        odometry: Option<&Odometry>,
+        frames: &GoalFrames,
+        config: &ApproachConfig,
+    ) -> Result<Goal, String> {
         check_pose(pose)?;
         let p = &pose.pose.position;
         let local = Vector2::new(p.x, p.y);
         let odometry = odometry.ok_or("a goal needs odometry (/odom), none yet")?;
         let (position, yaw) = base_pose(odometry);
+        let odom = &frames.frames.odom;
         let goal = match pose.header.frame_id.as_str() {
-            "base" | "base_link" => position + rotate(local, yaw),
-            "odom" => local,
-            other => return Err(format!("goal frame `{other}` unknown (base, odom)")),
+            f if f == frames.frames.base || f == frames.root => position + rotate(local, yaw),
+            f if f == odom => local,
+            other => {
+                let stamp = from_ros_time(&pose.header.stamp);
+                let at = (stamp != 0).then_some(stamp);
+                let placed = frames.tf.lookup(odom, other, at).map_err(|e| {
+                    format!("goal frame `{other}`: {e} (without /tf: `{}` or `{odom}`)", frames.frames.base)
+                })?;
+                (placed * nalgebra::Point3::new(p.x, p.y, p.z)).coords.xy()
+            }
         };
         let distance = (goal - position).norm();
         if distance.is_nan() || distance > config.max_distance {
@@ -167,6 +193,12 @@ mod tests {
         o
     }
 
+    fn no_tf() -> GoalFrames<'static> {
+        static FRAMES: std::sync::LazyLock<Frames> = std::sync::LazyLock::new(Frames::default);
+        static TF: std::sync::LazyLock<TfBuffer> = std::sync::LazyLock::new(TfBuffer::default);
+        GoalFrames { frames: &FRAMES, root: "base", tf: &TF }
+    }
+
     fn goal_msg(frame: &str, x: f64, y: f64) -> PoseStamped {
         let mut g = PoseStamped::default();
         g.header.frame_id = frame.into();
@@ -197,7 +229,7 @@ mod tests {
     fn base_goals_are_held_in_odom_so_they_stay_put_as_the_robot_moves() {
         let c = ApproachConfig::default();
         let start = odometry_at(1.0, 2.0, std::f64::consts::FRAC_PI_2);
-        let goal = Goal::from_pose(&goal_msg("base", 2.0, 0.0), Some(&start), &c).unwrap();
+        let goal = Goal::from_pose(&goal_msg("base", 2.0, 0.0), Some(&start), &no_tf(), &c).unwrap();
         assert!((goal.x - 1.0).abs() < 1e-12 && (goal.y - 4.0).abs() < 1e-12, "{goal:?}");
         let halfway = odometry_at(1.0, 3.0, std::f64::consts::FRAC_PI_2);
         let g = goal.in_base(&halfway);
@@ -209,10 +241,12 @@ mod tests {
     fn bad_goals_are_refused_with_reasons() {
         let c = ApproachConfig::default();
         let here = odometry_at(0.0, 0.0, 0.0);
-        assert!(Goal::from_pose(&goal_msg("map", 1.0, 0.0), Some(&here), &c).unwrap_err().contains("map"));
-        assert!(Goal::from_pose(&goal_msg("base", 1.0, 0.0), None, &c).unwrap_err().contains("odometry"));
-        assert!(Goal::from_pose(&goal_msg("odom", f64::NAN, 0.0), Some(&here), &c).unwrap_err().contains("finite"));
-        assert!(Goal::from_pose(&goal_msg("odom", 1e6, 0.0), Some(&here), &c).unwrap_err().contains("away"));
+        assert!(Goal::from_pose(&goal_msg("map", 1.0, 0.0), Some(&here), &no_tf(), &c).unwrap_err().contains("map"));
+        assert!(Goal::from_pose(&goal_msg("base", 1.0, 0.0), None, &no_tf(), &c).unwrap_err().contains("odometry"));
+        assert!(Goal::from_pose(&goal_msg("odom", f64::NAN, 0.0), Some(&here), &no_tf(), &c)
+            .unwrap_err()
+            .contains("finite"));
+        assert!(Goal::from_pose(&goal_msg("odom", 1e6, 0.0), Some(&here), &no_tf(), &c).unwrap_err().contains("away"));
     }
 
     #[test]

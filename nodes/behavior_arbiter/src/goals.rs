@@ -20,7 +20,8 @@ impl ArbiterCore {
         self.commands_applied = self.commands_applied.wrapping_add(1);
         self.changed = true;
         let walk = self.config.goal_skill.clone();
-        let verdict = Goal::from_pose(&goal, self.odometry.as_ref(), &self.config.approach).and_then(|g| {
+        let frames = GoalFrames { frames: &self.config.frames, root: self.model.root_link(), tf: &self.tf };
+        let verdict = Goal::from_pose(&goal, self.odometry.as_ref(), &frames, &self.config.approach).and_then(|g| {
             let walking_to = self.graph.skills.get(&walk).map(|s| s.to.clone());
             if self.runner_of(&self.state).is_some() && walking_to.as_deref() == Some(self.state.as_str()) {
                 return Ok(g);

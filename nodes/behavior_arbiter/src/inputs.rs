@@ -161,6 +161,33 @@ impl ArbiterCore {
     }
 
     /// The estimator's odometry (`/odom`), for goal approach.
+    /// Transforms (`/tf`, or `/tf_static` when `is_static`), each checked as tf2 checks them; a bad
+    /// one is refused and counted, the others of its message are kept.
+    pub fn on_tf(&mut self, message: &TFMessage, is_static: bool) -> Result<(), String> {
+        let mut refused = Vec::new();
+        for t in &message.transforms {
+            let (p, q) = (&t.transform.translation, &t.transform.rotation);
+            let stamp = from_ros_time(&t.header.stamp);
+            if let Err(e) = self.tf.set(
+                &t.header.frame_id,
+                &t.child_frame_id,
+                stamp,
+                [p.x, p.y, p.z],
+                [q.w, q.x, q.y, q.z],
+                is_static,
+            ) {
+                self.tf_rejected += 1;
+                self.tf_last_error.clone_from(&e);
+                refused.push(e);
+            }
+        }
+        if refused.is_empty() {
+            Ok(())
+        } else {
+            Err(refused.join("; "))
+        }
+    }
+
     pub fn on_odometry(&mut self, odometry: Odometry) {
         let (p, o) = (&odometry.pose.pose.position, &odometry.pose.pose.orientation);
         if [p.x, p.y, p.z, o.w, o.x, o.y, o.z].iter().all(|v| v.is_finite()) {

@@ -21,12 +21,14 @@ use abot_msgs::abot_msgs::msg::{
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Header;
+use abot_msgs::tf2_msgs::msg::TFMessage;
 use abot_msgs::time::{from_ros_time, to_ros_time, Nanos};
+use abot_robot::tf::{Frames, TfBuffer};
 use abot_robot::{NamedTargets, RobotModel};
 use nalgebra::{Quaternion, UnitQuaternion};
 
 pub use abot_robot::profile::LegPose;
-pub use approach::{ApproachConfig, Goal};
+pub use approach::{ApproachConfig, Goal, GoalFrames};
 pub use graph::{Behavior, GraphSpec, NearPose, ResumeSpec, SkillSpec, StateSpec};
 
 /// A restarted arbiter resumes holding only with the robot within this tilt (deg).
@@ -55,6 +57,8 @@ pub struct ArbiterConfig {
     /// the approach law of §3.3.2.
     pub goal_skill: String,
     pub approach: ApproachConfig,
+    /// The graph's frames: goals come in these, or in any frame `/tf` links to `odom`.
+    pub frames: Frames,
 }
 
 impl Default for ArbiterConfig {
@@ -64,9 +68,15 @@ impl Default for ArbiterConfig {
             limit_margin: 0.03,
             goal_skill: "walk".into(),
             approach: ApproachConfig::default(),
+            frames: Frames::default(),
         }
     }
 }
+
+/// How far a goal's stamp may lie outside the transforms `/tf` holds for it (then the nearest is
+/// used): a localization publishing map → odom at 1 Hz, or a goal stamped just after the newest
+/// odom → base (50 Hz), still places it.
+pub const GOAL_TF_TOLERANCE: Nanos = 1_000_000_000;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ArbiterError {
@@ -114,6 +124,11 @@ pub struct ArbiterCore {
     last_output: Option<JointTargets>,
     blend: Option<Blend>,
     odometry: Option<Odometry>,
+    /// `/tf` and `/tf_static`: where goals in other frames are placed from.
+    tf: TfBuffer,
+    /// Transforms refused (malformed, a loop), and the newest reason.
+    pub tf_rejected: u64,
+    pub tf_last_error: String,
     pending_goal: Option<PoseStamped>,
     goal: Option<Goal>,
     /// A goal was dropped: send the runner one zero velocity so it does not coast on the last.
@@ -211,6 +226,9 @@ impl ArbiterCore {
             last_output: None,
             blend: None,
             odometry: None,
+            tf: TfBuffer::new(abot_robot::tf::HISTORY, GOAL_TF_TOLERANCE),
+            tf_rejected: 0,
+            tf_last_error: String::new(),
             pending_goal: None,
             goal: None,
             goal_dropped: false,

@@ -8,6 +8,7 @@ use abot_msgs::abot_msgs::msg::{
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Bool;
+use abot_msgs::tf2_msgs::msg::TFMessage;
 use abot_msgs::time::{from_ros_time, Nanos};
 use abot_msgs::topic::Topic;
 use abot_msgs::topics;
@@ -27,6 +28,9 @@ struct Arbiter {
     cmd_vel: CmdVelSubscription,
     odometry: Subscription<Odometry>,
     goals: Subscription<PoseStamped>,
+    /// Where goals in other frames are placed from (a nav stack's map → odom, the robot's own).
+    tf: Subscription<TFMessage>,
+    tf_static: Subscription<TFMessage>,
     tracker_status: Subscription<TrackingStatus>,
     /// The bridge's report (a restarted or stalled arbiter resumes from it), the newest kept.
     bridge_status: Subscription<BridgeStatus>,
@@ -45,6 +49,7 @@ struct Config {
     core: ArbiterCore,
     rate_hz: f64,
     cmd_vel_stamped: bool,
+    cmd_vel_frames: Vec<String>,
 }
 
 fn load_graph(param: serde_yaml::Value) -> Result<GraphSpec> {
@@ -102,6 +107,7 @@ impl NodeMain for Arbiter {
             limit_margin: p.get_in_range("limit_margin", defaults.limit_margin, 0.0, 0.5)?,
             goal_skill: p.get("goal_skill", defaults.goal_skill.clone())?,
             approach: approach_config(p)?,
+            frames: p.frames().clone(),
         };
         // The state graph: inline in the launch config, or the path of a YAML file holding it.
         let graph = load_graph(p.require("graph")?)?;
@@ -109,10 +115,11 @@ impl NodeMain for Arbiter {
         let motions = motion_names(&p.get::<String>("motions", "motions".to_string())?)?;
         // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
         let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
+        let cmd_vel_frames = abot_runtime::cmd_vel::base_frames(p.frames(), &model);
         let rate_hz = model.profile().rates.decision_hz;
         let mut core = ArbiterCore::new(model, graph, config)?;
         core.set_motions(motions);
-        Ok(Config { core, rate_hz, cmd_vel_stamped })
+        Ok(Config { core, rate_hz, cmd_vel_stamped, cmd_vel_frames })
     }
 
     fn connect(c: Config, node: &mut DdsNode) -> Result<Self> {
@@ -132,9 +139,11 @@ impl NodeMain for Arbiter {
             lowstate: Subscription::on(node, topics::LOWSTATE, 10)?,
             commands: Subscription::on(node, topics::BEHAVIOR_COMMAND, 10)?,
             estop: Subscription::on(node, topics::ESTOP, 10)?,
-            cmd_vel: CmdVelSubscription::new(node, topics::CMD_VEL.name, c.cmd_vel_stamped)?,
+            cmd_vel: CmdVelSubscription::new(node, topics::CMD_VEL.name, c.cmd_vel_stamped, c.cmd_vel_frames)?,
             odometry: Subscription::on(node, topics::ODOM, 10)?,
             goals: Subscription::on(node, topics::GOAL_POSE, 10)?,
+            tf: Subscription::on(node, topics::TF, 100)?,
+            tf_static: Subscription::on(node, topics::TF_STATIC, 10)?,
             tracker_status: Subscription::on(node, topics::TRACKING_STATUS, 10)?,
             bridge_status: Subscription::on(node, topics::BRIDGE_STATUS, 10)?,
             bridge_report: None,
@@ -200,6 +209,7 @@ impl NodeMain for Arbiter {
             let mut state = self.core.behavior_state(now);
             state.inputs = vec![self.lowstate.stats(), self.commands.stats(), self.estop.stats(), self.cmd_vel.stats()];
             state.inputs.extend([self.odometry.stats(), self.goals.stats(), self.tracker_status.stats()]);
+            state.inputs.extend([self.tf.stats(), self.tf_static.stats()]);
             state.inputs.extend(self.runners.iter_mut().map(|(_, sub)| sub.stats()));
             self.state.publish(state);
         }
@@ -264,6 +274,9 @@ impl Arbiter {
         for odom in self.odometry.drain() {
             core.on_odometry(odom);
         }
+        // Transforms before goals: a goal may come with the transform that places it.
+        self.tf_static.for_each(|m| core.on_tf(&m, true));
+        self.tf.for_each(|m| core.on_tf(&m, false));
         self.goals.for_each(|goal| {
             log::info!("goal ({:.2}, {:.2}) in `{}`", goal.pose.position.x, goal.pose.position.y, goal.header.frame_id);
             core.on_goal(goal)

@@ -229,8 +229,10 @@ fn a_move_commanded_before_any_robot_state_starts_when_the_state_arrives() {
 // ---- Runner states, blending, safety gating and goals, on the shipped graph ----
 
 use abot_msgs::abot_msgs::msg::JointTargets;
+use abot_msgs::geometry_msgs::msg::TransformStamped;
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
+use abot_msgs::tf2_msgs::msg::TFMessage;
 
 const SHIPPED: &str = include_str!("../../../launch_configs/behavior_graph.yaml");
 
@@ -576,6 +578,55 @@ fn a_goal_walks_from_standing_and_any_command_interrupts_it() {
     assert!(a.goal().is_none());
     assert_eq!(out.goal_velocity.map(|u| u.linear.x), Some(0.0));
     assert_eq!(a.state(), "stand");
+}
+
+fn transform(parent: &str, child: &str, at: Nanos, x: f64, y: f64, yaw: f64) -> TFMessage {
+    let q = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+    let mut t = TransformStamped::default();
+    (t.header.frame_id, t.header.stamp, t.child_frame_id) = (parent.into(), to_ros_time(at), child.into());
+    (t.transform.translation.x, t.transform.translation.y) = (x, y);
+    let r = &mut t.transform.rotation;
+    (r.w, r.x, r.y, r.z) = (q.w, q.i, q.j, q.k);
+    TFMessage { transforms: vec![t] }
+}
+
+#[test]
+fn a_goal_in_any_frame_tf_links_to_odom_is_placed_with_tf_and_others_are_refused() {
+    let goal_in = |frame: &str, x: f64, y: f64, at: Nanos| {
+        let mut goal = PoseStamped::default();
+        (goal.header.frame_id, goal.header.stamp) = (frame.into(), to_ros_time(at));
+        (goal.pose.position.x, goal.pose.position.y, goal.pose.orientation.w) = (x, y, 1.0);
+        goal
+    };
+    let mut a = standing_arbiter();
+    let t = 3020 * MS;
+    a.on_odometry(odometry_at(0.0));
+    // A nav stack's map, odom 5 m east of its origin and turned 90°: map (5, 2) is odom (2, 0).
+    a.on_tf(&transform("map", "odom", t - 500 * MS, 5.0, 0.0, std::f64::consts::FRAC_PI_2), false).unwrap();
+    a.on_goal(goal_in("map", 5.0, 2.0, 0)).unwrap();
+    tick(&mut a, t, Some((0.0, 40.0)));
+    assert_eq!(a.state(), "locomotion");
+    let goal = a.goal().expect("placed");
+    assert!((goal.x - 2.0).abs() < 1e-9 && goal.y.abs() < 1e-9, "{goal:?}");
+
+    // A frame no transform knows, and one too old for the stamp: refused, saying why.
+    a.on_goal(goal_in("elsewhere", 1.0, 0.0, 0)).unwrap();
+    tick(&mut a, t + 20 * MS, Some((0.0, 40.0)));
+    let state = a.behavior_state(t + 20 * MS);
+    assert!(!state.last_command_accepted && state.reason.contains("`elsewhere`"), "{}", state.reason);
+    a.on_goal(goal_in("map", 5.0, 2.0, t + 5000 * MS)).unwrap();
+    tick(&mut a, t + 40 * MS, Some((0.0, 40.0)));
+    let state = a.behavior_state(t + 40 * MS);
+    assert!(!state.last_command_accepted && state.reason.contains("after the newest"), "{}", state.reason);
+
+    // A malformed transform is refused and counted; the buffer keeps the good ones.
+    let mut bad = transform("map", "odom", t, 0.0, 0.0, 0.0);
+    bad.transforms[0].transform.rotation.w = 0.0;
+    assert!(a.on_tf(&bad, false).unwrap_err().contains("unit quaternion"));
+    assert_eq!(a.tf_rejected, 1);
+    a.on_goal(goal_in("map", 5.0, 2.0, 0)).unwrap();
+    tick(&mut a, t + 60 * MS, Some((0.0, 40.0)));
+    assert!(a.behavior_state(t + 60 * MS).last_command_accepted);
 }
 
 #[test]

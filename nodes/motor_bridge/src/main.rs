@@ -11,8 +11,10 @@
 use std::time::Duration;
 
 use abot_msgs::abot_msgs::msg::{BehaviorCommand, BridgeStatus, JointTargets, LowCmd, LowState};
+use abot_msgs::geometry_msgs::msg::{Quaternion, Transform, TransformStamped, Vector3};
 use abot_msgs::sensor_msgs::msg::JointState;
-use abot_msgs::std_msgs::msg::{Bool, Header};
+use abot_msgs::std_msgs::msg::{Bool, Header, String as RosString};
+use abot_msgs::tf2_msgs::msg::TFMessage;
 use abot_msgs::time::{from_ros_time, to_ros_time, Nanos};
 use abot_msgs::topics;
 use abot_runtime::node_main::{every_nth, NodeMain, Schedule, Tick};
@@ -29,6 +31,8 @@ struct Io {
     lowcmd: Publisher<LowCmd>,
     relay: Publisher<LowState>,
     joint_states: Publisher<JointState>,
+    tf_static: Publisher<TFMessage>,
+    description: Publisher<RosString>,
     status: Publisher<BridgeStatus>,
 }
 
@@ -44,6 +48,8 @@ struct Bridge {
     /// Lockstep: whether the arbiter answers (waiting for an absent arbiter would only slow the
     /// sim down).
     arbiter_present: bool,
+    /// The robot's description (URDF) and fixed frames, published (latched) at the first tick.
+    robot: Option<(String, Vec<abot_robot::FixedFrame>)>,
 }
 
 struct Config {
@@ -55,6 +61,7 @@ struct Config {
     /// again); for robot state, the debounce.
     command_handover: Duration,
     state_handover: Duration,
+    robot: (String, Vec<abot_robot::FixedFrame>),
 }
 
 impl NodeMain for Bridge {
@@ -79,6 +86,7 @@ impl NodeMain for Bridge {
             model.motor_order()
         );
         let state_handover = Duration::from_secs_f64(config.lowstate_debounce_ticks as f64 / rates.motor_hz);
+        let robot = (model.urdf().to_string(), abot_robot::tf::static_frames(&model, p.frames()));
         let command_handover = Duration::from_nanos(config.damp_after as u64);
         Ok(Config {
             core: BridgeCore::new(&model, config)?,
@@ -86,6 +94,7 @@ impl NodeMain for Bridge {
             decision_period: rates.decision_period_ns(),
             command_handover,
             state_handover,
+            robot,
         })
     }
 
@@ -101,6 +110,8 @@ impl NodeMain for Bridge {
             lowcmd: Publisher::on(node, topics::TUTU_LOWCMD)?,
             relay: Publisher::on(node, topics::LOWSTATE)?,
             joint_states: Publisher::on(node, topics::JOINT_STATES)?,
+            tf_static: Publisher::on(node, topics::TF_STATIC)?,
+            description: Publisher::on(node, topics::ROBOT_DESCRIPTION)?,
             status: Publisher::on(node, topics::BRIDGE_STATUS)?,
         };
         let (core, motor_hz, decision_period) = (c.core, c.motor_hz, c.decision_period);
@@ -112,6 +123,7 @@ impl NodeMain for Bridge {
             decision_period,
             pending: None,
             arbiter_present: false,
+            robot: Some(c.robot),
         })
     }
 
@@ -135,6 +147,10 @@ impl NodeMain for Bridge {
 
     fn tick(&mut self, tick: &Tick) {
         let now = tick.now;
+        if let Some((urdf, frames)) = self.robot.take() {
+            self.io.description.publish(RosString { data: urdf });
+            self.io.tf_static.publish(static_transforms(&frames, now));
+        }
         // The arbiter followed stays followed until this bridge has actually damped for lack of
         // its commands (the handover time runs from then, on any clock).
         if !matches!(self.publishing.last_watchdog, Watchdog::Damping | Watchdog::Passive) {
@@ -284,6 +300,25 @@ impl Publishing {
         }
         self.ticks += 1;
     }
+}
+
+/// `/tf_static`: the robot's fixed frames, one message (as tf2's static broadcaster sends them).
+fn static_transforms(frames: &[abot_robot::FixedFrame], now: Nanos) -> TFMessage {
+    let transforms = frames
+        .iter()
+        .map(|f| {
+            let (t, q) = (f.pose.translation.vector, f.pose.rotation.quaternion());
+            TransformStamped {
+                header: Header { stamp: to_ros_time(now), frame_id: f.parent.clone() },
+                child_frame_id: f.child.clone(),
+                transform: Transform {
+                    translation: Vector3 { x: t.x, y: t.y, z: t.z },
+                    rotation: Quaternion { x: q.i, y: q.j, z: q.k, w: q.w },
+                },
+            }
+        })
+        .collect();
+    TFMessage { transforms }
 }
 
 fn status(core: &BridgeCore, watchdog: Watchdog, now: Nanos, rate: Option<&RateLoop>) -> BridgeStatus {

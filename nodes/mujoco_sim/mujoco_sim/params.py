@@ -93,6 +93,7 @@ _TOP_TYPES: dict[str, tuple[type, ...]] = {
     "namespace": (str,),
     "use_sim_time": (bool,),
     "dds": (dict,),
+    "frames": (dict,),  # the graph's frame names: the sim's ground truth is in its own (world, base)
     "params": (dict,),
 }
 

@@ -11,11 +11,13 @@ pub mod onnx_backend;
 
 use abot_estimator::{BaseEstimate, BaseEstimator, EstimatorConfig};
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, LowState};
-use abot_msgs::geometry_msgs::msg::{Twist, Vector3 as RosVector3};
+use abot_msgs::geometry_msgs::msg::{Transform, TransformStamped, Twist, Vector3 as RosVector3};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::std_msgs::msg::Header;
+use abot_msgs::tf2_msgs::msg::TFMessage;
 use abot_msgs::time::Nanos;
 use abot_msgs::time::{from_ros_time, to_ros_time};
+use abot_robot::tf::Frames;
 use abot_robot::RobotModel;
 use nalgebra::Vector3;
 
@@ -77,6 +79,8 @@ impl LocomotionBackend for TrotGait {
 pub struct RunnerOutput {
     pub targets: JointTargets,
     pub odometry: Odometry,
+    /// `/tf`: the same pose as `odometry`, odom → base.
+    pub transform: TFMessage,
 }
 
 pub struct LocomotionCore {
@@ -103,6 +107,8 @@ pub struct LocomotionCore {
     /// Backend errors since start, and the newest.
     pub backend_errors: u64,
     pub last_backend_error: String,
+    /// The frames of `/odom` and `/tf` (the graph's; REP 105's by default).
+    pub frames: Frames,
 }
 
 impl LocomotionCore {
@@ -130,6 +136,7 @@ impl LocomotionCore {
             executed: (Vector3::zeros(), CommandSource::None),
             backend_errors: 0,
             last_backend_error: String::new(),
+            frames: Frames::default(),
         }
     }
 
@@ -212,7 +219,9 @@ impl LocomotionCore {
             kd: command.kd,
             tau_ff: command.tau_ff,
         };
-        Some(RunnerOutput { targets, odometry: odometry(estimate, header) })
+        let odometry = odometry(estimate, header, &self.frames);
+        let transform = transform(&odometry);
+        Some(RunnerOutput { targets, odometry, transform })
     }
 
     pub fn status(&self, now: Nanos) -> LocomotionStatus {
@@ -241,10 +250,11 @@ impl LocomotionCore {
     }
 }
 
-/// `/odom`: the estimator's dead-reckoned pose and body-frame twist, frame `odom` → `base`.
-fn odometry(estimate: &BaseEstimate, mut header: Header) -> Odometry {
-    header.frame_id = "odom".into();
-    let mut odom = Odometry { header, child_frame_id: "base".into(), ..Default::default() };
+/// `/odom`: the estimator's dead-reckoned pose and body-frame twist, frame odom → base (the
+/// graph's names).
+fn odometry(estimate: &BaseEstimate, mut header: Header, frames: &Frames) -> Odometry {
+    header.frame_id = frames.odom.clone();
+    let mut odom = Odometry { header, child_frame_id: frames.base.clone(), ..Default::default() };
     let (p, o) = (&estimate.position, estimate.orientation.quaternion());
     let pose = &mut odom.pose.pose;
     (pose.position.x, pose.position.y, pose.position.z) = (p.x, p.y, p.z);
@@ -254,4 +264,17 @@ fn odometry(estimate: &BaseEstimate, mut header: Header) -> Odometry {
     (twist.linear.x, twist.linear.y, twist.linear.z) = (v.x, v.y, v.z);
     (twist.angular.x, twist.angular.y, twist.angular.z) = (w.x, w.y, w.z);
     odom
+}
+
+/// `/tf`'s odom → base: the pose of `/odom`, same stamp and frames (REP 105: the estimator that
+/// publishes odometry publishes its transform).
+fn transform(odom: &Odometry) -> TFMessage {
+    let (p, o) = (&odom.pose.pose.position, &odom.pose.pose.orientation);
+    TFMessage {
+        transforms: vec![TransformStamped {
+            header: odom.header.clone(),
+            child_frame_id: odom.child_frame_id.clone(),
+            transform: Transform { translation: RosVector3 { x: p.x, y: p.y, z: p.z }, rotation: o.clone() },
+        }],
+    }
 }

@@ -8,6 +8,7 @@ use abot_estimator::EstimatorConfig;
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, LowState};
 use abot_msgs::geometry_msgs::msg::Twist;
 use abot_msgs::nav_msgs::msg::Odometry;
+use abot_msgs::tf2_msgs::msg::TFMessage;
 use abot_msgs::time::{from_ros_time, Nanos};
 use abot_msgs::topics;
 use abot_robot::profile::CommandEnvelope;
@@ -26,6 +27,7 @@ struct Locomotion {
     behavior: Subscription<BehaviorState>,
     targets: Publisher<JointTargets>,
     odom: Publisher<Odometry>,
+    tf: Publisher<TFMessage>,
     status: Publisher<LocomotionStatus>,
 }
 
@@ -34,6 +36,7 @@ struct Config {
     core: LocomotionCore,
     rate_hz: f64,
     cmd_vel_stamped: bool,
+    cmd_vel_frames: Vec<String>,
 }
 
 fn gait_config(p: &mut Parameters) -> Result<GaitConfig> {
@@ -85,6 +88,7 @@ impl NodeMain for Locomotion {
         let state_stale = p.millis("state_stale_ms", 100.0, 1.0, 10_000.0)?;
         // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
         let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
+        let cmd_vel_frames = abot_runtime::cmd_vel::base_frames(p.frames(), &model);
         // The robot's command envelope (its profile): the limits and accelerations the gait supports.
         let envelope = model.profile().command_envelope.clone();
         let limits = limits(p, envelope.clone())?;
@@ -103,18 +107,20 @@ impl NodeMain for Locomotion {
         log::info!("locomotion runner: backend `{backend_name}`");
         let mut core = LocomotionCore::new(model, backend, limits, estimator);
         core.state_stale_after = state_stale.as_nanos() as Nanos;
-        Ok(Config { core, rate_hz, cmd_vel_stamped })
+        core.frames = p.frames().clone();
+        Ok(Config { core, rate_hz, cmd_vel_stamped, cmd_vel_frames })
     }
 
     fn connect(c: Config, node: &mut DdsNode) -> Result<Self> {
         Ok(Locomotion {
             lowstate: Subscription::on(node, topics::LOWSTATE, 10)?,
             // Written by nav stacks, teleop and `ros2 topic pub`: any sensible QoS.
-            cmd_vel: CmdVelSubscription::new(node, topics::CMD_VEL.name, c.cmd_vel_stamped)?,
+            cmd_vel: CmdVelSubscription::new(node, topics::CMD_VEL.name, c.cmd_vel_stamped, c.cmd_vel_frames)?,
             goal_vel: Subscription::on(node, topics::BEHAVIOR_CMD_VEL, 10)?,
             behavior: Subscription::on(node, topics::BEHAVIOR_STATE, 10)?,
             targets: Publisher::on(node, topics::JOINT_TARGETS_LOCOMOTION)?,
             odom: Publisher::on(node, topics::ODOM)?,
+            tf: Publisher::on(node, topics::TF)?,
             status: Publisher::on(node, topics::LOCOMOTION_STATUS)?,
             core: c.core,
             rate_hz: c.rate_hz,
@@ -143,6 +149,7 @@ impl NodeMain for Locomotion {
         if let Some(out) = core.step(now) {
             self.targets.publish(out.targets);
             self.odom.publish(out.odometry);
+            self.tf.publish(out.transform);
         }
         if tick.every(every_nth(self.rate_hz, &topics::LOCOMOTION_STATUS)) {
             let mut out = core.status(now);

@@ -13,6 +13,7 @@ use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, UnitQ
 mod command;
 mod leg_ik;
 pub mod profile;
+pub mod tf;
 
 pub use command::{JointCommand, NamedTargets};
 pub use leg_ik::LegGeometry;
@@ -129,6 +130,16 @@ pub struct RobotModel {
     legs: Vec<Leg>,
     total_mass: f64,
     profile: profile::RobotProfile,
+    /// The URDF as read (`/robot_description`).
+    urdf: std::sync::Arc<str>,
+}
+
+/// A fixed joint of the URDF: `child`'s pose in `parent`, for all time (`/tf_static`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FixedFrame {
+    pub parent: String,
+    pub child: String,
+    pub pose: Isometry3<f64>,
 }
 
 /// Link poses from one FK evaluation, in the base frame.
@@ -258,6 +269,7 @@ impl RobotModel {
             legs: Vec::new(),
             total_mass,
             profile,
+            urdf: text.into(),
         };
         model.legs = LEG_NAMES.iter().map(|leg| model.find_leg(leg)).collect::<Result<_, _>>()?;
         model.check_profile().map_err(ModelError::Profile)?;
@@ -374,6 +386,31 @@ impl RobotModel {
 
     pub fn link_names(&self) -> impl Iterator<Item = &str> {
         self.links.iter().map(|l| l.name.as_str())
+    }
+
+    /// The root link (the trunk): every pose of this crate is in its frame.
+    pub fn root_link(&self) -> &str {
+        &self.links[self.topological[0]].name
+    }
+
+    /// Every fixed joint of the URDF (feet, IMU, LiDAR, cameras), parents before children.
+    pub fn fixed_frames(&self) -> Vec<FixedFrame> {
+        self.topological
+            .iter()
+            .filter_map(|&i| {
+                let joint = &self.joints[self.links[i].parent_joint?];
+                matches!(joint.kind, JointKind::Fixed).then(|| FixedFrame {
+                    parent: self.links[joint.parent_link].name.clone(),
+                    child: self.links[i].name.clone(),
+                    pose: joint.origin,
+                })
+            })
+            .collect()
+    }
+
+    /// The URDF's text, as read.
+    pub fn urdf(&self) -> &str {
+        &self.urdf
     }
 
     pub fn limits(&self, joint: usize) -> &JointLimits {

@@ -4,12 +4,11 @@
 
 use abot_msgs::abot_msgs::msg::InputStats;
 use abot_msgs::geometry_msgs::msg::{Twist, TwistStamped};
+use abot_robot::tf::Frames;
+use abot_robot::RobotModel;
 use ros2_client::Node;
 
 use crate::{RuntimeError, Subscription};
-
-/// Frames a stamped velocity may be given in: the robot's base (REP 105 `base_link`), or none.
-pub const BASE_FRAMES: [&str; 3] = ["", "base_link", "base"];
 
 /// Samples each reader keeps between two 50 Hz ticks: a planner sends one per tick at most, but a
 /// burst (or a flood to be counted) must not be dropped unseen while the node is busy.
@@ -18,13 +17,21 @@ const DEPTH: usize = 32;
 /// A velocity-command subscription that accepts every sensible publisher (`Subscription::from_any`).
 pub enum CmdVelSubscription {
     Plain(Subscription<Twist>),
-    Stamped(Subscription<TwistStamped>),
+    /// With the frames a velocity may be given in.
+    Stamped(Subscription<TwistStamped>, Vec<String>),
+}
+
+/// Frames a stamped velocity may be given in: the graph's base frame (REP 105 `base_link`), the
+/// URDF's root link (the same body), or none.
+pub fn base_frames(frames: &Frames, model: &RobotModel) -> Vec<String> {
+    vec![String::new(), frames.base.clone(), model.root_link().to_string()]
 }
 
 impl CmdVelSubscription {
-    pub fn new(node: &mut Node, topic: &str, stamped: bool) -> Result<Self, RuntimeError> {
+    /// `base_frames`: see [`base_frames`]; used when `stamped`.
+    pub fn new(node: &mut Node, topic: &str, stamped: bool, base_frames: Vec<String>) -> Result<Self, RuntimeError> {
         Ok(if stamped {
-            CmdVelSubscription::Stamped(Subscription::from_any(node, topic, DEPTH)?)
+            CmdVelSubscription::Stamped(Subscription::from_any(node, topic, DEPTH)?, base_frames)
         } else {
             CmdVelSubscription::Plain(Subscription::from_any(node, topic, DEPTH)?)
         })
@@ -35,11 +42,11 @@ impl CmdVelSubscription {
     pub fn for_each(&mut self, mut check: impl FnMut(Twist) -> Result<(), String>) {
         match self {
             CmdVelSubscription::Plain(sub) => sub.for_each(check),
-            CmdVelSubscription::Stamped(sub) => sub.for_each(|m| {
-                if !BASE_FRAMES.contains(&m.header.frame_id.as_str()) {
+            CmdVelSubscription::Stamped(sub, frames) => sub.for_each(|m| {
+                if !frames.contains(&m.header.frame_id) {
                     return Err(format!(
-                        "TwistStamped in frame `{}`: velocities must be in the robot's base frame (base_link)",
-                        m.header.frame_id
+                        "TwistStamped in frame `{}`: velocities must be in the robot's base frame ({})",
+                        m.header.frame_id, frames[1]
                     ));
                 }
                 check(m.twist)
@@ -50,7 +57,7 @@ impl CmdVelSubscription {
     pub fn stats(&mut self) -> InputStats {
         match self {
             CmdVelSubscription::Plain(sub) => sub.stats(),
-            CmdVelSubscription::Stamped(sub) => sub.stats(),
+            CmdVelSubscription::Stamped(sub, _) => sub.stats(),
         }
     }
 }

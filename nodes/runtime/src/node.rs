@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use abot_msgs::rosgraph_msgs::msg::Clock as ClockMsg;
+use abot_robot::tf::Frames;
 use ros2_client::{Context, Node};
 use serde::{Deserialize, Serialize};
 
@@ -26,6 +27,9 @@ pub struct NodeFile {
     pub use_sim_time: bool,
     #[serde(default)]
     pub dds: DdsConfig,
+    /// The graph's frame names (REP 105's unless the launch config says otherwise).
+    #[serde(default)]
+    pub frames: Frames,
     #[serde(default)]
     pub params: serde_yaml::Value,
 }
@@ -38,6 +42,7 @@ impl NodeFile {
             namespace: String::new(),
             use_sim_time: false,
             dds: DdsConfig::loopback(),
+            frames: Frames::default(),
             params: serde_yaml::Value::Null,
         }
     }
@@ -79,8 +84,9 @@ impl NodeSetup {
 
     pub fn from_node_file(file: NodeFile) -> Result<NodeSetup, RuntimeError> {
         crate::logging::init(&file.name);
+        file.frames.validate().map_err(RuntimeError::Config)?;
         Ok(NodeSetup {
-            params: Parameters::new(&file.name, &file.params)?,
+            params: Parameters::new(&file.name, &file.params)?.with_frames(file.frames),
             name: file.name,
             namespace: if file.namespace.is_empty() { "/".into() } else { file.namespace },
             use_sim_time: file.use_sim_time,

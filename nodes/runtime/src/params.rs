@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
+use abot_robot::tf::Frames;
 use abot_robot::RobotModel;
 
 use serde::de::DeserializeOwned;
@@ -17,6 +18,7 @@ pub struct Parameters {
     node: String,
     given: BTreeMap<String, Value>,
     declared: Vec<String>,
+    frames: Frames,
 }
 
 impl Parameters {
@@ -37,7 +39,18 @@ impl Parameters {
                 return Err(RuntimeError::Parameter(format!("{node}: `params` must be a mapping, got {other:?}")));
             }
         }
-        Ok(Parameters { node: node.to_string(), given, declared: Vec::new() })
+        Ok(Parameters { node: node.to_string(), given, declared: Vec::new(), frames: Frames::default() })
+    }
+
+    /// With the graph's frame names (the params file's `frames`).
+    pub fn with_frames(mut self, frames: Frames) -> Self {
+        self.frames = frames;
+        self
+    }
+
+    /// The graph's frame names (the launch config's `frames`, REP 105's by default).
+    pub fn frames(&self) -> &Frames {
+        &self.frames
     }
 
     /// Declares `name` with a default; returns the given value or the default.
