@@ -7,6 +7,10 @@ use std::time::Duration;
 
 use abot_integration::graph::{start_standing, GraphRun, Observer, Truth};
 use abot_msgs::abot_msgs::msg::LowCmd;
+use abot_msgs::geometry_msgs::msg::TransformStamped;
+use abot_msgs::tf2_msgs::msg::TFMessage;
+use abot_msgs::topics;
+use abot_runtime::time::to_ros_time;
 use abot_runtime::time::Nanos;
 
 const CONFIG: &str = "launch_configs/sim_walk.yaml";
@@ -343,8 +347,18 @@ fn estop_while_walking_damps_and_the_robot_comes_down_without_tipping() {
     assert!(graph.stop(), "{}", graph.dump());
 }
 
+/// A nav stack's `map` → `odom` (x, y, yaw) on `/tf`, as its localization publishes it.
+fn map_to_odom(at: Nanos, (x, y, yaw): (f64, f64, f64)) -> TFMessage {
+    let mut t = TransformStamped::default();
+    (t.header.frame_id, t.header.stamp, t.child_frame_id) = ("map".into(), to_ros_time(at), "odom".into());
+    (t.transform.translation.x, t.transform.translation.y) = (x, y);
+    let (s, c) = (yaw / 2.0).sin_cos();
+    (t.transform.rotation.w, t.transform.rotation.z) = (c, s);
+    TFMessage { transforms: vec![t] }
+}
+
 #[test]
-fn a_goal_two_metres_ahead_is_reached_within_15_cm() {
+fn a_goal_two_metres_ahead_given_in_a_map_frame_on_tf_is_reached_within_15_cm() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (mut graph, mut obs) = walking();
     // From standing: the goal itself switches to locomotion (by the graph's `walk` skill).
@@ -352,7 +366,21 @@ fn a_goal_two_metres_ahead_is_reached_within_15_cm() {
     obs.wait_sim_time(obs.sim_time() + SEC, WALL);
     assert!(obs.wait_until(WALL, |o| !o.odometry.is_empty()));
     let origin = *obs.truth.last().unwrap();
-    obs.goal("base", 2.0, 0.0);
+    // The goal 2 m ahead of the robot, given in a `map` where odom sits at (3, -1), turned 0.7 rad:
+    // the test is the localization that publishes map → odom on /tf (a few times, 10 Hz).
+    let map = (3.0, -1.0, 0.7);
+    let here = &obs.odometry.last().unwrap().pose.pose;
+    let o = &here.orientation;
+    let heading =
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(o.w, o.x, o.y, o.z)).euler_angles().2;
+    let ahead = nalgebra::Vector2::new(here.position.x + 2.0 * heading.cos(), here.position.y + 2.0 * heading.sin());
+    let in_map = nalgebra::Rotation2::new(map.2) * ahead + nalgebra::Vector2::new(map.0, map.1);
+    let mut tf = obs.publisher(topics::TF);
+    for _ in 0..3 {
+        tf.publish(map_to_odom(obs.sim_time(), map));
+        obs.wait_until(Duration::from_millis(100), |_| false);
+    }
+    obs.goal("map", in_map.x, in_map.y);
     let reached = obs.wait_until(WALL, |o| {
         o.states.last().is_some_and(|s| s.reason == "goal reached") || o.sim_time() > origin.time + 20 * SEC
     });
@@ -373,7 +401,7 @@ fn a_goal_two_metres_ahead_is_reached_within_15_cm() {
     };
     let true_travel = (end.position - origin.position).xy().norm();
     println!(
-        "goal 2 m ahead: ended {miss:.3} m from it (limit 0.15), reached in {took:?} s; travelled {true_travel:.3} m, \
+        "goal 2 m ahead, given in map: ended {miss:.3} m from it (limit 0.15), reached in {took:?} s; travelled {true_travel:.3} m, \
          odometry says {odom_travel:.3} m"
     );
     print_transitions(&obs);
