@@ -664,3 +664,37 @@ def test_dds_echo_exits_on_sigterm(ros_domain):
         if echo.poll() is None:
             echo.kill()
             echo.wait()
+
+
+@pytest.mark.parametrize("store", ["ROS2_JAZZY", "ROS2_HUMBLE"])
+def test_every_standard_type_matches_ros2_field_for_field(store):
+    """Every type of msgs/std (written from the documented layouts) against rosbags' copy of that
+    ROS 2 release's definitions: same fields, same order, same types and array shapes, same
+    constants."""
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(getattr(Stores, store))
+    checked = []
+    for name, cls in msgs.all_types().items():
+        s = cls.__ros_spec__
+        if s.package == "abot_msgs":
+            continue
+        consts, fields = ts.fielddefs[f"{s.package}/msg/{s.name}"]
+        theirs = []
+        for fname, (kind, detail) in fields:
+            if kind.name == "BASE":
+                theirs.append((fname, detail[0], None, None))
+            elif kind.name == "NAME":
+                theirs.append((fname, detail.replace("/msg/", "/"), None, None))
+            else:
+                (ekind, edetail), length = detail
+                base = edetail[0] if ekind.name == "BASE" else edetail.replace("/msg/", "/")
+                shape = "fixed" if kind.name == "ARRAY" else "sequence"
+                theirs.append((fname, base, shape, length or None))
+        ours = [(f.name, f.type.base, f.type.array, f.type.length) for f in s.fields]
+        ours = [(n, {"byte": "octet", "char": "uint8"}.get(b, b), a, ln) for n, b, a, ln in ours]
+        theirs = [(n, {"byte": "octet", "char": "uint8"}.get(b, b), a, ln) for n, b, a, ln in theirs]
+        assert ours == theirs, f"{name}: ours {ours}\nROS 2 {store}: {theirs}"
+        assert sorted((c.name, c.value) for c in s.constants) == sorted((c[0], c[2]) for c in consts), name
+        checked.append(name)
+    assert "tf2_msgs/TFMessage" in checked and len(checked) >= 20, checked
