@@ -96,7 +96,7 @@ pub fn latency(seconds: f64, rate: f64) -> Result<ExitCode> {
 fn report(label: &str, periods: &[i64], period: i64, missed: u64) {
     let jitter = summarize(periods.iter().map(|p| (p - period).abs()));
     println!(
-        "{label:<34} {:>7} {:>10.1} {:>10.1} {:>10.1} {:>8}",
+        "{label:<46} {:>7} {:>10.1} {:>10.1} {:>10.1} {:>8}",
         periods.len(),
         jitter.p50 as f64 / 1e3,
         jitter.p99 as f64 / 1e3,
@@ -106,10 +106,13 @@ fn report(label: &str, periods: &[i64], period: i64, missed: u64) {
 }
 
 /// `abot bench bridge`: the motor bridge's 200 Hz loop on absolute deadlines (with its real per-tick
-/// work: core tick, CDR encoding, DDS publish) beside a naive `sleep(period)` loop doing the same.
+/// work: core tick, CDR encoding, DDS publish) beside a naive `sleep(period)` loop doing the same,
+/// then under each real-time setting a robot config can ask for (`realtime:` of a launch config
+/// node), side by side in one run. A setting the system refuses is said, and its row runs without it.
 pub fn bridge(seconds: f64) -> Result<ExitCode> {
     use abot_msgs::abot_msgs::msg::{LowCmd, LowState};
     use abot_robot::RobotModel;
+    use abot_runtime::realtime::RealtimeConfig;
     use abot_runtime::time::monotonic_ns;
     use abot_runtime::{qos, Publisher, RateLoop};
     use motor_bridge::{BridgeConfig, BridgeCore};
@@ -131,8 +134,9 @@ pub fn bridge(seconds: f64) -> Result<ExitCode> {
         let out = core.tick(now, Some(&LowState::default()));
         lowcmd.publish(out.lowcmd);
     };
-    println!("motor bridge loop, 200 Hz wall clock, {seconds} s each (period jitter = |actual - 5 ms|)");
-    println!("{:<34} {:>7} {:>10} {:>10} {:>10} {:>8}", "loop", "ticks", "p50 (us)", "p99 (us)", "max (us)", "missed");
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!("motor bridge loop, 200 Hz wall clock, {seconds} s each, {cpus} CPUs (period jitter = |actual - 5 ms|)");
+    println!("{:<46} {:>7} {:>10} {:>10} {:>10} {:>8}", "loop", "ticks", "p50 (us)", "p99 (us)", "max (us)", "missed");
     // Naive: sleep a period after each tick's work, so work time and oversleep accumulate.
     let mut wakes = Vec::with_capacity(ticks);
     for _ in 0..ticks {
@@ -143,22 +147,57 @@ pub fn bridge(seconds: f64) -> Result<ExitCode> {
     let naive: Vec<i64> = wakes.windows(2).map(|w| w[1] - w[0]).collect();
     let naive_missed = ((wakes.last().unwrap() - wakes[0]) / period) as u64 + 1 - wakes.len() as u64;
     report("naive sleep(period)", &naive, period, naive_missed);
-    // The bridge's loop: absolute deadlines with clock_nanosleep.
-    let mut rate = RateLoop::new(abot_runtime::Clock::wall(), motor_hz);
-    let mut wakes = Vec::with_capacity(ticks);
-    for _ in 0..ticks {
-        rate.wait();
-        wakes.push(monotonic_ns());
-        work(&mut core);
+    // The bridge's loop: absolute deadlines with clock_nanosleep, under each setting, each on a
+    // thread of its own so that one row's scheduling does not leak into the next.
+    let last_cpu = cpus.saturating_sub(1);
+    let fifo = RealtimeConfig {
+        priority: Some(80),
+        lock_memory: true,
+        cpu: Some(last_cpu),
+        timer_slack_ns: Some(1),
+        spin_us: 0.0,
+    };
+    let settings = [
+        ("absolute deadlines (motor_bridge default)", RealtimeConfig::default()),
+        ("+ timer slack 1 ns", RealtimeConfig { timer_slack_ns: Some(1), ..Default::default() }),
+        ("+ SCHED_FIFO 80, mlockall, pinned CPU", fifo.clone()),
+        ("+ spin 200 us before each deadline", RealtimeConfig { spin_us: 200.0, ..fifo }),
+    ];
+    let mut refused = Vec::new();
+    let mut mean_errors = Vec::new();
+    for (label, rt) in settings {
+        let (periods, skipped, applied) = std::thread::scope(|scope| {
+            scope
+                .spawn(|| {
+                    let applied = rt.apply();
+                    let mut rate = RateLoop::new(abot_runtime::Clock::wall(), motor_hz).with_spin(rt.spin());
+                    let mut wakes = Vec::with_capacity(ticks);
+                    for _ in 0..ticks {
+                        rate.wait();
+                        wakes.push(monotonic_ns());
+                        work(&mut core);
+                    }
+                    let periods: Vec<i64> = wakes.windows(2).map(|w| w[1] - w[0]).collect();
+                    (periods, rate.skipped(), applied)
+                })
+                .join()
+                .expect("the bench thread")
+        });
+        let mark = if applied.iter().all(|a| a.result.is_ok()) { "" } else { " *" };
+        report(&format!("{label}{mark}"), &periods, period, skipped);
+        refused.extend(
+            applied.into_iter().filter_map(|a| a.result.err().map(|e| format!("{label}: {} refused: {e}", a.what))),
+        );
+        mean_errors.push(periods.iter().sum::<i64>() as f64 / periods.len() as f64 - period as f64);
     }
-    let periods: Vec<i64> = wakes.windows(2).map(|w| w[1] - w[0]).collect();
-    report("absolute deadlines (motor_bridge)", &periods, period, rate.skipped());
+    for line in refused.iter().collect::<std::collections::BTreeSet<_>>() {
+        println!("* {line}");
+    }
     let drift_naive = naive.iter().sum::<i64>() as f64 / naive.len() as f64 - period as f64;
-    let drift = periods.iter().sum::<i64>() as f64 / periods.len() as f64 - period as f64;
     println!(
         "mean period error: naive {:+.1} us, absolute deadlines {:+.3} us (drift accumulates only in the naive loop)",
         drift_naive / 1e3,
-        drift / 1e3
+        mean_errors[0] / 1e3
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -114,6 +114,10 @@ pub struct NodeEntry {
     pub required: bool,
     /// Overrides the graph's `use_sim_time` for this node.
     pub use_sim_time: Option<bool>,
+    /// Real-time settings of the node's tick thread (SCHED_FIFO, memory lock, CPU, timer slack,
+    /// spin), applied where the system allows them.
+    #[serde(default)]
+    pub realtime: Option<abot_runtime::realtime::RealtimeConfig>,
     /// DDS participants the process creates (RustDDS reaches only 12 per host).
     #[serde(default = "default_participants")]
     pub dds_participants: usize,
@@ -145,6 +149,9 @@ impl LaunchConfig {
         for node in &self.nodes {
             if !names.insert((&node.namespace, &node.name)) {
                 bail!("node `{}` appears twice", node.name);
+            }
+            if let Some(rt) = &node.realtime {
+                rt.validate().map_err(|e| anyhow::anyhow!("node `{}`: {e}", node.name))?;
             }
             if node.exec.is_empty() {
                 bail!("node `{}`: `exec` is empty", node.name);
@@ -273,6 +280,7 @@ pub fn run(
             exec: vec!["abot".into(), "record".into()],
             required: false,
             use_sim_time: Some(false),
+            realtime: None,
             dds_participants: 1,
             restart: Restart::Never,
             restart_backoff_s: default_backoff(),
@@ -421,6 +429,7 @@ fn start_node(
         use_sim_time: node.use_sim_time.unwrap_or(config.use_sim_time),
         dds: config.dds.clone(),
         frames: config.frames.clone(),
+        realtime: node.realtime.clone(),
         params: node.params.clone(),
     };
     let params_path = params_dir.join(format!("{}.yaml", node.name));
@@ -499,5 +508,31 @@ mod tests {
         assert!(config(", restart: always").is_err(), "an unknown policy");
         let error = config(", restart: on-failure, restart_backoff_s: -1").unwrap_err();
         assert!(error.to_string().contains("restart_backoff_s"), "{error}");
+    }
+
+    #[test]
+    fn every_shipped_launch_config_loads_and_the_robot_one_runs_the_bridge_at_real_time_priority() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch_configs");
+        let mut graphs = Vec::new();
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let text = std::fs::read_to_string(&path).unwrap();
+            // Launch configs name their graph and nodes (the state graph and DDS files do not).
+            if path.extension().is_some_and(|e| e == "yaml") && text.lines().any(|l| l.starts_with("nodes:")) {
+                graphs.push(LaunchConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display())));
+            }
+        }
+        let robot = graphs.iter().find(|g| g.graph == "robot").expect("launch_configs/robot.yaml");
+        assert!(!robot.dds.is_loopback_only(), "the robot's network, not loopback");
+        assert!(robot.nodes.iter().all(|n| n.name != "mujoco_sim"), "no sim on the robot");
+        let bridge = robot.nodes.iter().find(|n| n.name == "motor_bridge").unwrap();
+        let rt = bridge.realtime.as_ref().expect("the bridge's real-time settings");
+        let others = robot.nodes.iter().filter(|n| n.name != "motor_bridge");
+        assert!(others.filter_map(|n| n.realtime.as_ref()?.priority).all(|p| p < rt.priority.unwrap()));
+        assert!(rt.lock_memory && rt.cpu.is_some());
+        // The sim graphs ask for none.
+        assert!(graphs.iter().filter(|g| g.graph != "robot").all(|g| g.nodes.iter().all(|n| n.realtime.is_none())));
+        let bad = config(", realtime: {priority: 200}").unwrap_err();
+        assert!(format!("{bad:#}").contains("1..=99"), "{bad:#}");
     }
 }

@@ -14,6 +14,7 @@ pub mod params;
 pub mod pubsub;
 pub mod qos;
 pub mod rate;
+pub mod realtime;
 pub mod time;
 
 pub use dds::{DdsConfig, MAX_PARTICIPANTS_PER_HOST};

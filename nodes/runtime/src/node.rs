@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::dds::{create_context, create_node, domain_id_from_env, DdsConfig};
 use crate::params::Parameters;
 use crate::pubsub::Subscription;
+use crate::realtime::RealtimeConfig;
 use crate::time::{from_ros_time, Clock};
 use crate::RuntimeError;
 
@@ -30,6 +31,9 @@ pub struct NodeFile {
     /// The graph's frame names (REP 105's unless the launch config says otherwise).
     #[serde(default)]
     pub frames: Frames,
+    /// Real-time settings of the node's tick thread (robot configs; none in the sim graphs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<RealtimeConfig>,
     #[serde(default)]
     pub params: serde_yaml::Value,
 }
@@ -43,6 +47,7 @@ impl NodeFile {
             use_sim_time: false,
             dds: DdsConfig::loopback(),
             frames: Frames::default(),
+            realtime: None,
             params: serde_yaml::Value::Null,
         }
     }
@@ -55,6 +60,7 @@ pub struct NodeSetup {
     pub use_sim_time: bool,
     pub dds: DdsConfig,
     pub domain: u16,
+    pub realtime: Option<RealtimeConfig>,
     /// Declare each parameter from here, then call `finish()`.
     pub params: Parameters,
 }
@@ -85,6 +91,9 @@ impl NodeSetup {
     pub fn from_node_file(file: NodeFile) -> Result<NodeSetup, RuntimeError> {
         crate::logging::init(&file.name);
         file.frames.validate().map_err(RuntimeError::Config)?;
+        if let Some(rt) = &file.realtime {
+            rt.validate().map_err(RuntimeError::Config)?;
+        }
         Ok(NodeSetup {
             params: Parameters::new(&file.name, &file.params)?.with_frames(file.frames),
             name: file.name,
@@ -92,6 +101,7 @@ impl NodeSetup {
             use_sim_time: file.use_sim_time,
             dds: file.dds,
             domain: domain_id_from_env()?,
+            realtime: file.realtime,
         })
     }
 }

@@ -112,12 +112,17 @@ pub fn run_with<N: NodeMain>(mut setup: NodeSetup) -> anyhow::Result<()> {
     setup.params.clone().finish()?;
     let mut shell = Shell::start(&setup)?;
     let mut node = N::connect(config, &mut shell.node)?;
+    // After the DDS threads have started: only the tick thread (this one) gets the settings.
+    let spin = setup.realtime.as_ref().map_or(Duration::ZERO, |rt| {
+        rt.apply_logged();
+        rt.spin()
+    });
     let sim = shell.clock.is_sim();
     let sync_wait = if sim { sync_timeout } else { Duration::ZERO };
     let mut index = 0;
     match node.schedule(sim) {
         Schedule::Rate(hz) => {
-            let mut rate = RateLoop::new(shell.clock.clone(), hz);
+            let mut rate = RateLoop::new(shell.clock.clone(), hz).with_spin(spin);
             while !shell.should_stop() && !node.done() {
                 dds_alive()?;
                 let Some(tick) = rate.wait() else { continue };

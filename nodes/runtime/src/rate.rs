@@ -145,6 +145,8 @@ pub struct RateLoop {
     schedule: Option<DeadlineSchedule>,
     period: Nanos,
     stall_timeout: Duration,
+    /// Wall clock: sleep until this long before each deadline, then spin to it.
+    spin: Nanos,
     pub stats: LoopStats,
 }
 
@@ -156,8 +158,16 @@ impl RateLoop {
             schedule: None,
             period,
             stall_timeout: Duration::from_millis(100),
+            spin: 0,
             stats: LoopStats::new(2000),
         }
+    }
+
+    /// On the wall clock, wake `spin` before each deadline and spin to it: the wake-up latency of
+    /// the sleep is spent before the deadline instead of after it.
+    pub fn with_spin(mut self, spin: Duration) -> Self {
+        self.spin = spin.as_nanos() as Nanos;
+        self
     }
 
     /// How long a sim-time wait may last before [`RateLoop::wait`] returns `None` (sim stalled).
@@ -198,8 +208,13 @@ impl RateLoop {
             }
             t
         } else {
-            crate::time::sleep_until_monotonic(deadline);
-            monotonic_ns()
+            crate::time::sleep_until_monotonic(deadline - self.spin);
+            let mut now = monotonic_ns();
+            while now < deadline {
+                std::hint::spin_loop();
+                now = monotonic_ns();
+            }
+            now
         };
         let tick = self.schedule.as_mut().unwrap().wake(now);
         self.stats.record(now, tick.lateness);
