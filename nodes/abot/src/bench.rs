@@ -222,6 +222,60 @@ pub(crate) fn launch_quietly(
         .spawn()?)
 }
 
+/// `abot bench relay`: the realtime demo (`sim.yaml`) with a reader of `/tutu/lowstate` (the
+/// robot's states) and one of `/lowstate` (the bridge's relay, as the controllers read it) in one
+/// participant: which robot states reach the controllers, by sequence number, and how long after
+/// the robot's own sample each arrives (the bridge's part of a state's age; both arrive here over
+/// the same loopback DDS). The goal (issue 17): no state lost, at most one 5 ms motor tick.
+pub fn relay(seconds: f64) -> Result<ExitCode> {
+    use abot_msgs::abot_msgs::msg::LowState;
+    use abot_runtime::time::monotonic_ns;
+    use abot_runtime::Subscription;
+    use std::collections::HashMap;
+
+    let lease = DomainLease::acquire()?;
+    let run_dir = std::env::temp_dir().join(format!("abot-bench-relay-{}", std::process::id()));
+    let mut graph = launch_quietly("launch_configs/sim.yaml", &run_dir, lease.domain)?;
+    let mut shell = bench_shell("bench_relay", lease.domain)?;
+    let mut robot = Subscription::on(&mut shell.node, topics::TUTU_LOWSTATE, 512)?;
+    let mut relayed = Subscription::<LowState>::on(&mut shell.node, topics::LOWSTATE, 512)?;
+    relayed.next_within(Duration::from_secs(60)).context("the bridge never relayed a robot state")?;
+    let (mut from_robot, mut at_controllers) = (HashMap::new(), HashMap::new());
+    let start = std::time::Instant::now();
+    while start.elapsed().as_secs_f64() < seconds {
+        for s in robot.drain() {
+            from_robot.entry(s.seq).or_insert_with(monotonic_ns);
+        }
+        for s in relayed.drain() {
+            at_controllers.entry(s.seq).or_insert_with(monotonic_ns);
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    // SAFETY: SIGINT to the launcher we started.
+    unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
+    let _ = graph.wait();
+    // The robot's states of the run's middle: those seen at both ends had time to arrive.
+    let (first, last) = (from_robot.keys().min().copied().unwrap_or(0), from_robot.keys().max().copied().unwrap_or(0));
+    let counted: Vec<u32> = from_robot.keys().copied().filter(|&s| s > first + 200 && s + 200 < last).collect();
+    let lost = counted.iter().filter(|s| !at_controllers.contains_key(s)).count();
+    let ages = summarize(counted.iter().filter_map(|s| Some(at_controllers.get(s)? - from_robot[s])));
+    println!(
+        "realtime demo, {seconds} s: robot states (/tutu/lowstate) and the bridge's relay (/lowstate) at one reader"
+    );
+    println!(
+        "  robot states: {}; not relayed: {lost} ({:.2} %)",
+        counted.len(),
+        100.0 * lost as f64 / counted.len().max(1) as f64
+    );
+    println!(
+        "  relayed later than the robot's sample by: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (goal: every state, within one 5 ms tick)",
+        ages.p50 as f64 / 1e6,
+        ages.p99 as f64 / 1e6,
+        ages.max as f64 / 1e6
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
 /// `abot bench lockstep`: real-time factor of the lockstep stand graph (sim + bridge + arbiter).
 pub fn lockstep(seconds: f64) -> Result<ExitCode> {
     use abot_msgs::rosgraph_msgs::msg::Clock as ClockMsg;

@@ -221,6 +221,12 @@ enum BenchCommand {
         #[arg(long, default_value_t = 60.0)]
         seconds: f64,
     },
+    /// The realtime demo's robot states on their way to the controllers: how many the bridge
+    /// relays on /lowstate, and how much later than they came from the robot.
+    Relay {
+        #[arg(long, default_value_t = 30.0)]
+        seconds: f64,
+    },
     /// Real-time factor of the lockstep sim graph with its three nodes.
     Lockstep {
         #[arg(long, default_value_t = 10.0)]
@@ -263,6 +269,7 @@ fn main() -> ExitCode {
         Verb::Bench { which: BenchCommand::Latency { seconds, rate } } => bench::latency(seconds, rate),
         Verb::Bench { which: BenchCommand::Bridge { seconds } } => bench::bridge(seconds),
         Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),
+        Verb::Bench { which: BenchCommand::Relay { seconds } } => bench::relay(seconds),
         Verb::Bench { which: BenchCommand::Record { seconds } } => bench::record(seconds),
         Verb::Bench { which: BenchCommand::Tracker { iterations } } => bench::tracker(iterations),
         Verb::Eval {

@@ -120,7 +120,14 @@ pub struct TickOutput {
     /// The newest robot state re-ordered into URDF joint order, when one arrived this tick.
     pub lowstate_urdf: Option<LowState>,
     pub watchdog: Watchdog,
+    /// Send nothing: another controller is publishing low-level commands (two streams of motor
+    /// commands fighting is how robots get flipped), so this bridge stays off the motors.
+    pub silent: bool,
 }
+
+/// How long another controller's low-level commands must have stopped before this bridge drives
+/// the motors (at start, and whenever one appears).
+pub const OTHER_CONTROLLER_QUIET: Nanos = 500_000_000;
 
 #[derive(Debug)]
 pub struct BridgeCore {
@@ -141,6 +148,8 @@ pub struct BridgeCore {
     last_seq: u32,
     counters: Counters,
     reason: String,
+    /// The newest low-level command from another controller: when, and its writer.
+    other_controller: Option<(Nanos, String)>,
 }
 
 impl BridgeCore {
@@ -174,6 +183,7 @@ impl BridgeCore {
             last_seq: 0,
             counters: Counters::default(),
             reason: "no command yet".into(),
+            other_controller: None,
         })
     }
 
@@ -209,6 +219,12 @@ impl BridgeCore {
             kd: &c.kd,
             tau_ff: &c.tau_ff,
         })
+    }
+
+    /// A low-level command on the robot's command topic from a writer that is not this bridge:
+    /// the bridge sends nothing until that controller has been quiet for [`OTHER_CONTROLLER_QUIET`].
+    pub fn on_other_controller(&mut self, writer: &str, now: Nanos) {
+        self.other_controller = Some((now, writer.to_string()));
     }
 
     /// `/estop` true latches damping from the next tick; false does not release it.
@@ -261,7 +277,18 @@ impl BridgeCore {
             mode: if watchdog == Watchdog::Passive { LowCmd::MODE_PASSIVE } else { LowCmd::MODE_SERVO },
             motor_cmd: std::array::from_fn(|slot| motors[self.slot_to_urdf[slot]].clone()),
         };
-        TickOutput { lowcmd, lowstate_urdf, watchdog }
+        let other = self.other_controller.as_ref().filter(|(at, _)| now - at < OTHER_CONTROLLER_QUIET);
+        let silent = other.is_some();
+        let watchdog = if let Some((_, writer)) = other {
+            self.reason = format!(
+                "another controller is publishing low-level commands (writer {writer}): not driving the motors until it has been quiet for {} ms",
+                OTHER_CONTROLLER_QUIET / 1_000_000
+            );
+            Watchdog::Passive
+        } else {
+            watchdog
+        };
+        TickOutput { lowcmd, lowstate_urdf, watchdog, silent }
     }
 
     fn decide(&mut self, now: Nanos) -> (Watchdog, Vec<MotorCmd>) {
@@ -347,7 +374,8 @@ impl BridgeCore {
             .collect()
     }
 
-    fn to_urdf_order(&self, robot: &LowState) -> LowState {
+    /// A robot state (the robot's motor order) in URDF joint order, as `/lowstate` carries it.
+    pub fn to_urdf_order(&self, robot: &LowState) -> LowState {
         let mut urdf = robot.clone();
         for (slot, &j) in self.slot_to_urdf.iter().enumerate() {
             urdf.motor_state[j] = robot.motor_state[slot].clone();

@@ -29,6 +29,10 @@ struct Io {
     estop: Subscription<Bool>,
     behavior: Subscription<BehaviorCommand>,
     lowcmd: Publisher<LowCmd>,
+    /// The robot's command topic as the robot hears it: another controller's commands show here.
+    lowcmd_heard: Subscription<LowCmd>,
+    /// Other controllers already reported (each once).
+    others_reported: Vec<String>,
     relay: Publisher<LowState>,
     joint_states: Publisher<JointState>,
     tf_static: Publisher<TFMessage>,
@@ -108,6 +112,9 @@ impl NodeMain for Bridge {
             estop: Subscription::on(node, topics::ESTOP, 10)?,
             behavior: Subscription::on(node, topics::BEHAVIOR_COMMAND, 10)?,
             lowcmd: Publisher::on(node, topics::TUTU_LOWCMD)?,
+            // Any QoS: another controller may use any profile.
+            lowcmd_heard: Subscription::from_any(node, topics::TUTU_LOWCMD.name, 10)?,
+            others_reported: Vec::new(),
             relay: Publisher::on(node, topics::LOWSTATE)?,
             joint_states: Publisher::on(node, topics::JOINT_STATES)?,
             tf_static: Publisher::on(node, topics::TF_STATIC)?,
@@ -165,9 +172,16 @@ impl NodeMain for Bridge {
                 Some(state)
             }
             None => {
-                let latest = self.io.lowstate.take_latest();
+                // Every robot state reaches the controllers: the robot's clock is not this loop's,
+                // so two may arrive within one tick. The older ones are relayed as they are, in
+                // order; the newest is the one this tick acts on (and relays).
+                let mut states = self.io.lowstate.drain();
+                let latest = states.pop();
                 if latest.is_some() {
                     self.io.lowstate.accept();
+                }
+                for earlier in &states {
+                    self.io.relay.publish(self.core.to_urdf_order(earlier));
                 }
                 latest
             }
@@ -213,6 +227,19 @@ impl Bridge {
 /// Commands, e-stops and resets that arrived since the last tick.
 fn take_inputs(core: &mut BridgeCore, io: &mut Io, now: Nanos, estop_sent: &mut Option<Nanos>) -> Option<Nanos> {
     let mut newest_input_stamp = None;
+    let ours = io.lowcmd.gid();
+    while io.lowcmd_heard.try_take().is_some() {
+        let Some(writer) = io.lowcmd_heard.last_writer().filter(|w| *w != ours) else { continue };
+        let name = format!("{writer:?}");
+        if !io.others_reported.contains(&name) {
+            log::error!(
+                "another controller is publishing {} (writer {name}): not driving the motors while it does",
+                topics::TUTU_LOWCMD.name
+            );
+            io.others_reported.push(name.clone());
+        }
+        core.on_other_controller(&name, now);
+    }
     io.command.for_each(|command| {
         newest_input_stamp = Some(from_ros_time(&command.input_stamp));
         core.on_command(&command, now).map_err(|reason| format!("command from `{}`: {reason}", command.source))
@@ -266,7 +293,9 @@ impl Publishing {
 
     fn publish(&mut self, core: &BridgeCore, io: &mut Io, out: TickOutput, now: Nanos, stats: Option<&RateLoop>) {
         let damping = out.watchdog == Watchdog::Damping;
-        io.lowcmd.publish(out.lowcmd);
+        if !out.silent {
+            io.lowcmd.publish(out.lowcmd);
+        }
         if let Some(sent) = self.estop_sent.filter(|_| damping) {
             self.estop_latency_ms = (wall_ns() - sent) as f64 / 1e6;
             self.estop_sent = None;

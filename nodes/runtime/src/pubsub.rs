@@ -59,6 +59,11 @@ impl<M: RosMessage> Publisher<M> {
         self.failures
     }
 
+    /// This writer's DDS identity (as readers see it in their samples).
+    pub fn gid(&self) -> ros2_client::Gid {
+        self.inner.gid()
+    }
+
     pub fn topic(&self) -> &str {
         &self.topic
     }
@@ -366,6 +371,11 @@ impl<M: RosMessage> Subscription<M> {
     }
 
     /// Well-formed samples received since start.
+    /// The writer of the sample taken last.
+    pub fn last_writer(&self) -> Option<ros2_client::Gid> {
+        self.last_writer
+    }
+
     pub fn received(&self) -> u64 {
         self.received
     }
