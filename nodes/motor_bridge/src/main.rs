@@ -112,8 +112,10 @@ impl NodeMain for Bridge {
             estop: Subscription::on(node, topics::ESTOP, 10)?,
             behavior: Subscription::on(node, topics::BEHAVIOR_COMMAND, 10)?,
             lowcmd: Publisher::on(node, topics::TUTU_LOWCMD)?,
-            // Any QoS: another controller may use any profile.
-            lowcmd_heard: Subscription::from_any(node, topics::TUTU_LOWCMD.name, 10)?,
+            // Best effort, which matches writers of every reliability (another controller may use
+            // any profile) and never holds up this bridge's own reliable writer: a reliable reader
+            // here, in the writer's own participant, filled its window after 8192 commands.
+            lowcmd_heard: Subscription::new(node, topics::TUTU_LOWCMD.name, abot_runtime::qos::sensor())?,
             others_reported: Vec::new(),
             relay: Publisher::on(node, topics::LOWSTATE)?,
             joint_states: Publisher::on(node, topics::JOINT_STATES)?,
