@@ -411,34 +411,43 @@ pub fn record(seconds: f64) -> Result<ExitCode> {
 /// per tick by Python onnxruntime in the same run.
 pub fn tracker(iterations: usize) -> Result<ExitCode> {
     use abot_msgs::abot_msgs::msg::{LowState, MotionReference};
+    use abot_policy::Engine;
     use abot_robot::RobotModel;
     use motion_tracker::flow::FlowPolicy;
     use motion_tracker::tracker::{Backend, FlowState, TrackerCore};
 
     let root = repo_root();
     let model = RobotModel::from_urdf_file(root.join("urdf/tutu.urdf"))?;
-    let library = motion_tracker::Library::load(&root.join("motions"), &model)?;
-    let policy = FlowPolicy::load(&root.join("policies/tracking_random"), &model, 0).map_err(anyhow::Error::msg)?;
-    let mut core = TrackerCore::new(model.clone(), library, Backend::Flow(Box::new(FlowState::new(policy))), 50.0);
-    let mut state = LowState::default();
-    for (j, q) in model.nominal_pose().iter().enumerate() {
-        state.motor_state[j].q = *q;
-    }
-    state.imu_orientation.w = 1.0;
-    core.on_lowstate(state.clone(), 0);
-    core.on_request(MotionReference { name: "bow".into(), ..Default::default() }, 0).map_err(anyhow::Error::msg)?;
-    let mut times = Vec::with_capacity(iterations);
-    for k in 0..iterations + 20 {
-        let now = k as i64 * 20_000_000;
-        state.header.stamp = abot_runtime::time::to_ros_time(now);
-        core.on_lowstate(state.clone(), now);
-        let start = std::time::Instant::now();
-        core.step(now).context("the tracker produced no targets")?;
-        if k >= 20 {
-            times.push(start.elapsed().as_nanos() as i64);
+    let library = abot_policy::find_onnxruntime_in(&root).context("no libonnxruntime (tools/setup-python.sh)")?;
+    // The tracker's step on each engine, one after the other, then Python onnxruntime on the models.
+    let mut rows = Vec::new();
+    for engine in [Engine::Tract, Engine::Onnxruntime { library }] {
+        let motions = motion_tracker::Library::load(&root.join("motions"), &model)?;
+        let policy = FlowPolicy::load_with(&root.join("policies/tracking_random"), &model, 0, &engine)
+            .map_err(anyhow::Error::msg)?;
+        let flow = Backend::Flow(Box::new(FlowState::new(policy)));
+        let mut core = TrackerCore::new(model.clone(), motions, flow, 50.0);
+        let mut state = LowState::default();
+        for (j, q) in model.nominal_pose().iter().enumerate() {
+            state.motor_state[j].q = *q;
         }
+        state.imu_orientation.w = 1.0;
+        core.on_lowstate(state.clone(), 0);
+        core.on_request(MotionReference { name: "bow".into(), ..Default::default() }, 0).map_err(anyhow::Error::msg)?;
+        let mut times = Vec::with_capacity(iterations);
+        for k in 0..iterations + 20 {
+            let now = k as i64 * 20_000_000;
+            state.header.stamp = abot_runtime::time::to_ros_time(now);
+            core.on_lowstate(state.clone(), now);
+            let start = std::time::Instant::now();
+            core.step(now).context("the tracker produced no targets")?;
+            if k >= 20 {
+                times.push(start.elapsed().as_nanos() as i64);
+            }
+        }
+        let s = summarize(times.into_iter());
+        rows.push((format!("Rust, {} (the tracker's step)", engine.name()), s.p50 as f64 / 1e3, s.p99 as f64 / 1e3));
     }
-    let ours = summarize(times.into_iter());
     let python = Command::new(root.join(".venv/bin/python"))
         .arg(root.join("policies/ort_tick_bench.py"))
         .args(["--iterations", &iterations.to_string()])
@@ -448,15 +457,15 @@ pub fn tracker(iterations: usize) -> Result<ExitCode> {
         .with_context(|| format!("ort_tick_bench.py: {}", String::from_utf8_lossy(&python.stderr)))?;
     let ort_median = report["median_us"].as_f64().unwrap_or(f64::NAN);
     let ort_p99 = report["p99_us"].as_f64().unwrap_or(f64::NAN);
-    let (median, p99) = (ours.p50 as f64 / 1e3, ours.p99 as f64 / 1e3);
     println!("motion tracker tick, flow backend (obs + VAE + encoder + 5 velocity-head steps + residual), {iterations} ticks:");
-    println!("  {:<36} {:>10} {:>10}", "", "median", "p99");
-    println!("  {:<36} {:>8.0} us {:>8.0} us", "Rust, tract (the tracker's step)", median, p99);
-    println!("  {:<36} {:>8.0} us {:>8.0} us", "Python onnxruntime 1 thread (models)", ort_median, ort_p99);
+    println!("  {:<42} {:>10} {:>10} {:>18}", "", "median", "p99", "median / Python");
+    for (label, median, p99) in &rows {
+        println!("  {label:<42} {median:>7.0} us {p99:>7.0} us {:>17.2}x", median / ort_median);
+    }
     println!(
-        "  ratio onnxruntime / ours: median {:.2}x, p99 {:.2}x; target <= 1 ms median",
-        ort_median / median,
-        ort_p99 / p99
+        "  {:<42} {ort_median:>7.0} us {ort_p99:>7.0} us {:>17.2}x",
+        "Python onnxruntime 1 thread (models only)", 1.0
     );
+    println!("  goal: ours <= 0.5x Python onnxruntime's median; <= 1 ms median");
     Ok(ExitCode::SUCCESS)
 }

@@ -237,7 +237,7 @@ enum BenchCommand {
         #[arg(long, default_value_t = 60.0)]
         seconds: f64,
     },
-    /// One motion-tracker tick (flow backend) in Rust beside Python onnxruntime.
+    /// One motion-tracker tick (flow backend) in Rust on tract and on onnxruntime, beside Python onnxruntime.
     Tracker {
         #[arg(long, default_value_t = 1000)]
         iterations: usize,

@@ -8,7 +8,7 @@
 use std::path::Path;
 
 use abot_policy::contract::TrackingSpec;
-use abot_policy::{JointMapping, OnnxModel, PolicyContract};
+use abot_policy::{Engine, JointMapping, OnnxModel, PolicyContract};
 use abot_robot::RobotModel;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -56,8 +56,13 @@ impl FlowPolicy {
     /// Loads the four graphs from `folder`; their contracts must agree with each other and fit the
     /// robot. `seed` makes the ODE's noise, and so lockstep runs, reproducible.
     pub fn load(folder: &Path, robot: &RobotModel, seed: u64) -> Result<FlowPolicy, String> {
+        Self::load_with(folder, robot, seed, &Engine::Tract)
+    }
+
+    /// [`Self::load`] on `engine`.
+    pub fn load_with(folder: &Path, robot: &RobotModel, seed: u64, engine: &Engine) -> Result<FlowPolicy, String> {
         let load = |file: &str, kind: &str| -> Result<OnnxModel, String> {
-            let model = OnnxModel::load(&folder.join(file)).map_err(|e| e.to_string())?;
+            let model = OnnxModel::load_with(&folder.join(file), engine).map_err(|e| e.to_string())?;
             if model.contract.kind != kind {
                 return Err(format!(
                     "{file}: policy contract: field `kind`: `{}`, expected `{kind}`",

@@ -22,6 +22,15 @@ struct Tracker {
     status: Publisher<TrackingStatus>,
 }
 
+/// The policies' engine: parameters `engine` (`tract`, the default, or `onnxruntime`) and
+/// `onnxruntime_library` (default: `ORT_DYLIB_PATH`, else the venv's onnxruntime wheel).
+fn engine(p: &mut Parameters) -> Result<abot_policy::Engine> {
+    let name: String = p.get("engine", "tract".to_string())?;
+    let library: Option<String> = p.get("onnxruntime_library", None)?;
+    abot_policy::Engine::parse(&name, library.as_deref().map(Path::new))
+        .map_err(|e| anyhow::anyhow!("parameter `engine`: {e}"))
+}
+
 impl NodeMain for Tracker {
     const NAME: &'static str = "motion_tracker";
     type Config = TrackerCore;
@@ -33,12 +42,15 @@ impl NodeMain for Tracker {
         // The `flow` backend's policy folder and noise seed, declared whatever the backend.
         let folder: String = p.get("policy", "policies/tracking_random".to_string())?;
         let seed: u64 = p.get("seed", 0)?;
+        let engine = engine(p)?;
         let backend = match p.get("backend", "reference".to_string())?.as_str() {
             "reference" => {
                 Backend::Reference { kp: model.profile().gains.stand.kp, kd: model.profile().gains.stand.kd }
             }
             "flow" => {
-                let policy = FlowPolicy::load(Path::new(&folder), &model, seed).map_err(anyhow::Error::msg)?;
+                let policy =
+                    FlowPolicy::load_with(Path::new(&folder), &model, seed, &engine).map_err(anyhow::Error::msg)?;
+                log::info!("flow policy on {}", engine.name());
                 if (policy.contract.rate_hz - rate_hz).abs() > 1e-9 {
                     bail!(
                         "policy contract: field `rate_hz`: {} Hz, the tracker runs at {rate_hz} Hz",

@@ -85,6 +85,9 @@ impl NodeMain for Locomotion {
         let backend_name: String = p.get("backend", "gait".to_string())?;
         // The learned policy of the `onnx` backend, its contract in the model's metadata.
         let policy: String = p.get("policy", "policies/locomotion_test/policy.onnx".to_string())?;
+        // Its engine: `tract` (pure Rust) or `onnxruntime` (the library loaded at run time).
+        let engine: String = p.get("engine", "tract".to_string())?;
+        let onnxruntime_library: Option<String> = p.get("onnxruntime_library", None)?;
         let state_stale = p.millis("state_stale_ms", 100.0, 1.0, 10_000.0)?;
         // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
         let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
@@ -101,7 +104,15 @@ impl NodeMain for Locomotion {
         };
         let backend: Box<dyn LocomotionBackend> = match backend_name.as_str() {
             "gait" => Box::new(TrotGait::new(model.clone(), gait).map_err(anyhow::Error::msg)?),
-            "onnx" => Box::new(OnnxLocomotion::load(Path::new(&policy), &model, rate_hz).map_err(anyhow::Error::msg)?),
+            "onnx" => {
+                let engine = abot_policy::Engine::parse(&engine, onnxruntime_library.as_deref().map(Path::new))
+                    .map_err(|e| anyhow::anyhow!("parameter `engine`: {e}"))?;
+                log::info!("locomotion policy on {}", engine.name());
+                Box::new(
+                    OnnxLocomotion::load_with(Path::new(&policy), &model, rate_hz, &engine)
+                        .map_err(anyhow::Error::msg)?,
+                )
+            }
             other => bail!("parameter `backend`: unknown backend `{other}` (gait, onnx)"),
         };
         log::info!("locomotion runner: backend `{backend_name}`");

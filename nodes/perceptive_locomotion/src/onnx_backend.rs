@@ -8,7 +8,7 @@ use std::path::Path;
 use abot_estimator::BaseEstimate;
 use abot_msgs::abot_msgs::msg::LowState;
 use abot_policy::contract::ObservationSpec;
-use abot_policy::{action_to_targets, FrameHistory, JointMapping, OnnxModel};
+use abot_policy::{action_to_targets, Engine, FrameHistory, JointMapping, OnnxModel};
 use abot_robot::RobotModel;
 use nalgebra::Vector3;
 
@@ -27,7 +27,12 @@ pub struct OnnxLocomotion {
 impl OnnxLocomotion {
     /// Loads a locomotion policy, refusing one whose contract does not fit `robot` or `rate_hz`.
     pub fn load(path: &Path, robot: &RobotModel, rate_hz: f64) -> Result<Self, String> {
-        let model = OnnxModel::load(path).map_err(|e| e.to_string())?;
+        Self::load_with(path, robot, rate_hz, &Engine::Tract)
+    }
+
+    /// [`Self::load`] on `engine`.
+    pub fn load_with(path: &Path, robot: &RobotModel, rate_hz: f64, engine: &Engine) -> Result<Self, String> {
+        let model = OnnxModel::load_with(path, engine).map_err(|e| e.to_string())?;
         let contract = &model.contract;
         let mapping = contract.validate(robot).map_err(|e| format!("{}: {e}", path.display()))?;
         if contract.kind != "locomotion" {

@@ -1,5 +1,5 @@
 //! Learned-policy runtime shared by the locomotion runner and the motion tracker (docs/ARCHITECTURE.md
-//! `policy`): ONNX inference through tract behind a policy contract held in the model's own
+//! `policy`): ONNX inference through tract or ONNX Runtime behind a policy contract held in the model's own
 //! metadata and checked against the URDF at load; observation history; action → joint targets.
 
 pub mod contract;
@@ -8,7 +8,7 @@ pub mod onnx;
 
 pub use contract::{ContractError, JointMapping, PolicyContract, TensorSpec, TermSpec};
 pub use history::FrameHistory;
-pub use onnx::{read_contract, OnnxModel, PolicyError};
+pub use onnx::{find_onnxruntime, find_onnxruntime_in, read_contract, Engine, OnnxModel, PolicyError};
 
 /// q* = q0 + scale · a (report §3.1.3: "joint-position offsets from the nominal standing pose",
 /// α = 0.25), in the policy's joint order.

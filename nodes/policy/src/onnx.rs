@@ -1,8 +1,11 @@
-//! An ONNX model run by tract, with its contract read from the model's own metadata. Inputs and
-//! outputs are addressed by the contract's roles and matched to the graph by tensor name.
+//! An ONNX model, with its contract read from the model's own metadata, run by one of two engines:
+//! tract (pure Rust, the default) or ONNX Runtime (`ort`, the library loaded at run time, e.g.
+//! from the onnxruntime Python wheel, so nothing is downloaded or linked at build time). Inputs and
+//! outputs are addressed by the contract's roles and matched to the graph by tensor name; both
+//! engines get the same checks.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use tract_onnx::prelude::*;
 
@@ -18,6 +21,107 @@ pub enum PolicyError {
     Run(String),
 }
 
+/// Which engine runs a model (a launch-config parameter `engine` of the nodes with policies).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Engine {
+    /// tract: pure Rust, no library to install.
+    Tract,
+    /// ONNX Runtime from this shared library (`libonnxruntime.so`), one thread.
+    Onnxruntime { library: PathBuf },
+}
+
+impl Engine {
+    /// `tract`, or `onnxruntime` with `library` (None: [`find_onnxruntime`]).
+    pub fn parse(name: &str, library: Option<&Path>) -> Result<Engine, String> {
+        match name {
+            "tract" => Ok(Engine::Tract),
+            "onnxruntime" => {
+                let library = match library {
+                    Some(path) => path.to_path_buf(),
+                    None => find_onnxruntime().ok_or(
+                        "engine `onnxruntime`: no libonnxruntime found (ORT_DYLIB_PATH, or the venv's onnxruntime wheel: \
+                         tools/setup-python.sh); give its path",
+                    )?,
+                };
+                Ok(Engine::Onnxruntime { library })
+            }
+            other => Err(format!("unknown engine `{other}` (tract, onnxruntime)")),
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Engine::Tract => "tract",
+            Engine::Onnxruntime { .. } => "onnxruntime",
+        }
+    }
+}
+
+/// The ONNX Runtime library to load: `ORT_DYLIB_PATH`, else the one inside the project venv's
+/// onnxruntime wheel (`.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so*`,
+/// looked for from the working directory up).
+pub fn find_onnxruntime() -> Option<PathBuf> {
+    if let Some(path) = std::env::var_os("ORT_DYLIB_PATH").map(PathBuf::from).filter(|p| p.is_file()) {
+        return Some(path);
+    }
+    find_onnxruntime_in(&std::env::current_dir().ok()?)
+}
+
+/// The library of the onnxruntime wheel in the venv of `dir` or a folder above it.
+pub fn find_onnxruntime_in(dir: &Path) -> Option<PathBuf> {
+    dir.ancestors().find_map(|dir| {
+        let lib = dir.join(".venv/lib");
+        std::fs::read_dir(lib).ok()?.flatten().find_map(|python| {
+            let capi = python.path().join("site-packages/onnxruntime/capi");
+            let mut found: Vec<PathBuf> = std::fs::read_dir(capi)
+                .ok()?
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libonnxruntime.so")))
+                .collect();
+            found.sort();
+            found.pop()
+        })
+    })
+}
+
+/// The process's ONNX Runtime environment: one per process, from one library.
+static ORT_ENVIRONMENT: std::sync::Mutex<Option<(PathBuf, ort::environment::Environment)>> =
+    std::sync::Mutex::new(None);
+
+fn ort_environment(library: &Path) -> Result<ort::environment::Environment, String> {
+    let mut held = ORT_ENVIRONMENT.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((loaded, environment)) = held.as_ref() {
+        if loaded != library {
+            return Err(format!(
+                "ONNX Runtime is already loaded from {} in this process, not {}",
+                loaded.display(),
+                library.display()
+            ));
+        }
+        return Ok(environment.clone());
+    }
+    let environment = ort::init_from(library)
+        .map_err(|e| format!("loading ONNX Runtime from {}: {e}", library.display()))?
+        .with_name("abot")
+        .with_telemetry(false)
+        .build()
+        .map_err(|e| format!("ONNX Runtime environment: {e}"))?;
+    *held = Some((library.to_path_buf(), environment.clone()));
+    Ok(environment)
+}
+
+/// What runs the graph.
+enum Runner {
+    Tract(Box<TypedSimpleState>),
+    /// The session, and the graph's input and output names in its order.
+    Ort {
+        session: Box<ort::session::Session>,
+        inputs: Vec<String>,
+        outputs: Vec<String>,
+    },
+}
+
 /// A loaded model, ready to run.
 pub struct OnnxModel {
     pub contract: PolicyContract,
@@ -26,7 +130,7 @@ pub struct OnnxModel {
     input_roles: Vec<String>,
     /// Contract output roles in the graph's output order.
     output_roles: Vec<String>,
-    state: TypedSimpleState,
+    runner: Runner,
 }
 
 impl std::fmt::Debug for OnnxModel {
@@ -49,8 +153,88 @@ pub fn read_contract(path: &Path) -> Result<PolicyContract, PolicyError> {
 }
 
 impl OnnxModel {
-    /// Loads `path`, checking that the graph's tensors are the contract's (names and sizes).
+    /// Loads `path` for tract (see [`Self::load_with`]).
     pub fn load(path: &Path) -> Result<OnnxModel, PolicyError> {
+        Self::load_with(path, &Engine::Tract)
+    }
+
+    /// Loads `path` for `engine`, checking that the graph's tensors are the contract's (names and
+    /// sizes).
+    pub fn load_with(path: &Path, engine: &Engine) -> Result<OnnxModel, PolicyError> {
+        match engine {
+            Engine::Tract => Self::load_tract(path),
+            Engine::Onnxruntime { library } => Self::load_ort(path, library),
+        }
+    }
+
+    /// The engine that runs this model.
+    pub fn engine(&self) -> &'static str {
+        match self.runner {
+            Runner::Tract(_) => "tract",
+            Runner::Ort { .. } => "onnxruntime",
+        }
+    }
+
+    fn load_ort(path: &Path, library: &Path) -> Result<OnnxModel, PolicyError> {
+        let display = path.display().to_string();
+        let load = |message: String| PolicyError::Load { path: display.clone(), message };
+        let contract = read_contract(path)?;
+        let environment = ort_environment(library).map_err(load)?;
+        let session = ort::session::Session::builder(&environment)
+            .and_then(|b| b.with_intra_threads(1).map_err(Into::into))
+            .and_then(|b| b.with_inter_threads(1).map_err(Into::into))
+            .and_then(|mut b| b.commit_from_file(path))
+            .map_err(|e| load(format!("ONNX Runtime: {e}")))?;
+        // The graph's tensors must be the contract's, by name, with the contract's sizes.
+        let size = |dtype: &ort::value::ValueType| match dtype {
+            ort::value::ValueType::Tensor { shape, .. } => {
+                shape.iter().all(|d| *d > 0).then(|| shape.iter().product::<i64>() as usize)
+            }
+            _ => None,
+        };
+        let (mut input_roles, mut inputs) = (Vec::new(), Vec::new());
+        for outlet in session.inputs() {
+            let name = outlet.name().to_string();
+            let (role, spec) = contract
+                .inputs
+                .iter()
+                .find(|(_, s)| s.name == name)
+                .ok_or_else(|| load(format!("graph input `{name}` is not in the contract's inputs")))?;
+            if size(outlet.dtype()).is_some_and(|n| n != spec.len()) {
+                return Err(load(format!("input `{name}`: the graph's shape is not the contract's {:?}", spec.shape)));
+            }
+            input_roles.push(role.clone());
+            inputs.push(name);
+        }
+        if input_roles.len() != contract.inputs.len() {
+            return Err(load(format!(
+                "graph has {} inputs, the contract {}",
+                input_roles.len(),
+                contract.inputs.len()
+            )));
+        }
+        let (mut output_roles, mut outputs) = (Vec::new(), Vec::new());
+        for outlet in session.outputs() {
+            let name = outlet.name().to_string();
+            let (role, spec) = contract
+                .outputs
+                .iter()
+                .find(|(_, s)| s.name == name)
+                .ok_or_else(|| load(format!("graph output `{name}` is not in the contract's outputs")))?;
+            if size(outlet.dtype()).is_some_and(|n| n != spec.len()) {
+                return Err(load(format!(
+                    "output `{role}`: the graph's shape is not the contract's {} values",
+                    spec.len()
+                )));
+            }
+            output_roles.push(role.clone());
+            outputs.push(name);
+        }
+        let runner = Runner::Ort { session: Box::new(session), inputs, outputs };
+        Ok(OnnxModel { contract, path: display, input_roles, output_roles, runner })
+    }
+
+    fn load_tract(path: &Path) -> Result<OnnxModel, PolicyError> {
         let display = path.display().to_string();
         let load = |message: String| PolicyError::Load { path: display.clone(), message };
         let contract = read_contract(path)?;
@@ -100,12 +284,12 @@ impl OnnxModel {
         }
         let plan = typed.into_runnable().map_err(|e| load(format!("planning: {e}")))?;
         let state = plan.spawn().map_err(|e| load(e.to_string()))?;
-        Ok(OnnxModel { contract, path: display, input_roles, output_roles, state })
+        Ok(OnnxModel { contract, path: display, input_roles, output_roles, runner: Runner::Tract(Box::new(state)) })
     }
 
     /// Runs the graph on `inputs` (by role, each of the contract's size); outputs by role.
     pub fn run(&mut self, inputs: &[(&str, &[f32])]) -> Result<BTreeMap<String, Vec<f32>>, PolicyError> {
-        let mut values: TVec<TValue> = TVec::new();
+        let mut given = Vec::with_capacity(self.input_roles.len());
         for role in &self.input_roles {
             let spec = &self.contract.inputs[role];
             let data = inputs
@@ -120,17 +304,55 @@ impl OnnxModel {
                     spec.len()
                 )));
             }
-            let tensor = Tensor::from_shape(&spec.shape, data).map_err(|e| PolicyError::Run(e.to_string()))?;
-            values.push(tensor.into_tvalue());
+            given.push(data);
         }
-        let outputs = self.state.run(values).map_err(|e| PolicyError::Run(e.to_string()))?;
+        let outputs: Vec<Vec<f32>> = match &mut self.runner {
+            Runner::Tract(state) => {
+                let mut values: TVec<TValue> = TVec::new();
+                for (role, data) in self.input_roles.iter().zip(&given) {
+                    let shape = &self.contract.inputs[role].shape;
+                    let tensor = Tensor::from_shape(shape, data).map_err(|e| PolicyError::Run(e.to_string()))?;
+                    values.push(tensor.into_tvalue());
+                }
+                let outputs = state.run(values).map_err(|e| PolicyError::Run(e.to_string()))?;
+                outputs
+                    .iter()
+                    .map(|v| {
+                        let view = v.to_plain_array_view::<f32>().map_err(|e| PolicyError::Run(e.to_string()))?;
+                        Ok(view.iter().copied().collect())
+                    })
+                    .collect::<Result<_, PolicyError>>()?
+            }
+            Runner::Ort { session, inputs, outputs } => {
+                let mut values = Vec::with_capacity(inputs.len());
+                for ((name, role), data) in inputs.iter().zip(&self.input_roles).zip(&given) {
+                    let shape: Vec<i64> = self.contract.inputs[role].shape.iter().map(|d| *d as i64).collect();
+                    let tensor = ort::value::Tensor::from_array((shape, data.to_vec()))
+                        .map_err(|e| PolicyError::Run(format!("input `{role}`: {e}")))?;
+                    values.push((std::borrow::Cow::from(name.as_str()), ort::session::SessionInputValue::from(tensor)));
+                }
+                let results = session.run(values).map_err(|e| PolicyError::Run(format!("ONNX Runtime: {e}")))?;
+                outputs
+                    .iter()
+                    .map(|name| {
+                        let (_, data) = results[name.as_str()]
+                            .try_extract_tensor::<f32>()
+                            .map_err(|e| PolicyError::Run(format!("output `{name}`: {e}")))?;
+                        Ok(data.to_vec())
+                    })
+                    .collect::<Result<_, PolicyError>>()?
+            }
+        };
         let mut out = BTreeMap::new();
-        for (role, value) in self.output_roles.iter().zip(outputs) {
-            let view = value.to_plain_array_view::<f32>().map_err(|e| PolicyError::Run(e.to_string()))?;
-            if let Some(bad) = view.iter().find(|v| !v.is_finite()) {
+        for (role, values) in self.output_roles.iter().zip(outputs) {
+            let want = self.contract.outputs[role].len();
+            if values.len() != want {
+                return Err(PolicyError::Run(format!("output `{role}`: {} values, the contract {want}", values.len())));
+            }
+            if let Some(bad) = values.iter().find(|v| !v.is_finite()) {
                 return Err(PolicyError::Run(format!("output `{role}` holds {bad}")));
             }
-            out.insert(role.clone(), view.iter().copied().collect());
+            out.insert(role.clone(), values);
         }
         Ok(out)
     }

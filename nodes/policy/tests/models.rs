@@ -127,3 +127,51 @@ fn outputs_equal_python_onnxruntime_within_1e_5() {
         assert!(worst < 1e-5, "{file}: {worst}");
     }
 }
+
+fn onnxruntime() -> abot_policy::Engine {
+    let library = abot_policy::find_onnxruntime_in(&policies())
+        .expect("libonnxruntime of the venv's onnxruntime wheel (tools/setup-python.sh)");
+    abot_policy::Engine::Onnxruntime { library }
+}
+
+#[test]
+fn onnx_runtime_as_the_engine_gives_the_recorded_onnxruntime_outputs_and_tracts_within_1e_5() {
+    let engine = onnxruntime();
+    for (folder, file) in MODELS.map(|m| m.split_once('/').unwrap()) {
+        let path = policies().join(folder).join(file);
+        let reference = reference(folder);
+        let cases = reference["models"][file]["cases"].as_array().unwrap();
+        let mut ort = OnnxModel::load_with(&path, &engine).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(ort.engine(), "onnxruntime");
+        let worst = cases.iter().map(|c| worst_difference(&mut ort, c)).fold(0.0, f64::max);
+        // Engine against engine on the same inputs (the cases' own).
+        let mut tract = OnnxModel::load(&path).unwrap();
+        let mut apart = 0.0f64;
+        for case in cases {
+            let inputs: Vec<(String, Vec<f32>)> = case["inputs"]
+                .as_object()
+                .unwrap()
+                .iter()
+                .map(|(name, v)| {
+                    let role = tract.contract.inputs.iter().find(|(_, s)| &s.name == name).unwrap().0.clone();
+                    (role, tensor(v))
+                })
+                .collect();
+            let given: Vec<(&str, &[f32])> = inputs.iter().map(|(r, v)| (r.as_str(), v.as_slice())).collect();
+            let (a, b) = (tract.run(&given).unwrap(), ort.run(&given).unwrap());
+            for (role, values) in &a {
+                for (x, y) in values.iter().zip(&b[role]) {
+                    apart = apart.max((f64::from(*x) - f64::from(*y)).abs());
+                }
+            }
+        }
+        println!("{folder}/{file}: onnxruntime engine {worst:.2e} from the recorded outputs, {apart:.2e} from tract");
+        assert!(worst < 1e-5 && apart < 1e-5, "{file}: {worst} {apart}");
+    }
+    // The same refusals: a file without a contract.
+    let dir = std::env::temp_dir().join(format!("abot-policy-ort-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("junk.onnx"), b"not a model").unwrap();
+    assert!(matches!(OnnxModel::load_with(&dir.join("junk.onnx"), &engine), Err(PolicyError::Load { .. })));
+    assert!(abot_policy::Engine::parse("tensorrt", None).unwrap_err().contains("unknown engine"));
+}
