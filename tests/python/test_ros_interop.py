@@ -426,3 +426,52 @@ def test_tf_and_the_robot_description_give_rviz_and_nav2_the_robot(demo):
         matched += 1
     print(f"\n/tf_static: {len(published)} frames; /tf and /odom agree on {matched} samples")
     assert matched >= 1
+
+
+# What each Rust node of the demo declares, as `ros2 node info` would list it.
+NODE_ENDPOINTS = {
+    "motor_bridge": (
+        {
+            "/tutu/lowcmd",
+            "/lowstate",
+            "/joint_states",
+            "/motor_bridge/status",
+            "/tf_static",
+            "/robot_description",
+        },
+        {"/tutu/lowstate", "/arbiter/command", "/estop", "/behavior/command"},
+    ),
+    "behavior_arbiter": (
+        {"/arbiter/command", "/behavior/state", "/behavior/cmd_vel", "/motion_tracker/request"},
+        {"/lowstate", "/behavior/command", "/estop", "/cmd_vel", "/goal_pose", "/odom", "/tf", "/tf_static"},
+    ),
+    "perceptive_locomotion": (
+        {"/joint_targets/locomotion", "/odom", "/tf", "/locomotion/status"},
+        {"/lowstate", "/cmd_vel", "/behavior/cmd_vel", "/behavior/state"},
+    ),
+    "motion_tracker": (
+        {"/joint_targets/tracking", "/motion_tracker/status"},
+        {"/lowstate", "/behavior/state", "/motion_tracker/request"},
+    ),
+}
+
+
+def test_rclpy_lists_every_rust_node_of_the_demo_with_its_endpoints(demo):
+    """A ROS 2 user's graph introspection (rclpy's, what `ros2 node list` / `ros2 node info` use):
+    every Rust node of the demo is announced on ros_discovery_info with its publishers and
+    subscriptions. The sim (Python cyclonedds, not rclpy) is not a ROS node here."""
+    graph, ours, ros = demo
+    listed = ours.wait_for(
+        lambda o: (
+            NODE_ENDPOINTS.keys() <= (names := {n for n, _ in ros.node.get_node_names_and_namespaces()})
+            and names
+        ),
+        30,
+        "every Rust node in rclpy's node listing",
+    )
+    for node, (publishes, subscribes) in NODE_ENDPOINTS.items():
+        pubs = {t for t, _ in ros.node.get_publisher_names_and_types_by_node(node, "/")}
+        subs = {t for t, _ in ros.node.get_subscriber_names_and_types_by_node(node, "/")}
+        assert publishes <= pubs, f"{node} publishes {sorted(pubs)}"
+        assert subscribes <= subs, f"{node} subscribes {sorted(subs)}"
+    print(f"\nrclpy lists {sorted(listed)}")
