@@ -160,7 +160,6 @@ impl ArbiterCore {
         self.done_signals.push((runner.to_string(), motion.to_string()));
     }
 
-    /// The estimator's odometry (`/odom`), for goal approach.
     /// Transforms (`/tf`, or `/tf_static` when `is_static`), each checked as tf2 checks them; a bad
     /// one is refused and counted, the others of its message are kept.
     pub fn on_tf(&mut self, message: &TFMessage, is_static: bool) -> Result<(), String> {
@@ -188,6 +187,7 @@ impl ArbiterCore {
         }
     }
 
+    /// The estimator's odometry (`/odom`), for goal approach.
     pub fn on_odometry(&mut self, odometry: Odometry) {
         let (p, o) = (&odometry.pose.pose.position, &odometry.pose.pose.orientation);
         if [p.x, p.y, p.z, o.w, o.x, o.y, o.z].iter().all(|v| v.is_finite()) {

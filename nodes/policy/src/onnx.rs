@@ -111,6 +111,36 @@ fn ort_environment(library: &Path) -> Result<ort::environment::Environment, Stri
     Ok(environment)
 }
 
+/// The contract roles and graph names of an ONNX Runtime session's inputs or outputs (`what`), in
+/// the graph's order: each must be a tensor of the contract's, by name, of its size where the
+/// graph's shape is static.
+fn ort_outlets(
+    outlets: &[ort::value::Outlet],
+    specs: &BTreeMap<String, crate::TensorSpec>,
+    what: &str,
+) -> Result<(Vec<String>, Vec<String>), String> {
+    let size = |dtype: &ort::value::ValueType| match dtype {
+        ort::value::ValueType::Tensor { shape, .. } => {
+            shape.iter().all(|d| *d > 0).then(|| shape.iter().product::<i64>() as usize)
+        }
+        _ => None,
+    };
+    let (mut roles, mut names) = (Vec::new(), Vec::new());
+    for outlet in outlets {
+        let name = outlet.name().to_string();
+        let (role, spec) = specs
+            .iter()
+            .find(|(_, s)| s.name == name)
+            .ok_or_else(|| format!("graph {what} `{name}` is not in the contract's {what}s"))?;
+        if size(outlet.dtype()).is_some_and(|n| n != spec.len()) {
+            return Err(format!("{what} `{name}`: the graph's shape is not the contract's {:?}", spec.shape));
+        }
+        roles.push(role.clone());
+        names.push(name);
+    }
+    Ok((roles, names))
+}
+
 /// What runs the graph.
 enum Runner {
     Tract(Box<TypedSimpleState>),
@@ -186,26 +216,7 @@ impl OnnxModel {
             .and_then(|mut b| b.commit_from_file(path))
             .map_err(|e| load(format!("ONNX Runtime: {e}")))?;
         // The graph's tensors must be the contract's, by name, with the contract's sizes.
-        let size = |dtype: &ort::value::ValueType| match dtype {
-            ort::value::ValueType::Tensor { shape, .. } => {
-                shape.iter().all(|d| *d > 0).then(|| shape.iter().product::<i64>() as usize)
-            }
-            _ => None,
-        };
-        let (mut input_roles, mut inputs) = (Vec::new(), Vec::new());
-        for outlet in session.inputs() {
-            let name = outlet.name().to_string();
-            let (role, spec) = contract
-                .inputs
-                .iter()
-                .find(|(_, s)| s.name == name)
-                .ok_or_else(|| load(format!("graph input `{name}` is not in the contract's inputs")))?;
-            if size(outlet.dtype()).is_some_and(|n| n != spec.len()) {
-                return Err(load(format!("input `{name}`: the graph's shape is not the contract's {:?}", spec.shape)));
-            }
-            input_roles.push(role.clone());
-            inputs.push(name);
-        }
+        let (input_roles, inputs) = ort_outlets(session.inputs(), &contract.inputs, "input").map_err(load)?;
         if input_roles.len() != contract.inputs.len() {
             return Err(load(format!(
                 "graph has {} inputs, the contract {}",
@@ -213,23 +224,7 @@ impl OnnxModel {
                 contract.inputs.len()
             )));
         }
-        let (mut output_roles, mut outputs) = (Vec::new(), Vec::new());
-        for outlet in session.outputs() {
-            let name = outlet.name().to_string();
-            let (role, spec) = contract
-                .outputs
-                .iter()
-                .find(|(_, s)| s.name == name)
-                .ok_or_else(|| load(format!("graph output `{name}` is not in the contract's outputs")))?;
-            if size(outlet.dtype()).is_some_and(|n| n != spec.len()) {
-                return Err(load(format!(
-                    "output `{role}`: the graph's shape is not the contract's {} values",
-                    spec.len()
-                )));
-            }
-            output_roles.push(role.clone());
-            outputs.push(name);
-        }
+        let (output_roles, outputs) = ort_outlets(session.outputs(), &contract.outputs, "output").map_err(load)?;
         let runner = Runner::Ort { session: Box::new(session), inputs, outputs };
         Ok(OnnxModel { contract, path: display, input_roles, output_roles, runner })
     }
