@@ -11,9 +11,11 @@ import pytest
 def ros_domain():
     """An exclusive DDS domain id for one test, claimed with the same lock files as the Rust tests
     (abot_runtime::dds::DomainLease), so parallel tests never meet each other's traffic."""
-    start = os.getpid() % 131
-    for k in range(131):
-        domain = 100 + (start + k) % 131
+    # 1..=101 as DomainLease::acquire, and for its reasons: 0 is the user's, and above 101 the
+    # domain's ports lie in Linux's ephemeral range.
+    start = os.getpid() % 101
+    for k in range(101):
+        domain = 1 + (start + k) % 101
         handle = open(os.path.join(tempfile.gettempdir(), f"abot-ros-domain-{domain}.lock"), "a")  # noqa: SIM115
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -25,4 +27,4 @@ def ros_domain():
         finally:
             handle.close()
         return
-    pytest.fail("no free DDS domain id in 100..230")
+    pytest.fail("no free DDS domain id in 1..101")

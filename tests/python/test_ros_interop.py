@@ -153,12 +153,16 @@ def test_every_foreign_input_is_received_from_every_writer_qos(demo):
     # with a reliable and a best-effort reader, both volatile, and a latched one (reliable,
     # transient local: a node that joins late gets an operator's held e-stop) (rclpy names their
     # node `_CREATED_BY_BARE_DDS_APP_`: it does not match our readers to ros_discovery_info).
-    readers = ours.wait_for(
-        lambda o: len(infos := ros.node.get_subscriptions_info_by_topic(ESTOP)) >= 6 and infos,
-        # rclpy's graph cache learns of remote readers by discovery: seconds on a busy 2-core host.
-        30,
-        "/estop readers",
-    )
+    # rclpy's graph cache learns of remote readers by discovery: seconds on a busy 2-core host.
+    deadline = time.monotonic() + 30
+    while len(readers := ros.node.get_subscriptions_info_by_topic(ESTOP)) < 6:
+        if time.monotonic() > deadline:
+            seen = [(i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in readers]
+            raise AssertionError(
+                f"rclpy sees {len(readers)} of 6 /estop readers after 30 s: {seen}; "
+                f"its nodes: {ros.node.get_node_names_and_namespaces()}"
+            )
+        time.sleep(0.05)
     kinds = sorted((i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in readers)
     assert kinds == sorted(
         [("BEST_EFFORT", "VOLATILE"), ("RELIABLE", "TRANSIENT_LOCAL"), ("RELIABLE", "VOLATILE")] * 2

@@ -102,11 +102,18 @@ pub struct DomainLease {
 }
 
 impl DomainLease {
-    /// Claims a free domain in 100..=230, starting from a point derived from the process id.
+    /// Claims a free domain in 1..=101, starting from a point derived from the process id.
+    ///
+    /// Domain 0 is left to the user's own graph. Above 101 a domain's ports (7400 + 250 * domain +
+    /// ...) fall into Linux's ephemeral range (32768..60999), where any process's outgoing socket
+    /// can hold a participant's port and push it to an index its peers never announce to (ROS 2's
+    /// "About Domain ID": 0..=101 is the safe range on Linux).
     pub fn acquire() -> Result<DomainLease, RuntimeError> {
-        let start = std::process::id() as u16 % 131;
-        for k in 0..131u16 {
-            let domain = 100 + (start + k) % 131;
+        const FIRST: u16 = 1;
+        const COUNT: u16 = 101;
+        let start = std::process::id() as u16 % COUNT;
+        for k in 0..COUNT {
+            let domain = FIRST + (start + k) % COUNT;
             let path = std::env::temp_dir().join(format!("abot-ros-domain-{domain}.lock"));
             let file = std::fs::OpenOptions::new()
                 .create(true)
@@ -119,6 +126,6 @@ impl DomainLease {
                 return Ok(DomainLease { domain, _lock: file });
             }
         }
-        Err(RuntimeError::Config("no free DDS domain id in 100..=230".into()))
+        Err(RuntimeError::Config("no free DDS domain id in 1..=101".into()))
     }
 }
