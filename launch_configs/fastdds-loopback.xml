@@ -9,6 +9,11 @@
         <transport_id>loopback_udp</transport_id>
         <type>UDPv4</type>
         <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+        <!-- Announce to the ports of participant indices 0..11, every index a participant of the
+             graph can take (RustDDS's MAX_PARTICIPANTS_PER_HOST). With Fast DDS's default of 4 only
+             the graph's first four participants heard rclpy; the others were left to find it by
+             their own announcements, and in test_ros_interop's later tests some never did. -->
+        <maxInitialPeersRange>12</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="loopback" is_default_profile="true">

@@ -2,6 +2,7 @@
 
 import fcntl
 import os
+import random
 import tempfile
 
 import pytest
@@ -12,8 +13,9 @@ def ros_domain():
     """An exclusive DDS domain id for one test, claimed with the same lock files as the Rust tests
     (abot_runtime::dds::DomainLease), so parallel tests never meet each other's traffic."""
     # 1..=101 as DomainLease::acquire, and for its reasons: 0 is the user's, and above 101 the
-    # domain's ports lie in Linux's ephemeral range.
-    start = os.getpid() % 101
+    # domain's ports lie in Linux's ephemeral range. From a random start, so that consecutive tests
+    # seldom reuse a domain whose last participants may not have timed out yet.
+    start = random.randrange(101)
     for k in range(101):
         domain = 1 + (start + k) % 101
         handle = open(os.path.join(tempfile.gettempdir(), f"abot-ros-domain-{domain}.lock"), "a")  # noqa: SIM115

@@ -12,12 +12,15 @@ import time
 import xml.etree.ElementTree as ET
 
 import pytest
+import yaml
 from cyclonedds.core import Policy
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import Parameter, ParameterType
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from std_msgs.msg import Bool, String
 
 from graph_clients import QOS_MATRIX, ROOT, Graph, OurTypes, RosClient, cyclone_qos, msgs, rclpy_qos, topics
@@ -58,18 +61,35 @@ def stats(ours: OurTypes, node_status: str, topic: str):
     return (s.received, s.rejected, s.writers, s.incompatible_writers) if s else (0, 0, 0, 0)
 
 
-def wait_matched(ours: OurTypes, node_status: str, topic: str, writers_before: int) -> None:
-    """Until the node's reader matched a new writer, and a moment more for the writer's side of
-    discovery (as `ros2 topic pub` waits for a matching subscription before it publishes)."""
+def wait_matched(
+    ours: OurTypes, node_status: str, topic: str, writers_before: int, writer=None, readers: int = 1
+) -> None:
+    """Until the node's reader matched a new writer and, given the writer (rclpy's or cyclonedds'),
+    until that writer has matched at least `readers` readers with no more coming for 100 ms: both
+    sides of discovery, as `ros2 topic pub` waits for matching subscriptions before it publishes
+    (a volatile sample sent before the writer knows a reader never reaches it)."""
     ours.wait_for(lambda o: stats(o, node_status, topic)[2] > writers_before, 10, f"{topic} writer matched")
-    time.sleep(0.3)
+    if writer is None:
+        time.sleep(0.3)
+        return
+
+    def matched() -> int:
+        if hasattr(writer, "get_subscription_count"):
+            return writer.get_subscription_count()
+        return writer.get_publication_matched_status().current_count
+
+    count, since, deadline = matched(), time.monotonic(), time.monotonic() + 10
+    while count < readers or time.monotonic() - since < 0.1:
+        assert time.monotonic() < deadline, f"the {topic} writer matched {count} of {readers} readers in 10 s"
+        time.sleep(0.01)
+        if (now := matched()) != count:
+            count, since = now, time.monotonic()
 
 
 def stand(ours: OurTypes) -> None:
     cmd = ours.writer("abot_msgs/BehaviorCommand", BEHAVIOR_COMMAND, cyclone_qos("reliable", "volatile"))
-    ours.wait_for(
-        lambda o: stats(o, BEHAVIOR_STATE, BEHAVIOR_COMMAND)[2] >= 1, 10, "the command writer matched"
-    )
+    readers = len(FOREIGN_INPUTS[BEHAVIOR_COMMAND])
+    wait_matched(ours, BEHAVIOR_STATE, BEHAVIOR_COMMAND, 0, cmd, readers)
     ours.command(cmd, "stand")
     ours.wait_for(lambda o: o.get(BEHAVIOR_STATE).state == "stand", 20, "state `stand`")
 
@@ -108,7 +128,7 @@ def publish_once(ros: RosClient, ours: OurTypes, topic: str, reliability: str, d
         writer = ours.writer(type(sample).__ros_name__, topic, cyclone_qos(reliability, durability))
         send = writer.write
     for s in statuses:
-        wait_matched(ours, s, topic, before[s])
+        wait_matched(ours, s, topic, before[s], writer, readers=len(statuses))
     send(sample)
     ours.keep.append(writer)
 
@@ -116,7 +136,8 @@ def publish_once(ros: RosClient, ours: OurTypes, topic: str, reliability: str, d
 def reset_estop(ours: OurTypes) -> None:
     writers = stats(ours, BRIDGE_STATUS, BEHAVIOR_COMMAND)[2]
     reset = ours.writer("abot_msgs/BehaviorCommand", BEHAVIOR_COMMAND, cyclone_qos("reliable", "volatile"))
-    wait_matched(ours, BRIDGE_STATUS, BEHAVIOR_COMMAND, writers)
+    readers = len(FOREIGN_INPUTS[BEHAVIOR_COMMAND])
+    wait_matched(ours, BRIDGE_STATUS, BEHAVIOR_COMMAND, writers, reset, readers)
     ours.command(reset, "estop_reset")
     ours.wait_for(lambda o: not o.get(BRIDGE_STATUS).estop_latched, 5, "the e-stop reset")
     ours.wait_for(lambda o: o.get(BEHAVIOR_STATE).state == "passive", 5, "the arbiter back in `passive`")
@@ -201,7 +222,7 @@ def test_estop_from_a_default_qos_publisher_damps_within_one_bridge_tick(demo):
     graph, ours, ros = demo
     stand(ours)
     pub = ros.publisher(Bool, ESTOP, rclpy_qos("reliable", "volatile"))
-    wait_matched(ours, BRIDGE_STATUS, ESTOP, 0)
+    wait_matched(ours, BRIDGE_STATUS, ESTOP, 0, pub, readers=len(FOREIGN_INPUTS[ESTOP]))
     pub.publish(Bool(data=True))
     bridge = ours.wait_for(lambda o: (b := o.get(BRIDGE_STATUS)).estop_latched and b, 5, "the e-stop latched")
     latency = bridge.estop_latency_ms
@@ -220,7 +241,7 @@ def test_a_flood_of_bad_samples_is_counted_and_logged_once_per_writer(demo):
     graph, ours, ros = demo
     pub = ros.publisher(Twist, CMD_VEL, rclpy_qos("reliable", "volatile", depth=100))
     wait_matched(ours, LOCOMOTION_STATUS, CMD_VEL, 0)
-    wait_matched(ours, BEHAVIOR_STATE, CMD_VEL, 0)
+    wait_matched(ours, BEHAVIOR_STATE, CMD_VEL, 0, pub, readers=2)
     bad = Twist()
     bad.linear.x = math.nan
     for k in range(1000):
@@ -284,7 +305,7 @@ def drive_two_metres_with_cmd_vel_only(ros_domain: int, stamped: bool) -> None:
             # Discovery by the rclpy writer took over 10 s on a busy host once, and the sim clock
             # does not wait for it.
             for status in (BEHAVIOR_STATE, LOCOMOTION_STATUS):
-                wait_matched(ours, status, CMD_VEL, 0)
+                wait_matched(ours, status, CMD_VEL, 0, pub, readers=2)
             t0, x0, y0, _ = truth.newest()
             next_send, last_sent = t0, t0
             # Like a local planner: 0.5 m/s every 50 ms (of sim time: the sim is the clock master).
@@ -479,3 +500,97 @@ def test_rclpy_lists_every_rust_node_of_the_demo_with_its_endpoints(demo):
         assert publishes <= pubs, f"{node} publishes {sorted(pubs)}"
         assert subscribes <= subs, f"{node} subscribes {sorted(subs)}"
     print(f"\nrclpy lists {sorted(listed)}")
+
+
+def ros_parameter_value(value):
+    """A ROS 2 ParameterValue (rcl_interfaces/msg) as a plain Python value (None: not set)."""
+    field = {
+        ParameterType.PARAMETER_NOT_SET: None,
+        ParameterType.PARAMETER_BOOL: "bool_value",
+        ParameterType.PARAMETER_INTEGER: "integer_value",
+        ParameterType.PARAMETER_DOUBLE: "double_value",
+        ParameterType.PARAMETER_STRING: "string_value",
+        ParameterType.PARAMETER_BOOL_ARRAY: "bool_array_value",
+        ParameterType.PARAMETER_INTEGER_ARRAY: "integer_array_value",
+        ParameterType.PARAMETER_DOUBLE_ARRAY: "double_array_value",
+        ParameterType.PARAMETER_STRING_ARRAY: "string_array_value",
+    }[value.type]
+    if field is None:
+        return None
+    got = getattr(value, field)
+    return list(got) if "array" in field else got
+
+
+class ServiceCaller:
+    """A ROS 2 service client of the foreign node, as `ros2 param` makes one."""
+
+    def __init__(self, ros: RosClient, service_type, name: str, timeout: float = 10.0) -> None:
+        self.ros, self.name, self.timeout = ros, name, timeout
+        self.client = ros.node.create_client(service_type, name)
+        assert self.client.wait_for_service(timeout_sec=timeout), f"no {name} service within {timeout} s"
+
+    def __call__(self, request):
+        """The response and the seconds it took."""
+        start = time.monotonic()
+        future = self.client.call_async(request)
+        while not future.done():
+            assert time.monotonic() < start + self.timeout, (
+                f"no answer from {self.name} within {self.timeout} s"
+            )
+            time.sleep(0.002)
+        return future.result(), time.monotonic() - start
+
+    def close(self) -> None:
+        self.ros.node.destroy_client(self.client)
+
+
+# Names per GetParameters request: a reply above ~1.4 kB (about 25 values) reaches no rclpy client
+# (RustDDS sends it as DATA_FRAG; docs/ARCHITECTURE.md, "Parameters").
+GET_BATCH = 8
+
+
+def test_ros2_param_lists_and_gets_each_node_parameters_and_set_is_refused(demo):
+    """`ros2 param list/get/set` against every Rust node of the demo (rclpy's service clients, the
+    calls `ros2 param` makes): each lists its declared parameters and `use_sim_time`, every given
+    one of the launch config reads back as given, and a set is refused with the reason (our nodes
+    read their parameters once, at start)."""
+    graph, ours, ros = demo
+    spec = yaml.safe_load((ROOT / DEMO).read_text())
+    given = {n["name"]: n.get("params") or {} for n in spec["nodes"] if n["name"] in NODE_ENDPOINTS}
+    assert given.keys() == NODE_ENDPOINTS.keys()
+    rows = []
+    for node, params in given.items():
+        callers = {
+            kind: ServiceCaller(ros, kind, f"/{node}/{name}")
+            for kind, name in (
+                (ListParameters, "list_parameters"),
+                (GetParameters, "get_parameters"),
+                (SetParameters, "set_parameters"),
+            )
+        }
+        try:
+            listed, _ = callers[ListParameters](ListParameters.Request())
+            names = sorted(listed.result.names)
+            assert "use_sim_time" in names and set(params) <= set(names), f"{node} lists {names}"
+            got, raw, times = {}, {}, []
+            for k in range(0, len(names), GET_BATCH):
+                asked = names[k : k + GET_BATCH]
+                values, seconds = callers[GetParameters](GetParameters.Request(names=asked))
+                raw.update(zip(asked, values.values, strict=True))
+                times.append(seconds)
+            got = {name: ros_parameter_value(value) for name, value in raw.items()}
+            assert got["use_sim_time"] is spec["use_sim_time"], got
+            for name, value in params.items():
+                assert got[name] == value, f"{node}: {name} = {got[name]!r}, the launch config: {value!r}"
+            # Its own value back, to one of ours and to ROS's `use_sim_time`: refused all the same.
+            for name in (names[0], "use_sim_time"):
+                request = SetParameters.Request(parameters=[Parameter(name=name, value=raw[name])])
+                answer, _ = callers[SetParameters](request)
+                (result,) = answer.results
+                assert not result.successful and "read once at start" in result.reason, (name, result)
+        finally:
+            for caller in callers.values():
+                caller.close()
+        ms = f"{min(times) * 1e3:.1f}-{max(times) * 1e3:.1f} ms"
+        rows.append(f"{node:22} {len(names):3} parameters, {len(times)} gets of up to {GET_BATCH}: {ms}")
+    print("\n" + "\n".join(rows))

@@ -11,9 +11,18 @@ use abot_runtime::{qos, NodeFile, NodeSetup, Publisher, Shell, Subscription};
 use anyhow::{bail, Result};
 use nalgebra::{Quaternion, UnitQuaternion};
 
-/// Discovery of a new participant's writer by the graph's readers on loopback takes well under
-/// this (RustDDS announces every 100 ms or so).
-const DISCOVERY_MARGIN: Duration = Duration::from_millis(300);
+/// How long a one-shot tool waits for the graph's readers to match its writer (discovery on
+/// loopback takes tens of milliseconds; a busy host, more).
+const DISCOVERY_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Waits for discovery to match `publisher` with the graph's readers of its topic (a volatile
+/// sample sent before would be lost to them).
+fn wait_matched<M: abot_msgs::RosMessage>(shell: &Shell, publisher: &Publisher<M>) -> Result<()> {
+    if publisher.wait_for_readers(&shell.node, DISCOVERY_TIMEOUT) == 0 {
+        bail!("no reader of {} matched within {DISCOVERY_TIMEOUT:?}", publisher.topic());
+    }
+    Ok(())
+}
 
 fn shell(name: &str) -> Result<Shell> {
     // A command-line tool: only warnings and errors on the terminal unless asked for more.
@@ -36,9 +45,8 @@ pub fn command(skill: &str, motion: Option<String>, timeout: Duration) -> Result
     let Some(mut before) = states.next_within(timeout) else {
         bail!("no behavior_arbiter answered on /behavior/state within {timeout:?}: is the graph running on this ROS_DOMAIN_ID?");
     };
-    // The arbiter has been discovered; give its reader the same time to discover our writer (the
-    // command topic is volatile, so a sample sent before matching would be lost).
-    std::thread::sleep(DISCOVERY_MARGIN);
+    // The arbiter is there; wait until its readers have matched our writer.
+    wait_matched(&shell, &publisher)?;
     // `before` must be the newest state, not a replayed older sample: take the latest seen.
     for state in states.drain() {
         if state.commands_received.wrapping_sub(before.commands_received) < u32::MAX / 2 {
@@ -76,7 +84,7 @@ pub fn estop() -> Result<ExitCode> {
     if status.next_within(Duration::from_secs(5)).is_none() {
         bail!("no motor_bridge on /motor_bridge/status: is the graph running on this ROS_DOMAIN_ID?");
     }
-    std::thread::sleep(DISCOVERY_MARGIN);
+    wait_matched(&shell, &publisher)?;
     publisher.publish(Bool { data: true });
     // Stay a moment so late joiners and retransmits get it.
     std::thread::sleep(Duration::from_millis(500));
@@ -103,7 +111,7 @@ pub fn drive(vx: f64, vy: f64, yaw_rate: f64, seconds: f64) -> Result<ExitCode> 
              (the graph's cmd_vel_skill); elsewhere stand the robot up first"
         );
     }
-    std::thread::sleep(DISCOVERY_MARGIN);
+    wait_matched(&shell, &publisher)?;
     let mut twist = Twist::default();
     (twist.linear.x, twist.linear.y, twist.angular.z) = (vx, vy, yaw_rate);
     let mut worst_tilt: f64 = 0.0;
@@ -151,7 +159,7 @@ pub fn goal(x: f64, y: f64, frame: &str, timeout: Duration) -> Result<ExitCode> 
     if states.next_within(timeout).is_none() {
         bail!("no behavior_arbiter answered on /behavior/state within {timeout:?}");
     }
-    std::thread::sleep(DISCOVERY_MARGIN);
+    wait_matched(&shell, &publisher)?;
     let mut pose = PoseStamped::default();
     pose.header.frame_id = frame.into();
     (pose.pose.position.x, pose.pose.position.y, pose.pose.orientation.w) = (x, y, 1.0);

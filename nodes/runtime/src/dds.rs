@@ -87,11 +87,24 @@ pub fn create_context(config: &DdsConfig, domain: u16) -> Result<Context, Runtim
 
 /// A ROS node named `name` (optionally under `/namespace`) in a pinned context.
 pub fn create_node(context: &Context, namespace: &str, name: &str) -> Result<Node, RuntimeError> {
+    create_node_with(context, namespace, name, node_options())
+}
+
+/// The options every node of ours starts from (no rosout: our logs go to the terminal).
+pub fn node_options() -> NodeOptions {
+    NodeOptions::new().enable_rosout(false)
+}
+
+/// [`create_node`] with `options` (declared parameters, say).
+pub fn create_node_with(
+    context: &Context,
+    namespace: &str,
+    name: &str,
+    options: NodeOptions,
+) -> Result<Node, RuntimeError> {
     let node_name =
         NodeName::new(namespace, name).map_err(|e| RuntimeError::Config(format!("node name `{name}`: {e:?}")))?;
-    context
-        .new_node(node_name, NodeOptions::new().enable_rosout(false))
-        .map_err(|e| RuntimeError::Dds(format!("creating node `{name}`: {e:?}")))
+    context.new_node(node_name, options).map_err(|e| RuntimeError::Dds(format!("creating node `{name}`: {e:?}")))
 }
 
 /// An exclusive claim on a DDS domain id on this host, for tests and benchmarks that must not meet

@@ -19,7 +19,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use abot_msgs::abot_msgs::msg::InputStats;
-use rustdds::{DomainParticipantStatusEvent, QosPolicies, StatusEvented, GUID};
+use rustdds::{DomainParticipantStatusEvent, QosPolicies, GUID};
 
 /// At most one summary line of rejections per topic in this interval.
 pub const SUMMARY_EVERY: Duration = Duration::from_secs(10);
@@ -261,15 +261,20 @@ impl QosWatch {
         }
     }
 
-    /// Follows the participant's status events on a thread of its own until `stop` is set (the
-    /// shell sets it when dropped: the thread holds the participant, which must not outlive it).
-    pub fn follow(participant: rustdds::DomainParticipant, stop: Arc<AtomicBool>) -> std::io::Result<()> {
+    /// Follows the participant's status events, as `next` hands them out (the ROS spinner's
+    /// [`ros2_client::NodeEvent::Dds`] relay: the spinner holds the participant's one status
+    /// channel), on a thread of its own until `stop` is set (the shell sets it when dropped).
+    pub fn follow(
+        mut next: impl FnMut() -> Option<ros2_client::NodeEvent> + Send + 'static,
+        stop: Arc<AtomicBool>,
+    ) -> std::io::Result<()> {
         std::thread::Builder::new().name("qos-watch".into()).spawn(move || {
-            let listener = participant.status_listener();
             while !stop.load(Ordering::Relaxed) {
-                while let Some(event) = listener.try_recv_status() {
-                    if let Some(line) = QosWatch::global().on_event(&event) {
-                        log::warn!("{line}");
+                while let Some(event) = next() {
+                    if let ros2_client::NodeEvent::Dds(event) = event {
+                        if let Some(line) = QosWatch::global().on_event(&event) {
+                            log::warn!("{line}");
+                        }
                     }
                 }
                 std::thread::sleep(Duration::from_millis(50));

@@ -15,6 +15,7 @@ pub mod pubsub;
 pub mod qos;
 pub mod rate;
 pub mod realtime;
+pub mod ros_params;
 pub mod time;
 
 pub use dds::{DdsConfig, MAX_PARTICIPANTS_PER_HOST};

@@ -10,7 +10,7 @@ use abot_robot::tf::Frames;
 use ros2_client::{Context, Node};
 use serde::{Deserialize, Serialize};
 
-use crate::dds::{create_context, create_node, domain_id_from_env, DdsConfig};
+use crate::dds::{create_context, create_node_with, domain_id_from_env, DdsConfig};
 use crate::params::Parameters;
 use crate::pubsub::Subscription;
 use crate::realtime::RealtimeConfig;
@@ -120,11 +120,15 @@ pub struct Shell {
 impl Shell {
     pub fn start(setup: &NodeSetup) -> Result<Shell, RuntimeError> {
         let context = create_context(&setup.dds, setup.domain)?;
-        // Writers that no reader of ours can match are reported once, by name (inputs.rs).
-        let watch_stop = Arc::new(AtomicBool::new(false));
-        crate::inputs::QosWatch::follow(context.domain_participant(), watch_stop.clone())
-            .map_err(|e| RuntimeError::Config(format!("qos-watch thread: {e}")))?;
-        let mut node = create_node(&context, &setup.namespace, &setup.name)?;
+        let started = Arc::new(AtomicBool::new(false));
+        let options = crate::ros_params::read_only_parameters(
+            crate::dds::node_options(),
+            crate::ros_params::ros_parameters(setup.params.in_force()),
+            setup.use_sim_time,
+            started.clone(),
+        );
+        let mut node = create_node_with(&context, &setup.namespace, &setup.name, options)?;
+        started.store(true, Ordering::Relaxed);
         let clock = if setup.use_sim_time {
             let clock = Clock::sim();
             let mut sub = Subscription::<ClockMsg>::on(&mut node, abot_msgs::topics::CLOCK, 1)?;
@@ -143,9 +147,25 @@ impl Shell {
         } else {
             Clock::wall()
         };
-        // No ros2-client spinner: it would subscribe to /clock as builtin_interfaces/Time, which
-        // clashes with the standard rosgraph_msgs/Clock the sim publishes there (RustDDS reports
-        // an inconsistent topic type). Our topics need no spinner to flow.
+        // ros2-client's spinner: the parameter services (`ros2 param list/get`) and the discovery
+        // events that `Publisher::wait_for_readers` waits on. It ends when the node is dropped.
+        // (It reads /clock as rosgraph_msgs/Clock with tools/patches/ros2-client-*-clock-type.patch;
+        // unpatched it asked for builtin_interfaces/Time and clashed with the sim's /clock.)
+        let spinner = node.spinner().map_err(|e| RuntimeError::Dds(format!("the ROS spinner: {e:?}")))?;
+        // Writers that no reader of ours can match are reported once, by name (inputs.rs), from
+        // the participant's status events that the spinner relays.
+        let events = node.status_receiver().ok_or_else(|| RuntimeError::Dds("no spinner status events".into()))?;
+        let watch_stop = Arc::new(AtomicBool::new(false));
+        crate::inputs::QosWatch::follow(move || events.try_recv().ok(), watch_stop.clone())
+            .map_err(|e| RuntimeError::Config(format!("qos-watch thread: {e}")))?;
+        std::thread::Builder::new()
+            .name("ros-spinner".into())
+            .spawn(move || {
+                if let Err(e) = smol::block_on(spinner.spin()) {
+                    log::warn!("the ROS spinner stopped: {e:?}");
+                }
+            })
+            .map_err(|e| RuntimeError::Config(format!("spinner thread: {e}")))?;
         let shutdown = Arc::new(AtomicBool::new(false));
         for signal in [signal_hook_consts::SIGINT, signal_hook_consts::SIGTERM] {
             install_flag(signal, shutdown.clone());

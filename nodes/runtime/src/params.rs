@@ -8,6 +8,7 @@ use abot_robot::tf::Frames;
 use abot_robot::RobotModel;
 
 use serde::de::DeserializeOwned;
+use serde::Serialize;
 use serde_yaml::Value;
 
 use crate::RuntimeError;
@@ -18,6 +19,8 @@ pub struct Parameters {
     node: String,
     given: BTreeMap<String, Value>,
     declared: Vec<String>,
+    /// Each declared parameter's value in force: the given one, else the default.
+    in_force: BTreeMap<String, Value>,
     frames: Frames,
 }
 
@@ -39,7 +42,13 @@ impl Parameters {
                 return Err(RuntimeError::Parameter(format!("{node}: `params` must be a mapping, got {other:?}")));
             }
         }
-        Ok(Parameters { node: node.to_string(), given, declared: Vec::new(), frames: Frames::default() })
+        Ok(Parameters {
+            node: node.to_string(),
+            given,
+            declared: Vec::new(),
+            in_force: BTreeMap::new(),
+            frames: Frames::default(),
+        })
     }
 
     /// With the graph's frame names (the params file's `frames`).
@@ -54,8 +63,22 @@ impl Parameters {
     }
 
     /// Declares `name` with a default; returns the given value or the default.
-    pub fn get<T: DeserializeOwned>(&mut self, name: &str, default: T) -> Result<T, RuntimeError> {
-        Ok(self.get_optional(name)?.unwrap_or(default))
+    pub fn get<T: DeserializeOwned + Serialize>(&mut self, name: &str, default: T) -> Result<T, RuntimeError> {
+        match self.get_optional(name)? {
+            Some(value) => Ok(value),
+            None => {
+                if let Ok(value) = serde_yaml::to_value(&default) {
+                    self.in_force.insert(name.to_string(), value);
+                }
+                Ok(default)
+            }
+        }
+    }
+
+    /// The declared parameters and the value each is run with (the given one, else its default),
+    /// by name: what the node offers to `ros2 param list/get`.
+    pub fn in_force(&self) -> &BTreeMap<String, Value> {
+        &self.in_force
     }
 
     /// Declares `name`, which must be given.
@@ -95,6 +118,7 @@ impl Parameters {
         let Some(value) = self.given.get(name) else {
             return Ok(None);
         };
+        self.in_force.insert(name.to_string(), value.clone());
         serde_yaml::from_value(value.clone()).map(Some).map_err(|e| {
             RuntimeError::Parameter(format!(
                 "{}: parameter `{name}` has the wrong type ({}): {e}",

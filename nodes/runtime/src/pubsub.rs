@@ -67,7 +67,35 @@ impl<M: RosMessage> Publisher<M> {
     pub fn topic(&self) -> &str {
         &self.topic
     }
+
+    /// Readers matched to this writer now, as `node`'s spinner has seen them discovered.
+    pub fn matched_readers(&self, node: &Node) -> usize {
+        self.inner.get_subscription_count(node)
+    }
+
+    /// Waits, up to `timeout`, for discovery to match this writer with its readers: until at least
+    /// one has matched and no more have for [`SETTLE`] (a participant's readers are announced
+    /// together). Returns how many matched. What a one-shot tool does before it publishes a
+    /// volatile sample, which a reader not yet matched would never get.
+    pub fn wait_for_readers(&self, node: &Node, timeout: std::time::Duration) -> usize {
+        let deadline = std::time::Instant::now() + timeout;
+        let (mut count, mut since) = (0, std::time::Instant::now());
+        loop {
+            let now = self.matched_readers(node);
+            if now != count {
+                (count, since) = (now, std::time::Instant::now());
+            }
+            if (count > 0 && since.elapsed() >= SETTLE) || std::time::Instant::now() >= deadline {
+                return count;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    }
 }
+
+/// How long a writer's matched-reader count must hold still before [`Publisher::wait_for_readers`]
+/// takes it as complete.
+pub const SETTLE: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// A subscription to one message type on one topic: one DDS reader with a fixed QoS (`new`, for
 /// the graph's own links), or a pair that matches every sensible publisher (`from_any`, for topics a
