@@ -47,12 +47,17 @@ BRIDGE_PERIOD_MS = 1000.0 / topics.TUTU_LOWCMD.rate_hz  # the motor loop's 200 H
 def demo(ros_domain):
     with Graph(DEMO, ros_domain) as graph:
         ours = OurTypes(ros_domain)
-        ros = RosClient(ros_domain)
+        ros = None
         try:
             ours.wait_for(lambda o: o.get(BEHAVIOR_STATE) and o.get(BRIDGE_STATUS), 60, "the graph")
+            # The ROS 2 user's tool joins the running graph, as a `ros2 ...` command does. Started
+            # before the graph's participants, rclpy now and then never learnt of some of them
+            # (docs/ARCHITECTURE.md, "rclpy before the graph").
+            ros = RosClient(ros_domain)
             yield graph, ours, ros
         finally:
-            ros.close()
+            if ros is not None:
+                ros.close()
             ours.close()
 
 
@@ -88,7 +93,7 @@ def wait_matched(
 
 def stand(ours: OurTypes) -> None:
     cmd = ours.writer("abot_msgs/BehaviorCommand", BEHAVIOR_COMMAND, cyclone_qos("reliable", "volatile"))
-    readers = len(FOREIGN_INPUTS[BEHAVIOR_COMMAND])
+    readers = matching_readers(BEHAVIOR_COMMAND, "reliable", "volatile")
     wait_matched(ours, BEHAVIOR_STATE, BEHAVIOR_COMMAND, 0, cmd, readers)
     ours.command(cmd, "stand")
     ours.wait_for(lambda o: o.get(BEHAVIOR_STATE).state == "stand", 20, "state `stand`")
@@ -102,6 +107,18 @@ FOREIGN_INPUTS = {
     BEHAVIOR_COMMAND: [BEHAVIOR_STATE, BRIDGE_STATUS],
     MOTION_REQUEST: [TRACKING_STATUS],
 }
+
+
+def matching_readers(topic: str, reliability: str, durability: str) -> int:
+    """How many of the graph's readers a writer of this QoS on a foreign `topic` matches: each
+    subscribing node reads it with a reliable and a best-effort volatile reader, and a latched
+    topic (/estop) with a transient-local one too (`Subscription::on`). A best-effort writer
+    matches only the best-effort reader; a volatile one not the transient-local reader."""
+    if reliability == "best_effort":
+        per_node = 1
+    else:
+        per_node = 3 if topic == ESTOP and durability == "transient_local" else 2
+    return per_node * len(FOREIGN_INPUTS[topic])
 
 
 def publish_once(ros: RosClient, ours: OurTypes, topic: str, reliability: str, durability: str) -> None:
@@ -128,7 +145,7 @@ def publish_once(ros: RosClient, ours: OurTypes, topic: str, reliability: str, d
         writer = ours.writer(type(sample).__ros_name__, topic, cyclone_qos(reliability, durability))
         send = writer.write
     for s in statuses:
-        wait_matched(ours, s, topic, before[s], writer, readers=len(statuses))
+        wait_matched(ours, s, topic, before[s], writer, matching_readers(topic, reliability, durability))
     send(sample)
     ours.keep.append(writer)
 
@@ -136,7 +153,7 @@ def publish_once(ros: RosClient, ours: OurTypes, topic: str, reliability: str, d
 def reset_estop(ours: OurTypes) -> None:
     writers = stats(ours, BRIDGE_STATUS, BEHAVIOR_COMMAND)[2]
     reset = ours.writer("abot_msgs/BehaviorCommand", BEHAVIOR_COMMAND, cyclone_qos("reliable", "volatile"))
-    readers = len(FOREIGN_INPUTS[BEHAVIOR_COMMAND])
+    readers = matching_readers(BEHAVIOR_COMMAND, "reliable", "volatile")
     wait_matched(ours, BRIDGE_STATUS, BEHAVIOR_COMMAND, writers, reset, readers)
     ours.command(reset, "estop_reset")
     ours.wait_for(lambda o: not o.get(BRIDGE_STATUS).estop_latched, 5, "the e-stop reset")
@@ -222,7 +239,7 @@ def test_estop_from_a_default_qos_publisher_damps_within_one_bridge_tick(demo):
     graph, ours, ros = demo
     stand(ours)
     pub = ros.publisher(Bool, ESTOP, rclpy_qos("reliable", "volatile"))
-    wait_matched(ours, BRIDGE_STATUS, ESTOP, 0, pub, readers=len(FOREIGN_INPUTS[ESTOP]))
+    wait_matched(ours, BRIDGE_STATUS, ESTOP, 0, pub, matching_readers(ESTOP, "reliable", "volatile"))
     pub.publish(Bool(data=True))
     bridge = ours.wait_for(lambda o: (b := o.get(BRIDGE_STATUS)).estop_latched and b, 5, "the e-stop latched")
     latency = bridge.estop_latency_ms
@@ -241,7 +258,7 @@ def test_a_flood_of_bad_samples_is_counted_and_logged_once_per_writer(demo):
     graph, ours, ros = demo
     pub = ros.publisher(Twist, CMD_VEL, rclpy_qos("reliable", "volatile", depth=100))
     wait_matched(ours, LOCOMOTION_STATUS, CMD_VEL, 0)
-    wait_matched(ours, BEHAVIOR_STATE, CMD_VEL, 0, pub, readers=2)
+    wait_matched(ours, BEHAVIOR_STATE, CMD_VEL, 0, pub, matching_readers(CMD_VEL, "reliable", "volatile"))
     bad = Twist()
     bad.linear.x = math.nan
     for k in range(1000):
@@ -292,10 +309,12 @@ def drive_two_metres_with_cmd_vel_only(ros_domain: int, stamped: bool) -> None:
     params = STAMPED if stamped else None
     with Graph(LOCKSTEP_WALK, ros_domain, params=params) as graph:
         ours = OurTypes(ros_domain)
-        ros = RosClient(ros_domain, "nav_stack")
+        ros = None
         try:
-            truth = GroundTruth(ros)
             ours.wait_for(lambda o: o.get(BEHAVIOR_STATE), 60, "the graph")
+            # The nav stack joins the running graph (see the `demo` fixture).
+            ros = RosClient(ros_domain, "nav_stack")
+            truth = GroundTruth(ros)
             ours.wait_for(lambda o: truth.newest(), 30, "ground truth")
             stand(ours)
             pub = ros.publisher(
@@ -305,7 +324,7 @@ def drive_two_metres_with_cmd_vel_only(ros_domain: int, stamped: bool) -> None:
             # Discovery by the rclpy writer took over 10 s on a busy host once, and the sim clock
             # does not wait for it.
             for status in (BEHAVIOR_STATE, LOCOMOTION_STATUS):
-                wait_matched(ours, status, CMD_VEL, 0, pub, readers=2)
+                wait_matched(ours, status, CMD_VEL, 0, pub, matching_readers(CMD_VEL, "reliable", "volatile"))
             t0, x0, y0, _ = truth.newest()
             next_send, last_sent = t0, t0
             # Like a local planner: 0.5 m/s every 50 ms (of sim time: the sim is the clock master).
@@ -351,7 +370,8 @@ def drive_two_metres_with_cmd_vel_only(ros_domain: int, stamped: bool) -> None:
             assert speed < 0.05, speed
             assert tilt < 20.0, tilt
         finally:
-            ros.close()
+            if ros is not None:
+                ros.close()
             ours.close()
 
 
@@ -486,14 +506,12 @@ def test_rclpy_lists_every_rust_node_of_the_demo_with_its_endpoints(demo):
     every Rust node of the demo is announced on ros_discovery_info with its publishers and
     subscriptions. The sim (Python cyclonedds, not rclpy) is not a ROS node here."""
     graph, ours, ros = demo
-    listed = ours.wait_for(
-        lambda o: (
-            NODE_ENDPOINTS.keys() <= (names := {n for n, _ in ros.node.get_node_names_and_namespaces()})
-            and names
-        ),
-        30,
-        "every Rust node in rclpy's node listing",
-    )
+    deadline = time.monotonic() + 30
+    while not NODE_ENDPOINTS.keys() <= (listed := {n for n, _ in ros.node.get_node_names_and_namespaces()}):
+        if time.monotonic() > deadline:
+            topics_seen = sorted(t for t, _ in ros.node.get_topic_names_and_types())
+            raise AssertionError(f"rclpy lists {sorted(listed)} after 30 s; topics it sees: {topics_seen}")
+        time.sleep(0.05)
     for node, (publishes, subscribes) in NODE_ENDPOINTS.items():
         pubs = {t for t, _ in ros.node.get_publisher_names_and_types_by_node(node, "/")}
         subs = {t for t, _ in ros.node.get_subscriber_names_and_types_by_node(node, "/")}
@@ -527,7 +545,9 @@ class ServiceCaller:
     def __init__(self, ros: RosClient, service_type, name: str, timeout: float = 10.0) -> None:
         self.ros, self.name, self.timeout = ros, name, timeout
         self.client = ros.node.create_client(service_type, name)
-        assert self.client.wait_for_service(timeout_sec=timeout), f"no {name} service within {timeout} s"
+        if not self.client.wait_for_service(timeout_sec=timeout):
+            services = sorted(n for n, _ in ros.node.get_service_names_and_types())
+            raise AssertionError(f"no {name} service within {timeout} s; rclpy sees {services}")
 
     def __call__(self, request):
         """The response and the seconds it took."""
