@@ -10,9 +10,9 @@
         <type>UDPv4</type>
         <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
         <!-- Announce to the ports of participant indices 0..11, every index a participant of the
-             graph can take (RustDDS's MAX_PARTICIPANTS_PER_HOST). With Fast DDS's default of 4 only
-             the graph's first four participants heard rclpy; the others were left to find it by
-             their own announcements, and in test_ros_interop's later tests some never did. -->
+             graph can take (RustDDS's MAX_PARTICIPANTS_PER_HOST). With Fast DDS's default of 4
+             only the graph's first four participants heard rclpy; the others had to find it by
+             their own announcements. -->
         <maxInitialPeersRange>12</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
