@@ -15,9 +15,12 @@ def ros_domain():
     # 1..=101 as DomainLease::acquire, and for its reasons: 0 is the user's, and above 101 the
     # domain's ports lie in Linux's ephemeral range. From a random start, so that consecutive tests
     # seldom reuse a domain whose last participants may not have timed out yet.
+    users = os.environ.get("ROS_DOMAIN_ID", "").strip()
     start = random.randrange(101)
     for k in range(101):
         domain = 1 + (start + k) % 101
+        if str(domain) == users:
+            continue  # the user's own graph's
         handle = open(os.path.join(tempfile.gettempdir(), f"abot-ros-domain-{domain}.lock"), "a")  # noqa: SIM115
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)

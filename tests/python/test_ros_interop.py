@@ -554,9 +554,9 @@ class ServiceCaller:
         start = time.monotonic()
         future = self.client.call_async(request)
         while not future.done():
-            assert time.monotonic() < start + self.timeout, (
-                f"no answer from {self.name} within {self.timeout} s"
-            )
+            if time.monotonic() > start + self.timeout:
+                future.cancel()
+                raise AssertionError(f"no answer from {self.name} within {self.timeout} s")
             time.sleep(0.002)
         return future.result(), time.monotonic() - start
 
@@ -580,15 +580,14 @@ def test_ros2_param_lists_and_gets_each_node_parameters_and_set_is_refused(demo)
     assert given.keys() == NODE_ENDPOINTS.keys()
     rows = []
     for node, params in given.items():
-        callers = {
-            kind: ServiceCaller(ros, kind, f"/{node}/{name}")
+        callers = {}
+        try:
             for kind, name in (
                 (ListParameters, "list_parameters"),
                 (GetParameters, "get_parameters"),
                 (SetParameters, "set_parameters"),
-            )
-        }
-        try:
+            ):
+                callers[kind] = ServiceCaller(ros, kind, f"/{node}/{name}")
             listed, _ = callers[ListParameters](ListParameters.Request())
             names = sorted(listed.result.names)
             assert "use_sim_time" in names and set(params) <= set(names), f"{node} lists {names}"
@@ -608,6 +607,8 @@ def test_ros2_param_lists_and_gets_each_node_parameters_and_set_is_refused(demo)
                 answer, _ = callers[SetParameters](request)
                 (result,) = answer.results
                 assert not result.successful and "read once at start" in result.reason, (name, result)
+                after, _ = callers[GetParameters](GetParameters.Request(names=[name]))
+                assert ros_parameter_value(after.values[0]) == got[name], (name, "changed by a refused set")
         finally:
             for caller in callers.values():
                 caller.close()

@@ -15,11 +15,12 @@ use nalgebra::{Quaternion, UnitQuaternion};
 /// loopback takes tens of milliseconds; a busy host, more).
 const DISCOVERY_TIMEOUT: Duration = Duration::from_secs(5);
 
-/// Waits for discovery to match `publisher` with the graph's readers of its topic (a volatile
-/// sample sent before would be lost to them).
-fn wait_matched<M: abot_msgs::RosMessage>(shell: &Shell, publisher: &Publisher<M>) -> Result<()> {
-    if publisher.wait_for_readers(&shell.node, DISCOVERY_TIMEOUT) == 0 {
-        bail!("no reader of {} matched within {DISCOVERY_TIMEOUT:?}", publisher.topic());
+/// Waits until the readers of the node that wrote `heard` (its participant: the arbiter that
+/// answered on /behavior/state, say) have matched `publisher`: a volatile sample sent before would
+/// be lost to them.
+fn wait_matched<M: abot_msgs::RosMessage>(publisher: &Publisher<M>, heard: Option<ros2_client::Gid>) -> Result<()> {
+    if !publisher.wait_for_readers(heard.map(rustdds::GUID::from), DISCOVERY_TIMEOUT) {
+        bail!("the node's reader of {} did not match within {DISCOVERY_TIMEOUT:?}", publisher.topic());
     }
     Ok(())
 }
@@ -46,7 +47,7 @@ pub fn command(skill: &str, motion: Option<String>, timeout: Duration) -> Result
         bail!("no behavior_arbiter answered on /behavior/state within {timeout:?}: is the graph running on this ROS_DOMAIN_ID?");
     };
     // The arbiter is there; wait until its readers have matched our writer.
-    wait_matched(&shell, &publisher)?;
+    wait_matched(&publisher, states.last_writer())?;
     // `before` must be the newest state, not a replayed older sample: take the latest seen.
     for state in states.drain() {
         if state.commands_received.wrapping_sub(before.commands_received) < u32::MAX / 2 {
@@ -73,24 +74,34 @@ pub fn command(skill: &str, motion: Option<String>, timeout: Duration) -> Result
     bail!("no answer to `{skill}` within {timeout:?}")
 }
 
-/// Latches the e-stop (bridge and arbiter damp until `abot command estop_reset`).
+/// Latches the e-stop (bridge and arbiter damp until `abot command estop_reset`): sent at once, and
+/// confirmed by the bridge's status; without that confirmation the tool fails.
 pub fn estop() -> Result<ExitCode> {
     let mut shell = shell("abot_estop")?;
+    // Latched (transient local): every reader that matches while this writer lives gets it, so it
+    // goes out before anything else, without waiting for discovery.
     let mut publisher = Publisher::<Bool>::new(&mut shell.node, topics::ESTOP.name, qos::latched())?;
-    // The bridge's latched status shows the graph is there; /estop is latched (transient local),
-    // so a subscriber that matches after the write still receives it while we linger.
+    publisher.publish(Bool { data: true });
     let mut status =
         Subscription::<BridgeStatus>::new(&mut shell.node, topics::BRIDGE_STATUS.name, qos::ros_default())?;
-    if status.next_within(Duration::from_secs(5)).is_none() {
-        bail!("no motor_bridge on /motor_bridge/status: is the graph running on this ROS_DOMAIN_ID?");
+    let deadline = Instant::now() + ESTOP_CONFIRM;
+    while Instant::now() < deadline {
+        let Some(bridge) = status.next_within(Duration::from_millis(100)) else { continue };
+        if bridge.estop_latched {
+            // A moment more for the arbiter's and any other late reader.
+            std::thread::sleep(Duration::from_millis(300));
+            println!("e-stop latched by motor_bridge: motors damped");
+            return Ok(ExitCode::SUCCESS);
+        }
     }
-    wait_matched(&shell, &publisher)?;
-    publisher.publish(Bool { data: true });
-    // Stay a moment so late joiners and retransmits get it.
-    std::thread::sleep(Duration::from_millis(500));
-    println!("e-stop sent");
-    Ok(ExitCode::SUCCESS)
+    bail!(
+        "e-stop sent, but no motor_bridge confirmed it within {ESTOP_CONFIRM:?}: is the graph running on this \
+         ROS_DOMAIN_ID?"
+    )
 }
+
+/// How long `abot estop` waits for the bridge to report the e-stop latched.
+const ESTOP_CONFIRM: Duration = Duration::from_secs(5);
 
 /// Publishes `/cmd_vel` at 20 Hz for `seconds`, as a navigation stack would, then stops (the runner
 /// brings the robot to a halt when /cmd_vel goes quiet). Reports what the robot did: the worst tilt
@@ -111,7 +122,8 @@ pub fn drive(vx: f64, vy: f64, yaw_rate: f64, seconds: f64) -> Result<ExitCode> 
              (the graph's cmd_vel_skill); elsewhere stand the robot up first"
         );
     }
-    wait_matched(&shell, &publisher)?;
+    // The runner walks on /cmd_vel: wait for its readers.
+    wait_matched(&publisher, status.last_writer())?;
     let mut twist = Twist::default();
     (twist.linear.x, twist.linear.y, twist.angular.z) = (vx, vy, yaw_rate);
     let mut worst_tilt: f64 = 0.0;
@@ -159,7 +171,7 @@ pub fn goal(x: f64, y: f64, frame: &str, timeout: Duration) -> Result<ExitCode> 
     if states.next_within(timeout).is_none() {
         bail!("no behavior_arbiter answered on /behavior/state within {timeout:?}");
     }
-    wait_matched(&shell, &publisher)?;
+    wait_matched(&publisher, states.last_writer())?;
     let mut pose = PoseStamped::default();
     pose.header.frame_id = frame.into();
     (pose.pose.position.x, pose.pose.position.y, pose.pose.orientation.w) = (x, y, 1.0);

@@ -115,18 +115,27 @@ pub struct DomainLease {
 }
 
 impl DomainLease {
-    /// Claims a free domain in 1..=101, starting from a point derived from the process id.
+    /// Claims a free domain in 1..=101, starting from a point derived from the process id and
+    /// moved on at each claim (consecutive tests of one process seldom reuse a domain whose last
+    /// participants may not have timed out yet).
     ///
-    /// Domain 0 is left to the user's own graph. Above 101 a domain's ports (7400 + 250 * domain +
-    /// ...) fall into Linux's ephemeral range (32768..60999), where any process's outgoing socket
-    /// can hold a participant's port and push it to an index its peers never announce to (ROS 2's
-    /// "About Domain ID": 0..=101 is the safe range on Linux).
+    /// Domain 0 and this environment's `ROS_DOMAIN_ID` are left to the user's own graph. Above 101
+    /// a domain's ports (7400 + 250 * domain + ...) fall into Linux's ephemeral range
+    /// (32768..60999), where any process's outgoing socket can hold a participant's port and push
+    /// it to an index its peers never announce to (ROS 2's "About Domain ID": 0..=101 is the safe
+    /// range on Linux).
     pub fn acquire() -> Result<DomainLease, RuntimeError> {
         const FIRST: u16 = 1;
         const COUNT: u16 = 101;
-        let start = std::process::id() as u16 % COUNT;
+        static CLAIMS: std::sync::atomic::AtomicU16 = std::sync::atomic::AtomicU16::new(0);
+        let users = std::env::var("ROS_DOMAIN_ID").ok().and_then(|d| d.trim().parse::<u16>().ok());
+        let claim = CLAIMS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let start = ((std::process::id() % COUNT as u32) as u16 + claim.wrapping_mul(37)) % COUNT;
         for k in 0..COUNT {
             let domain = FIRST + (start + k) % COUNT;
+            if Some(domain) == users {
+                continue;
+            }
             let path = std::env::temp_dir().join(format!("abot-ros-domain-{domain}.lock"));
             let file = std::fs::OpenOptions::new()
                 .create(true)

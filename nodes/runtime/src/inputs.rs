@@ -222,10 +222,12 @@ impl TopicHealth {
     }
 }
 
-/// The subscriptions of this process by DDS reader, fed by the participant's discovery events.
+/// The subscriptions of this process by DDS reader, and the remote readers each writer of this
+/// process has matched, fed by the participant's discovery events.
 #[derive(Default)]
 pub struct QosWatch {
     readers: Mutex<HashMap<GUID, Arc<TopicHealth>>>,
+    writers: Mutex<HashMap<GUID, HashSet<GUID>>>,
 }
 
 static WATCH: OnceLock<QosWatch> = OnceLock::new();
@@ -244,9 +246,26 @@ impl QosWatch {
         self.readers.lock().unwrap_or_else(|e| e.into_inner()).get(reader).cloned()
     }
 
+    /// The remote readers matched to the local `writer` now.
+    pub fn readers_of(&self, writer: GUID) -> Vec<GUID> {
+        let writers = self.writers.lock().unwrap_or_else(|e| e.into_inner());
+        writers.get(&writer).map(|r| r.iter().copied().collect()).unwrap_or_default()
+    }
+
     /// Applies one discovery event; returns the line to log for a newly incompatible writer.
     pub fn on_event(&self, event: &DomainParticipantStatusEvent) -> Option<String> {
         match event {
+            DomainParticipantStatusEvent::RemoteReaderMatched { local_writer, remote_reader } => {
+                let mut writers = self.writers.lock().unwrap_or_else(|e| e.into_inner());
+                writers.entry(*local_writer).or_default().insert(*remote_reader);
+                None
+            }
+            DomainParticipantStatusEvent::ReaderLost { guid, .. } => {
+                for readers in self.writers.lock().unwrap_or_else(|e| e.into_inner()).values_mut() {
+                    readers.remove(guid);
+                }
+                None
+            }
             DomainParticipantStatusEvent::RemoteWriterMatched { local_reader, remote_writer } => {
                 self.health(local_reader)?.matched(*remote_writer);
                 None
@@ -277,7 +296,7 @@ impl QosWatch {
                         }
                     }
                 }
-                std::thread::sleep(Duration::from_millis(50));
+                std::thread::sleep(Duration::from_millis(10));
             }
         })?;
         Ok(())

@@ -62,6 +62,13 @@ fn note_dds_failure(message: &str) {
     }
 }
 
+/// Records that a part of this process's DDS stopped working (the ROS spinner ended), so that the
+/// node loop exits non-zero as for a dead event loop.
+pub(crate) fn report_dds_failure(why: String) {
+    log::error!("{why}");
+    let _ = DDS_FAILURE.set(why);
+}
+
 /// Why this process's DDS stopped working, once it has.
 pub fn dds_failure() -> Option<&'static str> {
     DDS_FAILURE.get().map(String::as_str)

@@ -113,7 +113,8 @@ pub struct Shell {
     pub node: Node,
     pub clock: Clock,
     shutdown: Arc<AtomicBool>,
-    /// Ends the QoS-watch thread (and its hold on the participant) when the shell is dropped.
+    /// Ends the QoS-watch thread when the shell is dropped (the spinner, which holds the
+    /// participant, ends with the node).
     watch_stop: Arc<AtomicBool>,
 }
 
@@ -158,14 +159,17 @@ impl Shell {
         let watch_stop = Arc::new(AtomicBool::new(false));
         crate::inputs::QosWatch::follow(move || events.try_recv().ok(), watch_stop.clone())
             .map_err(|e| RuntimeError::Config(format!("qos-watch thread: {e}")))?;
-        std::thread::Builder::new()
-            .name("ros-spinner".into())
-            .spawn(move || {
-                if let Err(e) = smol::block_on(spinner.spin()) {
-                    log::warn!("the ROS spinner stopped: {e:?}");
-                }
-            })
-            .map_err(|e| RuntimeError::Config(format!("spinner thread: {e}")))?;
+        let spawned = std::thread::Builder::new().name("ros-spinner".into()).spawn(move || {
+            // It ends without error only when the node is dropped; otherwise the node has lost its
+            // parameter services and discovery events, and its loop exits non-zero.
+            if let Err(e) = smol::block_on(spinner.spin()) {
+                crate::logging::report_dds_failure(format!("the ROS spinner stopped: {e:?}"));
+            }
+        });
+        if let Err(e) = spawned {
+            watch_stop.store(true, Ordering::Relaxed);
+            return Err(RuntimeError::Config(format!("spinner thread: {e}")));
+        }
         let shutdown = Arc::new(AtomicBool::new(false));
         for signal in [signal_hook_consts::SIGINT, signal_hook_consts::SIGTERM] {
             install_flag(signal, shutdown.clone());

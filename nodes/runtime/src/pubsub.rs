@@ -68,25 +68,30 @@ impl<M: RosMessage> Publisher<M> {
         &self.topic
     }
 
-    /// Readers matched to this writer now, as `node`'s spinner has seen them discovered.
-    pub fn matched_readers(&self, node: &Node) -> usize {
-        self.inner.get_subscription_count(node)
+    /// The remote readers matched to this writer now (from the participant's discovery events).
+    pub fn matched_readers(&self) -> Vec<rustdds::GUID> {
+        crate::inputs::QosWatch::global().readers_of(self.inner.guid())
     }
 
-    /// Waits, up to `timeout`, for discovery to match this writer with its readers: until at least
-    /// one has matched and no more have for [`SETTLE`] (a participant's readers are announced
-    /// together). Returns how many matched. What a one-shot tool does before it publishes a
-    /// volatile sample, which a reader not yet matched would never get.
-    pub fn wait_for_readers(&self, node: &Node, timeout: std::time::Duration) -> usize {
+    /// Waits, up to `timeout`, for discovery to match this writer with the readers of the
+    /// participant of the entity `of` (any participant's when `None`): until one has matched and no
+    /// further reader has for [`SETTLE`] (a participant announces its readers together). True when
+    /// one did. What a one-shot tool does before it publishes a volatile sample, which a reader not
+    /// yet matched would never get.
+    pub fn wait_for_readers(&self, of: Option<rustdds::GUID>, timeout: std::time::Duration) -> bool {
         let deadline = std::time::Instant::now() + timeout;
         let (mut count, mut since) = (0, std::time::Instant::now());
         loop {
-            let now = self.matched_readers(node);
+            let readers = self.matched_readers();
+            let now = readers.iter().filter(|r| of.is_none_or(|e| r.prefix == e.prefix)).count();
             if now != count {
                 (count, since) = (now, std::time::Instant::now());
             }
-            if (count > 0 && since.elapsed() >= SETTLE) || std::time::Instant::now() >= deadline {
-                return count;
+            if count > 0 && since.elapsed() >= SETTLE {
+                return true;
+            }
+            if std::time::Instant::now() >= deadline {
+                return count > 0;
             }
             std::thread::sleep(std::time::Duration::from_millis(2));
         }

@@ -53,6 +53,9 @@ fn ros_value(value: &Value) -> ParameterValue {
 
 /// A list of one scalar type as the ROS 2 array of that type (integers among doubles: doubles).
 fn array(items: &[Value]) -> Option<ParameterValue> {
+    if items.is_empty() {
+        return Some(ParameterValue::StringArray(Vec::new()));
+    }
     if items.iter().all(Value::is_bool) {
         return Some(ParameterValue::BooleanArray(items.iter().filter_map(Value::as_bool).collect()));
     }
