@@ -186,15 +186,18 @@ class OurTypes:
         with self._lock:
             return self.newest.get(topic)
 
-    def wait_for(self, predicate, timeout: float, what: str):
-        """Polls `predicate(self)` until true; returns its value or fails naming `what`."""
+    def wait_for(self, predicate, timeout: float, what: str, seen=None):
+        """Polls `predicate(self)` until true; returns its value or fails naming `what`, and what
+        `seen()` reports then (the state that did not satisfy it)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             value = predicate(self)
             if value:
                 return value
             time.sleep(0.02)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        raise AssertionError(
+            f"timed out after {timeout} s waiting for {what}" + (f"; {seen()}" if seen else "")
+        )
 
     def input_stats(self, status_topic: str, topic: str):
         """The `inputs` entry for `topic` in the newest status message of `status_topic`."""

@@ -187,21 +187,25 @@ def test_every_foreign_input_is_received_from_every_writer_qos(demo):
     status, and the node acts: the e-stop damps, commands and goals are answered on
     /behavior/state. A writer no reader can match is reported, not ignored."""
     graph, ours, ros = demo
+
     # What `ros2 topic info -v /estop` shows a ROS 2 user: the bridge and the arbiter each read it
     # with a reliable and a best-effort reader, both volatile, and a latched one (reliable,
     # transient local: a node that joins late gets an operator's held e-stop) (rclpy names their
     # node `_CREATED_BY_BARE_DDS_APP_`: it does not match our readers to ros_discovery_info).
     # rclpy's graph cache learns of remote readers by discovery: seconds on a busy 2-core host.
-    deadline = time.monotonic() + 30
-    while len(readers := ros.node.get_subscriptions_info_by_topic(ESTOP)) < 6:
-        if time.monotonic() > deadline:
-            seen = [(i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in readers]
-            raise AssertionError(
-                f"rclpy sees {len(readers)} of 6 /estop readers after 30 s: {seen}; "
-                f"its nodes: {ros.node.get_node_names_and_namespaces()}"
-            )
-        time.sleep(0.05)
-    kinds = sorted((i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in readers)
+    def qos_kinds(readers) -> list[tuple[str, str]]:
+        return sorted((i.qos_profile.reliability.name, i.qos_profile.durability.name) for i in readers)
+
+    readers = ours.wait_for(
+        lambda o: len(infos := ros.node.get_subscriptions_info_by_topic(ESTOP)) >= 6 and infos,
+        30,
+        "6 /estop readers",
+        lambda: (
+            f"rclpy sees {qos_kinds(ros.node.get_subscriptions_info_by_topic(ESTOP))}; "
+            f"its nodes: {ros.node.get_node_names_and_namespaces()}"
+        ),
+    )
+    kinds = qos_kinds(readers)
     assert kinds == sorted(
         [("BEST_EFFORT", "VOLATILE"), ("RELIABLE", "TRANSIENT_LOCAL"), ("RELIABLE", "VOLATILE")] * 2
     ), kinds
@@ -506,12 +510,16 @@ def test_rclpy_lists_every_rust_node_of_the_demo_with_its_endpoints(demo):
     every Rust node of the demo is announced on ros_discovery_info with its publishers and
     subscriptions. The sim (Python cyclonedds, not rclpy) is not a ROS node here."""
     graph, ours, ros = demo
-    deadline = time.monotonic() + 30
-    while not NODE_ENDPOINTS.keys() <= (listed := {n for n, _ in ros.node.get_node_names_and_namespaces()}):
-        if time.monotonic() > deadline:
-            topics_seen = sorted(t for t, _ in ros.node.get_topic_names_and_types())
-            raise AssertionError(f"rclpy lists {sorted(listed)} after 30 s; topics it sees: {topics_seen}")
-        time.sleep(0.05)
+
+    def names() -> set[str]:
+        return {n for n, _ in ros.node.get_node_names_and_namespaces()}
+
+    listed = ours.wait_for(
+        lambda o: NODE_ENDPOINTS.keys() <= (found := names()) and found,
+        30,
+        "every Rust node in rclpy's node listing",
+        lambda: f"rclpy lists {sorted(names())}; it sees topics {ros.node.get_topic_names_and_types()}",
+    )
     for node, (publishes, subscribes) in NODE_ENDPOINTS.items():
         pubs = {t for t, _ in ros.node.get_publisher_names_and_types_by_node(node, "/")}
         subs = {t for t, _ in ros.node.get_subscriber_names_and_types_by_node(node, "/")}

@@ -21,6 +21,10 @@ pub enum PolicyError {
     Run(String),
 }
 
+/// The engines' names, as the `engine` parameter gives them.
+const TRACT: &str = "tract";
+const ONNXRUNTIME: &str = "onnxruntime";
+
 /// Which engine runs a model (a launch-config parameter `engine` of the nodes with policies).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Engine {
@@ -34,8 +38,8 @@ impl Engine {
     /// `tract`, or `onnxruntime` with `library` (None: [`find_onnxruntime`]).
     pub fn parse(name: &str, library: Option<&Path>) -> Result<Engine, String> {
         match name {
-            "tract" => Ok(Engine::Tract),
-            "onnxruntime" => {
+            TRACT => Ok(Engine::Tract),
+            ONNXRUNTIME => {
                 let library = match library {
                     Some(path) => path.to_path_buf(),
                     None => find_onnxruntime().ok_or(
@@ -51,8 +55,8 @@ impl Engine {
 
     pub fn name(&self) -> &'static str {
         match self {
-            Engine::Tract => "tract",
-            Engine::Onnxruntime { .. } => "onnxruntime",
+            Engine::Tract => TRACT,
+            Engine::Onnxruntime { .. } => ONNXRUNTIME,
         }
     }
 }
@@ -111,6 +115,27 @@ fn ort_environment(library: &Path) -> Result<ort::environment::Environment, Stri
     Ok(environment)
 }
 
+/// The contract's role and spec of the graph tensor `name`, one of the graph's `what`s (input or
+/// output), matched by tensor name: the same rule on either engine.
+fn contract_role<'a>(
+    specs: &'a BTreeMap<String, crate::TensorSpec>,
+    name: &str,
+    what: &str,
+) -> Result<(&'a String, &'a crate::TensorSpec), String> {
+    specs
+        .iter()
+        .find(|(_, s)| s.name == name)
+        .ok_or_else(|| format!("graph {what} `{name}` is not in the contract's {what}s"))
+}
+
+/// Every input of the contract must be one of the graph's (each graph input already matched one).
+fn check_input_count(matched: usize, contract: &PolicyContract) -> Result<(), String> {
+    if matched != contract.inputs.len() {
+        return Err(format!("graph has {matched} inputs, the contract {}", contract.inputs.len()));
+    }
+    Ok(())
+}
+
 /// The contract roles and graph names of an ONNX Runtime session's inputs or outputs (`what`), in
 /// the graph's order: each must be a tensor of the contract's, by name, of its size where the
 /// graph's shape is static.
@@ -128,10 +153,7 @@ fn ort_outlets(
     let (mut roles, mut names) = (Vec::new(), Vec::new());
     for outlet in outlets {
         let name = outlet.name().to_string();
-        let (role, spec) = specs
-            .iter()
-            .find(|(_, s)| s.name == name)
-            .ok_or_else(|| format!("graph {what} `{name}` is not in the contract's {what}s"))?;
+        let (role, spec) = contract_role(specs, &name, what)?;
         if size(outlet.dtype()).is_some_and(|n| n != spec.len()) {
             return Err(format!("{what} `{name}`: the graph's shape is not the contract's {:?}", spec.shape));
         }
@@ -200,8 +222,8 @@ impl OnnxModel {
     /// The engine that runs this model.
     pub fn engine(&self) -> &'static str {
         match self.runner {
-            Runner::Tract(_) => "tract",
-            Runner::Ort { .. } => "onnxruntime",
+            Runner::Tract(_) => TRACT,
+            Runner::Ort { .. } => ONNXRUNTIME,
         }
     }
 
@@ -217,13 +239,7 @@ impl OnnxModel {
             .map_err(|e| load(format!("ONNX Runtime: {e}")))?;
         // The graph's tensors must be the contract's, by name, with the contract's sizes.
         let (input_roles, inputs) = ort_outlets(session.inputs(), &contract.inputs, "input").map_err(load)?;
-        if input_roles.len() != contract.inputs.len() {
-            return Err(load(format!(
-                "graph has {} inputs, the contract {}",
-                input_roles.len(),
-                contract.inputs.len()
-            )));
-        }
+        check_input_count(input_roles.len(), &contract).map_err(load)?;
         let (output_roles, outputs) = ort_outlets(session.outputs(), &contract.outputs, "output").map_err(load)?;
         let runner = Runner::Ort { session: Box::new(session), inputs, outputs };
         Ok(OnnxModel { contract, path: display, input_roles, output_roles, runner })
@@ -237,32 +253,18 @@ impl OnnxModel {
         let mut input_roles = Vec::new();
         for (index, outlet) in model.input_outlets().map_err(|e| load(e.to_string()))?.to_vec().iter().enumerate() {
             let name = model.node(outlet.node).name.clone();
-            let (role, spec) = contract
-                .inputs
-                .iter()
-                .find(|(_, s)| s.name == name)
-                .ok_or_else(|| load(format!("graph input `{name}` is not in the contract's inputs")))?;
+            let (role, spec) = contract_role(&contract.inputs, &name, "input").map_err(load)?;
             model
                 .set_input_fact(index, f32::fact(&spec.shape).into())
                 .map_err(|e| load(format!("input `{name}`: {e}")))?;
             input_roles.push(role.clone());
         }
-        if input_roles.len() != contract.inputs.len() {
-            return Err(load(format!(
-                "graph has {} inputs, the contract {}",
-                input_roles.len(),
-                contract.inputs.len()
-            )));
-        }
+        check_input_count(input_roles.len(), &contract).map_err(load)?;
         let mut output_roles = Vec::new();
         for outlet in model.output_outlets().map_err(|e| load(e.to_string()))?.to_vec() {
             let name =
                 model.outlet_label(outlet).map(str::to_string).unwrap_or_else(|| model.node(outlet.node).name.clone());
-            let (role, _) = contract
-                .outputs
-                .iter()
-                .find(|(_, s)| s.name == name)
-                .ok_or_else(|| load(format!("graph output `{name}` is not in the contract's outputs")))?;
+            let (role, _) = contract_role(&contract.outputs, &name, "output").map_err(load)?;
             output_roles.push(role.clone());
         }
         let typed = model.into_optimized().map_err(|e| load(format!("optimizing: {e}")))?;
