@@ -23,9 +23,12 @@
 - {key: joint_targets_locomotion, name: /joint_targets/locomotion, type: abot_msgs/JointTargets, qos: command, foreign: false, rate_hz: 50}
 - {key: odom, name: /odom, type: nav_msgs/Odometry, qos: default, foreign: false, rate_hz: 50}
 - {key: locomotion_status, name: /locomotion/status, type: abot_msgs/LocomotionStatus, qos: default, foreign: false, rate_hz: 10}
+- {key: behavior_reference, name: /behavior/reference, type: abot_msgs/MotionReference, qos: default, foreign: true, rate_hz: null}
 - {key: motion_request, name: /motion_tracker/request, type: abot_msgs/MotionReference, qos: default, foreign: true, rate_hz: null}
 - {key: joint_targets_tracking, name: /joint_targets/tracking, type: abot_msgs/JointTargets, qos: command, foreign: false, rate_hz: 50}
 - {key: tracking_status, name: /motion_tracker/status, type: abot_msgs/TrackingStatus, qos: default, foreign: false, rate_hz: 50}
+- {key: ik_request, name: /ik_reference/request, type: abot_msgs/HandTarget, qos: default, foreign: true, rate_hz: null}
+- {key: ik_status, name: /ik_reference/status, type: abot_msgs/IkStatus, qos: default, foreign: false, rate_hz: 10}
 - {key: estop, name: /estop, type: std_msgs/Bool, qos: latched, foreign: true, rate_hz: null}
 - {key: tf, name: /tf, type: tf2_msgs/TFMessage, qos: default, foreign: true, rate_hz: 50}
 - {key: tf_static, name: /tf_static, type: tf2_msgs/TFMessage, qos: latched, foreign: true, rate_hz: null}

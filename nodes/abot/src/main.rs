@@ -8,6 +8,7 @@ mod command;
 mod eval;
 mod eval_envelope;
 mod eval_faults;
+mod eval_ik;
 mod launch;
 mod ping;
 mod soak;
@@ -194,6 +195,21 @@ enum EvalCommand {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// IK reference planning accuracy (Table 11a): sampled hand targets in front of the robot,
+    /// solved by the ik_reference core; error, solve time and refusals beside the report.
+    Ik {
+        /// How many targets (the report's 2,048).
+        #[arg(long, default_value_t = 2048)]
+        samples: usize,
+        /// 256 targets, for a quick look (in CI).
+        #[arg(long)]
+        quick: bool,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output folder (default runs/eval-ik-<time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Plays every clip of motions/ in the lockstep sim: MPJPE and success rate (Table 2 layout).
     Tracking {
         /// The tracker backend: `reference` (PD on the reference) or `flow` (the ONNX policy).
@@ -279,6 +295,9 @@ fn main() -> ExitCode {
             soak::soak(soak::SoakOptions { minutes, seed, config, out, rss_growth_mb, faults: !no_faults, sample_s })
         }
         Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
+        Verb::Eval { which: EvalCommand::Ik { samples, quick, seed, out } } => {
+            eval_ik::ik(if quick { 256 } else { samples }, seed, out)
+        }
     };
     match result {
         Ok(code) => code,

@@ -3,7 +3,7 @@
 //! on the ground at every frame (floating base given, analytic leg IK per foot). Each clip is
 //! checked for static feasibility: the CoM stays over the support polygon of the planted feet.
 
-use abot_robot::{min_jerk, RobotModel};
+use abot_robot::{min_jerk, support_margin, RobotModel};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
 
 use crate::library::Frame;
@@ -51,37 +51,14 @@ fn key_at(keys: &[Key], t: f64) -> (BasePose, [[f64; 3]; 4], [bool; 4]) {
     (base, feet, planted)
 }
 
-/// Standing geometry: the base height with the feet on the ground, and the feet's planted spots.
-pub fn standing(robot: &RobotModel) -> (f64, [Vector3<f64>; 4]) {
-    let q0 = robot.nominal_pose();
-    let feet: [Vector3<f64>; 4] = std::array::from_fn(|leg| robot.foot_position(&q0, leg).expect("nominal pose"));
-    let radius = robot.legs()[0].foot_radius;
-    let height = -feet.iter().map(|p| p.z).sum::<f64>() / 4.0 + radius;
-    (height, feet.map(|p| Vector3::new(p.x, p.y, radius)))
-}
-
 /// Whether `p` is inside the convex polygon `poly` by at least `margin`.
 fn inside(poly: &[Vector2<f64>], p: Vector2<f64>, margin: f64) -> bool {
-    if poly.len() < 3 {
-        return false;
-    }
-    let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
-    let mut sorted = poly.to_vec();
-    sorted.sort_by(|a, b| {
-        let (da, db) = (a - centre, b - centre);
-        da.y.atan2(da.x).total_cmp(&db.y.atan2(db.x))
-    });
-    (0..sorted.len()).all(|i| {
-        let (a, b) = (sorted[i], sorted[(i + 1) % sorted.len()]);
-        let edge = b - a;
-        // Signed distance to the edge's line, positive inside (counter-clockwise order).
-        (edge.x * (p - a).y - edge.y * (p - a).x) / edge.norm() >= margin
-    })
+    support_margin(poly, p) >= margin
 }
 
 /// Builds a clip's frames at `fps`, with IK and the static-feasibility check.
 pub fn build(spec: &ClipSpec, robot: &RobotModel, fps: f64) -> Result<Vec<Frame>, String> {
-    let (height, planted) = standing(robot);
+    let (height, planted) = robot.standing();
     let end = spec.keys.last().map_or(0.0, |k| k.t);
     let frames = (end * fps).round() as usize;
     let mut out = Vec::with_capacity(frames + 1);
@@ -311,7 +288,7 @@ mod tests {
     #[test]
     fn every_starter_clip_keeps_planted_feet_on_their_spots_and_the_com_over_them() {
         let robot = RobotModel::tutu();
-        let (_, planted) = standing(&robot);
+        let (_, planted) = robot.standing();
         for spec in starter_library() {
             let frames = build(&spec, &robot, 50.0).unwrap();
             for (k, frame) in frames.iter().enumerate() {

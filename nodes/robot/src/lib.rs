@@ -8,7 +8,9 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Matrix3xX, Point3, Translation3, UnitQuaternion, Vector2, Vector3,
+};
 
 mod command;
 mod leg_ik;
@@ -17,6 +19,28 @@ pub mod tf;
 
 pub use command::{JointCommand, NamedTargets};
 pub use leg_ik::LegGeometry;
+
+/// How far `p` lies inside the convex polygon `poly` (its corners in any order): the smallest
+/// distance to an edge's line, negative outside; −∞ for fewer than 3 corners (no support area).
+pub fn support_margin(poly: &[Vector2<f64>], p: Vector2<f64>) -> f64 {
+    if poly.len() < 3 {
+        return f64::NEG_INFINITY;
+    }
+    let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
+    let mut sorted = poly.to_vec();
+    sorted.sort_by(|a, b| {
+        let (da, db) = (a - centre, b - centre);
+        da.y.atan2(da.x).total_cmp(&db.y.atan2(db.x))
+    });
+    (0..sorted.len())
+        .map(|i| {
+            let (a, b) = (sorted[i], sorted[(i + 1) % sorted.len()]);
+            let edge = b - a;
+            // Signed distance to the edge's line, positive inside (counter-clockwise order).
+            (edge.x * (p - a).y - edge.y * (p - a).x) / edge.norm()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
 
 /// Standard gravity, m/s².
 pub const GRAVITY: f64 = 9.81;
@@ -324,6 +348,18 @@ impl RobotModel {
         &self.profile
     }
 
+    /// Standing on flat ground in the nominal pose, base level above the world origin: the base
+    /// height and each foot's planted spot (the foot centre, a foot radius above the ground), model
+    /// leg order.
+    pub fn standing(&self) -> (f64, [Vector3<f64>; 4]) {
+        let q0 = self.nominal_pose();
+        let poses = self.forward_kinematics(&q0).expect("the nominal pose is valid");
+        let feet: [Vector3<f64>; 4] = std::array::from_fn(|leg| poses.get(self.legs[leg].foot_link).translation.vector);
+        let radius = self.legs[0].foot_radius;
+        let height = -feet.iter().map(|p| p.z).sum::<f64>() / 4.0 + radius;
+        (height, feet.map(|p| Vector3::new(p.x, p.y, radius)))
+    }
+
     /// The driver's motor order (joint names).
     pub fn motor_order(&self) -> &[String] {
         &self.profile.motor_order
@@ -516,6 +552,38 @@ impl RobotModel {
         jacobian
     }
 
+    /// d(point in base)/dq (3 × joints) of a point fixed on `link`, given in base coordinates at
+    /// these link poses: columns axis × (point − joint origin) for the joints between the link and
+    /// the base, zero for the others.
+    pub fn point_jacobian(&self, poses: &LinkPoses, link: usize, point: &Vector3<f64>) -> Matrix3xX<f64> {
+        let mut jacobian = Matrix3xX::zeros(self.num_joints());
+        for joint in self.actuated_ancestors(link) {
+            let (axis, origin) = self.joint_axis_in_base(poses, joint);
+            jacobian.set_column(joint, &axis.cross(&(point - origin)));
+        }
+        jacobian
+    }
+
+    /// Centre of mass of the whole robot in the base frame, at these link poses.
+    pub fn com_at(&self, poses: &LinkPoses) -> Vector3<f64> {
+        let weighted: Vector3<f64> =
+            self.links.iter().enumerate().map(|(i, l)| (poses.get(i) * Point3::from(l.com)).coords * l.mass).sum();
+        weighted / self.total_mass
+    }
+
+    /// d(CoM in base)/dq (3 × joints) at these link poses: the mass-weighted mean of every link's
+    /// CoM Jacobian.
+    pub fn com_jacobian(&self, poses: &LinkPoses) -> Matrix3xX<f64> {
+        let mut jacobian = Matrix3xX::zeros(self.num_joints());
+        for (i, link) in self.links.iter().enumerate() {
+            if link.mass > 0.0 {
+                let com = (poses.get(i) * Point3::from(link.com)).coords;
+                jacobian += self.point_jacobian(poses, i, &com) * (link.mass / self.total_mass);
+            }
+        }
+        jacobian
+    }
+
     /// Analytic IK of one leg: the (hip, thigh, calf) angles that put the foot at `target` (base
     /// frame), knee bent backwards. Unreachable targets and solutions outside the joint limits are
     /// errors, never NaN.
@@ -541,12 +609,6 @@ impl RobotModel {
     pub fn center_of_mass(&self, q: &[f64]) -> Result<Vector3<f64>, ModelError> {
         let poses = self.forward_kinematics(q)?;
         Ok(self.com_at(&poses))
-    }
-
-    fn com_at(&self, poses: &LinkPoses) -> Vector3<f64> {
-        let weighted: Vector3<f64> =
-            self.links.iter().enumerate().map(|(i, l)| (poses.get(i) * Point3::from(l.com)).coords * l.mass).sum();
-        weighted / self.total_mass
     }
 
     /// Joint torques that hold the robot still against gravity with the weight carried by the

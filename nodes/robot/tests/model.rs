@@ -150,6 +150,29 @@ fn foot_jacobian_matches_finite_differences() {
     }
 }
 
+#[test]
+fn com_and_point_jacobians_match_finite_differences() {
+    let m = model();
+    let q: Vec<f64> = m.nominal_pose().iter().enumerate().map(|(j, v)| v + 0.05 * (j as f64 - 5.0)).collect();
+    let poses = m.forward_kinematics(&q).unwrap();
+    let com = m.com_jacobian(&poses);
+    let calf = m.link_index("FR_calf").unwrap();
+    let on_calf = poses.get(calf).transform_point(&nalgebra::Point3::new(0.01, -0.02, -0.1)).coords;
+    let point = m.point_jacobian(&poses, calf, &on_calf);
+    let local = poses.get(calf).inverse_transform_point(&on_calf.into());
+    let h = 1e-6;
+    for joint in 0..m.num_joints() {
+        let (mut plus, mut minus) = (q.clone(), q.clone());
+        plus[joint] += h;
+        minus[joint] -= h;
+        let numeric = (m.center_of_mass(&plus).unwrap() - m.center_of_mass(&minus).unwrap()) / (2.0 * h);
+        assert!((numeric - com.column(joint)).norm() < 1e-8, "CoM column {joint}");
+        let at = |q: &[f64]| m.forward_kinematics(q).unwrap().get(calf).transform_point(&local).coords;
+        let numeric = (at(&plus) - at(&minus)) / (2.0 * h);
+        assert!((numeric - point.column(joint)).norm() < 1e-8, "calf point column {joint}");
+    }
+}
+
 /// Potential energy of the links below (and including) one leg's hip, base fixed and level.
 fn leg_potential(m: &RobotModel, q: &[f64]) -> f64 {
     // The whole robot's potential with the base fixed: only leg links move, so its gradient is the
