@@ -50,3 +50,8 @@ nodes:
     params:
       backend: reference
       motions: motions
+  - name: ik_reference
+    exec: [ik_reference]
+    # Not required: without it a handshake's reference is not made; nothing else depends on it.
+    required: false
+    restart: on-failure

@@ -35,3 +35,8 @@ nodes:
     params:
       backend: reference           # PD on the reference with gravity feedforward (no learned weights)
       motions: motions
+  - name: ik_reference
+    exec: [ik_reference]
+    # Not required: without it a handshake's reference is not made; nothing else depends on it.
+    required: false
+    restart: on-failure

@@ -148,3 +148,94 @@ fn a_tracker_killed_mid_clip_leaves_the_robot_standing() {
     assert!(tilt < 20.0 && last.tilt_deg < 5.0 && last.position.z > 0.28, "not standing: {last:?}");
     graph.stop(); // the launcher reports the killed node: not a clean exit, by design
 }
+
+/// A hand target in the base frame of the standing robot, answered by `ik_reference`; the arbiter
+/// plays the generated reference by name. Graded on the ground truth: the paw (FK of the measured
+/// joints on the true base pose) against the target placed from the base pose at the request, on
+/// the hold frames (report §5.3's e_exec).
+#[test]
+fn an_ik_reference_puts_the_paw_on_a_hand_target_and_the_robot_stands_again() {
+    use abot_msgs::abot_msgs::msg::{HandTarget, IkStatus};
+    use abot_msgs::topics;
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = standing();
+    let mut requests = obs.publisher(topics::IK_REQUEST);
+    let mut status = obs.subscription(topics::IK_STATUS);
+    let target_base = nalgebra::Vector3::new(0.36, -0.12, -0.05);
+    let mut request = HandTarget { valid: true, confidence: 1.0, num_cameras: 2, ..Default::default() };
+    request.header.frame_id = "base_link".into();
+    (request.position.x, request.position.y, request.position.z) = (target_base.x, target_base.y, target_base.z);
+    // ik_reference answers every request it receives: send until it has answered one.
+    let mut answer: Option<IkStatus> = None;
+    let mut asked_at = obs.sim_time();
+    for _ in 0..20 {
+        asked_at = obs.sim_time();
+        requests.publish(request.clone());
+        let deadline = std::time::Instant::now() + Duration::from_secs(1);
+        while answer.is_none() && std::time::Instant::now() < deadline {
+            answer = status.drain().into_iter().find(|s| s.generated > 0);
+            obs.poll();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if answer.is_some() {
+            break;
+        }
+    }
+    let answer = answer.unwrap_or_else(|| panic!("no reference from ik_reference\n{}", graph.dump()));
+    println!(
+        "ik_reference: `{}` for the {} paw, residual {:.2} mm, {:.2} ms, CoM {:.0} mm inside the support",
+        answer.reference,
+        answer.leg,
+        answer.residual_m * 1e3,
+        answer.solve_time_ms,
+        answer.com_margin_m * 1e3
+    );
+    assert_eq!(answer.leg, "FR");
+    assert!(answer.residual_m < 1e-3, "residual {} m", answer.residual_m);
+    let stand_pose = root_at(&obs, asked_at).or_else(|| root_at(&obs, obs.sim_time())).unwrap();
+    let target = stand_pose.transform_point(&target_base.into()).coords;
+    // The arbiter has the reference once its /behavior/reference input counts it.
+    let received = |o: &Observer| {
+        o.states.last().is_some_and(|s| s.inputs.iter().any(|i| i.topic == "/behavior/reference" && i.received > 0))
+    };
+    assert!(obs.wait_until(WALL, received), "the arbiter never received the reference: {:?}", obs.states.last());
+    obs.play(&answer.reference);
+    assert!(
+        obs.wait_until(WALL, |o| o.states.last().is_some_and(|s| s.state == "tracking")),
+        "`play {}` not accepted: {:?}",
+        answer.reference,
+        obs.states.last()
+    );
+    let done =
+        obs.wait_until(WALL, |o| o.states.last().is_some_and(|s| s.state == "stand" && s.reason.contains("done")));
+    assert!(done, "the reach never finished: {:?}", obs.states.last());
+    obs.wait_sim_time(obs.sim_time() + SEC, WALL);
+    let playing: Vec<_> = obs.tracking.iter().filter(|s| s.motion == answer.reference && s.active).collect();
+    let start = from_ros_time(&playing.first().expect("tracker status while playing").header.stamp);
+    let hold = (start + (answer.hold_start_s * 1e9) as Nanos)..=(start + (answer.hold_end_s * 1e9) as Nanos);
+    let robot = RobotModel::tutu();
+    let foot_link = robot.legs().iter().find(|l| l.name == "FR").unwrap().foot_link;
+    let mut errors = Vec::new();
+    for state in obs.lowstates.iter().filter(|s| hold.contains(&from_ros_time(&s.header.stamp))) {
+        let Some(root) = root_at(&obs, from_ros_time(&state.header.stamp)) else { continue };
+        let q: Vec<f64> = state.motor_state.iter().map(|m| m.q).collect();
+        let poses = robot.forward_kinematics(&q).unwrap();
+        let paw = root.transform_point(&poses.get(foot_link).translation.vector.into()).coords;
+        errors.push((paw - target).norm());
+    }
+    assert!(errors.len() > 100, "only {} hold instants graded", errors.len());
+    errors.sort_by(f64::total_cmp);
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    let tilt = obs.truth.iter().filter(|s| s.time >= start).map(|s| s.tilt_deg).fold(0.0, f64::max);
+    println!(
+        "e_exec on {} hold instants: mean {:.1} mm, median {:.1}, P90 {:.1}; worst tilt {tilt:.1} deg; back to `stand`",
+        errors.len(),
+        mean * 1e3,
+        errors[errors.len() / 2] * 1e3,
+        errors[errors.len() * 9 / 10] * 1e3
+    );
+    assert!(mean < 0.05, "the paw missed the hand by {:.1} mm on average", mean * 1e3);
+    assert!(tilt < 25.0, "tipped to {tilt:.1} deg");
+    assert!(obs.truth.last().unwrap().position.z > 0.25, "not standing afterwards");
+    assert!(graph.stop(), "{}", graph.dump());
+}

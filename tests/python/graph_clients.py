@@ -157,7 +157,13 @@ class OurTypes:
     """A cyclonedds participant that reads the graph's status topics (newest of each) and writes
     our own message types with any QoS."""
 
-    STATUS = (topics.BEHAVIOR_STATE, topics.BRIDGE_STATUS, topics.LOCOMOTION_STATUS, topics.TRACKING_STATUS)
+    STATUS = (
+        topics.BEHAVIOR_STATE,
+        topics.BRIDGE_STATUS,
+        topics.LOCOMOTION_STATUS,
+        topics.TRACKING_STATUS,
+        topics.IK_STATUS,
+    )
 
     def __init__(self, domain: int) -> None:
         self.dp = DomainParticipant(domain)

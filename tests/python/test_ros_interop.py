@@ -34,6 +34,9 @@ GOAL_POSE = topics.GOAL_POSE.name
 LOCOMOTION_STATUS = topics.LOCOMOTION_STATUS.name
 MOTION_REQUEST = topics.MOTION_REQUEST.name
 TRACKING_STATUS = topics.TRACKING_STATUS.name
+IK_REQUEST = topics.IK_REQUEST.name
+IK_STATUS = topics.IK_STATUS.name
+BEHAVIOR_REFERENCE = topics.BEHAVIOR_REFERENCE.name
 ESTOP = topics.ESTOP.name
 GROUND_TRUTH = topics.GROUND_TRUTH.name
 
@@ -106,6 +109,8 @@ FOREIGN_INPUTS = {
     GOAL_POSE: [BEHAVIOR_STATE],
     BEHAVIOR_COMMAND: [BEHAVIOR_STATE, BRIDGE_STATUS],
     MOTION_REQUEST: [TRACKING_STATUS],
+    IK_REQUEST: [IK_STATUS],
+    BEHAVIOR_REFERENCE: [BEHAVIOR_STATE],
 }
 
 
@@ -140,6 +145,14 @@ def publish_once(ros: RosClient, ours: OurTypes, topic: str, reliability: str, d
     else:
         if topic == BEHAVIOR_COMMAND:
             sample = msgs.get("abot_msgs/BehaviorCommand")(skill="damp")
+        elif topic == IK_REQUEST:
+            # A hand in front of the right paw: ik_reference answers with a reference.
+            sample = msgs.get("abot_msgs/HandTarget")(valid=True, confidence=1.0)
+            sample.header.frame_id = "base_link"
+            sample.position.x, sample.position.y, sample.position.z = 0.36, -0.12, -0.05
+        elif topic == BEHAVIOR_REFERENCE:
+            # No frames: the arbiter counts it and refuses it.
+            sample = msgs.get("abot_msgs/MotionReference")(name="probe")
         else:
             sample = msgs.get("abot_msgs/MotionReference")(name="bow")
         writer = ours.writer(type(sample).__ros_name__, topic, cyclone_qos(reliability, durability))
@@ -492,7 +505,17 @@ NODE_ENDPOINTS = {
     ),
     "behavior_arbiter": (
         {"/arbiter/command", "/behavior/state", "/behavior/cmd_vel", "/motion_tracker/request"},
-        {"/lowstate", "/behavior/command", "/estop", "/cmd_vel", "/goal_pose", "/odom", "/tf", "/tf_static"},
+        {
+            "/lowstate",
+            "/behavior/command",
+            "/estop",
+            "/cmd_vel",
+            "/goal_pose",
+            "/odom",
+            "/tf",
+            "/tf_static",
+            "/behavior/reference",
+        },
     ),
     "perceptive_locomotion": (
         {"/joint_targets/locomotion", "/odom", "/tf", "/locomotion/status"},
@@ -502,6 +525,7 @@ NODE_ENDPOINTS = {
         {"/joint_targets/tracking", "/motion_tracker/status"},
         {"/lowstate", "/behavior/state", "/motion_tracker/request"},
     ),
+    "ik_reference": ({"/behavior/reference", "/ik_reference/status"}, {"/ik_reference/request"}),
 }
 
 

@@ -30,6 +30,7 @@ OUTPUT = {
     "behavior_arbiter": topics.ARBITER_COMMAND,
     "perceptive_locomotion": topics.JOINT_TARGETS_LOCOMOTION,
     "motion_tracker": topics.JOINT_TARGETS_TRACKING,
+    "ik_reference": topics.IK_STATUS,
 }
 
 

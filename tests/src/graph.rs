@@ -280,6 +280,11 @@ impl Observer {
         Publisher::on(&mut self._node, topic).unwrap()
     }
 
+    /// A subscription of this observer's participant on `topic`, with the declared QoS.
+    pub fn subscription<M: abot_msgs::RosMessage>(&mut self, topic: abot_msgs::topic::Topic<M>) -> Subscription<M> {
+        Subscription::new(&mut self._node, topic.name, qos::preset(topic.qos)).unwrap()
+    }
+
     /// Sim time of the newest ground truth.
     pub fn sim_time(&self) -> Nanos {
         self.truth.last().map_or(0, |t| t.time)

@@ -357,7 +357,7 @@ pub fn record(seconds: f64) -> Result<ExitCode> {
     std::env::set_var("ROS_DOMAIN_ID", lease.domain.to_string());
     let run_dir = std::env::temp_dir().join(format!("abot-bench-record-{}", std::process::id()));
     let mut graph = launch_quietly("launch_configs/sim.yaml", &run_dir, lease.domain)?;
-    crate::command::command("stand", None, Duration::from_secs(30))?;
+    crate::command::command("stand", None, None, Duration::from_secs(30))?;
     std::thread::sleep(Duration::from_secs(3));
     let processes = graph_processes(&run_dir);
     let before: Vec<f64> = processes.iter().map(|(_, pid)| cpu_seconds(*pid).unwrap_or(0.0)).collect();

@@ -34,8 +34,9 @@ fn shell(name: &str) -> Result<Shell> {
     Ok(Shell::start(&NodeSetup::from_node_file(file)?)?)
 }
 
-/// Sends a skill to the arbiter and reports its answer from `/behavior/state`.
-pub fn command(skill: &str, motion: Option<String>, timeout: Duration) -> Result<ExitCode> {
+/// Sends a skill (with its clip, or free text naming one) to the arbiter and reports its answer
+/// from `/behavior/state`.
+pub fn command(skill: &str, motion: Option<String>, text: Option<String>, timeout: Duration) -> Result<ExitCode> {
     let mut shell = shell("abot_command")?;
     let mut states = Subscription::<BehaviorState>::new(&mut shell.node, topics::BEHAVIOR_STATE.name, qos::latched())?;
     let mut publisher =
@@ -57,6 +58,7 @@ pub fn command(skill: &str, motion: Option<String>, timeout: Duration) -> Result
     publisher.publish(BehaviorCommand {
         skill: skill.into(),
         motion: motion.unwrap_or_default(),
+        text: text.unwrap_or_default(),
         ..Default::default()
     });
     while Instant::now() < deadline {

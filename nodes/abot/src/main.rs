@@ -54,9 +54,13 @@ enum Verb {
     /// Send a skill to the behavior arbiter (stand, lie_down, damp, estop_reset, ...) and print its answer.
     Command {
         skill: String,
-        /// Motion clip, for skills that play one.
+        /// Motion clip, for skills that play one: a library clip or a generated reference.
         #[arg(long)]
         motion: Option<String>,
+        /// Free text naming a library clip by its annotation, instead of `--motion`
+        /// (`abot command play --text "wave your left paw"`).
+        #[arg(long)]
+        text: Option<String>,
         /// Seconds to wait for the arbiter.
         #[arg(long, default_value_t = 10.0)]
         timeout: f64,
@@ -268,8 +272,8 @@ fn main() -> ExitCode {
         }
         Verb::Echo { params } => ping::echo_main(params),
         Verb::Ping { params } => ping::ping_main(params),
-        Verb::Command { skill, motion, timeout } => {
-            command::command(&skill, motion, std::time::Duration::from_secs_f64(timeout))
+        Verb::Command { skill, motion, text, timeout } => {
+            command::command(&skill, motion, text, std::time::Duration::from_secs_f64(timeout))
         }
         Verb::Estop => command::estop(),
         Verb::Drive { vx, vy, yaw_rate, seconds } => command::drive(vx, vy, yaw_rate, seconds),

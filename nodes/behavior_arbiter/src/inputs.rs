@@ -24,6 +24,7 @@ impl ArbiterCore {
     /// the queue (commands stamped far ahead wait there).
     pub fn check_command(&self, command: &BehaviorCommand) -> Result<(), String> {
         const MAX_NAME: usize = 64;
+        const MAX_TEXT: usize = 512;
         const MAX_PENDING: usize = 32;
         if command.skill.len() > MAX_NAME || command.motion.len() > MAX_NAME {
             return Err(format!(
@@ -31,6 +32,9 @@ impl ArbiterCore {
                 command.skill.len(),
                 command.motion.len()
             ));
+        }
+        if command.text.len() > MAX_TEXT {
+            return Err(format!("text of {} bytes (at most {MAX_TEXT})", command.text.len()));
         }
         if self.pending.len() >= MAX_PENDING {
             return Err(format!("{MAX_PENDING} commands already wait for their stamps"));
@@ -150,9 +154,18 @@ impl ArbiterCore {
         Ok(JointTargets { q: c.q, dq: c.dq, kp: c.kp, kd: c.kd, tau_ff: c.tau_ff, joint_names, ..t })
     }
 
-    /// The clips of the motion library (names from its index), for checking `play` commands.
-    pub fn set_motions(&mut self, names: Vec<String>) {
-        self.known_motions = Some(names);
+    /// The motion library's clips (its index), for checking `play` commands.
+    pub fn set_motions(&mut self, catalog: motions::MotionCatalog) {
+        self.motions = Some(catalog);
+    }
+
+    /// A generated reference (`/behavior/reference`): kept for `play` once it passes the library's
+    /// checks.
+    pub fn on_reference(&mut self, reference: MotionReference) -> Result<(), String> {
+        let Some(catalog) = self.motions.as_mut() else {
+            return Err("no motion library configured: nothing is played".into());
+        };
+        catalog.add_generated(reference, &self.model)
     }
 
     /// A runner reports the motion it was asked for finished (the tracker's `done`).

@@ -10,6 +10,7 @@ pub mod approach;
 mod goals;
 pub mod graph;
 mod inputs;
+pub mod motions;
 mod targets;
 mod walker;
 
@@ -135,8 +136,8 @@ pub struct ArbiterCore {
     goal_dropped: bool,
     /// Robot states and odometry refused as non-finite.
     pub rejected_inputs: u64,
-    /// Clip names `play`-like skills may ask for (None: no library configured).
-    known_motions: Option<Vec<String>>,
+    /// What `play`-like skills may ask for (None: no library configured).
+    motions: Option<motions::MotionCatalog>,
     /// The motion asked of the runner of the current state, and the request to send this tick.
     requested_motion: Option<String>,
     motion_request: Option<MotionReference>,
@@ -233,7 +234,7 @@ impl ArbiterCore {
             goal: None,
             goal_dropped: false,
             rejected_inputs: 0,
-            known_motions: None,
+            motions: None,
             requested_motion: None,
             motion_request: None,
             done_signals: Vec::new(),

@@ -16,6 +16,7 @@ use abot_runtime::cmd_vel::CmdVelSubscription;
 use abot_runtime::node_main::{every_nth, NodeMain, Schedule, Tick};
 use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
 use anyhow::{Context, Result};
+use behavior_arbiter::motions::MotionCatalog;
 use behavior_arbiter::{ApproachConfig, ArbiterConfig, ArbiterCore, GraphSpec};
 
 struct Arbiter {
@@ -32,6 +33,8 @@ struct Arbiter {
     tf: Subscription<TFMessage>,
     tf_static: Subscription<TFMessage>,
     tracker_status: Subscription<TrackingStatus>,
+    /// Generated references to play by name (`ik_reference`, an outside text-to-motion model).
+    references: Subscription<MotionReference>,
     /// The bridge's report (a restarted or stalled arbiter resumes from it), the newest kept.
     bridge_status: Subscription<BridgeStatus>,
     bridge_report: Option<BridgeStatus>,
@@ -80,21 +83,6 @@ fn approach_config(p: &mut Parameters) -> Result<ApproachConfig> {
     })
 }
 
-/// The clip names of the library's `index.yaml` (`clips[].name`).
-fn motion_names(folder: &str) -> Result<Vec<String>> {
-    let path = std::path::Path::new(folder).join("index.yaml");
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("parameter `motions`: reading {}", path.display()))?;
-    let index: serde_yaml::Value = serde_yaml::from_str(&text).with_context(|| path.display().to_string())?;
-    let clips =
-        index.get("clips").and_then(|c| c.as_sequence()).with_context(|| format!("{}: no `clips`", path.display()))?;
-    clips
-        .iter()
-        .map(|c| c.get("name").and_then(|n| n.as_str()).map(str::to_string))
-        .collect::<Option<Vec<_>>>()
-        .with_context(|| format!("{}: a clip without a name", path.display()))
-}
-
 impl NodeMain for Arbiter {
     const NAME: &'static str = "behavior_arbiter";
     type Config = Config;
@@ -111,8 +99,13 @@ impl NodeMain for Arbiter {
         };
         // The state graph: inline in the launch config, or the path of a YAML file holding it.
         let graph = load_graph(p.require("graph")?)?;
-        // The motion library's folder: `play` commands are checked against its index.
-        let motions = motion_names(&p.get::<String>("motions", "motions".to_string())?)?;
+        // The motion library's folder: `play` commands are checked against its index, and free
+        // text is matched to its clips' annotations.
+        let folder: String = p.get("motions", "motions".to_string())?;
+        let index = abot_motions::library::read_index(std::path::Path::new(&folder))
+            .with_context(|| format!("parameter `motions`: {folder}"))?;
+        let text_threshold = p.get_in_range("text_threshold", 0.5, 0.01, 1.0)?;
+        let motions = MotionCatalog::new(index.clips, text_threshold).map_err(anyhow::Error::msg)?;
         // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
         let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
         let cmd_vel_frames = abot_runtime::cmd_vel::base_frames(p.frames(), &model);
@@ -145,6 +138,7 @@ impl NodeMain for Arbiter {
             tf: Subscription::on(node, topics::TF, 100)?,
             tf_static: Subscription::on(node, topics::TF_STATIC, 10)?,
             tracker_status: Subscription::on(node, topics::TRACKING_STATUS, 10)?,
+            references: Subscription::on(node, topics::BEHAVIOR_REFERENCE, 10)?,
             bridge_status: Subscription::on(node, topics::BRIDGE_STATUS, 10)?,
             bridge_report: None,
             resume_deadline: None,
@@ -209,7 +203,7 @@ impl NodeMain for Arbiter {
             let mut state = self.core.behavior_state(now);
             state.inputs = vec![self.lowstate.stats(), self.commands.stats(), self.estop.stats(), self.cmd_vel.stats()];
             state.inputs.extend([self.odometry.stats(), self.goals.stats(), self.tracker_status.stats()]);
-            state.inputs.extend([self.tf.stats(), self.tf_static.stats()]);
+            state.inputs.extend([self.tf.stats(), self.tf_static.stats(), self.references.stats()]);
             state.inputs.extend(self.runners.iter_mut().map(|(_, sub)| sub.stats()));
             self.state.publish(state);
         }
@@ -280,6 +274,12 @@ impl Arbiter {
         self.goals.for_each(|goal| {
             log::info!("goal ({:.2}, {:.2}) in `{}`", goal.pose.position.x, goal.pose.position.y, goal.header.frame_id);
             core.on_goal(goal)
+        });
+        self.references.for_each(|reference| {
+            let name = reference.name.clone();
+            core.on_reference(reference).map_err(|e| format!("reference refused: {e}"))?;
+            log::info!("reference `{name}` ready to play");
+            Ok(())
         });
         self.estop.for_each(|stop| {
             core.on_estop(stop.data);

@@ -28,6 +28,14 @@ impl ArbiterCore {
         self.last_command = command.skill.clone();
         self.commands_applied = self.commands_applied.wrapping_add(1);
         self.changed = true;
+        let plays = self.graph.skills.get(&command.skill).is_some_and(|s| s.motion);
+        // A `play` with free text and no clip name: the library clip its words name.
+        let motion = match &self.motions {
+            Some(catalog) if plays && command.motion.is_empty() && !command.text.is_empty() => {
+                catalog.pick_by_text(&command.text)
+            }
+            _ => Ok(command.motion.clone()),
+        };
         let verdict = match self.graph.skills.get(&command.skill) {
             None => Err(format!(
                 "unknown skill `{}` (known: {})",
@@ -45,17 +53,20 @@ impl ArbiterCore {
             {
                 Err(format!("`{}` is not allowed in state `{}`", command.skill, self.state))
             }
-            Some(skill) if skill.motion && !self.motion_known(&command.motion) => Err(match &self.known_motions {
-                _ if command.motion.is_empty() => format!("`{}` needs a motion name", command.skill),
-                Some(names) => format!("unknown motion `{}` (library: {})", command.motion, names.join(", ")),
-                None => format!("`{}`: no motion library configured", command.skill),
-            }),
+            Some(skill) if skill.motion && motion.is_err() => Err(motion.clone().unwrap_err()),
+            Some(skill) if skill.motion && !self.motion_known(motion.as_deref().unwrap_or_default()) => {
+                let name = motion.as_deref().unwrap_or_default();
+                Err(match &self.motions {
+                    _ if name.is_empty() => format!("`{}` needs a motion name or text", command.skill),
+                    Some(catalog) => format!("unknown motion `{name}` (known: {})", catalog.names().join(", ")),
+                    None => format!("`{}`: no motion library configured", command.skill),
+                })
+            }
             Some(skill) => {
                 let to = skill.routes.get(&self.state).unwrap_or(&skill.to).clone();
                 self.entry_guard(&to, now).map(|_| to)
             }
         };
-        let plays = self.graph.skills.get(&command.skill).is_some_and(|s| s.motion);
         match verdict {
             Ok(next) => {
                 if command.skill == self.graph.estop_reset_skill {
@@ -65,10 +76,10 @@ impl ArbiterCore {
                 // Any new command interrupts a goal being approached.
                 self.drop_goal();
                 self.enter(&next, now, format!("command `{}`", command.skill));
-                if plays {
-                    self.requested_motion = Some(command.motion.clone());
-                    self.motion_request = Some(MotionReference { name: command.motion.clone(), ..Default::default() });
-                    self.reason = format!("command `{}` `{}`", command.skill, command.motion);
+                if let (true, Ok(name), Some(catalog)) = (plays, &motion, &self.motions) {
+                    self.requested_motion = Some(name.clone());
+                    self.motion_request = Some(catalog.request(name));
+                    self.reason = format!("command `{}` `{name}`", command.skill);
                 }
             }
             Err(reason) => {
@@ -80,7 +91,7 @@ impl ArbiterCore {
     }
 
     pub(crate) fn motion_known(&self, name: &str) -> bool {
-        !name.is_empty() && self.known_motions.as_ref().is_some_and(|names| names.iter().any(|n| n == name))
+        self.motions.as_ref().is_some_and(|catalog| catalog.knows(name))
     }
 
     /// Ends a runner state whose runner reported the requested motion done.

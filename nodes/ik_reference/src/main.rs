@@ -7,8 +7,9 @@
 use std::time::Instant;
 
 use abot_msgs::abot_msgs::msg::{HandTarget, IkStatus, MotionReference};
+use abot_msgs::time::Nanos;
 use abot_msgs::topics;
-use abot_runtime::node_main::{every_nth, NodeMain, Schedule, Tick};
+use abot_runtime::node_main::{NodeMain, Schedule, Tick};
 use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
 use anyhow::Result;
 use ik_reference::{IkConfig, IkReferenceCore};
@@ -23,6 +24,8 @@ struct IkNode {
     status: Publisher<IkStatus>,
     /// The last request's solve and trajectory time, ms (the core is deterministic; the shell times it).
     solve_time_ms: f64,
+    /// When the status went out last: it is due a period later (at once after a stall).
+    last_status: Option<Nanos>,
 }
 
 impl NodeMain for IkNode {
@@ -43,6 +46,7 @@ impl NodeMain for IkNode {
             status: Publisher::on(node, topics::IK_STATUS)?,
             core,
             solve_time_ms: 0.0,
+            last_status: None,
         })
     }
 
@@ -74,7 +78,9 @@ impl NodeMain for IkNode {
         for reference in motions {
             self.motion.publish(reference);
         }
-        if answered || tick.every(every_nth(POLL_HZ, &topics::IK_STATUS)) {
+        let period = topics::IK_STATUS.rate_hz.map_or(0, |hz| (1e9 / hz) as Nanos);
+        if answered || self.last_status.is_none_or(|last| now - last >= period) {
+            self.last_status = Some(now);
             let mut out = self.core.status().clone();
             out.header.stamp = abot_msgs::time::to_ros_time(now);
             out.solve_time_ms = self.solve_time_ms;

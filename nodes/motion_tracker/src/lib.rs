@@ -1,11 +1,9 @@
 //! The motion tracker (report §3.1): a resident runner that turns a reference clip into joint
 //! targets at 50 Hz.
 
-pub mod authoring;
 pub mod flow;
-pub mod library;
 pub mod metrics;
 pub mod observation;
 pub mod tracker;
 
-pub use library::{Clip, Frame, Library, LibraryError};
+pub use abot_motions::{authoring, library, Clip, Frame, Library, LibraryError};

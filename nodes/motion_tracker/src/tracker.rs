@@ -13,7 +13,7 @@ use abot_robot::RobotModel;
 use nalgebra::{Isometry3, Quaternion, UnitQuaternion, Vector3};
 
 use crate::flow::FlowPolicy;
-use crate::library::{parse_clip, ClipFile, IndexEntry, Library, Source};
+use crate::library::Library;
 use crate::observation::{observation, window_frame, TrackingInputs, HISTORY, PROPRIO_DIM};
 use crate::Clip;
 
@@ -141,7 +141,7 @@ impl TrackerCore {
                 format!("unknown clip `{}` (library: {})", request.name, self.library.names().join(", "))
             })
         } else {
-            self.clip_from_reference(&request)
+            crate::library::from_reference(&request, &self.model)
         };
         match clip {
             Ok(clip) => {
@@ -156,39 +156,6 @@ impl TrackerCore {
                 Err(e)
             }
         }
-    }
-
-    fn clip_from_reference(&self, r: &MotionReference) -> Result<Clip, String> {
-        if !(r.fps.is_finite() && r.fps > 0.0) {
-            return Err(format!("reference `{}`: fps {} is not a frame rate", r.name, r.fps));
-        }
-        let file = ClipFile {
-            loop_mode: if r.r#loop { "Wrap".into() } else { "Clamp".into() },
-            frame_duration: 1.0 / r.fps,
-            enable_cycle_offset_position: None,
-            enable_cycle_offset_rotation: None,
-            frames: r
-                .frames
-                .iter()
-                .map(|f| {
-                    let (p, o) = (&f.root_position, &f.root_orientation);
-                    let mut v = vec![p.x, p.y, p.z, o.x, o.y, o.z, o.w];
-                    v.extend(&f.joint_positions);
-                    v
-                })
-                .collect(),
-        };
-        let entry = IndexEntry {
-            name: r.name.clone(),
-            file: String::new(),
-            source: Source::Ik,
-            text: String::new(),
-            tags: Vec::new(),
-            duration_s: (r.frames.len().max(1) - 1) as f64 / r.fps,
-        };
-        crate::library::check_joint_order(&r.joint_names, &self.model).map_err(|e| e.to_string())?;
-        let text = serde_json::to_string(&file).map_err(|e| e.to_string())?;
-        parse_clip(&entry, &text, &r.joint_names, &self.model).map_err(|e| e.to_string())
     }
 
     pub fn status(&self) -> &TrackingStatus {

@@ -6,6 +6,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use abot_msgs::abot_msgs::msg::MotionReference;
 use abot_robot::RobotModel;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -46,6 +47,8 @@ pub enum Source {
     Video,
     Ik,
     Procedural,
+    /// Made at run time and sent to the robot (`ik_reference`, a text-to-motion model).
+    Generated,
 }
 
 /// One entry of `motions/index.yaml`.
@@ -146,8 +149,55 @@ pub fn parse_clip(
     joint_order: &[String],
     robot: &RobotModel,
 ) -> Result<Clip, LibraryError> {
+    let file: ClipFile =
+        serde_json::from_str(text).map_err(|e| clip_error(&entry.name, format!("not a clip file: {e}")))?;
+    check_clip(entry, &file, joint_order, robot)
+}
+
+/// A reference made at run time (`ik_reference`, an outside text-to-motion model), checked by the
+/// rules of a library clip: joints by name, frame rate, limits, unit quaternions, feet above ground.
+pub fn from_reference(r: &MotionReference, robot: &RobotModel) -> Result<Clip, String> {
+    if r.name.is_empty() {
+        return Err("a reference needs a name".into());
+    }
+    if !(r.fps.is_finite() && r.fps > 0.0) {
+        return Err(format!("reference `{}`: fps {} is not a frame rate", r.name, r.fps));
+    }
+    check_joint_order(&r.joint_names, robot).map_err(|e| format!("reference `{}`: {e}", r.name))?;
+    let file = ClipFile {
+        loop_mode: if r.r#loop { "Wrap".into() } else { "Clamp".into() },
+        frame_duration: 1.0 / r.fps,
+        enable_cycle_offset_position: None,
+        enable_cycle_offset_rotation: None,
+        frames: r
+            .frames
+            .iter()
+            .map(|f| {
+                let (p, o) = (&f.root_position, &f.root_orientation);
+                let mut v = vec![p.x, p.y, p.z, o.x, o.y, o.z, o.w];
+                v.extend(&f.joint_positions);
+                v
+            })
+            .collect(),
+    };
+    let entry = IndexEntry {
+        name: r.name.clone(),
+        file: String::new(),
+        source: Source::Generated,
+        text: String::new(),
+        tags: Vec::new(),
+        duration_s: (r.frames.len().max(1) - 1) as f64 / r.fps,
+    };
+    check_clip(&entry, &file, &r.joint_names, robot).map_err(|e| e.to_string())
+}
+
+fn check_clip(
+    entry: &IndexEntry,
+    file: &ClipFile,
+    joint_order: &[String],
+    robot: &RobotModel,
+) -> Result<Clip, LibraryError> {
     let name = entry.name.as_str();
-    let file: ClipFile = serde_json::from_str(text).map_err(|e| clip_error(name, format!("not a clip file: {e}")))?;
     let looping = match file.loop_mode.as_str() {
         "Wrap" => true,
         "Clamp" => false,
