@@ -27,6 +27,9 @@
 - {key: motion_request, name: /motion_tracker/request, type: abot_msgs/MotionReference, qos: default, foreign: true, rate_hz: null}
 - {key: joint_targets_tracking, name: /joint_targets/tracking, type: abot_msgs/JointTargets, qos: command, foreign: false, rate_hz: 50}
 - {key: tracking_status, name: /motion_tracker/status, type: abot_msgs/TrackingStatus, qos: default, foreign: false, rate_hz: 50}
+- {key: hand_landmarks, name: /hand/landmarks, type: abot_msgs/HandLandmarks, qos: sensor, foreign: true, rate_hz: 30}
+- {key: hand_target, name: /hand/target, type: abot_msgs/HandTarget, qos: default, foreign: false, rate_hz: 50}
+- {key: hand_fusion_status, name: /hand_fusion/status, type: abot_msgs/HandFusionStatus, qos: default, foreign: false, rate_hz: 10}
 - {key: ik_request, name: /ik_reference/request, type: abot_msgs/HandTarget, qos: default, foreign: true, rate_hz: null}
 - {key: ik_status, name: /ik_reference/status, type: abot_msgs/IkStatus, qos: default, foreign: false, rate_hz: 10}
 - {key: estop, name: /estop, type: std_msgs/Bool, qos: latched, foreign: true, rate_hz: null}

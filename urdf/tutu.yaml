@@ -68,3 +68,11 @@ command_envelope:
   # A component beyond this many times its limit is garbage (e.g. 1e300), not a command: refused,
   # never projected, and it does not start a walk.
   reject_beyond: 10.0
+
+# The cameras (report §3.3: hand landmarks from the robot's cameras): each on its URDF link, which
+# looks along its x axis (y left, z up, like every link here), with a pinhole image of this size and
+# field of view. Three 120° x 90° cameras: front, left and right.
+cameras:
+  front: {link: camera_front, width: 640, height: 480, hfov_deg: 120.0, vfov_deg: 90.0}
+  left: {link: camera_left, width: 640, height: 480, hfov_deg: 120.0, vfov_deg: 90.0}
+  right: {link: camera_right, width: 640, height: 480, hfov_deg: 120.0, vfov_deg: 90.0}

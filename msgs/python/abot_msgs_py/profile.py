@@ -11,6 +11,7 @@ API::
     p.pose("lying", p.motor_order)                # a pose over joint names, by their kind
     p.stand_kp, p.stand_kd, p.max_kp, p.max_kd, p.damping_kd
     p.motor_hz, p.decision_hz
+    p.cameras["front"].project((x, y, z))        # pixel (u, v) of a point in the camera link's frame
 
 A joint's kind is the suffix of its name: ``*_hip_joint``, ``*_thigh_joint``, ``*_calf_joint``.
 Loading validates every field; an error is a ``ValueError`` naming the file and the field.
@@ -37,13 +38,40 @@ KINDS = ("hip", "thigh", "calf")
 N_MOTORS = 12
 N_FEET = 4
 # Sections of the file; command_envelope is Rust's (the locomotion runner's) and passed over here.
-_SECTIONS = ("motor_order", "foot_order", "poses", "gains", "rates", "command_envelope")
+_SECTIONS = ("motor_order", "foot_order", "poses", "gains", "rates", "command_envelope", "cameras")
 _REQUIRED_POSES = ("nominal", "lying")
 
 
 def joint_kind(joint: str) -> str | None:
     """``hip``, ``thigh`` or ``calf`` from the name's ``_<kind>_joint`` suffix; None for another joint."""
     return next((k for k in KINDS if joint.endswith(f"_{k}_joint")), None)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera on a URDF link that looks along its x axis (y left, z up); pixels: u right
+    from the left edge, v down from the top, principal point in the centre (as abot_robot's)."""
+
+    link: str
+    width: int
+    height: int
+    hfov_deg: float
+    vfov_deg: float
+
+    def intrinsics(self) -> tuple[float, float, float, float]:
+        """(fx, fy, cx, cy) in pixels."""
+        fx = self.width / 2.0 / math.tan(math.radians(self.hfov_deg) / 2.0)
+        fy = self.height / 2.0 / math.tan(math.radians(self.vfov_deg) / 2.0)
+        return fx, fy, self.width / 2.0, self.height / 2.0
+
+    def project(self, p) -> tuple[float, float] | None:
+        """The pixel of a point (x, y, z) in the camera link's frame; None behind it or off the image."""
+        x, y, z = p
+        if x <= 0.0:
+            return None
+        fx, fy, cx, cy = self.intrinsics()
+        u, v = cx - fx * y / x, cy - fy * z / x
+        return (u, v) if 0.0 <= u <= self.width and 0.0 <= v <= self.height else None
 
 
 @dataclass(frozen=True)
@@ -61,6 +89,8 @@ class RobotProfile:
     damping_kd: float
     motor_hz: float
     decision_hz: float
+    cameras: Mapping[str, Camera] = field(default_factory=dict)
+    """Camera name -> camera (read-only); empty without the section."""
     path: Path = field(default=PROFILE_FILE, compare=False)
     """The file it was read from."""
 
@@ -121,6 +151,7 @@ class RobotProfile:
             raise ValueError(f"rates: motor_hz must be a multiple of decision_hz, got {ratio}x")
         if "command_envelope" in doc and not isinstance(doc["command_envelope"], dict):
             raise ValueError("command_envelope must be a mapping")
+        cameras = _cameras(doc.get("cameras", {}))
         return cls(
             motor_order=motor_order,
             foot_order=foot_order,
@@ -132,6 +163,7 @@ class RobotProfile:
             damping_kd=damping_kd,
             motor_hz=motor_hz,
             decision_hz=decision_hz,
+            cameras=cameras,
             path=path,
         )
 
@@ -210,4 +242,28 @@ def _poses(poses: dict) -> Mapping[str, Mapping[str, float]]:
     for name in _REQUIRED_POSES:
         if name not in out:
             raise ValueError(f"poses.{name} is missing")
+    return MappingProxyType(out)
+
+
+def _cameras(cameras: Any) -> Mapping[str, Camera]:
+    if not isinstance(cameras, dict):
+        raise ValueError(f"cameras must be a mapping, got {cameras!r}")
+    out = {}
+    keys = ("link", "width", "height", "hfov_deg", "vfov_deg")
+    for name, c in cameras.items():
+        where = f"cameras.{name}"
+        if not isinstance(c, dict):
+            raise ValueError(f"{where} must be a mapping, got {c!r}")
+        _only(c, keys, where)
+        if not (isinstance(c.get("link"), str) and c["link"]):
+            raise ValueError(f"{where}.link must be a link name, got {c.get('link')!r}")
+        size = {k: c.get(k) for k in ("width", "height")}
+        for k, v in size.items():
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise ValueError(f"{where}.{k} must be a positive whole number of pixels, got {v!r}")
+        fov = {k: _number(c, k, f"{where}.{k}") for k in ("hfov_deg", "vfov_deg")}
+        for k, v in fov.items():
+            if not 0.0 < v < 180.0:
+                raise ValueError(f"{where}.{k} must be in (0, 180), got {v}")
+        out[name] = Camera(link=c["link"], width=size["width"], height=size["height"], **fov)
     return MappingProxyType(out)

@@ -324,6 +324,11 @@ impl RobotModel {
         for (name, pose) in &p.poses {
             self.check_pose(name, pose)?;
         }
+        for (name, camera) in &p.cameras {
+            if !self.link_index.contains_key(&camera.link) {
+                return Err(format!("cameras.{name}: `{}` is not a link of the URDF", camera.link));
+            }
+        }
         Ok(())
     }
 

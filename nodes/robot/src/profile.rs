@@ -23,6 +23,59 @@ pub struct RobotProfile {
     pub gains: Gains,
     pub rates: Rates,
     pub command_envelope: CommandEnvelope,
+    /// The cameras by name (`HandLandmarks.camera`); none when the section is absent.
+    #[serde(default)]
+    pub cameras: BTreeMap<String, Camera>,
+}
+
+/// A pinhole camera on a URDF link that looks along its x axis (y left, z up). Pixels: u to the
+/// right from the left edge, v down from the top; the principal point in the image centre.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    pub link: String,
+    pub width: u32,
+    pub height: u32,
+    pub hfov_deg: f64,
+    pub vfov_deg: f64,
+}
+
+impl Camera {
+    fn validate(&self) -> Result<(), String> {
+        if self.width == 0 || self.height == 0 {
+            return Err(format!("an image of {} x {} pixels", self.width, self.height));
+        }
+        for (name, v) in [("hfov_deg", self.hfov_deg), ("vfov_deg", self.vfov_deg)] {
+            if !(v.is_finite() && v > 0.0 && v < 180.0) {
+                return Err(format!("{name} must be in (0, 180), got {v}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Focal lengths (fx, fy) and principal point (cx, cy), pixels.
+    pub fn intrinsics(&self) -> (f64, f64, f64, f64) {
+        let (w, h) = (self.width as f64, self.height as f64);
+        let fx = w / 2.0 / (self.hfov_deg.to_radians() / 2.0).tan();
+        let fy = h / 2.0 / (self.vfov_deg.to_radians() / 2.0).tan();
+        (fx, fy, w / 2.0, h / 2.0)
+    }
+
+    /// The pixel (u, v) of a point in the camera link's frame; None behind the camera or off the image.
+    pub fn project(&self, p: &Vector3<f64>) -> Option<(f64, f64)> {
+        if p.x <= 0.0 {
+            return None;
+        }
+        let (fx, fy, cx, cy) = self.intrinsics();
+        let (u, v) = (cx - fx * p.y / p.x, cy - fy * p.z / p.x);
+        ((0.0..=self.width as f64).contains(&u) && (0.0..=self.height as f64).contains(&v)).then_some((u, v))
+    }
+
+    /// The unit ray through pixel (u, v), in the camera link's frame.
+    pub fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
+        let (fx, fy, cx, cy) = self.intrinsics();
+        Vector3::new(1.0, -(u - cx) / fx, -(v - cy) / fy).normalize()
+    }
 }
 
 /// A joint configuration given per joint kind, the same on every leg (rad).
@@ -94,6 +147,9 @@ impl RobotProfile {
 
     fn validate(&self) -> Result<(), String> {
         self.command_envelope.validate().map_err(|e| format!("command_envelope.{e}"))?;
+        for (name, camera) in &self.cameras {
+            camera.validate().map_err(|e| format!("cameras.{name}: {e}"))?;
+        }
         for name in ["nominal", "lying"] {
             if !self.poses.contains_key(name) {
                 return Err(format!("poses: `{name}` is missing"));
@@ -244,5 +300,24 @@ mod tests {
         assert!(error.contains("`lying` is missing"), "{error}");
         let error = RobotProfile::parse(&text.replace("decision_hz: 50.0", "decision_hz: 60.0")).unwrap_err();
         assert!(error.contains("multiple"), "{error}");
+        let error = RobotProfile::parse(&text.replace("hfov_deg: 120.0", "hfov_deg: 190.0")).unwrap_err();
+        assert!(error.contains("cameras.front: hfov_deg"), "{error}");
+    }
+
+    #[test]
+    fn a_camera_projects_and_unprojects_the_same_ray() {
+        let profile = RobotProfile::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/tutu.yaml")).unwrap();
+        let camera = &profile.cameras["front"];
+        // Straight ahead is the image centre; up and left are up and left in the image.
+        assert_eq!(camera.project(&Vector3::new(2.0, 0.0, 0.0)), Some((320.0, 240.0)));
+        let (u, v) = camera.project(&Vector3::new(1.0, 0.3, 0.2)).unwrap();
+        assert!(u < 320.0 && v < 240.0);
+        let ray = camera.ray(u, v);
+        assert!((ray - Vector3::new(1.0, 0.3, 0.2).normalize()).norm() < 1e-12);
+        // The image's edge is at half the field of view; behind the camera is nothing.
+        let edge = (60f64).to_radians().tan();
+        assert!((camera.project(&Vector3::new(1.0, edge * 0.999, 0.0)).unwrap().0).abs() < 1.0);
+        assert_eq!(camera.project(&Vector3::new(1.0, edge * 1.01, 0.0)), None);
+        assert_eq!(camera.project(&Vector3::new(-1.0, 0.0, 0.0)), None);
     }
 }
