@@ -27,7 +27,7 @@
 - {key: motion_request, name: /motion_tracker/request, type: abot_msgs/MotionReference, qos: default, foreign: true, rate_hz: null}
 - {key: joint_targets_tracking, name: /joint_targets/tracking, type: abot_msgs/JointTargets, qos: command, foreign: false, rate_hz: 50}
 - {key: tracking_status, name: /motion_tracker/status, type: abot_msgs/TrackingStatus, qos: default, foreign: false, rate_hz: 50}
-- {key: hand_landmarks, name: /hand/landmarks, type: abot_msgs/HandLandmarks, qos: sensor, foreign: true, rate_hz: 30}
+- {key: hand_landmarks, name: /hand/landmarks, type: abot_msgs/HandLandmarks, qos: sensor, foreign: true, rate_hz: 25}
 - {key: hand_target, name: /hand/target, type: abot_msgs/HandTarget, qos: default, foreign: false, rate_hz: 50}
 - {key: hand_fusion_status, name: /hand_fusion/status, type: abot_msgs/HandFusionStatus, qos: default, foreign: false, rate_hz: 10}
 - {key: ik_request, name: /ik_reference/request, type: abot_msgs/HandTarget, qos: default, foreign: true, rate_hz: null}
@@ -37,6 +37,7 @@
 - {key: tf_static, name: /tf_static, type: tf2_msgs/TFMessage, qos: latched, foreign: true, rate_hz: null}
 - {key: robot_description, name: /robot_description, type: std_msgs/String, qos: latched, foreign: false, rate_hz: null}
 - {key: clock, name: /clock, type: rosgraph_msgs/Clock, qos: sensor, foreign: false, rate_hz: 200}
+- {key: sim_hand, name: /sim/hand, type: geometry_msgs/PointStamped, qos: sensor, foreign: false, rate_hz: 200}
 - {key: ground_truth, name: /sim/ground_truth, type: nav_msgs/Odometry, qos: sensor, foreign: false, rate_hz: 200}
 - {key: ping, name: /ping, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}
 - {key: pong, name: /pong, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}

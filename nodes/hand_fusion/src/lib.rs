@@ -272,9 +272,12 @@ impl HandFusionCore {
         let ray_camera = rig.camera.ray(u, v);
         // Depth from size: the wrist-to-knuckle length in pixels, on the ray through the palm.
         let size_depth = (seen(WRIST) && seen(MIDDLE_MCP)).then(|| {
-            let px = ((l.u[WRIST] - l.u[MIDDLE_MCP]).powi(2) + (l.v[WRIST] - l.v[MIDDLE_MCP]).powi(2)).sqrt();
+            // The length in normalised image coordinates (each axis by its own focal length).
+            let du = (l.u[WRIST] - l.u[MIDDLE_MCP]) / fx;
+            let dv = (l.v[WRIST] - l.v[MIDDLE_MCP]) / fy;
+            let angle = (du * du + dv * dv).sqrt().max(1.0 / focal);
             // Along the optical axis, then along the ray.
-            focal * self.config.hand_length_m / px.max(1.0) / ray_camera.x
+            self.config.hand_length_m / angle / ray_camera.x
         });
         let view = View {
             camera: l.camera.clone(),

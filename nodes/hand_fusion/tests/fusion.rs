@@ -141,7 +141,7 @@ fn one_camera_places_the_hand_from_its_size_with_a_larger_error() {
     println!("from the hand's size at 0.6 m, 1 px noise: worst error {:.1} mm", worst * 1e3);
     assert_eq!(target.num_cameras, 1);
     assert!(fusion.status().from_hand_size > 50 && fusion.status().triangulated == 0);
-    assert!(worst < 0.06, "{worst}");
+    assert!(worst < 0.02, "{worst}");
 }
 
 #[test]
@@ -158,7 +158,7 @@ fn the_target_stays_put_in_the_world_while_the_robot_walks() {
     assert!((target.position.x - (1.5 - 0.5 * 1.98)).abs() < 0.08, "{}", target.position.x);
     // The hand itself does not move: its velocity is zero, whatever the robot does.
     assert!(target.velocity.x.abs() < 0.2, "{}", target.velocity.x);
-    assert!(worst < 0.15, "{worst}");
+    assert!(worst < 0.05, "{worst}");
 }
 
 #[test]

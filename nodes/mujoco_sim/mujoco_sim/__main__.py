@@ -10,6 +10,7 @@ from pathlib import Path
 
 from .model import ModelConfig
 from .params import NodeParams, ParamError, load, parse
+from .person import add_person
 from .sim import Sim, SimConfig
 from .terrain import com_offset_step, friction_step, payload_step, scene_step
 
@@ -48,6 +49,9 @@ def model_steps(params: NodeParams) -> tuple:
         steps.append(payload_step(params.payload_kg))
     if any(params.com_offset):
         steps.append(com_offset_step(tuple(params.com_offset)))
+    if params.person is not None:
+        person = params.person
+        steps.append(lambda spec: add_person(spec, person))
     return tuple(steps)
 
 
@@ -63,6 +67,7 @@ def make_sim(params: NodeParams) -> Sim:
             urdf=Path(params.urdf), feet=tuple(params.foot_names), extra_steps=model_steps(params)
         ),
         pushes=params.pushes,
+        person=params.person,
     )
     try:
         return Sim(cfg)

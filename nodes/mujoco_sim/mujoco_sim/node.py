@@ -30,6 +30,9 @@ log = logging.getLogger("mujoco_sim")
 # /clock and /sim/ground_truth are `sensor` (best effort, keep last 1: only the newest matters).
 CLOCK, GROUND_TRUTH = topics.CLOCK, topics.GROUND_TRUTH
 LOWSTATE, LOWCMD = topics.TUTU_LOWSTATE, topics.TUTU_LOWCMD
+# With a person in the scene: the cameras' hand detections, and where the hand truly is.
+HAND_LANDMARKS, SIM_HAND = topics.HAND_LANDMARKS, topics.SIM_HAND
+PointStamped = SIM_HAND.msg_type()
 
 Clock = CLOCK.msg_type()
 Odometry = GROUND_TRUTH.msg_type()
@@ -59,6 +62,10 @@ class SimNode:
         self.w_clock = self._writer(CLOCK)
         self.w_truth = self._writer(GROUND_TRUTH)
         self.w_state = self._writer(LOWSTATE)
+        if sim.hand is not None:
+            self.w_landmarks = self._writer(HAND_LANDMARKS)
+            self.w_hand = self._writer(SIM_HAND)
+            self.detect_every = round((1.0 / params.person.detector.rate_hz) / TICK_S)
         self.r_cmd = DataReader(self.dp, self._topic(LOWCMD), qos=LOWCMD.dds_qos())
         self.waitset = WaitSet(self.dp)
         cond = ReadCondition(self.r_cmd, SampleState.NotRead | ViewState.Any | InstanceState.Any)
@@ -79,6 +86,19 @@ class SimNode:
         self.w_truth.write(self._odometry(state.header.stamp))
         if not self._in_dropout(state.header.stamp):
             self.w_state.write(state)
+        if self.sim.hand is not None:
+            self._publish_hand(state.header.stamp)
+
+    def _publish_hand(self, stamp) -> None:
+        hand, t = self.sim.hand, self.sim.time_s
+        truth = PointStamped()
+        truth.header.stamp, truth.header.frame_id = stamp, "world"
+        truth.point.x, truth.point.y, truth.point.z = (float(v) for v in hand.position())
+        self.w_hand.write(truth)
+        if self.sim.tick % self.detect_every == 0:
+            hand.detect(t, stamp)
+        for msg in hand.due(t):
+            self.w_landmarks.write(msg)
 
     def _in_dropout(self, stamp) -> bool:
         """Inside the fault-injection window of ``lowstate_dropout``."""

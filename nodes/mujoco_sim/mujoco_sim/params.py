@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from .model import DEFAULT_URDF
+from .person import Detector, Person
 from .sim import PROFILE, TICK_S, UNITREE_FOOT_NAMES, UNITREE_JOINT_ORDER, Push
 from .terrain import check_scene
 
@@ -54,6 +55,8 @@ class NodeParams:
     # Fault injection: [start, end) sim seconds in which /tutu/lowstate is not published (the
     # robot's state link failing while its physics goes on). Empty: off.
     lowstate_dropout: list[float] = field(default_factory=list)
+    # A person holding out a hand, seen by the robot's cameras (person.py); None: nobody there.
+    person: Person | None = None
 
     def tick_limit(self) -> int | None:
         """Ticks after which the node exits 0, or None (both limits off)."""
@@ -83,6 +86,7 @@ _PARAM_TYPES: dict[str, tuple[type, ...]] = {
     "friction": (int, float),
     "pushes": (list,),
     "lowstate_dropout": (list,),
+    "person": (dict,),
 }
 MAX_PAYLOAD_KG = 20.0  # more than the robot's own ~15 kg is not a payload test any more
 MAX_COM_OFFSET_M = 0.2  # inside the trunk
@@ -118,6 +122,8 @@ def parse(doc: Any) -> NodeParams:
         values["com_offset"] = _vector(values["com_offset"], "params.com_offset", MAX_COM_OFFSET_M)
     if "pushes" in values:
         values["pushes"] = tuple(_push(x, i) for i, x in enumerate(values["pushes"]))
+    if "person" in values:
+        values["person"] = _person(values["person"])
     top = {k: doc[k] for k in ("name", "namespace", "use_sim_time") if k in doc}
     p = NodeParams(**top, networks=networks, **values)
     _check_values(p)
@@ -215,3 +221,97 @@ def _push(x: Any, i: int) -> Push:
     if not 0 < dur <= 10.0:
         raise ParamError(f"parameter {name}.duration must be in (0, 10] s, got {dur}")
     return Push(t_s=t, force=tuple(_vector(x["force"], f"{name}.force", MAX_PUSH_N)), duration_s=dur)
+
+
+_PERSON_KEYS = {
+    "hand": "[x, y, z] m, world",
+    "appear_s": "s",
+    "withdraw_s": "s or null",
+    "drift": "[vx, vy, vz] m/s",
+    "shake_amplitude_m": "m",
+    "shake_hz": "Hz",
+    "occluded": "[[start, end], ...] s",
+    "hand_length_m": "m",
+    "stiffness": "N/m",
+    "max_force_n": "N",
+    "detector": "mapping",
+}
+_DETECTOR_KEYS = ("rate_hz", "pixel_sigma", "miss_rate", "false_rate", "delay_s", "score", "seed")
+
+
+def _person(x: dict) -> Person:
+    """``params.person``: where the hand is and how the detector sees it; every key checked."""
+    for key in x:
+        if key not in _PERSON_KEYS:
+            raise ParamError(f"unknown parameter params.person.{key} (known: {', '.join(_PERSON_KEYS)})")
+    where = "params.person"
+    kw: dict[str, Any] = {}
+    if "hand" in x:
+        kw["hand"] = tuple(_vector(x["hand"], f"{where}.hand", 20.0))
+    if "drift" in x:
+        kw["drift"] = tuple(_vector(x["drift"], f"{where}.drift", 2.0))
+    for key, low, high in (
+        ("appear_s", 0.0, math.inf),
+        ("shake_amplitude_m", 0.0, 0.2),
+        ("shake_hz", 0.0, 10.0),
+        ("hand_length_m", 0.04, 0.2),
+        ("stiffness", 1.0, 1e5),
+        ("max_force_n", 0.1, 500.0),
+    ):
+        if key in x:
+            v = _number(x[key], f"{where}.{key}")
+            if not low <= v <= high:
+                raise ParamError(f"parameter {where}.{key} must be in [{low}, {high}], got {v}")
+            kw[key] = v
+    if x.get("withdraw_s") is not None:
+        kw["withdraw_s"] = _number(x["withdraw_s"], f"{where}.withdraw_s")
+        if kw["withdraw_s"] <= kw.get("appear_s", 0.0):
+            raise ParamError(f"parameter {where}.withdraw_s must be after appear_s")
+    if "occluded" in x:
+        windows = x["occluded"]
+        if not isinstance(windows, list):
+            raise ParamError(f"parameter {where}.occluded must be a list of [start, end], got {windows!r}")
+        out = []
+        for i, w in enumerate(windows):
+            if not (isinstance(w, list) and len(w) == 2):
+                raise ParamError(f"parameter {where}.occluded[{i}] must be [start, end], got {w!r}")
+            a, b = (_number(v, f"{where}.occluded[{i}]") for v in w)
+            if not 0.0 <= a < b:
+                raise ParamError(f"parameter {where}.occluded[{i}] must have 0 <= start < end, got {w!r}")
+            out.append((a, b))
+        kw["occluded"] = tuple(out)
+    if "detector" in x:
+        kw["detector"] = _detector(x["detector"])
+    return Person(**kw)
+
+
+def _detector(x: Any) -> Detector:
+    where = "params.person.detector"
+    if not isinstance(x, dict):
+        raise ParamError(f"parameter {where} must be a mapping, got {x!r}")
+    for key in x:
+        if key not in _DETECTOR_KEYS:
+            raise ParamError(f"unknown parameter {where}.{key} (known: {', '.join(_DETECTOR_KEYS)})")
+    kw: dict[str, Any] = {}
+    for key, low, high in (
+        ("rate_hz", 1.0, 200.0),
+        ("pixel_sigma", 0.0, 50.0),
+        ("miss_rate", 0.0, 1.0),
+        ("false_rate", 0.0, 1.0),
+        ("delay_s", 0.0, 1.0),
+        ("score", 0.0, 1.0),
+    ):
+        if key in x:
+            v = _number(x[key], f"{where}.{key}")
+            if not low <= v <= high:
+                raise ParamError(f"parameter {where}.{key} must be in [{low}, {high}], got {v}")
+            kw[key] = v
+    if "rate_hz" in kw:
+        ticks = (1.0 / kw["rate_hz"]) / TICK_S
+        if abs(ticks - round(ticks)) > 1e-9:
+            raise ParamError(f"parameter {where}.rate_hz must divide the motor rate ({1.0 / TICK_S:.0f} Hz)")
+    if "seed" in x:
+        if isinstance(x["seed"], bool) or not isinstance(x["seed"], int):
+            raise ParamError(f"parameter {where}.seed must be an integer, got {x['seed']!r}")
+        kw["seed"] = x["seed"]
+    return Detector(**kw)

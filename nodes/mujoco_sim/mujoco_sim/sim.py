@@ -19,6 +19,7 @@ import abot_msgs_py as msgs
 from abot_msgs_py.profile import RobotProfile
 
 from .model import TIMESTEP_S, ModelConfig, actuator_ids, build_model
+from .person import HandScene, Person
 
 LowState = msgs.get("abot_msgs/LowState")
 LowCmd = msgs.get("abot_msgs/LowCmd")
@@ -54,6 +55,8 @@ class SimConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     # Scripted pushes on the base (disturbances): applied as xfrc_applied at the base's CoM.
     pushes: tuple[Push, ...] = ()
+    # A person holding out a hand (person.py); the model must have been built with add_person.
+    person: Person | None = None
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,9 @@ class Sim:
         self._base = self.model.body("base").id
         self._pushes = [(*p.steps(), np.array(p.force, dtype=float)) for p in cfg.pushes]
         self._boot()
+        self.hand = HandScene(self.model, self.data, cfg.person, PROFILE) if cfg.person is not None else None
+        if self.hand is not None:
+            mujoco.mj_forward(self.model, self.data)
 
     def _sensor_adr(self, name: str) -> int:
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, name)
@@ -129,8 +135,10 @@ class Sim:
         d.qpos[self.qadr] = self._boot_q
         d.qpos[2] = 0.0
         mujoco.mj_kinematics(self.model, d)
-        # Lift so the lowest bounding sphere of any robot geom just clears the ground.
-        robot = self.model.geom_bodyid > 0
+        # Lift so the lowest bounding sphere of any robot geom just clears the ground (the robot's
+        # geoms: those of the bodies under `base`, not a person's).
+        bodies = self.model.geom_bodyid
+        robot = (bodies > 0) & (self.model.body_rootid[bodies] == self._base)
         lowest = np.min(d.geom_xpos[robot, 2] - self.model.geom_rbound[robot])
         d.qpos[2] = -lowest + 0.002 + self._ground_height()
         self._set_passive()
@@ -219,6 +227,8 @@ class Sim:
         for i in range(STEPS_PER_TICK):
             if self._pushes:
                 self._apply_pushes(self.tick * STEPS_PER_TICK + i)
+            if self.hand is not None:
+                self.hand.apply_arm((self.tick * STEPS_PER_TICK + i) * TIMESTEP_S)
             mujoco.mj_step(self.model, self.data)
         # mj_step evaluates sensors and actuator forces before integrating: recompute them at the
         # new state so the LowState's IMU, foot forces and tau_est belong to the same instant as q.

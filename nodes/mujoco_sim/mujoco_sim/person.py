@@ -1,0 +1,258 @@
+"""A person in the sim who holds out a hand, and the robot's three cameras seeing it.
+
+The hand is a body on three slide joints (it keeps its orientation, facing the robot), pulled to a
+scripted trajectory by a stiff but force-limited spring, the way an arm holds a hand: it gives way
+when the robot's paw pushes harder than the limit, and it shakes, drifts, and withdraws as the
+scenario says. It collides with the robot only.
+
+Each camera of the robot profile (``cameras`` in ``urdf/tutu.yaml``: link, image size, field of
+view) sees the 21 MediaPipe keypoints of the hand by projection, with per-keypoint visibility from
+ray tests against the scene (the robot's own legs and the hand itself included), and what a
+MediaPipe-style detector adds: pixel noise, missed and false detections, and a delay. What comes out
+is ``abot_msgs/HandLandmarks``, the contract of the robot's detector (nodes/mujoco_sim/README.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+import abot_msgs_py as msgs
+from abot_msgs_py.profile import Camera, RobotProfile
+
+HandLandmarks = msgs.get("abot_msgs/HandLandmarks")
+
+HAND_BODY = "person_hand"
+HAND_MASS_KG = 0.5
+# The palm and fingers as one box (half sizes: thickness, width, length), m.
+HAND_HALF = (0.01, 0.045, 0.09)
+
+
+def hand_keypoints(length_m: float) -> np.ndarray:
+    """The 21 MediaPipe keypoints of an open hand held up, palm along +x of the hand frame (towards
+    whoever it faces), in the hand frame: the palm's centre at the origin, wrist below, the four
+    knuckles above, fingers up. Wrist to middle knuckle is ``length_m``."""
+    s = length_m / 0.09
+    p = np.zeros((21, 3))
+    p[0] = (0.0, 0.0, -0.072)
+    for k in range(4):  # thumb: CMC, MCP, IP, tip
+        p[1 + k] = (0.0, 0.03 + 0.012 * k, -0.05 + 0.02 * k)
+    for f, y in enumerate((0.03, 0.01, -0.01, -0.03)):  # index, middle, ring, little
+        for k in range(4):  # MCP, PIP, DIP, tip
+            p[5 + 4 * f + k] = (0.0, y, 0.018 + 0.025 * k)
+    return p * s
+
+
+@dataclass(frozen=True)
+class Detector:
+    """What a MediaPipe-style detector on the robot gives."""
+
+    rate_hz: float = 25.0
+    pixel_sigma: float = 2.0
+    miss_rate: float = 0.05  # chance a camera misses a hand in its view, per frame
+    false_rate: float = 0.0  # chance per camera and frame of a detection where there is no hand
+    delay_s: float = 0.03  # image time to publication
+    score: float = 0.9
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Person:
+    """Where the hand is, from when to when (sim seconds; world frame, m)."""
+
+    hand: tuple[float, float, float] = (1.5, -0.15, 0.3)
+    appear_s: float = 0.0
+    withdraw_s: float | None = None  # then the hand drops out of the scene
+    drift: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s
+    shake_amplitude_m: float = 0.0  # vertical shaking
+    shake_hz: float = 1.5
+    occluded: tuple[tuple[float, float], ...] = ()  # [start, end) windows without any detection
+    hand_length_m: float = 0.09
+    stiffness: float = 600.0  # N/m, the arm's spring
+    max_force_n: float = 25.0  # the arm's strength: beyond it the hand gives way
+    detector: Detector = field(default_factory=Detector)
+
+    def target(self, t: float) -> np.ndarray | None:
+        """The hand's scripted position at t, or None when it is not held out."""
+        if t < self.appear_s or (self.withdraw_s is not None and t >= self.withdraw_s):
+            return None
+        dt = t - self.appear_s
+        p = np.array(self.hand) + np.array(self.drift) * dt
+        p[2] += self.shake_amplitude_m * math.sin(2.0 * math.pi * self.shake_hz * dt)
+        return p
+
+    def hidden(self, t: float) -> bool:
+        return any(a <= t < b for a, b in self.occluded)
+
+
+# Where the hand waits while not held out: far below the floor, out of every camera's view.
+PARKED = np.array([0.0, 0.0, -10.0])
+
+
+def facing_yaw(person: Person) -> float:
+    """The hand faces the origin, where the robot boots: the palm's +x towards it."""
+    return math.atan2(-person.hand[1], -person.hand[0])
+
+
+def add_person(spec: mujoco.MjSpec, person: Person) -> None:
+    """The hand body (three slide joints along the world axes; the arm carries its weight) and its
+    geom, turned to face the robot."""
+    body = spec.worldbody.add_body(name=HAND_BODY, pos=[float(v) for v in person.hand])
+    for axis, name in (((1, 0, 0), "x"), ((0, 1, 0), "y"), ((0, 0, 1), "z")):
+        body.add_joint(name=f"{HAND_BODY}_{name}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(axis))
+    quat = np.zeros(4)
+    mujoco.mju_euler2Quat(quat, np.array([0.0, 0.0, facing_yaw(person)]), "xyz")
+    body.add_geom(
+        name=HAND_BODY,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=list(HAND_HALF),
+        quat=[float(v) for v in quat],
+        mass=HAND_MASS_KG,
+        contype=0,  # like the world's geoms: touched by the robot, not by the floor
+        conaffinity=1,
+        rgba=[0.9, 0.7, 0.6, 1.0],
+    )
+
+
+class HandScene:
+    """The hand's arm (a force each physics step) and the cameras' detections (each frame)."""
+
+    def __init__(
+        self, model: mujoco.MjModel, data: mujoco.MjData, person: Person, profile: RobotProfile
+    ) -> None:
+        self.model, self.data, self.p = model, data, person
+        self.body = model.body(HAND_BODY).id
+        self.geom = model.geom(HAND_BODY).id
+        joints = [model.joint(f"{HAND_BODY}_{a}") for a in "xyz"]
+        self.qadr = np.array([j.qposadr[0] for j in joints])
+        self.dadr = np.array([j.dofadr[0] for j in joints])
+        self.home = np.array(person.hand)  # the body's frame origin: slide positions are offsets from it
+        yaw = facing_yaw(person)
+        c, sn = math.cos(yaw), math.sin(yaw)
+        self.rotation = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
+        self.points = hand_keypoints(person.hand_length_m)
+        self.cameras: list[tuple[str, Camera, int]] = [
+            (name, cam, model.body(cam.link).id) for name, cam in profile.cameras.items()
+        ]
+        self.rng = np.random.default_rng(person.detector.seed)
+        self.pending: list[tuple[float, object]] = []  # (publish at, message)
+        self.frames = 0
+        self.apply_arm(0.0)
+        start = person.target(0.0)
+        data.qpos[self.qadr] = (PARKED if start is None else start) - self.home
+        data.qvel[self.dadr] = 0.0
+
+    # --- physics ---------------------------------------------------------------------------------
+
+    def position(self) -> np.ndarray:
+        return self.data.xpos[self.body].copy()
+
+    def apply_arm(self, t: float) -> None:
+        """The arm's force on the hand for the next physics step: a critically damped spring to the
+        scripted position, at most max_force_n, and the hand's weight carried."""
+        goal = self.p.target(t)
+        d = self.data
+        if goal is None:
+            # Put away: moved out of the scene at once (no force, no contact).
+            d.qpos[self.qadr] = PARKED - self.home
+            d.qvel[self.dadr] = 0.0
+            d.xfrc_applied[self.body, :3] = (0.0, 0.0, HAND_MASS_KG * 9.81)
+            return
+        if self.position()[2] < -5.0:
+            d.qpos[self.qadr] = goal - self.home  # held out again: there at once
+            d.qvel[self.dadr] = 0.0
+        damping = 2.0 * math.sqrt(self.p.stiffness * HAND_MASS_KG)
+        force = self.p.stiffness * (goal - self.position()) - damping * d.qvel[self.dadr]
+        norm = float(np.linalg.norm(force))
+        if norm > self.p.max_force_n:
+            force *= self.p.max_force_n / norm
+        d.xfrc_applied[self.body, :3] = force + np.array([0.0, 0.0, HAND_MASS_KG * 9.81])
+
+    def touching(self) -> bool:
+        """Whether a robot geom touches the hand now."""
+        d = self.data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if self.geom in (c.geom1, c.geom2):
+                return True
+        return False
+
+    # --- cameras ---------------------------------------------------------------------------------
+
+    def keypoints_world(self) -> np.ndarray:
+        return self.position() + self.points @ self.rotation.T
+
+    def _visible(self, origin: np.ndarray, point: np.ndarray, camera_body: int) -> bool:
+        """Nothing of the scene between the camera and the keypoint (the hand's own surface within
+        its thickness of the keypoint counts as the keypoint)."""
+        ray = point - origin
+        dist = float(np.linalg.norm(ray))
+        geomid = np.zeros(1, dtype=np.int32)
+        hit = mujoco.mj_ray(self.model, self.data, origin, ray / dist, None, 1, camera_body, geomid)
+        if hit < 0:
+            return True
+        if int(geomid[0]) == self.geom:
+            return hit >= dist - 2.5 * HAND_HALF[0]
+        return hit >= dist
+
+    def detect(self, t: float, stamp) -> None:
+        """One frame of every camera at sim time t (image time `stamp`): detections queued for
+        publication after the detector's delay."""
+        det = self.p.detector
+        self.frames += 1
+        held = self.p.target(t) is not None and not self.p.hidden(t)
+        points = self.keypoints_world() if held else None
+        for name, cam, body in self.cameras:
+            origin = self.data.xpos[body].copy()
+            rot = self.data.xmat[body].reshape(3, 3)
+            msg = None
+            if points is not None and self.rng.random() >= det.miss_rate:
+                msg = self._landmarks(name, cam, origin, rot, body, points, stamp)
+            if msg is None and det.false_rate > 0 and self.rng.random() < det.false_rate:
+                msg = self._ghost(name, cam, stamp)
+            if msg is not None:
+                self.pending.append((t + det.delay_s, msg))
+
+    def _landmarks(self, name, cam: Camera, origin, rot, body, points, stamp):
+        det = self.p.detector
+        uv, vis = np.zeros((21, 2)), np.zeros(21)
+        for i, p in enumerate(points):
+            projected = cam.project(rot.T @ (p - origin))
+            if projected is None:
+                continue
+            uv[i] = projected
+            vis[i] = 1.0 if self._visible(origin, p, body) else 0.0
+        # MediaPipe finds a hand when most of it is in view.
+        if vis.sum() < 11:
+            return None
+        uv += self.rng.normal(0.0, det.pixel_sigma, uv.shape)
+        uv[:, 0] = np.clip(uv[:, 0], 0.0, cam.width)
+        uv[:, 1] = np.clip(uv[:, 1], 0.0, cam.height)
+        return self._message(name, cam, stamp, uv, vis)
+
+    def _ghost(self, name, cam: Camera, stamp):
+        """A false detection: a hand-shaped blob of random size at a random place in the image."""
+        centre = self.rng.uniform((0.1 * cam.width, 0.1 * cam.height), (0.9 * cam.width, 0.9 * cam.height))
+        scale = self.rng.uniform(100.0, 600.0)  # pixels per metre of hand
+        uv = centre + np.column_stack((-self.points[:, 1], -self.points[:, 2])) * scale
+        return self._message(name, cam, stamp, uv, np.ones(21))
+
+    def _message(self, name, cam: Camera, stamp, uv, vis):
+        msg = HandLandmarks()
+        msg.header.stamp = stamp
+        msg.header.frame_id = cam.link
+        msg.camera, msg.image_width, msg.image_height = name, cam.width, cam.height
+        msg.score, msg.handedness = self.p.detector.score, "right"
+        msg.u = [float(x) for x in uv[:, 0]]
+        msg.v = [float(x) for x in uv[:, 1]]
+        msg.visibility = [float(x) for x in vis]
+        return msg
+
+    def due(self, t: float) -> list:
+        """Detections whose delay has passed by sim time t, oldest first."""
+        out = [m for at, m in self.pending if at <= t + 1e-9]
+        self.pending = [(at, m) for at, m in self.pending if at > t + 1e-9]
+        return out

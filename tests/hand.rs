@@ -1,0 +1,116 @@
+//! Hand fusion through DDS in lockstep (launch_configs/sim_hand.yaml): the sim's person holds out
+//! a hand, its cameras publish the landmarks a detector would, `hand_fusion` places the hand; graded
+//! against `/sim/hand` and `/sim/ground_truth`, which no node of the graph reads.
+
+use std::sync::Mutex;
+use std::time::Duration;
+
+use abot_integration::graph::{start_standing, GraphRun, Observer};
+use abot_msgs::abot_msgs::msg::{HandFusionStatus, HandTarget};
+use abot_msgs::geometry_msgs::msg::PointStamped;
+use abot_msgs::topics;
+use abot_runtime::time::{from_ros_time, Nanos};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+
+const SEC: Nanos = 1_000_000_000;
+const WALL: Duration = Duration::from_secs(180);
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// sim_hand.yaml with the person's hand at `hand` (world, m), under runs/ where the launcher finds
+/// the project.
+fn config_with_hand(hand: [f64; 3]) -> String {
+    let root = abot_integration::root();
+    let text = std::fs::read_to_string(root.join("launch_configs/sim_hand.yaml")).unwrap();
+    let mut config: serde_yaml::Value = serde_yaml::from_str(&text).unwrap();
+    let sim = config["nodes"].as_sequence_mut().unwrap().iter_mut().find(|n| n["name"] == "mujoco_sim").unwrap();
+    sim["params"]["person"]["hand"] = serde_yaml::to_value(hand).unwrap();
+    std::fs::create_dir_all(root.join("runs")).unwrap();
+    let path =
+        root.join(format!("runs/test-hand-{}-{}.yaml", std::process::id(), hand.map(|v| v.to_string()).join("_")));
+    std::fs::write(&path, serde_yaml::to_string(&config).unwrap()).unwrap();
+    path.display().to_string()
+}
+
+/// Fusion error (m) of each valid /hand/target over `seconds` of a standing robot: the target
+/// against the true hand put in the true base frame at the target's stamp.
+fn fusion_errors(hand: [f64; 3], seconds: f64) -> (Vec<f64>, HandFusionStatus, HandTarget) {
+    let (mut graph, mut obs): (GraphRun, Observer) = start_standing(&config_with_hand(hand));
+    let mut targets = obs.subscription(topics::HAND_TARGET);
+    let mut truth = obs.subscription(topics::SIM_HAND);
+    let mut status = obs.subscription(topics::HAND_FUSION_STATUS);
+    let start = obs.sim_time();
+    let (mut got, mut hands, mut last_status): (Vec<HandTarget>, Vec<PointStamped>, Option<HandFusionStatus>) =
+        (Vec::new(), Vec::new(), None);
+    let end = start + (seconds * 1e9) as Nanos;
+    assert!(
+        obs.wait_until(WALL, |o| {
+            got.extend(targets.drain());
+            hands.extend(truth.drain());
+            if let Some(s) = status.take_latest() {
+                last_status = Some(s);
+            }
+            o.sim_time() >= end
+        }),
+        "the sim did not get to {end}\n{}",
+        graph.dump()
+    );
+    let status = last_status.expect("a /hand_fusion/status");
+    let mut errors = Vec::new();
+    let mut last = HandTarget::default();
+    for target in got.iter().filter(|t| t.valid && from_ros_time(&t.header.stamp) >= start + SEC) {
+        let t = from_ros_time(&target.header.stamp);
+        let (Some(base), Some(hand)) =
+            (obs.truth.iter().find(|s| s.time == t), hands.iter().find(|h| from_ros_time(&h.header.stamp) == t))
+        else {
+            continue;
+        };
+        let pose = Isometry3::from_parts(Translation3::from(base.position), base.orientation);
+        let in_base = pose.inverse_transform_point(&Point3::new(hand.point.x, hand.point.y, hand.point.z)).coords;
+        let p = &target.position;
+        errors.push((Vector3::new(p.x, p.y, p.z) - in_base).norm());
+        last = target.clone();
+    }
+    assert!(graph.stop(), "{}", graph.dump());
+    errors.sort_by(f64::total_cmp);
+    (errors, status, last)
+}
+
+fn report(what: &str, errors: &[f64], status: &HandFusionStatus) -> (f64, f64) {
+    assert!(errors.len() > 50, "{what}: only {} graded targets; status {status:?}", errors.len());
+    let (median, p90) = (errors[errors.len() / 2], errors[errors.len() * 9 / 10]);
+    println!(
+        "{what}: fusion error median {:.1} mm, P90 {:.1} mm over {} targets; {} triangulated, {} from the hand's size, {} outliers, {} refused",
+        median * 1e3,
+        p90 * 1e3,
+        errors.len(),
+        status.triangulated,
+        status.from_hand_size,
+        status.outliers,
+        status.rejected
+    );
+    (median, p90)
+}
+
+#[test]
+fn a_hand_seen_by_two_cameras_is_placed_within_centimetres() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // 45° to the right, 1.2 m away: in the front and the right camera's view.
+    let (errors, status, last) = fusion_errors([0.9, -0.85, 0.35], 3.0);
+    let (median, _) = report("two cameras at 1.2 m", &errors, &status);
+    assert!(status.triangulated > 20, "{status:?}");
+    assert_eq!(last.num_cameras, 2);
+    assert!(median < 0.03, "median {median}");
+}
+
+#[test]
+fn a_hand_ahead_is_placed_from_its_size_by_the_front_camera() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (errors, status, last) = fusion_errors([1.5, -0.15, 0.3], 3.0);
+    let (median, _) = report("front camera alone at 1.5 m", &errors, &status);
+    assert!(status.from_hand_size > 20, "{status:?}");
+    assert_eq!(last.num_cameras, 1);
+    // The hand-size prior: a much larger error than triangulation (LiDAR depth is the LiDAR
+    // memory's to add, issue 14).
+    assert!(median < 0.12, "median {median}");
+}
