@@ -68,10 +68,17 @@ states:
   # Recovery after a fault: damp (the safe way down), fold the legs, then wait for `stand`.
   recovery:          {behavior: damping, duration_s: 0.5, next: recovery_fold}
   recovery_fold:     {behavior: move_to, pose: lying, duration_s: 2.0, next: passive, feedforward: false}
+# The handshake (report §3.3.2; `handshake` parameters of the arbiter): `skill` walks up to the hand
+# in `approach` (the approach law on /hand/target), stands in `stand`, asks ik_reference for the
+# reach and plays it in `track`, the active thigh and calf soft during the hold, and stands again
+# once the person has shaken the paw and let go (or withdrawn). Every state keeps its guards; any
+# command ends it.
+interaction: {skill: handshake, approach: locomotion, stand: stand, track: tracking}
 skills:
   stand:       {to: stand_up, from: [passive, damp, lie_down, locomotion, tracking, recovery_fold], routes: {locomotion: stand, tracking: stand}}
   walk:        {to: locomotion, from: [stand]}
   play:        {to: tracking, from: [stand], motion: true}   # /behavior/command `motion` names the clip
+  handshake:   {to: locomotion, from: [stand, locomotion]}
   lie_down:    {to: lie_down, from: [stand, stand_up, locomotion, tracking], routes: {locomotion: settle, tracking: settle}}
   damp:        {to: damp, from: [any]}
   estop_reset: {to: passive, from: [estop]}

@@ -17,6 +17,11 @@ nodes:
       wait_for_peer_s: 20.0
       person:
         hand: [1.5, -0.15, 0.3]      # m, world: 1.5 m ahead, a little to the right, 0.3 m up
+        # Once the paw touches the hand: shaken for 2 s, held still, let go 1.5 s later.
+        shake_amplitude_m: 0.02
+        shake_hz: 1.5
+        shake_for_s: 2.0
+        withdraw_after_shake_s: 1.5
         detector: {rate_hz: 25.0, pixel_sigma: 2.0, miss_rate: 0.05, delay_s: 0.03, seed: 1}
   - name: motor_bridge
     exec: [motor_bridge]
@@ -52,3 +57,5 @@ nodes:
     exec: [ik_reference]
     required: false
     restart: on-failure
+    params:
+      ik: {timing: {hold_s: 6.0}}  # the handshake returns when the person lets go, before that

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use abot_integration::graph::{start_standing, GraphRun, Observer};
 use abot_integration::loopback_context;
-use abot_msgs::abot_msgs::msg::{BehaviorCommand, InputStats, MotionReference};
+use abot_msgs::abot_msgs::msg::{BehaviorCommand, HandTarget, InputStats, MotionReference};
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::topic::by_name;
 use abot_msgs::{topics, type_info};
@@ -123,11 +123,12 @@ fn every_malformed_sample_is_refused_by_the_decoder() {
 /// Every node's report of its inputs, by topic: (node, stats).
 fn inputs(obs: &Observer) -> BTreeMap<String, Vec<(&'static str, InputStats)>> {
     let mut out: BTreeMap<String, Vec<(&'static str, InputStats)>> = BTreeMap::new();
-    let reports: [(&'static str, Option<&Vec<InputStats>>); 4] = [
+    let reports: [(&'static str, Option<&Vec<InputStats>>); 5] = [
         ("motor_bridge", obs.status.as_ref().map(|s| &s.inputs)),
         ("behavior_arbiter", obs.states.last().map(|s| &s.inputs)),
         ("perceptive_locomotion", obs.locomotion.as_ref().map(|s| &s.inputs)),
         ("motion_tracker", obs.tracking.last().map(|s| &s.inputs)),
+        ("ik_reference", obs.ik.as_ref().map(|s| &s.inputs)),
     ];
     for (node, stats) in reports {
         for s in stats.into_iter().flatten() {
@@ -170,9 +171,10 @@ fn assert_standing(graph: &mut GraphRun, obs: &Observer, what: &str) {
 fn every_input_of_every_node_survives_fuzzing_and_the_robot_stands() {
     let started = Instant::now();
     let (mut graph, mut obs) = start_standing(CONFIG);
-    let nodes = ["motor_bridge", "behavior_arbiter", "perceptive_locomotion", "motion_tracker"];
+    let nodes = ["motor_bridge", "behavior_arbiter", "perceptive_locomotion", "motion_tracker", "ik_reference"];
     let pids: Vec<(&str, i32)> = nodes.iter().map(|n| (*n, graph.pid_of(n))).collect();
-    let all_report = |o: &Observer| o.status.is_some() && o.locomotion.is_some() && !o.tracking.is_empty();
+    let all_report =
+        |o: &Observer| o.status.is_some() && o.locomotion.is_some() && !o.tracking.is_empty() && o.ik.is_some();
     assert!(obs.wait_until(WALL, |o| all_report(o) && o.states.last().is_some_and(|s| s.state == "stand")));
     assert_standing(&mut graph, &obs, "before");
     let rss_before: Vec<u64> = pids.iter().map(|(_, pid)| rss_kb(*pid)).collect();
@@ -234,6 +236,20 @@ fn every_input_of_every_node_survives_fuzzing_and_the_robot_stands() {
     for name in ["no_such_clip".to_string(), "y".repeat(1 << 20)] {
         requests.publish(MotionReference { name, ..Default::default() });
         *sent.entry(topics::MOTION_REQUEST.name.into()).or_default() += 1;
+    }
+    // References the library would refuse, hands nobody could shake.
+    let mut references = Publisher::<MotionReference>::on(&mut node, topics::BEHAVIOR_REFERENCE).unwrap();
+    for (name, frames) in [("empty", 0), ("no_joints", 3), ("z".repeat(1 << 20).as_str(), 2)] {
+        let frames = vec![Default::default(); frames];
+        references.publish(MotionReference { name: name.into(), fps: 50.0, frames, ..Default::default() });
+        *sent.entry(topics::BEHAVIOR_REFERENCE.name.into()).or_default() += 1;
+    }
+    let mut hands = Publisher::<HandTarget>::on(&mut node, topics::IK_REQUEST).unwrap();
+    for (frame, x) in [("base_link", f64::NAN), ("base_link", -0.5), ("odom", 0.4), ("base_link", 1e300)] {
+        let mut hand = HandTarget { valid: true, ..Default::default() };
+        (hand.header.frame_id, hand.position.x) = (frame.into(), x);
+        hands.publish(hand);
+        *sent.entry(topics::IK_REQUEST.name.into()).or_default() += 1;
     }
 
     // Every refusal counted by every node that reads the topic (status at 10 Hz).

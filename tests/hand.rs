@@ -114,3 +114,91 @@ fn a_hand_ahead_is_placed_from_its_size_by_the_front_camera() {
     // memory's to add, issue 14).
     assert!(median < 0.12, "median {median}");
 }
+
+/// The whole handshake in the sim: `handshake` from standing; the robot walks up to the person's
+/// hand, stands, reaches, holds while the person shakes, and stands again when they let go.
+#[test]
+fn the_robot_walks_up_to_the_hand_shakes_it_and_stands_again() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = start_standing("launch_configs/sim_hand.yaml");
+    let mut truth = obs.subscription(topics::SIM_HAND);
+    let mut targets = obs.subscription(topics::HAND_TARGET);
+    let mut fused: Vec<HandTarget> = Vec::new();
+    let mut hands = Vec::new();
+    let start = obs.sim_time();
+    obs.command("handshake", 0);
+    let mut seen = Vec::new();
+    let finished = obs.wait_until(Duration::from_secs(300), |o| {
+        hands.extend(truth.drain());
+        fused.extend(targets.drain());
+        for s in o.states.iter().skip(seen.len()) {
+            seen.push((s.state.clone(), s.reason.clone()));
+        }
+        o.states.last().is_some_and(|s| {
+            s.state == "stand"
+                && s.reason.contains("handshake:")
+                && !s.reason.contains("at the hand")
+                && !s.reason.contains("reach requested")
+        }) || o.sim_time() > start + 60 * SEC
+    });
+    let mut path: Vec<String> = Vec::new();
+    for (state, reason) in &seen {
+        let step = format!("{state}: {reason}");
+        if path.last() != Some(&step) {
+            path.push(step);
+        }
+    }
+    println!("handshake:\n  {}", path.join("\n  "));
+    assert!(finished, "{}", graph.dump());
+    let last = obs.states.last().unwrap().reason.clone();
+    let tilt = obs.truth.iter().filter(|s| s.time >= start).map(|s| s.tilt_deg).fold(0.0, f64::max);
+    println!("worst tilt {tilt:.1} deg; ended: {last}");
+    // The fusion's hand against the true one, in the true base frame, over the approach and the stand.
+    let mut last_error = None;
+    for target in fused.iter().filter(|t| t.valid) {
+        let t = from_ros_time(&target.header.stamp);
+        let (Some(base), Some(hand)) =
+            (obs.truth.iter().find(|s| s.time == t), hands.iter().find(|h| from_ros_time(&h.header.stamp) == t))
+        else {
+            continue;
+        };
+        let pose = Isometry3::from_parts(Translation3::from(base.position), base.orientation);
+        let truth = pose.inverse_transform_point(&Point3::new(hand.point.x, hand.point.y, hand.point.z)).coords;
+        let p = Vector3::new(target.position.x, target.position.y, target.position.z);
+        last_error = Some((t, p, truth));
+    }
+    if let Some((t, p, truth)) = last_error {
+        println!("last valid /hand/target at {:.2} s: {p:?} vs true {truth:?}", t as f64 / 1e9);
+    }
+    // Where the paw was against the true hand while tracking.
+    let robot = abot_robot::RobotModel::tutu();
+    let tracking: Vec<Nanos> =
+        obs.states.iter().filter(|s| s.state == "tracking").map(|s| from_ros_time(&s.header.stamp)).collect();
+    if let (Some(&from), Some(&to)) = (tracking.first(), tracking.last()) {
+        let mut closest = f64::INFINITY;
+        for state in obs.lowstates.iter().filter(|s| (from..=to).contains(&from_ros_time(&s.header.stamp))) {
+            let t = from_ros_time(&state.header.stamp);
+            let (Some(base), Some(hand)) =
+                (obs.truth.iter().find(|s| s.time == t), hands.iter().find(|h| from_ros_time(&h.header.stamp) == t))
+            else {
+                continue;
+            };
+            let pose = Isometry3::from_parts(Translation3::from(base.position), base.orientation);
+            let q: Vec<f64> = state.motor_state.iter().map(|m| m.q).collect();
+            let poses = robot.forward_kinematics(&q).unwrap();
+            for leg in robot.legs().iter().filter(|l| l.name.starts_with('F')) {
+                let paw = pose.transform_point(&Point3::from(poses.get(leg.foot_link).translation.vector)).coords;
+                closest = closest.min((paw - Vector3::new(hand.point.x, hand.point.y, hand.point.z)).norm());
+            }
+        }
+        println!("closest a front paw came to the hand's centre: {:.1} mm", closest * 1e3);
+        assert!(closest < 0.08, "the paw never came to the hand: {:.0} mm", closest * 1e3);
+    }
+    let states: Vec<&str> = path.iter().map(|p| p.split(':').next().unwrap()).collect();
+    let walked = states.iter().position(|s| *s == "locomotion").expect("never walked up to the hand");
+    let reached = states.iter().position(|s| *s == "tracking").expect("never reached");
+    assert!(walked < reached && states[walked + 1] == "stand", "{states:?}");
+    assert!(last.contains("the person let go"), "{last}");
+    assert!(tilt < 25.0);
+    assert!(graph.stop(), "{}", graph.dump());
+}

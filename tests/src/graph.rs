@@ -8,7 +8,8 @@ use std::sync::mpsc::{channel, Receiver};
 use std::time::{Duration, Instant};
 
 use abot_msgs::abot_msgs::msg::{
-    BehaviorCommand, BehaviorState, BridgeStatus, JointTargets, LocomotionStatus, LowCmd, LowState, TrackingStatus,
+    BehaviorCommand, BehaviorState, BridgeStatus, IkStatus, JointTargets, LocomotionStatus, LowCmd, LowState,
+    TrackingStatus,
 };
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
@@ -198,6 +199,7 @@ pub struct Observer {
     locomotion_sub: Subscription<LocomotionStatus>,
     odom_sub: Subscription<Odometry>,
     tracking_sub: Subscription<TrackingStatus>,
+    ik_sub: Subscription<IkStatus>,
     command_pub: Publisher<BehaviorCommand>,
     cmd_vel_pub: Publisher<Twist>,
     goal_pub: Publisher<PoseStamped>,
@@ -212,6 +214,7 @@ pub struct Observer {
     pub locomotion: Option<LocomotionStatus>,
     pub odometry: Vec<Odometry>,
     pub tracking: Vec<TrackingStatus>,
+    pub ik: Option<IkStatus>,
 }
 
 impl Observer {
@@ -239,6 +242,7 @@ impl Observer {
                 qos::ros_default().history(History::KeepLast { depth: 1000 }),
             )
             .unwrap(),
+            ik_sub: Subscription::new(&mut node, topics::IK_STATUS.name, qos::ros_default()).unwrap(),
             command_pub: Publisher::new(&mut node, topics::BEHAVIOR_COMMAND.name, qos::ros_default()).unwrap(),
             cmd_vel_pub: Publisher::new(&mut node, topics::CMD_VEL.name, qos::ros_default()).unwrap(),
             goal_pub: Publisher::new(&mut node, topics::GOAL_POSE.name, qos::ros_default()).unwrap(),
@@ -255,6 +259,7 @@ impl Observer {
             locomotion: None,
             odometry: Vec::new(),
             tracking: Vec::new(),
+            ik: None,
         }
     }
 
@@ -273,6 +278,9 @@ impl Observer {
         }
         self.odometry.extend(self.odom_sub.drain());
         self.tracking.extend(self.tracking_sub.drain());
+        if let Some(s) = self.ik_sub.take_latest() {
+            self.ik = Some(s);
+        }
     }
 
     /// A publisher of this observer's participant on `topic` (a second writer beside the graph's).

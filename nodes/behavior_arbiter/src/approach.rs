@@ -160,23 +160,28 @@ impl Goal {
 
     /// §3.3.2's command towards the goal, or None once within tolerance.
     pub fn approach(&self, odometry: &Odometry, c: &ApproachConfig) -> Option<Twist> {
-        let g = self.in_base(odometry);
-        let offset = Vector2::new(g.x - c.standoff, g.y);
-        if offset.norm() <= c.tolerance {
-            return None;
-        }
-        let mut u = Vector3::new(c.k_xy * offset.x, c.k_xy * offset.y, c.k_yaw * g.y.atan2(g.x.max(c.epsilon)));
-        let planar = u.xy().norm();
-        if planar > 0.0 && planar < c.min_speed {
-            u.x *= c.min_speed / planar;
-            u.y *= c.min_speed / planar;
-        }
-        let mut twist = Twist::default();
-        twist.linear.x = u.x.clamp(-c.max_forward, c.max_forward);
-        twist.linear.y = u.y.clamp(-c.max_lateral, c.max_lateral);
-        twist.angular.z = u.z.clamp(-c.max_yaw_rate, c.max_yaw_rate);
-        Some(twist)
+        approach_command(self.in_base(odometry), c)
     }
+}
+
+/// §3.3.2's command towards a point `g` in the base frame (a goal, a hand), clipped; None once
+/// within tolerance of the standoff.
+pub fn approach_command(g: Vector2<f64>, c: &ApproachConfig) -> Option<Twist> {
+    let offset = Vector2::new(g.x - c.standoff, g.y);
+    if offset.norm() <= c.tolerance {
+        return None;
+    }
+    let mut u = Vector3::new(c.k_xy * offset.x, c.k_xy * offset.y, c.k_yaw * g.y.atan2(g.x.max(c.epsilon)));
+    let planar = u.xy().norm();
+    if planar > 0.0 && planar < c.min_speed {
+        u.x *= c.min_speed / planar;
+        u.y *= c.min_speed / planar;
+    }
+    let mut twist = Twist::default();
+    twist.linear.x = u.x.clamp(-c.max_forward, c.max_forward);
+    twist.linear.y = u.y.clamp(-c.max_lateral, c.max_lateral);
+    twist.angular.z = u.z.clamp(-c.max_yaw_rate, c.max_yaw_rate);
+    Some(twist)
 }
 
 #[cfg(test)]

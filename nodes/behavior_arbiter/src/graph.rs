@@ -189,6 +189,21 @@ pub struct GraphSpec {
     /// damping (or not upright) → `damping`. Absent, or on a fresh boot: `initial`.
     #[serde(default)]
     pub resume: Option<ResumeSpec>,
+    /// The handshake (report §3.3.2): the skill that starts it and the states it runs in.
+    #[serde(default)]
+    pub interaction: Option<InteractionSpec>,
+}
+
+/// The states the handshake runs in (the graph's `interaction` section): walking up to the hand,
+/// standing, and playing the reach.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InteractionSpec {
+    /// The skill of `/behavior/command` that starts it.
+    pub skill: String,
+    pub approach: String,
+    pub stand: String,
+    pub track: String,
 }
 
 /// The states a restarted arbiter resumes in (see [`GraphSpec::resume`]).
@@ -328,6 +343,26 @@ impl GraphSpec {
             for (key, name) in [("holding", &resume.holding), ("damping", &resume.damping)] {
                 state(name, &format!("resume.{key}"))?;
                 unguarded(name, &format!("resume.{key}"))?;
+            }
+        }
+        if let Some(i) = &self.interaction {
+            let Some(skill) = self.skills.get(&i.skill) else {
+                return Err(format!("interaction.skill `{}` is not a skill", i.skill));
+            };
+            if skill.to != i.approach || skill.motion {
+                return Err(format!(
+                    "interaction.skill `{}` must lead to interaction.approach and play no motion",
+                    i.skill
+                ));
+            }
+            for (key, name, runner) in
+                [("approach", &i.approach, true), ("stand", &i.stand, false), ("track", &i.track, true)]
+            {
+                state(name, &format!("interaction.{key}"))?;
+                if self.states[name].runner.is_some() != runner {
+                    let want = if runner { "a runner state" } else { "not a runner state" };
+                    return Err(format!("interaction.{key} `{name}` must be {want}"));
+                }
             }
         }
         if let Some(skill) = &self.cmd_vel_skill {

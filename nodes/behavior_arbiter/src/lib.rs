@@ -9,6 +9,7 @@
 pub mod approach;
 mod goals;
 pub mod graph;
+mod handshake;
 mod inputs;
 pub mod motions;
 mod targets;
@@ -17,7 +18,7 @@ mod walker;
 use std::collections::BTreeMap;
 
 use abot_msgs::abot_msgs::msg::{
-    BehaviorCommand, BehaviorState, BridgeStatus, JointTargets, LowState, MotionReference,
+    BehaviorCommand, BehaviorState, BridgeStatus, HandTarget, JointTargets, LowState, MotionReference,
 };
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
@@ -30,7 +31,8 @@ use nalgebra::{Quaternion, UnitQuaternion};
 
 pub use abot_robot::profile::LegPose;
 pub use approach::{ApproachConfig, Goal, GoalFrames};
-pub use graph::{Behavior, GraphSpec, NearPose, ResumeSpec, SkillSpec, StateSpec};
+pub use graph::{Behavior, GraphSpec, InteractionSpec, NearPose, ResumeSpec, SkillSpec, StateSpec};
+pub use handshake::HandshakeConfig;
 
 /// A restarted arbiter resumes holding only with the robot within this tilt (deg).
 pub const RESUME_UPRIGHT_DEG: f64 = 20.0;
@@ -60,6 +62,8 @@ pub struct ArbiterConfig {
     pub approach: ApproachConfig,
     /// The graph's frames: goals come in these, or in any frame `/tf` links to `odom`.
     pub frames: Frames,
+    /// The handshake's approach, hold and completion (the graph's `interaction` runs it).
+    pub handshake: HandshakeConfig,
 }
 
 impl Default for ArbiterConfig {
@@ -70,6 +74,7 @@ impl Default for ArbiterConfig {
             goal_skill: "walk".into(),
             approach: ApproachConfig::default(),
             frames: Frames::default(),
+            handshake: HandshakeConfig::default(),
         }
     }
 }
@@ -145,6 +150,9 @@ pub struct ArbiterCore {
     done_signals: Vec<(String, String)>,
     /// A fresh non-zero `/cmd_vel` arrived since the last tick (the graph's `cmd_vel_skill`).
     cmd_vel_request: bool,
+    /// The handshake under way, and the hand it goes to.
+    handshake: Option<handshake::Handshake>,
+    hand: handshake::HandFeed,
 }
 
 /// A runner's newest targets.
@@ -179,6 +187,8 @@ pub struct StepOutput {
     pub goal_velocity: Option<Twist>,
     /// For `/motion_tracker/request`: the clip a `play` command asked for.
     pub motion_request: Option<MotionReference>,
+    /// For `/ik_reference/request`: the handshake's stabilised hand target.
+    pub ik_request: Option<HandTarget>,
 }
 
 impl ArbiterCore {
@@ -196,6 +206,7 @@ impl ArbiterCore {
         }
         graph.validate().map_err(ArbiterError::Graph)?;
         config.approach.validate().map_err(ArbiterError::Graph)?;
+        config.handshake.validate().map_err(ArbiterError::Graph)?;
         if !graph.runners().is_empty() && !graph.skills.contains_key(&config.goal_skill) {
             return Err(ArbiterError::Graph(format!("goal_skill `{}` is not a skill of the graph", config.goal_skill)));
         }
@@ -239,6 +250,8 @@ impl ArbiterCore {
             motion_request: None,
             done_signals: Vec::new(),
             cmd_vel_request: false,
+            handshake: None,
+            hand: Default::default(),
         })
     }
 
@@ -322,6 +335,7 @@ impl ArbiterCore {
         }
         self.check_faults(now);
         self.check_done(now);
+        let (handshake_velocity, ik_request) = self.handshake_tick(now);
         if self.start_q.is_none() && self.latest.is_some() {
             // Entered before any robot state arrived: the behaviour starts now, from the first one
             // (a move must not run its clock, or jump, without knowing where the robot is).
@@ -339,13 +353,14 @@ impl ArbiterCore {
         if targets.is_some() {
             self.last_output = targets.clone();
         }
-        let goal_velocity = self.goal_velocity();
+        let goal_velocity = self.goal_velocity().or(handshake_velocity);
         StepOutput {
             targets,
             changed: std::mem::take(&mut self.changed),
             answer: self.answer.take(),
             goal_velocity,
             motion_request: self.motion_request.take(),
+            ik_request,
         }
     }
 

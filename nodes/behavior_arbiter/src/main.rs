@@ -3,7 +3,7 @@
 //! robot state of that instant, so lockstep runs are deterministic.
 
 use abot_msgs::abot_msgs::msg::{
-    BehaviorCommand, BehaviorState, BridgeStatus, JointTargets, LowState, MotionReference, TrackingStatus,
+    BehaviorCommand, BehaviorState, BridgeStatus, HandTarget, JointTargets, LowState, MotionReference, TrackingStatus,
 };
 use abot_msgs::geometry_msgs::msg::{PoseStamped, Twist};
 use abot_msgs::nav_msgs::msg::Odometry;
@@ -35,6 +35,9 @@ struct Arbiter {
     tracker_status: Subscription<TrackingStatus>,
     /// Generated references to play by name (`ik_reference`, an outside text-to-motion model).
     references: Subscription<MotionReference>,
+    /// The hand (hand_fusion's), for the handshake.
+    hand: Subscription<HandTarget>,
+    ik_requests: Publisher<HandTarget>,
     /// The bridge's report (a restarted or stalled arbiter resumes from it), the newest kept.
     bridge_status: Subscription<BridgeStatus>,
     bridge_report: Option<BridgeStatus>,
@@ -96,6 +99,7 @@ impl NodeMain for Arbiter {
             goal_skill: p.get("goal_skill", defaults.goal_skill.clone())?,
             approach: approach_config(p)?,
             frames: p.frames().clone(),
+            handshake: p.get("handshake", defaults.handshake)?,
         };
         // The state graph: inline in the launch config, or the path of a YAML file holding it.
         let graph = load_graph(p.require("graph")?)?;
@@ -139,6 +143,8 @@ impl NodeMain for Arbiter {
             tf_static: Subscription::on(node, topics::TF_STATIC, 10)?,
             tracker_status: Subscription::on(node, topics::TRACKING_STATUS, 10)?,
             references: Subscription::on(node, topics::BEHAVIOR_REFERENCE, 10)?,
+            hand: Subscription::on(node, topics::HAND_TARGET, 10)?,
+            ik_requests: Publisher::on(node, topics::IK_REQUEST)?,
             bridge_status: Subscription::on(node, topics::BRIDGE_STATUS, 10)?,
             bridge_report: None,
             resume_deadline: None,
@@ -195,6 +201,15 @@ impl NodeMain for Arbiter {
         if let Some(u) = out.goal_velocity {
             self.goal_velocity.publish(u);
         }
+        if let Some(request) = out.ik_request {
+            log::info!(
+                "handshake: asking ik_reference for a reach to ({:.2}, {:.2}, {:.2})",
+                request.position.x,
+                request.position.y,
+                request.position.z
+            );
+            self.ik_requests.publish(request);
+        }
         if let Some(request) = out.motion_request {
             log::info!("asking the tracker for `{}`", request.name);
             self.motion_requests.publish(request);
@@ -203,7 +218,7 @@ impl NodeMain for Arbiter {
             let mut state = self.core.behavior_state(now);
             state.inputs = vec![self.lowstate.stats(), self.commands.stats(), self.estop.stats(), self.cmd_vel.stats()];
             state.inputs.extend([self.odometry.stats(), self.goals.stats(), self.tracker_status.stats()]);
-            state.inputs.extend([self.tf.stats(), self.tf_static.stats(), self.references.stats()]);
+            state.inputs.extend([self.tf.stats(), self.tf_static.stats(), self.references.stats(), self.hand.stats()]);
             state.inputs.extend(self.runners.iter_mut().map(|(_, sub)| sub.stats()));
             self.state.publish(state);
         }
@@ -275,6 +290,7 @@ impl Arbiter {
             log::info!("goal ({:.2}, {:.2}) in `{}`", goal.pose.position.x, goal.pose.position.y, goal.header.frame_id);
             core.on_goal(goal)
         });
+        self.hand.for_each(|target| core.on_hand_target(target, now));
         self.references.for_each(|reference| {
             let name = reference.name.clone();
             core.on_reference(reference).map_err(|e| format!("reference refused: {e}"))?;

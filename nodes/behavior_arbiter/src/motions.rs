@@ -11,6 +11,8 @@ use abot_robot::RobotModel;
 
 /// Generated references kept for `play` (the newest; a new one of the same name replaces it).
 pub const MAX_GENERATED: usize = 8;
+/// A reference's name is a short word, as a command's (`play --motion <name>`).
+pub const MAX_NAME: usize = 64;
 /// Frames a generated reference may have: 5 min at the 50 Hz decision rate.
 pub const MAX_FRAMES: usize = 15_000;
 /// Words that say nothing about which clip is meant.
@@ -23,6 +25,8 @@ const STOP_WORDS: &[&str] = &[
 pub struct MotionCatalog {
     library: Vec<IndexEntry>,
     generated: VecDeque<MotionReference>,
+    /// Generated references kept so far (the newest is the last of `generated`).
+    added: u64,
     /// The share of a text's words a clip's annotation must hold to be picked (0..1].
     text_threshold: f64,
 }
@@ -46,7 +50,7 @@ impl MotionCatalog {
         if !(text_threshold.is_finite() && text_threshold > 0.0 && text_threshold <= 1.0) {
             return Err(format!("text_threshold: {text_threshold} (0 < t ≤ 1)"));
         }
-        Ok(MotionCatalog { library, generated: VecDeque::new(), text_threshold })
+        Ok(MotionCatalog { library, generated: VecDeque::new(), added: 0, text_threshold })
     }
 
     /// The library's clip names, then the generated references' names.
@@ -71,6 +75,9 @@ impl MotionCatalog {
     /// Keeps a generated reference once it passes the library's checks; a library clip's name is
     /// not taken over.
     pub fn add_generated(&mut self, reference: MotionReference, robot: &RobotModel) -> Result<(), String> {
+        if reference.name.is_empty() || reference.name.len() > MAX_NAME {
+            return Err(format!("a reference name of {} bytes (1 to {MAX_NAME})", reference.name.len()));
+        }
         if self.library.iter().any(|e| e.name == reference.name) {
             return Err(format!("reference `{}`: the name of a library clip", reference.name));
         }
@@ -87,7 +94,13 @@ impl MotionCatalog {
             self.generated.pop_front();
         }
         self.generated.push_back(reference);
+        self.added += 1;
         Ok(())
+    }
+
+    /// How many generated references have been kept so far, and the newest.
+    pub fn newest_generated(&self) -> (u64, Option<&MotionReference>) {
+        (self.added, self.generated.back())
     }
 
     /// The library clip a free text asks for: the one whose name, annotation and tags hold the

@@ -34,7 +34,8 @@ impl ArbiterCore {
         let behavior = self.graph.states[&self.state].behavior().ok()?;
         if let Behavior::Runner { runner } = &behavior {
             let own = self.fresh_runner_targets(runner, now, self.stale_after(&self.state))?.clone();
-            let own = JointTargets { q: self.inside_limits(&own.q), ..own };
+            let mut own = JointTargets { q: self.inside_limits(&own.q), ..own };
+            self.soften_for_hold(&mut own, now);
             return Some(self.blended(own, state, now));
         }
         let (q, dq, kp, kd, support) = match &behavior {

@@ -25,6 +25,8 @@ impl ArbiterCore {
     }
 
     pub(crate) fn apply(&mut self, command: &BehaviorCommand, now: Nanos) {
+        // Any command interrupts a handshake (a new handshake starts afresh).
+        self.handshake = None;
         self.last_command = command.skill.clone();
         self.commands_applied = self.commands_applied.wrapping_add(1);
         self.changed = true;
@@ -76,6 +78,9 @@ impl ArbiterCore {
                 // Any new command interrupts a goal being approached.
                 self.drop_goal();
                 self.enter(&next, now, format!("command `{}`", command.skill));
+                if self.graph.interaction.as_ref().is_some_and(|i| i.skill == command.skill) {
+                    self.start_handshake(now);
+                }
                 if let (true, Ok(name), Some(catalog)) = (plays, &motion, &self.motions) {
                     self.requested_motion = Some(name.clone());
                     self.motion_request = Some(catalog.request(name));

@@ -18,6 +18,9 @@ use serde::{Deserialize, Serialize};
 pub use reference::{reach_reference, Frame, Timing};
 pub use solver::{Solution, SolverConfig, Weights, WholeBodyIk};
 
+/// Targets farther from the base than this are not reaches, m (the leg is 0.43 m long).
+pub const MAX_TARGET_DISTANCE_M: f64 = 1.5;
+
 /// The node's settings (its params file's `ik` section).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -104,6 +107,12 @@ impl IkReferenceCore {
     pub fn plan(&self, target_base: &Vector3<f64>) -> Result<Plan, String> {
         if target_base.iter().any(|v| !v.is_finite()) {
             return Err(format!("target ({}, {}, {}) is not finite", target_base.x, target_base.y, target_base.z));
+        }
+        if target_base.norm() > MAX_TARGET_DISTANCE_M {
+            return Err(format!(
+                "target {:.1} m from the base: a hand to reach is within {MAX_TARGET_DISTANCE_M} m (walk up to it first)",
+                target_base.norm()
+            ));
         }
         let leg = self.leg_for(target_base);
         let hip = self.ik.robot().legs()[leg].geometry.hip;

@@ -104,8 +104,8 @@ fn the_motion_tracker_accepts_the_generated_reference() {
 fn a_target_out_of_reach_is_moved_into_reach_and_refused_beyond_the_limit() {
     let core = core();
     let ik = core.ik();
-    // 0.55 m ahead at hand height: a little beyond the leg; 1.5 m: far beyond.
-    for (x, refused) in [(0.55, false), (1.5, true)] {
+    // 0.55 m ahead at hand height: a little beyond the leg; 1.2 m: far beyond.
+    for (x, refused) in [(0.55, false), (1.2, true)] {
         let target = ik.standing_root().transform_point(&Vector3::new(x, -0.1, 0.0).into()).coords;
         let s = ik.solve(1, &target, None).unwrap();
         assert!(s.residual.is_finite() && s.residual > 1e-3, "x = {x}: residual {}", s.residual);
@@ -133,6 +133,7 @@ fn bad_requests_are_refused_named_and_counted() {
         (request(-0.3, 0.1, 0.0), "behind the front hips"),
         (not_valid, "not valid"),
         (wrong_frame, "frame_id `odom`"),
+        (request(1e300, 0.0, 0.0), "walk up to it first"),
     ];
     for (k, (bad, reason)) in cases.iter().enumerate() {
         let error = core.on_request(bad, 0).unwrap_err();

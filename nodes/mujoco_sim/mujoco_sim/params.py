@@ -230,6 +230,9 @@ _PERSON_KEYS = {
     "drift": "[vx, vy, vz] m/s",
     "shake_amplitude_m": "m",
     "shake_hz": "Hz",
+    "grab_radius_m": "m",
+    "shake_for_s": "s from the grab, or null",
+    "withdraw_after_shake_s": "s, or null",
     "occluded": "[[start, end], ...] s",
     "hand_length_m": "m",
     "stiffness": "N/m",
@@ -257,12 +260,18 @@ def _person(x: dict) -> Person:
         ("hand_length_m", 0.04, 0.2),
         ("stiffness", 1.0, 1e5),
         ("max_force_n", 0.1, 500.0),
+        ("grab_radius_m", 0.0, 0.5),
     ):
         if key in x:
             v = _number(x[key], f"{where}.{key}")
             if not low <= v <= high:
                 raise ParamError(f"parameter {where}.{key} must be in [{low}, {high}], got {v}")
             kw[key] = v
+    for key in ("shake_for_s", "withdraw_after_shake_s"):
+        if x.get(key) is not None:
+            kw[key] = _number(x[key], f"{where}.{key}")
+            if kw[key] < 0:
+                raise ParamError(f"parameter {where}.{key} must be >= 0, got {kw[key]}")
     if x.get("withdraw_s") is not None:
         kw["withdraw_s"] = _number(x["withdraw_s"], f"{where}.withdraw_s")
         if kw["withdraw_s"] <= kw.get("appear_s", 0.0):

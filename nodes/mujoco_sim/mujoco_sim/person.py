@@ -28,7 +28,7 @@ HandLandmarks = msgs.get("abot_msgs/HandLandmarks")
 HAND_BODY = "person_hand"
 HAND_MASS_KG = 0.5
 # The palm and fingers as one box (half sizes: thickness, width, length), m.
-HAND_HALF = (0.01, 0.045, 0.09)
+HAND_HALF = (0.015, 0.045, 0.09)
 
 
 def hand_keypoints(length_m: float) -> np.ndarray:
@@ -67,21 +67,40 @@ class Person:
     appear_s: float = 0.0
     withdraw_s: float | None = None  # then the hand drops out of the scene
     drift: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s
-    shake_amplitude_m: float = 0.0  # vertical shaking
+    # The person takes the robot's paw when it comes this near the palm's centre: the hand moves to
+    # where the paw is and holds it there.
+    grab_radius_m: float = 0.10
+    # Shaking, up and down: from the grab for shake_for_s (None: from appear_s on, for ever), then
+    # still; withdrawn withdraw_after_shake_s after it (None: stays).
+    shake_amplitude_m: float = 0.0
     shake_hz: float = 1.5
+    shake_for_s: float | None = None
+    withdraw_after_shake_s: float | None = None
     occluded: tuple[tuple[float, float], ...] = ()  # [start, end) windows without any detection
     hand_length_m: float = 0.09
     stiffness: float = 600.0  # N/m, the arm's spring
     max_force_n: float = 25.0  # the arm's strength: beyond it the hand gives way
     detector: Detector = field(default_factory=Detector)
 
-    def target(self, t: float) -> np.ndarray | None:
-        """The hand's scripted position at t, or None when it is not held out."""
+    def target(self, t: float, grab: tuple[float, np.ndarray] | None = None) -> np.ndarray | None:
+        """The hand's scripted position at t (it took the paw at `grab`: time and where), or None
+        when it is not held out."""
         if t < self.appear_s or (self.withdraw_s is not None and t >= self.withdraw_s):
             return None
         dt = t - self.appear_s
-        p = np.array(self.hand) + np.array(self.drift) * dt
-        p[2] += self.shake_amplitude_m * math.sin(2.0 * math.pi * self.shake_hz * dt)
+        touched_at = None if grab is None else grab[0]
+        p = np.array(self.hand) + np.array(self.drift) * dt if grab is None else grab[1].copy()
+        if self.shake_for_s is None:
+            shaking = dt
+        elif touched_at is None:
+            shaking = None
+        else:
+            shaking = t - touched_at if t - touched_at < self.shake_for_s else None
+            after = self.shake_for_s + (self.withdraw_after_shake_s or 0.0)
+            if self.withdraw_after_shake_s is not None and t - touched_at >= after:
+                return None
+        if shaking is not None:
+            p[2] += self.shake_amplitude_m * math.sin(2.0 * math.pi * self.shake_hz * shaking)
         return p
 
     def hidden(self, t: float) -> bool:
@@ -140,8 +159,10 @@ class HandScene:
         self.rng = np.random.default_rng(person.detector.seed)
         self.pending: list[tuple[float, object]] = []  # (publish at, message)
         self.frames = 0
+        self.grab: tuple[float, np.ndarray] | None = None
+        self.paws = [model.body(f"{leg}_foot").id for leg in ("FL", "FR")]
         self.apply_arm(0.0)
-        start = person.target(0.0)
+        start = person.target(0.0, None)
         data.qpos[self.qadr] = (PARKED if start is None else start) - self.home
         data.qvel[self.dadr] = 0.0
 
@@ -153,7 +174,13 @@ class HandScene:
     def apply_arm(self, t: float) -> None:
         """The arm's force on the hand for the next physics step: a critically damped spring to the
         scripted position, at most max_force_n, and the hand's weight carried."""
-        goal = self.p.target(t)
+        if self.grab is None and self.p.target(t) is not None:
+            for paw in self.paws:
+                at = self.data.xpos[paw].copy()
+                if np.linalg.norm(at - self.position()) < self.p.grab_radius_m:
+                    self.grab = (t, at)
+                    break
+        goal = self.p.target(t, self.grab)
         d = self.data
         if goal is None:
             # Put away: moved out of the scene at once (no force, no contact).
@@ -203,7 +230,7 @@ class HandScene:
         publication after the detector's delay."""
         det = self.p.detector
         self.frames += 1
-        held = self.p.target(t) is not None and not self.p.hidden(t)
+        held = self.p.target(t, self.grab) is not None and not self.p.hidden(t)
         points = self.keypoints_world() if held else None
         for name, cam, body in self.cameras:
             origin = self.data.xpos[body].copy()

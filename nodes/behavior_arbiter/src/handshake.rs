@@ -1,0 +1,486 @@
+//! The handshake (report §3.3.2): approach the hand with the approach law on `/hand/target` until
+//! the standoff, stand, ask `ik_reference` for the reach to the stabilised target, play it, hold
+//! with the active thigh and calf at a support gain, watch the stimulus
+//! s(t) = max_{j∈A} |q̇_j − q̇cmd_j|, and return once the person has shaken and let go (or
+//! withdrawn). The graph's states carry it out (its `interaction` section names them), so the
+//! graph's safety guards stay in force; any command, the e-stop or a fault ends it.
+
+use abot_msgs::abot_msgs::msg::{HandTarget, MotionReference};
+
+use crate::approach::approach_command;
+use crate::graph::InteractionSpec;
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+use super::*;
+
+/// The handshake's settings (the arbiter's `handshake` parameter).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HandshakeConfig {
+    /// §3.3.2's d_x: stop with the hand this far ahead of the base, m.
+    pub standoff_m: f64,
+    /// Close enough to the standoff, m.
+    pub tolerance_m: f64,
+    /// The robot stops with the hand this far to the side, in front of the paw on the hand's side
+    /// (the side it was on when the handshake began), m.
+    pub lateral_offset_m: f64,
+    /// The approach's speed limits, m/s and rad/s (slower than a goal's: a person is there).
+    pub max_forward: f64,
+    pub max_lateral: f64,
+    pub max_yaw_rate: f64,
+    /// Standing still this long before the target is taken for the reach, s.
+    pub settle_s: f64,
+    /// The reach aims this far beyond the palm (along the robot's forward axis): the paw presses
+    /// into the hand, so the person feels it and can take it, m.
+    pub press_m: f64,
+    /// The reference must come within this of the request, s.
+    pub reference_timeout_s: f64,
+    /// A hand target older than this, or not valid, counts as no hand, ms.
+    pub hand_fresh_ms: f64,
+    /// No hand for this long: lost (approach: stop and stand; reach or hold: return), s.
+    pub lost_s: f64,
+    /// While the active paw is this close to where the hand was last seen, the hand not being seen
+    /// is the paw hiding it from the cameras, not the person withdrawing, m.
+    pub occlusion_radius_m: f64,
+    /// The active thigh's and calf's kp during the hold, Nm/rad (the paper's "minimal support
+    /// level": the person can move the paw).
+    pub support_kp: f64,
+    /// The stimulus: above this (rad/s) for `engage_s` the person has taken the paw; then below it
+    /// for `quiet_s` they have let go. The first `warmup_s` of the hold are not judged. Judged on
+    /// the stimulus's envelope (its peaks, decaying with `envelope_s`): a shake passes through
+    /// zero velocity twice a cycle.
+    pub stimulus_threshold: f64,
+    pub envelope_s: f64,
+    pub engage_s: f64,
+    pub quiet_s: f64,
+    pub warmup_s: f64,
+    /// The whole handshake, command to standing again, at most, s.
+    pub timeout_s: f64,
+}
+
+impl Default for HandshakeConfig {
+    fn default() -> Self {
+        HandshakeConfig {
+            // In the IK's reach (x 0.28-0.46 m) with `press_m`, and 12 cm before the front camera
+            // (x 0.30 m), which must still see most of the hand.
+            standoff_m: 0.42,
+            tolerance_m: 0.02,
+            lateral_offset_m: 0.10,
+            max_forward: 0.4,
+            max_lateral: 0.25,
+            max_yaw_rate: 0.6,
+            settle_s: 1.0,
+            press_m: 0.0,
+            reference_timeout_s: 3.0,
+            hand_fresh_ms: 300.0,
+            lost_s: 0.5,
+            occlusion_radius_m: 0.15,
+            support_kp: 8.0,
+            stimulus_threshold: 0.5,
+            envelope_s: 0.3,
+            engage_s: 0.2,
+            quiet_s: 1.0,
+            warmup_s: 0.5,
+            timeout_s: 60.0,
+        }
+    }
+}
+
+impl HandshakeConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("standoff_m", self.standoff_m),
+            ("tolerance_m", self.tolerance_m),
+            ("lateral_offset_m", self.lateral_offset_m),
+            ("max_forward", self.max_forward),
+            ("max_lateral", self.max_lateral),
+            ("max_yaw_rate", self.max_yaw_rate),
+            ("settle_s", self.settle_s),
+            ("press_m", self.press_m),
+            ("reference_timeout_s", self.reference_timeout_s),
+            ("hand_fresh_ms", self.hand_fresh_ms),
+            ("lost_s", self.lost_s),
+            ("occlusion_radius_m", self.occlusion_radius_m),
+            ("support_kp", self.support_kp),
+            ("stimulus_threshold", self.stimulus_threshold),
+            ("envelope_s", self.envelope_s),
+            ("engage_s", self.engage_s),
+            ("quiet_s", self.quiet_s),
+            ("warmup_s", self.warmup_s),
+            ("timeout_s", self.timeout_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("handshake.{name}: {v} (finite, ≥ 0)"));
+            }
+        }
+        if self.tolerance_m <= 0.0 || self.lost_s <= 0.0 || self.timeout_s <= 0.0 {
+            return Err("handshake.tolerance_m, lost_s and timeout_s must be positive".into());
+        }
+        Ok(())
+    }
+
+    fn approach(&self) -> ApproachConfig {
+        ApproachConfig {
+            standoff: self.standoff_m,
+            tolerance: self.tolerance_m,
+            max_forward: self.max_forward,
+            max_lateral: self.max_lateral,
+            max_yaw_rate: self.max_yaw_rate,
+            ..ApproachConfig::default()
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Phase {
+    Approach,
+    /// Standing since then.
+    Settle(Nanos),
+    /// The target went to ik_reference then; generated references kept before it.
+    Requested {
+        at: Nanos,
+        before: u64,
+    },
+    Shaking(Shake),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Shake {
+    name: String,
+    start: Nanos,
+    /// The hold (the reference standing still), s from its start.
+    hold: (f64, f64),
+    /// The active leg's thigh and calf (URDF order), and its foot link.
+    active: Vec<usize>,
+    foot_link: usize,
+    above_since: Option<Nanos>,
+    /// The largest stimulus of the hold so far, and its envelope, rad/s; the envelope's time.
+    peak: f64,
+    envelope: f64,
+    envelope_at: Nanos,
+    engaged: bool,
+    quiet_since: Option<Nanos>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Handshake {
+    phase: Phase,
+    started: Nanos,
+    /// The paw's side: +1 left, −1 right (from the hand when first seen).
+    side: Option<f64>,
+    /// The stimulus at the last tick, rad/s.
+    stimulus: f64,
+}
+
+/// The newest `/hand/target`, when it arrived, and when and where (base frame) a valid one was
+/// last seen.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub(crate) struct HandFeed {
+    target: Option<HandTarget>,
+    received: Nanos,
+    seen: Option<Nanos>,
+    last_seen_at: Option<nalgebra::Vector3<f64>>,
+}
+
+/// The hold of a reference: the longest run of frames that do not move, (start, end) in s.
+fn hold_window(r: &MotionReference) -> Option<(f64, f64)> {
+    let same = |a: &abot_msgs::abot_msgs::msg::MotionFrame, b: &abot_msgs::abot_msgs::msg::MotionFrame| {
+        a.joint_positions.iter().zip(&b.joint_positions).all(|(x, y)| (x - y).abs() < 1e-9)
+    };
+    let (mut best, mut run_start) = ((0, 0), 0);
+    for k in 1..r.frames.len() {
+        if !same(&r.frames[k - 1], &r.frames[k]) {
+            run_start = k;
+        } else if k - run_start > best.1 - best.0 {
+            best = (run_start, k);
+        }
+    }
+    (best.1 > best.0).then(|| (best.0 as f64 / r.fps, best.1 as f64 / r.fps))
+}
+
+impl ArbiterCore {
+    /// The newest `/hand/target` (hand_fusion's), received at `now`.
+    pub fn on_hand_target(&mut self, target: HandTarget, now: Nanos) -> Result<(), String> {
+        let p = &target.position;
+        if target.valid && ![p.x, p.y, p.z].iter().all(|v| v.is_finite()) {
+            return Err("a valid hand target with a NaN position".into());
+        }
+        if target.valid {
+            self.hand.seen = Some(now);
+            self.hand.last_seen_at = Some(nalgebra::Vector3::new(p.x, p.y, p.z));
+        }
+        self.hand.target = Some(target);
+        self.hand.received = now;
+        Ok(())
+    }
+
+    /// Whether the handshake is under way (the state's reason says where).
+    pub fn handshaking(&self) -> bool {
+        self.handshake.is_some()
+    }
+
+    pub(crate) fn start_handshake(&mut self, now: Nanos) {
+        self.handshake = Some(Handshake { phase: Phase::Approach, started: now, side: None, stimulus: 0.0 });
+        self.reason = "handshake: approaching the hand".into();
+    }
+
+    /// Ends the handshake, going to `to` if given, with the reason.
+    fn end_handshake(&mut self, to: Option<String>, now: Nanos, reason: String) {
+        self.handshake = None;
+        match to {
+            Some(state) if state != self.state => self.enter(&state, now, reason),
+            _ => {
+                self.reason = reason;
+                self.changed = true;
+            }
+        }
+    }
+
+    /// The valid hand target, if fresh.
+    fn fresh_hand(&self, now: Nanos) -> Option<&HandTarget> {
+        let fresh = (now - self.hand.received) as f64 <= self.config.handshake.hand_fresh_ms * 1e6;
+        self.hand.target.as_ref().filter(|t| t.valid && fresh)
+    }
+
+    /// No valid hand for `lost_s` (counted from the handshake's start at the earliest).
+    fn hand_lost(&self, now: Nanos) -> bool {
+        let Some(h) = &self.handshake else { return false };
+        let seen = self.hand.seen.unwrap_or(h.started).max(h.started);
+        (now - seen) as f64 > self.config.handshake.lost_s * 1e9
+    }
+
+    /// One tick of the handshake: the approach velocity (for `/behavior/cmd_vel`) and the IK
+    /// request (for `/ik_reference/request`), each when due.
+    pub(crate) fn handshake_tick(&mut self, now: Nanos) -> (Option<Twist>, Option<HandTarget>) {
+        let (Some(mut h), Some(spec)) = (self.handshake.clone(), self.graph.interaction.clone()) else {
+            return (None, None);
+        };
+        let c = self.config.handshake;
+        let stand = Some(spec.stand.clone());
+        if (now - h.started) as f64 > c.timeout_s * 1e9 {
+            let velocity = matches!(h.phase, Phase::Approach).then(Twist::default);
+            self.end_handshake(stand, now, format!("handshake: timed out after {} s, standing", c.timeout_s));
+            return (velocity, None);
+        }
+        let expected = match h.phase {
+            Phase::Approach => &spec.approach,
+            Phase::Settle(_) | Phase::Requested { .. } => &spec.stand,
+            Phase::Shaking(_) => &spec.track,
+        };
+        if &self.state != expected {
+            // Left by something else: a fault, the tracker finishing the reference, the e-stop.
+            let reason = match &h.phase {
+                Phase::Shaking(s) if s.engaged => "handshake: done".to_string(),
+                Phase::Shaking(s) => {
+                    format!("handshake: the reach ended without a shake (stimulus at most {:.2} rad/s)", s.peak)
+                }
+                _ => format!("handshake: ended by `{}`", self.state),
+            };
+            self.handshake = None;
+            self.reason = format!("{reason} ({})", self.reason);
+            self.changed = true;
+            return (None, None);
+        }
+        match h.phase {
+            Phase::Approach => {
+                if self.hand_lost(now) {
+                    self.end_handshake(stand, now, "handshake: hand lost during the approach, standing".into());
+                    return (Some(Twist::default()), None);
+                }
+                let Some(hand) = self.fresh_hand(now).map(|t| Vector2::new(t.position.x, t.position.y)) else {
+                    return (Some(Twist::default()), None);
+                };
+                let side = *h.side.get_or_insert(if hand.y >= 0.0 { 1.0 } else { -1.0 });
+                if let Some(live) = &mut self.handshake {
+                    live.side = Some(side);
+                }
+                // The law on the point beside the hand where the paw should end up.
+                let aim = Vector2::new(hand.x, hand.y - side * c.lateral_offset_m);
+                match approach_command(aim, &c.approach()) {
+                    Some(u) => (Some(u), None),
+                    None => {
+                        self.enter(&spec.stand, now, "handshake: at the hand, standing".into());
+                        self.set_phase(Phase::Settle(now));
+                        (Some(Twist::default()), None)
+                    }
+                }
+            }
+            Phase::Settle(since) => {
+                if self.hand_lost(now) {
+                    self.end_handshake(None, now, "handshake: hand lost, standing".into());
+                    return (None, None);
+                }
+                let settled = self.blend.is_none() && (now - since) as f64 >= c.settle_s * 1e9;
+                match (settled, self.fresh_hand(now).cloned()) {
+                    (true, Some(mut target)) => {
+                        target.position.x += c.press_m;
+                        let before = self.motions.as_ref().map_or(0, |m| m.newest_generated().0);
+                        self.set_phase(Phase::Requested { at: now, before });
+                        self.reason = format!(
+                            "handshake: reach requested for ({:.2}, {:.2}, {:.2})",
+                            target.position.x, target.position.y, target.position.z
+                        );
+                        self.changed = true;
+                        (None, Some(target))
+                    }
+                    _ => (None, None),
+                }
+            }
+            Phase::Requested { at, before } => {
+                let newest = self.motions.as_ref().map(|m| m.newest_generated());
+                let reference = newest.and_then(|(added, r)| r.filter(|_| added > before).cloned());
+                match reference {
+                    Some(reference) => {
+                        self.start_reach(reference, &spec, now);
+                        (None, None)
+                    }
+                    None if (now - at) as f64 > c.reference_timeout_s * 1e9 => {
+                        let why =
+                            format!("handshake: no reference from ik_reference within {} s", c.reference_timeout_s);
+                        self.end_handshake(None, now, why);
+                        (None, None)
+                    }
+                    None => (None, None),
+                }
+            }
+            Phase::Shaking(shake) => {
+                self.shake_tick(shake, &spec, now);
+                (None, None)
+            }
+        }
+    }
+
+    fn set_phase(&mut self, phase: Phase) {
+        if let Some(h) = &mut self.handshake {
+            h.phase = phase;
+        }
+    }
+
+    fn start_reach(&mut self, reference: MotionReference, spec: &InteractionSpec, now: Nanos) {
+        let Some(hold) = hold_window(&reference) else {
+            self.end_handshake(None, now, format!("handshake: reference `{}` has no hold", reference.name));
+            return;
+        };
+        // The active leg: the one whose foot is highest in the hold.
+        let k = (hold.0 * reference.fps).round() as usize;
+        let frame = &reference.frames[k.min(reference.frames.len() - 1)];
+        let q = self.model.reorder_from(&reference.joint_names, &frame.joint_positions).ok();
+        let poses = q.and_then(|q| self.model.forward_kinematics(&q).ok());
+        let active = poses.and_then(|poses| {
+            let legs = self.model.legs();
+            legs.iter()
+                .max_by(|a, b| {
+                    let z = |l: &abot_robot::Leg| poses.get(l.foot_link).translation.vector.z;
+                    z(a).total_cmp(&z(b))
+                })
+                .map(|leg| (vec![leg.joints[1], leg.joints[2]], leg.foot_link))
+        });
+        let Some((active, foot_link)) = active else {
+            self.end_handshake(None, now, format!("handshake: reference `{}` does not fit the robot", reference.name));
+            return;
+        };
+        if let Err(e) = self.entry_guard(&spec.track, now) {
+            self.end_handshake(None, now, format!("handshake: cannot reach: {e}"));
+            return;
+        }
+        let name = reference.name.clone();
+        self.enter(&spec.track, now, format!("handshake: reaching with `{name}`"));
+        self.requested_motion = Some(name.clone());
+        self.motion_request = Some(reference);
+        let shake = Shake {
+            name,
+            start: now,
+            hold,
+            active,
+            foot_link,
+            above_since: None,
+            peak: 0.0,
+            envelope: 0.0,
+            envelope_at: now,
+            engaged: false,
+            quiet_since: None,
+        };
+        self.set_phase(Phase::Shaking(shake));
+    }
+
+    /// Whether the active paw (measured) is where the hand was last seen: then it hides the hand.
+    fn paw_covers_hand(&self, shake: &Shake) -> bool {
+        let (Some(q), Some(hand)) = (self.measured_q(), self.hand.last_seen_at) else { return false };
+        let Ok(poses) = self.model.forward_kinematics(&q) else { return false };
+        (poses.get(shake.foot_link).translation.vector - hand).norm() < self.config.handshake.occlusion_radius_m
+    }
+
+    /// Whether the hold of the reach is on now (then the active leg is soft).
+    fn in_hold(shake: &Shake, now: Nanos) -> bool {
+        let t = (now - shake.start) as f64 / 1e9;
+        (shake.hold.0..shake.hold.1).contains(&t)
+    }
+
+    /// The stimulus now: max over the active joints of |q̇ − q̇cmd| (measured against the tracking
+    /// runner's command).
+    fn stimulus(&self, shake: &Shake, runner: &str, now: Nanos) -> Option<f64> {
+        let state = self.latest.as_ref()?;
+        let command = self.fresh_runner_targets(runner, now, self.stale_after(&self.state))?;
+        Some(shake.active.iter().map(|&j| (state.motor_state[j].dq - command.dq[j]).abs()).fold(0.0, f64::max))
+    }
+
+    fn shake_tick(&mut self, mut shake: Shake, spec: &InteractionSpec, now: Nanos) {
+        let c = self.config.handshake;
+        let t = (now - shake.start) as f64 / 1e9;
+        let stand = Some(spec.stand.clone());
+        // Once the person has the paw, letting go is the stimulus's to tell (the paw hides the hand).
+        if !shake.engaged && self.hand_lost(now) && t < shake.hold.1 && !self.paw_covers_hand(&shake) {
+            self.end_handshake(stand, now, "handshake: the person withdrew, returning".into());
+            return;
+        }
+        if !Self::in_hold(&shake, now) {
+            self.set_phase(Phase::Shaking(shake));
+            return;
+        }
+        let runner = self.runner_of(&spec.track).unwrap_or_default();
+        let s = self.stimulus(&shake, &runner, now).unwrap_or(0.0);
+        if let Some(h) = &mut self.handshake {
+            h.stimulus = s;
+        }
+        shake.peak = shake.peak.max(s);
+        let dt = (now - shake.envelope_at) as f64 / 1e9;
+        shake.envelope = s.max(shake.envelope * (-dt / c.envelope_s.max(1e-3)).exp());
+        shake.envelope_at = now;
+        if t < shake.hold.0 + c.warmup_s {
+            self.set_phase(Phase::Shaking(shake));
+            return;
+        }
+        let above = shake.envelope > c.stimulus_threshold;
+        if !shake.engaged {
+            shake.above_since = if above { shake.above_since.or(Some(now)) } else { None };
+            if shake.above_since.is_some_and(|since| (now - since) as f64 >= c.engage_s * 1e9) {
+                shake.engaged = true;
+                self.reason = format!("handshake: shaking (stimulus {s:.2} rad/s)");
+                self.changed = true;
+            }
+        } else {
+            shake.quiet_since = if above { None } else { shake.quiet_since.or(Some(now)) };
+            if shake.quiet_since.is_some_and(|since| (now - since) as f64 >= c.quiet_s * 1e9) {
+                self.end_handshake(stand, now, "handshake: done, the person let go".into());
+                return;
+            }
+        }
+        self.set_phase(Phase::Shaking(shake));
+    }
+
+    /// During the hold, the active thigh's and calf's stiffness at the support level.
+    pub(crate) fn soften_for_hold(&self, targets: &mut JointTargets, now: Nanos) {
+        let Some(Phase::Shaking(shake)) = self.handshake.as_ref().map(|h| &h.phase) else { return };
+        if Self::in_hold(shake, now) {
+            for &j in &shake.active {
+                targets.kp[j] = targets.kp[j].min(self.config.handshake.support_kp);
+            }
+        }
+    }
+
+    /// The handshake's last stimulus (rad/s), while it holds.
+    pub fn handshake_stimulus(&self) -> Option<f64> {
+        self.handshake.as_ref().filter(|h| matches!(h.phase, Phase::Shaking(_))).map(|h| h.stimulus)
+    }
+}

@@ -1,0 +1,261 @@
+//! The handshake in the arbiter on scripted inputs (the shipped graph): approach on /hand/target,
+//! stand, the IK request, the reach with the active leg soft during the hold, the stimulus, and
+//! every way it ends.
+
+use std::path::Path;
+
+use abot_msgs::abot_msgs::msg::{BehaviorCommand, HandTarget, JointTargets, LowState};
+use abot_msgs::time::{to_ros_time, Nanos};
+use abot_robot::tf::Frames;
+use abot_robot::RobotModel;
+use behavior_arbiter::motions::MotionCatalog;
+use behavior_arbiter::{ArbiterConfig, ArbiterCore, GraphSpec, HandshakeConfig, StepOutput};
+use ik_reference::{IkConfig, IkReferenceCore};
+
+const MS: Nanos = 1_000_000;
+const TICK: Nanos = 20 * MS;
+const SHIPPED: &str = include_str!("../../../launch_configs/behavior_graph.yaml");
+
+/// What the test's world gives each tick: the robot's joint velocities and the hand.
+struct World {
+    dq: Vec<f64>,
+    hand: Option<[f64; 3]>,
+}
+
+fn state(t: Nanos, dq: &[f64]) -> LowState {
+    let model = RobotModel::tutu();
+    let mut s = LowState::default();
+    s.header.stamp = to_ros_time(t);
+    for (j, q) in model.nominal_pose().iter().enumerate() {
+        s.motor_state[j].q = *q;
+        s.motor_state[j].dq = dq[j];
+    }
+    s.imu_orientation.w = 1.0;
+    s
+}
+
+fn runner(t: Nanos) -> JointTargets {
+    let model = RobotModel::tutu();
+    let mut out = JointTargets {
+        joint_names: model.joint_names().to_vec(),
+        q: model.nominal_pose(),
+        dq: vec![0.0; 12],
+        kp: vec![40.0; 12],
+        kd: vec![1.0; 12],
+        tau_ff: vec![0.0; 12],
+        ..Default::default()
+    };
+    out.input_stamp = to_ros_time(t);
+    out
+}
+
+fn hand_target(p: Option<[f64; 3]>) -> HandTarget {
+    let mut h = HandTarget { valid: p.is_some(), confidence: 1.0, num_cameras: 1, ..Default::default() };
+    h.header.frame_id = "base_link".into();
+    if let Some([x, y, z]) = p {
+        (h.position.x, h.position.y, h.position.z) = (x, y, z);
+    }
+    h
+}
+
+fn tick(a: &mut ArbiterCore, t: Nanos, world: &World) -> StepOutput {
+    a.on_lowstate(state(t, &world.dq), t);
+    for r in ["locomotion", "tracking"] {
+        a.on_runner_targets(r, runner(t), t).unwrap();
+    }
+    a.on_hand_target(hand_target(world.hand), t).unwrap();
+    a.step(t)
+}
+
+fn standing() -> (ArbiterCore, Nanos) {
+    let graph: GraphSpec = serde_yaml::from_str(SHIPPED).unwrap();
+    let config = ArbiterConfig { handshake: HandshakeConfig::default(), ..Default::default() };
+    let mut a = ArbiterCore::new(RobotModel::tutu(), graph, config).unwrap();
+    let index =
+        abot_motions::library::read_index(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../motions")).unwrap();
+    a.set_motions(MotionCatalog::new(index.clips, 0.5).unwrap());
+    a.on_command(BehaviorCommand { skill: "stand".into(), ..Default::default() });
+    let world = World { dq: vec![0.0; 12], hand: None };
+    let mut t = 0;
+    while t <= 3000 * MS {
+        tick(&mut a, t, &world);
+        t += TICK;
+    }
+    assert_eq!(a.state(), "stand");
+    (a, t)
+}
+
+fn command(a: &mut ArbiterCore, skill: &str, t: Nanos) {
+    let mut c = BehaviorCommand { skill: skill.into(), ..Default::default() };
+    c.header.stamp = to_ros_time(t);
+    a.on_command(c);
+}
+
+/// Standing with the hand 1 m ahead, the handshake commanded; the robot "walks" (the hand comes
+/// nearer at the commanded speed) until it stands at the hand. Returns the time and the IK request.
+fn approached(a: &mut ArbiterCore, mut t: Nanos) -> (Nanos, HandTarget) {
+    command(a, "handshake", t);
+    let mut hand = [1.0, 0.1, -0.03];
+    let mut world = World { dq: vec![0.0; 12], hand: Some(hand) };
+    let first = tick(a, t, &world);
+    assert_eq!(a.state(), "locomotion", "{}", a.behavior_state(t).reason);
+    assert!(first.goal_velocity.unwrap().linear.x > 0.0);
+    for _ in 0..1000 {
+        t += TICK;
+        let out = tick(a, t, &world);
+        if let Some(request) = out.ik_request {
+            assert_eq!(a.state(), "stand");
+            return (t, request);
+        }
+        if let Some(u) = out.goal_velocity {
+            // The robot moves as commanded: the hand comes nearer and turns towards the centre.
+            hand[0] -= u.linear.x * 0.02;
+            hand[1] -= u.linear.y * 0.02;
+            world.hand = Some(hand);
+        }
+    }
+    panic!("no IK request: {}", a.behavior_state(t).reason);
+}
+
+fn reference_for(request: &HandTarget) -> abot_msgs::abot_msgs::msg::MotionReference {
+    let mut ik = IkReferenceCore::new(RobotModel::tutu(), IkConfig::default(), Frames::default()).unwrap();
+    ik.on_request(request, 0).unwrap()
+}
+
+#[test]
+fn the_handshake_approaches_reaches_holds_softly_shakes_and_stands_again() {
+    let (mut a, t0) = standing();
+    let (mut t, request) = approached(&mut a, t0);
+    let standoff = HandshakeConfig::default().standoff_m;
+    assert!((request.position.x - standoff).abs() < 0.06, "requested at x = {}", request.position.x);
+    assert!(request.valid && request.header.frame_id == "base_link");
+    let reference = reference_for(&request);
+    a.on_reference(reference.clone()).unwrap();
+    let mut world =
+        World { dq: vec![0.0; 12], hand: Some([request.position.x, request.position.y, request.position.z]) };
+    t += TICK;
+    let out = tick(&mut a, t, &world);
+    assert_eq!(a.state(), "tracking", "{}", a.behavior_state(t).reason);
+    assert_eq!(out.motion_request.unwrap().name, reference.name);
+    let start = t;
+    // The hold: after the weight shift and the reach (1 s + 1 s), 3 s long.
+    let model = RobotModel::tutu();
+    let leg = model.legs().iter().find(|l| reference.name.contains(l.name)).unwrap();
+    let (thigh, calf) = (leg.joints[1], leg.joints[2]);
+    let mut softened = false;
+    let mut stood = None;
+    while t < start + 8000 * MS {
+        t += TICK;
+        let since = (t - start) as f64 / 1e9;
+        // The person shakes the paw 0.6-1.2 s into the hold (which starts at 2 s), then lets go.
+        let shaking = (2.6..3.2).contains(&since);
+        world.dq[calf] = if shaking { 1.5 } else { 0.0 };
+        let out = tick(&mut a, t, &world);
+        if (2.1..2.5).contains(&since) {
+            let kp = out.targets.as_ref().unwrap().kp.clone();
+            assert!(kp[thigh] <= 8.0 && kp[calf] <= 8.0, "soft during the hold: {kp:?}");
+            assert!(kp.iter().enumerate().filter(|(j, _)| *j != thigh && *j != calf).all(|(_, k)| *k > 30.0));
+            softened = true;
+        }
+        if a.state() == "stand" {
+            stood = Some(since);
+            break;
+        }
+    }
+    assert!(softened);
+    let reason = a.behavior_state(t).reason;
+    let stood = stood.unwrap_or_else(|| panic!("never stood again: {reason}"));
+    println!("handshake: standing again {stood:.2} s into the reach: {reason}");
+    assert!(reason.contains("the person let go"), "{reason}");
+    // Shaking ended at 3.2 s; its envelope falls below the threshold a third of a second later
+    // (1.5 to 0.5 rad/s at 0.3 s), then quiet for 1 s: back before the reference's own return (5 s).
+    assert!((4.4..4.7).contains(&stood), "{stood}");
+    assert!(!a.handshaking());
+}
+
+#[test]
+fn a_hand_lost_during_the_approach_stops_and_stands() {
+    let (mut a, mut t) = standing();
+    command(&mut a, "handshake", t);
+    let mut world = World { dq: vec![0.0; 12], hand: Some([1.0, 0.0, 0.0]) };
+    tick(&mut a, t, &world);
+    world.hand = None;
+    let mut last = None;
+    for _ in 0..100 {
+        t += TICK;
+        let out = tick(&mut a, t, &world);
+        last = out.goal_velocity.or(last);
+        if a.state() == "stand" {
+            break;
+        }
+    }
+    let reason = a.behavior_state(t).reason;
+    assert_eq!(a.state(), "stand", "{reason}");
+    assert!(reason.contains("hand lost during the approach"), "{reason}");
+    let stop = last.unwrap();
+    assert_eq!((stop.linear.x, stop.linear.y, stop.angular.z), (0.0, 0.0, 0.0), "a zero command to stop");
+}
+
+#[test]
+fn the_person_withdrawing_during_the_reach_returns_at_once() {
+    let (mut a, t0) = standing();
+    let (mut t, request) = approached(&mut a, t0);
+    a.on_reference(reference_for(&request)).unwrap();
+    let mut world =
+        World { dq: vec![0.0; 12], hand: Some([request.position.x, request.position.y, request.position.z]) };
+    t += TICK;
+    tick(&mut a, t, &world);
+    assert_eq!(a.state(), "tracking");
+    let start = t;
+    for _ in 0..150 {
+        t += TICK;
+        if t - start > 1200 * MS {
+            world.hand = None; // gone in the middle of the reach
+        }
+        tick(&mut a, t, &world);
+        if a.state() == "stand" {
+            break;
+        }
+    }
+    let reason = a.behavior_state(t).reason;
+    assert_eq!(a.state(), "stand", "{reason}");
+    assert!(reason.contains("the person withdrew"), "{reason}");
+    assert!((t - start) < 1900 * MS, "returned {} ms into the reach", (t - start) / MS);
+}
+
+#[test]
+fn any_command_ends_the_handshake_and_no_reference_means_no_reach() {
+    let (mut a, t0) = standing();
+    let (t, _) = approached(&mut a, t0);
+    assert!(a.handshaking());
+    command(&mut a, "lie_down", t + TICK);
+    let world = World { dq: vec![0.0; 12], hand: Some([0.36, 0.0, 0.0]) };
+    tick(&mut a, t + TICK, &world);
+    assert!(!a.handshaking());
+    assert_eq!(a.state(), "lie_down");
+
+    let (mut a, t0) = standing();
+    let (mut t, _) = approached(&mut a, t0);
+    for _ in 0..200 {
+        t += TICK;
+        tick(&mut a, t, &world);
+    }
+    let reason = a.behavior_state(t).reason;
+    assert!(!a.handshaking() && a.state() == "stand", "{reason}");
+    assert!(reason.contains("no reference from ik_reference"), "{reason}");
+}
+
+#[test]
+fn an_interaction_the_graph_cannot_run_is_refused() {
+    let bad = SHIPPED.replace(
+        "interaction: {skill: handshake, approach: locomotion,",
+        "interaction: {skill: handshake, approach: stand,",
+    );
+    let graph: GraphSpec = serde_yaml::from_str(&bad).unwrap();
+    let error = ArbiterCore::new(RobotModel::tutu(), graph, ArbiterConfig::default()).unwrap_err().to_string();
+    assert!(error.contains("interaction"), "{error}");
+    let bad = SHIPPED.replace("skill: handshake, approach", "skill: greet, approach");
+    let graph: GraphSpec = serde_yaml::from_str(&bad).unwrap();
+    let error = ArbiterCore::new(RobotModel::tutu(), graph, ArbiterConfig::default()).unwrap_err().to_string();
+    assert!(error.contains("interaction.skill `greet`"), "{error}");
+}
