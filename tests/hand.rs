@@ -202,3 +202,38 @@ fn the_robot_walks_up_to_the_hand_shakes_it_and_stands_again() {
     assert!(tilt < 25.0);
     assert!(graph.stop(), "{}", graph.dump());
 }
+
+fn abot_eval(args: &[&str]) -> (bool, String) {
+    let out = std::env::temp_dir().join(format!("abot-eval-{}-{}", args[1], std::process::id()));
+    let result = std::process::Command::new(abot_integration::root().join("target/release/abot"))
+        .args(args)
+        .arg("--out")
+        .arg(&out)
+        .current_dir(abot_integration::root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&result.stdout).to_string();
+    println!("{stdout}");
+    assert!(out.join(format!("{}.csv", args[1])).exists(), "no CSV in {}", out.display());
+    (result.status.success(), stdout)
+}
+
+#[test]
+fn abot_eval_ik_quick_meets_its_goals_beside_the_report() {
+    let (ok, stdout) = abot_eval(&["eval", "ik", "--quick"]);
+    assert!(ok, "{stdout}");
+    for line in ["Ours: whole-body LM", "Report", "11.83 / 9.83", "solve time per target", "goals"] {
+        assert!(stdout.contains(line), "no `{line}` in the report");
+    }
+}
+
+#[test]
+fn abot_eval_handshake_quick_prints_ours_beside_the_report_without_a_fall() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (_, stdout) = abot_eval(&["eval", "handshake", "--quick"]);
+    for line in ["e_IK", "e_track,C", "e_track,B", "e_exec", "137.4", "fusion error", "falls: 0"] {
+        assert!(stdout.contains(line), "no `{line}` in the report");
+    }
+    let completed = stdout.lines().find(|l| l.contains("completed (shaken and let go)")).unwrap();
+    assert!(!completed.contains(": 0 of"), "no handshake completed: {completed}");
+}

@@ -87,13 +87,13 @@ pub(crate) fn config_with_params(base: &str, node: &str, path: PathBuf, params: 
     Ok(path)
 }
 
-fn launch(config: &Path, run_dir: &Path, domain: u16) -> Result<Child> {
+pub(crate) fn launch(config: &Path, run_dir: &Path, domain: u16) -> Result<Child> {
     crate::bench::launch_quietly(config, run_dir, domain)
 }
 
 /// Waits until the graph's arbiter speaks (its latched state), early enough in sim time for the
 /// stamped script to run as written; fails if the graph exits or never comes up.
-fn wait_for_graph(graph: &mut Child, states: &mut Subscription<BehaviorState>) -> Result<()> {
+pub(crate) fn wait_for_graph(graph: &mut Child, states: &mut Subscription<BehaviorState>) -> Result<()> {
     let started = Instant::now();
     loop {
         if let Some(status) = graph.try_wait()? {
@@ -591,7 +591,7 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
     result
 }
 
-fn pose_of(odom: &Odometry) -> nalgebra::Isometry3<f64> {
+pub(crate) fn pose_of(odom: &Odometry) -> nalgebra::Isometry3<f64> {
     let (p, o) = (&odom.pose.pose.position, &odom.pose.pose.orientation);
     nalgebra::Isometry3::from_parts(
         nalgebra::Translation3::new(p.x, p.y, p.z),

@@ -8,6 +8,7 @@ mod command;
 mod eval;
 mod eval_envelope;
 mod eval_faults;
+mod eval_handshake;
 mod eval_ik;
 mod launch;
 mod ping;
@@ -214,6 +215,20 @@ enum EvalCommand {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Closed-loop handshakes (Table 11b) in the lockstep sim with the person placed at random:
+    /// e_IK, e_track,C, e_track,B, e_exec, fusion error, time to the hold, beside the report.
+    Handshake {
+        #[arg(long, default_value_t = 20)]
+        trials: usize,
+        /// 3 trials, for a quick look (in CI).
+        #[arg(long)]
+        quick: bool,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output folder (default runs/eval-handshake-<time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Plays every clip of motions/ in the lockstep sim: MPJPE and success rate (Table 2 layout).
     Tracking {
         /// The tracker backend: `reference` (PD on the reference) or `flow` (the ONNX policy).
@@ -299,6 +314,9 @@ fn main() -> ExitCode {
             soak::soak(soak::SoakOptions { minutes, seed, config, out, rss_growth_mb, faults: !no_faults, sample_s })
         }
         Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
+        Verb::Eval { which: EvalCommand::Handshake { trials, quick, seed, out } } => {
+            eval_handshake::handshake(if quick { 3 } else { trials }, seed, out)
+        }
         Verb::Eval { which: EvalCommand::Ik { samples, quick, seed, out } } => {
             eval_ik::ik(if quick { 256 } else { samples }, seed, out)
         }

@@ -70,7 +70,7 @@ impl Default for HandshakeConfig {
             max_forward: 0.4,
             max_lateral: 0.25,
             max_yaw_rate: 0.6,
-            settle_s: 1.0,
+            settle_s: 0.5,
             press_m: 0.0,
             reference_timeout_s: 3.0,
             hand_fresh_ms: 300.0,
@@ -429,8 +429,9 @@ impl ArbiterCore {
         let c = self.config.handshake;
         let t = (now - shake.start) as f64 / 1e9;
         let stand = Some(spec.stand.clone());
-        // Once the person has the paw, letting go is the stimulus's to tell (the paw hides the hand).
-        if !shake.engaged && self.hand_lost(now) && t < shake.hold.1 && !self.paw_covers_hand(&shake) {
+        // Withdrawing is seen during the reach; in the hold the paw hides the hand from the cameras
+        // and letting go is the stimulus's to tell.
+        if !shake.engaged && self.hand_lost(now) && t < shake.hold.0 && !self.paw_covers_hand(&shake) {
             self.end_handshake(stand, now, "handshake: the person withdrew, returning".into());
             return;
         }

@@ -65,7 +65,9 @@ impl Default for FusionConfig {
             max_range_m: 4.0,
             gate: 16.3,
             accel_sigma: 2.0,
-            lost_after_ms: 500.0,
+            // Close to the robot a hand leaves the cameras' view (the front camera sits on the nose);
+            // the filter holds it in the odometry frame meanwhile.
+            lost_after_ms: 2500.0,
         }
     }
 }
@@ -149,6 +151,8 @@ pub struct HandFusionCore {
 }
 
 const RESTART_AFTER_OUTLIERS: u32 = 5;
+/// How far past its last measurement a track's velocity carries it, ns.
+const EXTRAPOLATE: Nanos = 250_000_000;
 /// A ray this many pixel σ off the point the other rays agree on is not the same hand.
 pub const RAY_GATE: f64 = 8.0;
 const ODOM_HISTORY: Nanos = 2_000_000_000;
@@ -482,7 +486,10 @@ impl HandFusionCore {
             self.status.position_sigma_m = 0.0;
             return out;
         };
-        let (x, p) = self.predict(&track, now);
+        // Through a gap in the detections the hand is held where it was heading, not extrapolated
+        // on and on: the velocity counts for `EXTRAPOLATE` at most.
+        let (x, p) = self.predict(&track, now.min(track.stamp + EXTRAPOLATE));
+        let p = if now > track.stamp + EXTRAPOLATE { self.predict(&track, now).1 } else { p };
         let base = self.odom_at(now).inverse();
         let position = base * nalgebra::Point3::from(x.fixed_rows::<3>(0).into_owned());
         // The hand's own motion in the world (a person moving it), in the base frame's axes.

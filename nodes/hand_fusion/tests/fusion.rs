@@ -199,14 +199,15 @@ fn false_detections_on_one_camera_do_not_drag_the_target() {
 }
 
 #[test]
-fn a_hand_not_seen_for_half_a_second_is_lost() {
+fn a_hand_not_seen_for_two_and_a_half_seconds_is_lost() {
     let hand = Vector3::new(0.6, 0.0, 0.05);
     let mut scene = Scene::new(6, 1.0);
     let mut fusion = core();
     run(&mut fusion, &mut scene, &["front"], hand, |_| Isometry3::identity(), 1.5);
     let seen = 1480 * MS;
-    assert!(fusion.step(seen + 400 * MS).valid);
-    assert!(!fusion.step(seen + 600 * MS).valid);
+    let held = fusion.step(seen + 2400 * MS);
+    assert!(held.valid && (position(&held) - Vector3::new(0.6, 0.0, 0.05)).norm() < 0.03, "held where it was");
+    assert!(!fusion.step(seen + 2600 * MS).valid);
     assert!(!fusion.status().tracking);
 }
 
