@@ -277,7 +277,11 @@ fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
 
 pub fn handshake(trials: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitCode> {
     let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
-    let out = out.unwrap_or_else(|| repo_root().join(format!("runs/eval-handshake-{stamp}")));
+    // The trials' configs and logs under runs/ (where the launcher finds the project), the results
+    // in `out`.
+    let work = repo_root().join(format!("runs/eval-handshake-{stamp}"));
+    std::fs::create_dir_all(&work)?;
+    let out = out.unwrap_or_else(|| work.clone());
     std::fs::create_dir_all(&out)?;
     println!(
         "abot eval handshake: {trials} trials (seed {seed}) on {CONFIG}: the hand {:?} m ahead, {:?} m to the side, \
@@ -294,7 +298,7 @@ pub fn handshake(trials: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitC
             rng.random_range(SIDE.0..SIDE.1),
             rng.random_range(HEIGHT.0..HEIGHT.1),
         ];
-        let dir = out.join(format!("trial-{k:03}"));
+        let dir = work.join(format!("trial-{k:03}"));
         std::fs::create_dir_all(&dir)?;
         results.push(trial(hand, &dir)?);
     }
