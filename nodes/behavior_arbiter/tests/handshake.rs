@@ -2,13 +2,14 @@
 //! stand, the IK request, the reach with the active leg soft during the hold, the stimulus, and
 //! every way it ends.
 
-use std::path::Path;
+mod common;
 
-use abot_msgs::abot_msgs::msg::{BehaviorCommand, HandTarget, JointTargets, LowState};
+use common::{catalog, runner_targets, standing_state};
+
+use abot_msgs::abot_msgs::msg::{BehaviorCommand, HandTarget};
 use abot_msgs::time::{to_ros_time, Nanos};
 use abot_robot::tf::Frames;
 use abot_robot::RobotModel;
-use behavior_arbiter::motions::MotionCatalog;
 use behavior_arbiter::{ArbiterConfig, ArbiterCore, GraphSpec, HandshakeConfig, StepOutput};
 use ik_reference::{IkConfig, IkReferenceCore};
 
@@ -22,33 +23,6 @@ struct World {
     hand: Option<[f64; 3]>,
 }
 
-fn state(t: Nanos, dq: &[f64]) -> LowState {
-    let model = RobotModel::tutu();
-    let mut s = LowState::default();
-    s.header.stamp = to_ros_time(t);
-    for (j, q) in model.nominal_pose().iter().enumerate() {
-        s.motor_state[j].q = *q;
-        s.motor_state[j].dq = dq[j];
-    }
-    s.imu_orientation.w = 1.0;
-    s
-}
-
-fn runner(t: Nanos) -> JointTargets {
-    let model = RobotModel::tutu();
-    let mut out = JointTargets {
-        joint_names: model.joint_names().to_vec(),
-        q: model.nominal_pose(),
-        dq: vec![0.0; 12],
-        kp: vec![40.0; 12],
-        kd: vec![1.0; 12],
-        tau_ff: vec![0.0; 12],
-        ..Default::default()
-    };
-    out.input_stamp = to_ros_time(t);
-    out
-}
-
 fn hand_target(p: Option<[f64; 3]>) -> HandTarget {
     let mut h = HandTarget { valid: p.is_some(), confidence: 1.0, num_cameras: 1, ..Default::default() };
     h.header.frame_id = "base_link".into();
@@ -59,9 +33,9 @@ fn hand_target(p: Option<[f64; 3]>) -> HandTarget {
 }
 
 fn tick(a: &mut ArbiterCore, t: Nanos, world: &World) -> StepOutput {
-    a.on_lowstate(state(t, &world.dq), t);
+    a.on_lowstate(standing_state(t, &world.dq), t);
     for r in ["locomotion", "tracking"] {
-        a.on_runner_targets(r, runner(t), t).unwrap();
+        a.on_runner_targets(r, runner_targets(t), t).unwrap();
     }
     a.on_hand_target(hand_target(world.hand), t).unwrap();
     a.step(t)
@@ -71,9 +45,7 @@ fn standing() -> (ArbiterCore, Nanos) {
     let graph: GraphSpec = serde_yaml::from_str(SHIPPED).unwrap();
     let config = ArbiterConfig { handshake: HandshakeConfig::default(), ..Default::default() };
     let mut a = ArbiterCore::new(RobotModel::tutu(), graph, config).unwrap();
-    let index =
-        abot_motions::library::read_index(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../motions")).unwrap();
-    a.set_motions(MotionCatalog::new(index.clips, 0.5).unwrap());
+    a.set_motions(catalog());
     a.on_command(BehaviorCommand { skill: "stand".into(), ..Default::default() });
     let world = World { dq: vec![0.0; 12], hand: None };
     let mut t = 0;

@@ -1,53 +1,22 @@
 //! What `play` may ask for: a library clip by name or by free text, and a generated reference
 //! (`/behavior/reference`) checked like a library clip before it is kept.
 
-use std::path::Path;
+mod common;
 
-use abot_msgs::abot_msgs::msg::{BehaviorCommand, HandTarget, JointTargets, LowState, MotionReference};
+use common::{catalog, runner_targets, standing_state};
+
+use abot_msgs::abot_msgs::msg::{BehaviorCommand, HandTarget, MotionReference};
 use abot_msgs::time::{to_ros_time, Nanos};
 use abot_robot::tf::Frames;
 use abot_robot::RobotModel;
-use behavior_arbiter::motions::MotionCatalog;
 use behavior_arbiter::{ArbiterConfig, ArbiterCore, GraphSpec};
 use ik_reference::{IkConfig, IkReferenceCore};
 
 const MS: Nanos = 1_000_000;
 const SHIPPED: &str = include_str!("../../../launch_configs/behavior_graph.yaml");
 
-fn catalog() -> MotionCatalog {
-    let motions = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../motions");
-    let index = abot_motions::library::read_index(&motions).unwrap();
-    MotionCatalog::new(index.clips, 0.5).unwrap()
-}
-
-fn standing_state(t: Nanos) -> LowState {
-    let model = RobotModel::tutu();
-    let mut s = LowState::default();
-    s.header.stamp = to_ros_time(t);
-    for (j, q) in model.nominal_pose().iter().enumerate() {
-        s.motor_state[j].q = *q;
-    }
-    s.imu_orientation.w = 1.0;
-    s
-}
-
-fn runner_targets(input: Nanos) -> JointTargets {
-    let model = RobotModel::tutu();
-    let mut t = JointTargets {
-        joint_names: model.joint_names().to_vec(),
-        q: model.nominal_pose(),
-        dq: vec![0.0; 12],
-        kp: vec![40.0; 12],
-        kd: vec![1.0; 12],
-        tau_ff: vec![0.0; 12],
-        ..Default::default()
-    };
-    t.input_stamp = to_ros_time(input);
-    t
-}
-
 fn tick(a: &mut ArbiterCore, t: Nanos) -> behavior_arbiter::StepOutput {
-    a.on_lowstate(standing_state(t), t);
+    a.on_lowstate(standing_state(t, &[0.0; 12]), t);
     for runner in ["locomotion", "tracking"] {
         a.on_runner_targets(runner, runner_targets(t), t).unwrap();
     }
