@@ -17,25 +17,36 @@ const WALL: Duration = Duration::from_secs(180);
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
-/// sim_hand.yaml with the person's hand at `hand` (world, m), under runs/ where the launcher finds
-/// the project.
-fn config_with_hand(hand: [f64; 3]) -> String {
+/// sim_hand.yaml with the person's hand at `hand` (world, m) and `person` merged into its person,
+/// under runs/ where the launcher finds the project.
+fn config_with_person(hand: [f64; 3], person: serde_json::Value) -> String {
     let root = abot_integration::root();
     let text = std::fs::read_to_string(root.join("launch_configs/sim_hand.yaml")).unwrap();
     let mut config: serde_yaml::Value = serde_yaml::from_str(&text).unwrap();
     let sim = config["nodes"].as_sequence_mut().unwrap().iter_mut().find(|n| n["name"] == "mujoco_sim").unwrap();
-    sim["params"]["person"]["hand"] = serde_yaml::to_value(hand).unwrap();
+    let entry = &mut sim["params"]["person"];
+    entry["hand"] = serde_yaml::to_value(hand).unwrap();
+    for (key, value) in person.as_object().unwrap() {
+        match (key.as_str(), value) {
+            ("detector", serde_json::Value::Object(d)) => {
+                for (k, v) in d {
+                    entry["detector"][k.as_str()] = serde_yaml::to_value(v).unwrap();
+                }
+            }
+            _ => entry[key.as_str()] = serde_yaml::to_value(value).unwrap(),
+        }
+    }
     std::fs::create_dir_all(root.join("runs")).unwrap();
-    let path =
-        root.join(format!("runs/test-hand-{}-{}.yaml", std::process::id(), hand.map(|v| v.to_string()).join("_")));
+    let tag: String = format!("{hand:?}{person}").chars().filter(|c| c.is_ascii_alphanumeric()).collect();
+    let path = root.join(format!("runs/test-hand-{}-{tag}.yaml", std::process::id()));
     std::fs::write(&path, serde_yaml::to_string(&config).unwrap()).unwrap();
     path.display().to_string()
 }
 
 /// Fusion error (m) of each valid /hand/target over `seconds` of a standing robot: the target
 /// against the true hand put in the true base frame at the target's stamp.
-fn fusion_errors(hand: [f64; 3], seconds: f64) -> (Vec<f64>, HandFusionStatus, HandTarget) {
-    let (mut graph, mut obs): (GraphRun, Observer) = start_standing(&config_with_hand(hand));
+fn fusion_errors(hand: [f64; 3], person: serde_json::Value, seconds: f64) -> (Vec<f64>, HandFusionStatus, HandTarget) {
+    let (mut graph, mut obs): (GraphRun, Observer) = start_standing(&config_with_person(hand, person));
     let mut targets = obs.subscription(topics::HAND_TARGET);
     let mut truth = obs.subscription(topics::SIM_HAND);
     let mut status = obs.subscription(topics::HAND_FUSION_STATUS);
@@ -96,7 +107,7 @@ fn report(what: &str, errors: &[f64], status: &HandFusionStatus) -> (f64, f64) {
 fn a_hand_seen_by_two_cameras_is_placed_within_centimetres() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // 45° to the right, 1.2 m away: in the front and the right camera's view.
-    let (errors, status, last) = fusion_errors([0.9, -0.85, 0.35], 3.0);
+    let (errors, status, last) = fusion_errors([0.9, -0.85, 0.35], serde_json::json!({}), 3.0);
     let (median, _) = report("two cameras at 1.2 m", &errors, &status);
     assert!(status.triangulated > 20, "{status:?}");
     assert_eq!(last.num_cameras, 2);
@@ -106,7 +117,7 @@ fn a_hand_seen_by_two_cameras_is_placed_within_centimetres() {
 #[test]
 fn a_hand_ahead_is_placed_from_its_size_by_the_front_camera() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let (errors, status, last) = fusion_errors([1.5, -0.15, 0.3], 3.0);
+    let (errors, status, last) = fusion_errors([1.5, -0.15, 0.3], serde_json::json!({}), 3.0);
     let (median, _) = report("front camera alone at 1.5 m", &errors, &status);
     assert!(status.from_hand_size > 20, "{status:?}");
     assert_eq!(last.num_cameras, 1);
@@ -115,31 +126,51 @@ fn a_hand_ahead_is_placed_from_its_size_by_the_front_camera() {
     assert!(median < 0.12, "median {median}");
 }
 
-/// The whole handshake in the sim: `handshake` from standing; the robot walks up to the person's
-/// hand, stands, reaches, holds while the person shakes, and stands again when they let go.
 #[test]
-fn the_robot_walks_up_to_the_hand_shakes_it_and_stands_again() {
+fn false_detections_in_the_cameras_do_not_drag_the_target() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let (mut graph, mut obs) = start_standing("launch_configs/sim_hand.yaml");
+    // A ghost hand in three of ten frames of every camera, beside the real one seen by two.
+    let person = serde_json::json!({"detector": {"false_rate": 0.3, "miss_rate": 0.3}});
+    let (errors, status, _) = fusion_errors([0.9, -0.85, 0.35], person, 4.0);
+    let (median, p90) = report("two cameras at 1.2 m, false detections", &errors, &status);
+    assert!(status.outliers + status.rejected > 10, "the ghosts were not refused: {status:?}");
+    assert!(median < 0.03 && p90 < 0.06, "median {median}, P90 {p90}");
+}
+
+/// A handshake commanded on a standing robot, watched until it is over (standing again after it,
+/// or down after a guard) or 60 s of sim time.
+struct HandshakeRun {
+    graph: GraphRun,
+    obs: Observer,
+    /// Each (state: reason) in turn.
+    path: Vec<String>,
+    hands: Vec<PointStamped>,
+    fused: Vec<HandTarget>,
+    start: Nanos,
+    finished: bool,
+}
+
+fn run_handshake(config: &str) -> HandshakeRun {
+    let (graph, mut obs) = start_standing(config);
     let mut truth = obs.subscription(topics::SIM_HAND);
     let mut targets = obs.subscription(topics::HAND_TARGET);
-    let mut fused: Vec<HandTarget> = Vec::new();
-    let mut hands = Vec::new();
+    let (mut fused, mut hands, mut seen) = (Vec::new(), Vec::new(), Vec::<(String, String)>::new());
     let start = obs.sim_time();
     obs.command("handshake", 0);
-    let mut seen = Vec::new();
     let finished = obs.wait_until(Duration::from_secs(300), |o| {
         hands.extend(truth.drain());
         fused.extend(targets.drain());
         for s in o.states.iter().skip(seen.len()) {
             seen.push((s.state.clone(), s.reason.clone()));
         }
-        o.states.last().is_some_and(|s| {
-            s.state == "stand"
+        let over = o.states.last().is_some_and(|s| {
+            let done = s.state == "stand"
                 && s.reason.contains("handshake:")
                 && !s.reason.contains("at the hand")
-                && !s.reason.contains("reach requested")
-        }) || o.sim_time() > start + 60 * SEC
+                && !s.reason.contains("reach requested");
+            done || (from_ros_time(&s.header.stamp) > start && ["passive", "damp"].contains(&s.state.as_str()))
+        });
+        over || o.sim_time() > start + 60 * SEC
     });
     let mut path: Vec<String> = Vec::new();
     for (state, reason) in &seen {
@@ -149,38 +180,27 @@ fn the_robot_walks_up_to_the_hand_shakes_it_and_stands_again() {
         }
     }
     println!("handshake:\n  {}", path.join("\n  "));
-    assert!(finished, "{}", graph.dump());
-    let last = obs.states.last().unwrap().reason.clone();
-    let tilt = obs.truth.iter().filter(|s| s.time >= start).map(|s| s.tilt_deg).fold(0.0, f64::max);
-    println!("worst tilt {tilt:.1} deg; ended: {last}");
-    // The fusion's hand against the true one, in the true base frame, over the approach and the stand.
-    let mut last_error = None;
-    for target in fused.iter().filter(|t| t.valid) {
-        let t = from_ros_time(&target.header.stamp);
-        let (Some(base), Some(hand)) =
-            (obs.truth.iter().find(|s| s.time == t), hands.iter().find(|h| from_ros_time(&h.header.stamp) == t))
-        else {
-            continue;
-        };
-        let pose = Isometry3::from_parts(Translation3::from(base.position), base.orientation);
-        let truth = pose.inverse_transform_point(&Point3::new(hand.point.x, hand.point.y, hand.point.z)).coords;
-        let p = Vector3::new(target.position.x, target.position.y, target.position.z);
-        last_error = Some((t, p, truth));
+    HandshakeRun { graph, obs, path, hands, fused, start, finished }
+}
+
+impl HandshakeRun {
+    fn worst_tilt(&self) -> f64 {
+        self.obs.truth.iter().filter(|s| s.time >= self.start).map(|s| s.tilt_deg).fold(0.0, f64::max)
     }
-    if let Some((t, p, truth)) = last_error {
-        println!("last valid /hand/target at {:.2} s: {p:?} vs true {truth:?}", t as f64 / 1e9);
-    }
-    // Where the paw was against the true hand while tracking.
-    let robot = abot_robot::RobotModel::tutu();
-    let tracking: Vec<Nanos> =
-        obs.states.iter().filter(|s| s.state == "tracking").map(|s| from_ros_time(&s.header.stamp)).collect();
-    if let (Some(&from), Some(&to)) = (tracking.first(), tracking.last()) {
+
+    /// How close a front paw came to the hand's centre while the reach played, m.
+    fn closest_paw(&self) -> f64 {
+        let robot = abot_robot::RobotModel::tutu();
+        let tracking: Vec<Nanos> =
+            self.obs.states.iter().filter(|s| s.state == "tracking").map(|s| from_ros_time(&s.header.stamp)).collect();
+        let (Some(&from), Some(&to)) = (tracking.first(), tracking.last()) else { return f64::INFINITY };
         let mut closest = f64::INFINITY;
-        for state in obs.lowstates.iter().filter(|s| (from..=to).contains(&from_ros_time(&s.header.stamp))) {
+        for state in self.obs.lowstates.iter().filter(|s| (from..=to).contains(&from_ros_time(&s.header.stamp))) {
             let t = from_ros_time(&state.header.stamp);
-            let (Some(base), Some(hand)) =
-                (obs.truth.iter().find(|s| s.time == t), hands.iter().find(|h| from_ros_time(&h.header.stamp) == t))
-            else {
+            let (Some(base), Some(hand)) = (
+                self.obs.truth.iter().find(|s| s.time == t),
+                self.hands.iter().find(|h| from_ros_time(&h.header.stamp) == t),
+            ) else {
                 continue;
             };
             let pose = Isometry3::from_parts(Translation3::from(base.position), base.orientation);
@@ -191,16 +211,74 @@ fn the_robot_walks_up_to_the_hand_shakes_it_and_stands_again() {
                 closest = closest.min((paw - Vector3::new(hand.point.x, hand.point.y, hand.point.z)).norm());
             }
         }
-        println!("closest a front paw came to the hand's centre: {:.1} mm", closest * 1e3);
-        assert!(closest < 0.08, "the paw never came to the hand: {:.0} mm", closest * 1e3);
+        closest
     }
-    let states: Vec<&str> = path.iter().map(|p| p.split(':').next().unwrap()).collect();
+
+    /// The fusion's last valid hand against the true one, in the true base frame.
+    fn last_fused(&self) -> Option<(Nanos, Vector3<f64>, Vector3<f64>)> {
+        self.fused.iter().filter(|t| t.valid).rev().find_map(|target| {
+            let t = from_ros_time(&target.header.stamp);
+            let base = self.obs.truth.iter().find(|s| s.time == t)?;
+            let hand = self.hands.iter().find(|h| from_ros_time(&h.header.stamp) == t)?;
+            let pose = Isometry3::from_parts(Translation3::from(base.position), base.orientation);
+            let truth = pose.inverse_transform_point(&Point3::new(hand.point.x, hand.point.y, hand.point.z)).coords;
+            Some((t, Vector3::new(target.position.x, target.position.y, target.position.z), truth))
+        })
+    }
+}
+
+/// The whole handshake in the sim: `handshake` from standing; the robot walks up to the person's
+/// hand, stands, reaches, holds while the person shakes, and stands again when they let go.
+#[test]
+fn the_robot_walks_up_to_the_hand_shakes_it_and_stands_again() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut run = run_handshake("launch_configs/sim_hand.yaml");
+    assert!(run.finished, "{}", run.graph.dump());
+    let last = run.obs.states.last().unwrap().reason.clone();
+    let (tilt, closest) = (run.worst_tilt(), run.closest_paw());
+    println!("worst tilt {tilt:.1} deg; closest paw to the hand {:.1} mm; ended: {last}", closest * 1e3);
+    if let Some((t, p, truth)) = run.last_fused() {
+        println!("last valid /hand/target at {:.2} s: {p:?} vs true {truth:?}", t as f64 / 1e9);
+    }
+    let states: Vec<&str> = run.path.iter().map(|p| p.split(':').next().unwrap()).collect();
     let walked = states.iter().position(|s| *s == "locomotion").expect("never walked up to the hand");
     let reached = states.iter().position(|s| *s == "tracking").expect("never reached");
     assert!(walked < reached && states[walked + 1] == "stand", "{states:?}");
+    assert!(closest < 0.08, "the paw never came to the hand: {:.0} mm", closest * 1e3);
     assert!(last.contains("the person let go"), "{last}");
     assert!(tilt < 25.0);
-    assert!(graph.stop(), "{}", graph.dump());
+    assert!(run.graph.stop(), "{}", run.graph.dump());
+}
+
+/// The person yanks the taken paw hard (150 N, six times the arm's usual strength), up and towards
+/// the robot: it does not fall, and stands again.
+#[test]
+fn a_hard_yank_of_the_paw_does_not_make_the_robot_fall() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let person = serde_json::json!({"pull_n": 150.0, "pull_after_s": 0.5, "pull_s": 0.6, "pull_m": 0.2});
+    let mut run = run_handshake(&config_with_person([1.5, -0.15, 0.3], person));
+    assert!(run.finished, "{}", run.graph.dump());
+    let tilt = run.worst_tilt();
+    let last = run.obs.truth.last().copied().unwrap();
+    // The yank moved the hand (and the paw on it) away from where it was held out.
+    let held = run.hands.iter().map(|h| Vector3::new(h.point.x, h.point.y, h.point.z)).find(|p| p.z > -1.0).unwrap();
+    let dragged = run
+        .hands
+        .iter()
+        .map(|h| Vector3::new(h.point.x, h.point.y, h.point.z))
+        .filter(|p| p.z > -1.0)
+        .map(|p| (p - held).xy().norm())
+        .fold(0.0, f64::max);
+    println!(
+        "worst tilt {tilt:.1} deg; the hand dragged {:.0} mm; the base ends at {:.3} m",
+        dragged * 1e3,
+        last.position.z
+    );
+    assert!(dragged > 0.05, "the pull did not happen: {:.0} mm", dragged * 1e3);
+    assert!(last.position.z > 0.25, "not standing afterwards");
+    assert!(run.path.iter().any(|p| p.starts_with("tracking")), "never reached");
+    assert!(tilt < abot_metrics::FALL_TILT_DEG, "tipped to {tilt:.1} deg");
+    assert!(run.graph.stop(), "{}", run.graph.dump());
 }
 
 fn abot_eval(args: &[&str]) -> (bool, String) {

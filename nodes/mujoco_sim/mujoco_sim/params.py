@@ -233,6 +233,10 @@ _PERSON_KEYS = {
     "grab_radius_m": "m",
     "shake_for_s": "s from the grab, or null",
     "withdraw_after_shake_s": "s, or null",
+    "pull_n": "N",
+    "pull_after_s": "s after the grab",
+    "pull_s": "s",
+    "pull_m": "m",
     "occluded": "[[start, end], ...] s",
     "hand_length_m": "m",
     "stiffness": "N/m",
@@ -261,6 +265,10 @@ def _person(x: dict) -> Person:
         ("stiffness", 1.0, 1e5),
         ("max_force_n", 0.1, 500.0),
         ("grab_radius_m", 0.0, 0.5),
+        ("pull_n", 0.0, 500.0),
+        ("pull_after_s", 0.0, 60.0),
+        ("pull_s", 0.0, 10.0),
+        ("pull_m", 0.0, 1.0),
     ):
         if key in x:
             v = _number(x[key], f"{where}.{key}")

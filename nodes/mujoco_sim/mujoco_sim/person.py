@@ -76,6 +76,12 @@ class Person:
     shake_hz: float = 1.5
     shake_for_s: float | None = None
     withdraw_after_shake_s: float | None = None
+    # A hard yank of the taken paw: from pull_after_s after the grab for pull_s the hand heads for a
+    # point pull_m up and towards the robot's body with up to pull_n (beyond the arm's max_force_n).
+    pull_n: float = 0.0
+    pull_after_s: float = 0.5
+    pull_s: float = 0.5
+    pull_m: float = 0.15
     occluded: tuple[tuple[float, float], ...] = ()  # [start, end) windows without any detection
     hand_length_m: float = 0.09
     stiffness: float = 600.0  # N/m, the arm's spring
@@ -191,12 +197,29 @@ class HandScene:
         if self.position()[2] < -5.0:
             d.qpos[self.qadr] = goal - self.home  # held out again: there at once
             d.qvel[self.dadr] = 0.0
+        limit = self.p.max_force_n
+        yank = self._yank(t)
+        if yank is not None:
+            goal, limit = goal + yank, self.p.pull_n
         damping = 2.0 * math.sqrt(self.p.stiffness * HAND_MASS_KG)
         force = self.p.stiffness * (goal - self.position()) - damping * d.qvel[self.dadr]
         norm = float(np.linalg.norm(force))
-        if norm > self.p.max_force_n:
-            force *= self.p.max_force_n / norm
+        if norm > limit:
+            force *= limit / norm
         d.xfrc_applied[self.body, :3] = force + np.array([0.0, 0.0, HAND_MASS_KG * 9.81])
+
+    def _yank(self, t: float) -> np.ndarray | None:
+        """Where the scenario's yank moves the hand's goal at t (up, and towards the robot's base:
+        a contact only pushes), or None outside it."""
+        if self.p.pull_n <= 0.0 or self.grab is None:
+            return None
+        since = t - self.grab[0] - self.p.pull_after_s
+        if not 0.0 <= since < self.p.pull_s:
+            return None
+        towards = self.data.xpos[self.model.body("base").id] - self.position()
+        towards[2] = 0.0
+        towards /= max(float(np.linalg.norm(towards)), 1e-6)
+        return self.p.pull_m * (0.5 * towards + np.array([0.0, 0.0, math.sqrt(0.75)]))
 
     def touching(self) -> bool:
         """Whether a robot geom touches the hand now."""
