@@ -43,6 +43,18 @@ fn config_with_person(hand: [f64; 3], person: serde_json::Value) -> String {
     path.display().to_string()
 }
 
+/// Where the sim's hand truly is at `t`, in the true base frame (ground truth: grading only).
+fn true_hand_in_base(obs: &Observer, hands: &[PointStamped], t: Nanos) -> Option<Vector3<f64>> {
+    let base = obs.truth.iter().find(|s| s.time == t)?;
+    let hand = hands.iter().find(|h| from_ros_time(&h.header.stamp) == t)?;
+    let pose = Isometry3::from_parts(Translation3::from(base.position), base.orientation);
+    Some(pose.inverse_transform_point(&Point3::new(hand.point.x, hand.point.y, hand.point.z)).coords)
+}
+
+fn position(t: &HandTarget) -> Vector3<f64> {
+    Vector3::new(t.position.x, t.position.y, t.position.z)
+}
+
 /// Fusion error (m) of each valid /hand/target over `seconds` of a standing robot: the target
 /// against the true hand put in the true base frame at the target's stamp.
 fn fusion_errors(hand: [f64; 3], person: serde_json::Value, seconds: f64) -> (Vec<f64>, HandFusionStatus, HandTarget) {
@@ -70,16 +82,8 @@ fn fusion_errors(hand: [f64; 3], person: serde_json::Value, seconds: f64) -> (Ve
     let mut errors = Vec::new();
     let mut last = HandTarget::default();
     for target in got.iter().filter(|t| t.valid && from_ros_time(&t.header.stamp) >= start + SEC) {
-        let t = from_ros_time(&target.header.stamp);
-        let (Some(base), Some(hand)) =
-            (obs.truth.iter().find(|s| s.time == t), hands.iter().find(|h| from_ros_time(&h.header.stamp) == t))
-        else {
-            continue;
-        };
-        let pose = Isometry3::from_parts(Translation3::from(base.position), base.orientation);
-        let in_base = pose.inverse_transform_point(&Point3::new(hand.point.x, hand.point.y, hand.point.z)).coords;
-        let p = &target.position;
-        errors.push((Vector3::new(p.x, p.y, p.z) - in_base).norm());
+        let Some(truth) = true_hand_in_base(&obs, &hands, from_ros_time(&target.header.stamp)) else { continue };
+        errors.push((position(target) - truth).norm());
         last = target.clone();
     }
     assert!(graph.stop(), "{}", graph.dump());
@@ -218,11 +222,7 @@ impl HandshakeRun {
     fn last_fused(&self) -> Option<(Nanos, Vector3<f64>, Vector3<f64>)> {
         self.fused.iter().filter(|t| t.valid).rev().find_map(|target| {
             let t = from_ros_time(&target.header.stamp);
-            let base = self.obs.truth.iter().find(|s| s.time == t)?;
-            let hand = self.hands.iter().find(|h| from_ros_time(&h.header.stamp) == t)?;
-            let pose = Isometry3::from_parts(Translation3::from(base.position), base.orientation);
-            let truth = pose.inverse_transform_point(&Point3::new(hand.point.x, hand.point.y, hand.point.z)).coords;
-            Some((t, Vector3::new(target.position.x, target.position.y, target.position.z), truth))
+            Some((t, position(target), true_hand_in_base(&self.obs, &self.hands, t)?))
         })
     }
 }

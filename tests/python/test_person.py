@@ -17,7 +17,6 @@ sys.path[:0] = [str(ROOT / "nodes" / "mujoco_sim"), str(ROOT / "msgs" / "python"
 
 from mujoco_sim import params as sim_params
 from mujoco_sim.__main__ import make_sim
-from mujoco_sim.person import HAND_MASS_KG
 
 from abot_msgs_py.profile import RobotProfile
 
@@ -96,7 +95,6 @@ def test_the_arm_holds_the_hand_stiffly_and_gives_way_beyond_its_strength():
             sim.step_tick(None)
         shift = float(np.linalg.norm(sim.hand.position() - start))
         assert (shift > 0.2) == moved, f"{push} N moved the hand {shift:.3f} m"
-        assert HAND_MASS_KG > 0
 
 
 def test_a_withdrawn_hand_leaves_the_scene_and_a_bad_person_is_refused():

@@ -25,6 +25,8 @@ use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vect
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
+use abot_metrics::{spread, Spread};
+
 use crate::eval::{config_with_params, pose_of, progress, repo_root};
 
 const CONFIG: &str = "launch_configs/sim_hand.yaml";
@@ -64,30 +66,6 @@ struct Trial {
     to_hold_s: Option<f64>,
     /// The active paw and the hand (world) through the reach, for the plot.
     path: Vec<(f64, Vector3<f64>, Vector3<f64>)>,
-}
-
-fn stats(values: &[f64]) -> (f64, f64, f64) {
-    if values.is_empty() {
-        return (f64::NAN, f64::NAN, f64::NAN);
-    }
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let at = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
-    (v.iter().sum::<f64>() / v.len() as f64, at(0.5), at(0.9))
-}
-
-/// The reference's hold: its longest run of frames that do not move, frames (start, end).
-fn hold_frames(r: &MotionReference) -> Option<(usize, usize)> {
-    let (mut best, mut start) = ((0, 0), 0);
-    for k in 1..r.frames.len() {
-        let same = r.frames[k - 1].joint_positions.iter().zip(&r.frames[k].joint_positions).all(|(a, b)| a == b);
-        if !same {
-            start = k;
-        } else if k - start > best.1 - best.0 {
-            best = (start, k);
-        }
-    }
-    (best.1 > best.0).then_some(best)
 }
 
 fn point(p: &PointStamped) -> Vector3<f64> {
@@ -197,7 +175,9 @@ fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
         let (Some(reference), Some(requested)) = (reference, requested) else {
             return Ok(out);
         };
-        let Some(hold) = hold_frames(&reference) else { return Ok(out) };
+        let robot = RobotModel::tutu();
+        let Some(found) = motion_tracker::library::hold_of(&reference, &robot) else { return Ok(out) };
+        let hold = (found.first, found.last);
         let playing: Vec<&TrackingStatus> =
             statuses.iter().filter(|s| s.motion == reference.name && s.active).collect();
         let Some(first) = playing.first() else { return Ok(out) };
@@ -205,7 +185,6 @@ fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
         let Some(start_pose) = pose_at(start) else { return Ok(out) };
         // p_G: the hand where it was held out when the reach was asked for.
         let Some(goal) = hand_when(requested) else { return Ok(out) };
-        let robot = RobotModel::tutu();
         let frame_q = |k: usize| robot.reorder_from(&reference.joint_names, &reference.frames[k].joint_positions);
         let frame_root = |k: usize| {
             let f = &reference.frames[k];
@@ -218,17 +197,8 @@ fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
                 ),
             )
         };
-        // The active leg: the highest foot of the hold.
-        let q_hold = frame_q(hold.0)?;
-        let poses_hold = robot.forward_kinematics(&q_hold)?;
-        let leg = robot
-            .legs()
-            .iter()
-            .max_by(|a, b| {
-                let z = |l: &abot_robot::Leg| poses_hold.get(l.foot_link).translation.vector.z;
-                z(a).total_cmp(&z(b))
-            })
-            .expect("four legs");
+        let leg = &robot.legs()[found.leg];
+        let poses_hold = robot.forward_kinematics(&frame_q(hold.0)?)?;
         let calf = robot.link_index(&format!("{}_calf", leg.name))?;
         let paw_ik = frame_root(hold.0) * Point3::from(poses_hold.get(leg.foot_link).translation.vector);
         out.e_ik = Some((paw_ik.coords - goal).norm());
@@ -317,7 +287,7 @@ pub fn handshake(trials: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitC
     println!("Scene-interaction execution (report Table 11b, §5.3), mm:");
     println!("  {:<12} {:>22} {:>22}", "", "ours mean / med / P90", "report mean / med / P90");
     for ((name, values), (_, rm, rmed, rp90)) in rows.iter().zip(REPORT) {
-        let (m, med, p90) = stats(values);
+        let Spread { mean: m, median: med, p90, .. } = spread(values);
         println!(
             "  {name:<12} {:>8.1} {:>6.1} {:>6.1}   {rm:>8.1} {rmed:>6.1} {rp90:>6.1}",
             m * 1e3,
@@ -325,9 +295,9 @@ pub fn handshake(trials: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitC
             p90 * 1e3
         );
     }
-    let (fm, fmed, fp90) = stats(&all(|r| &r.fusion));
+    let Spread { mean: fm, median: fmed, p90: fp90, .. } = spread(&all(|r| &r.fusion));
     let to_hold: Vec<f64> = results.iter().filter_map(|r| r.to_hold_s).collect();
-    let (tm, tmed, tp90) = stats(&to_hold);
+    let Spread { mean: tm, median: tmed, p90: tp90, .. } = spread(&to_hold);
     println!(
         "  fusion error (/hand/target vs the sim's hand, standing at the hand): mean {:.1}, median {:.1}, P90 {:.1} mm",
         fm * 1e3,
@@ -347,7 +317,7 @@ pub fn handshake(trials: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitC
     let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("handshake.csv"))?);
     writeln!(csv, "trial,hand_x,hand_y,hand_z,completed,fell,e_ik_mm,e_track_c_mm,e_track_b_mm,e_exec_mm,fusion_mm,to_hold_s,outcome")?;
     for (k, r) in results.iter().enumerate() {
-        let mean = |v: &[f64]| stats(v).0 * 1e3;
+        let mean = |v: &[f64]| spread(v).mean * 1e3;
         writeln!(
             csv,
             "{k},{:.3},{:.3},{:.3},{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.2},\"{}\"",

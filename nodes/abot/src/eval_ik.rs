@@ -14,6 +14,8 @@ use nalgebra::Vector3;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
+use abot_metrics::{spread, Spread};
+
 use crate::eval::progress;
 
 /// The sampled region, base frame of the standing robot (m): in front of the front hips, to either
@@ -29,16 +31,6 @@ const REPORT: (usize, f64, f64, f64, f64) = (2048, 11.83, 9.83, 24.55, 59.56);
 const GOAL_MEAN_MM: f64 = 1.0;
 const GOAL_P90_MM: f64 = 2.0;
 const GOAL_SOLVE_MS: f64 = 1.0;
-
-/// Mean, median, P90 and max of `values`.
-fn stats(values: &mut [f64]) -> (f64, f64, f64, f64) {
-    if values.is_empty() {
-        return (f64::NAN, f64::NAN, f64::NAN, f64::NAN);
-    }
-    values.sort_by(f64::total_cmp);
-    let at = |p: f64| values[((values.len() - 1) as f64 * p).round() as usize];
-    (values.iter().sum::<f64>() / values.len() as f64, at(0.5), at(0.9), values[values.len() - 1])
-}
 
 struct Row {
     target: Vector3<f64>,
@@ -96,14 +88,14 @@ pub fn ik(samples: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitCode> {
         });
     }
     progress(samples, samples, "ik: done");
-    let mut errors: Vec<f64> = rows.iter().map(|r| r.error_mm).collect();
-    let (mean, median, p90, max) = stats(&mut errors);
-    let mut solve: Vec<f64> = rows.iter().map(|r| r.solve_ms).collect();
-    let (solve_mean, solve_median, solve_p90, solve_max) = stats(&mut solve);
-    let mut plan: Vec<f64> = rows.iter().map(|r| r.plan_ms).collect();
-    let (plan_mean, _, plan_p90, _) = stats(&mut plan);
-    let mut iterations: Vec<f64> = rows.iter().map(|r| r.iterations as f64).collect();
-    let (it_mean, _, _, it_max) = stats(&mut iterations);
+    let of = |f: fn(&Row) -> f64| spread(&rows.iter().map(f).collect::<Vec<f64>>());
+    let Spread { mean, median, p90, max } = of(|r| r.error_mm);
+    let solve = of(|r| r.solve_ms);
+    let (solve_mean, solve_median, solve_p90, solve_max) = (solve.mean, solve.median, solve.p90, solve.max);
+    let plan = of(|r| r.plan_ms);
+    let (plan_mean, plan_p90) = (plan.mean, plan.p90);
+    let iterations = of(|r| r.iterations as f64);
+    let (it_mean, it_max) = (iterations.mean, iterations.max);
     let refused: Vec<&Row> = rows.iter().filter(|r| !r.refused.is_empty()).collect();
     let within_1mm = rows.iter().filter(|r| r.error_mm <= 1.0).count();
 

@@ -147,7 +147,6 @@ enum Phase {
 
 #[derive(Debug, Clone, PartialEq)]
 struct Shake {
-    name: String,
     start: Nanos,
     /// The hold (the reference standing still), s from its start.
     hold: (f64, f64),
@@ -169,8 +168,6 @@ pub(crate) struct Handshake {
     started: Nanos,
     /// The paw's side: +1 left, −1 right (from the hand when first seen).
     side: Option<f64>,
-    /// The stimulus at the last tick, rad/s.
-    stimulus: f64,
 }
 
 /// The newest `/hand/target`, when it arrived, and when and where (base frame) a valid one was
@@ -181,22 +178,6 @@ pub(crate) struct HandFeed {
     received: Nanos,
     seen: Option<Nanos>,
     last_seen_at: Option<nalgebra::Vector3<f64>>,
-}
-
-/// The hold of a reference: the longest run of frames that do not move, (start, end) in s.
-fn hold_window(r: &MotionReference) -> Option<(f64, f64)> {
-    let same = |a: &abot_msgs::abot_msgs::msg::MotionFrame, b: &abot_msgs::abot_msgs::msg::MotionFrame| {
-        a.joint_positions.iter().zip(&b.joint_positions).all(|(x, y)| (x - y).abs() < 1e-9)
-    };
-    let (mut best, mut run_start) = ((0, 0), 0);
-    for k in 1..r.frames.len() {
-        if !same(&r.frames[k - 1], &r.frames[k]) {
-            run_start = k;
-        } else if k - run_start > best.1 - best.0 {
-            best = (run_start, k);
-        }
-    }
-    (best.1 > best.0).then(|| (best.0 as f64 / r.fps, best.1 as f64 / r.fps))
 }
 
 impl ArbiterCore {
@@ -221,7 +202,7 @@ impl ArbiterCore {
     }
 
     pub(crate) fn start_handshake(&mut self, now: Nanos) {
-        self.handshake = Some(Handshake { phase: Phase::Approach, started: now, side: None, stimulus: 0.0 });
+        self.handshake = Some(Handshake { phase: Phase::Approach, started: now, side: None });
         self.reason = "handshake: approaching the hand".into();
     }
 
@@ -253,7 +234,7 @@ impl ArbiterCore {
     /// One tick of the handshake: the approach velocity (for `/behavior/cmd_vel`) and the IK
     /// request (for `/ik_reference/request`), each when due.
     pub(crate) fn handshake_tick(&mut self, now: Nanos) -> (Option<Twist>, Option<HandTarget>) {
-        let (Some(mut h), Some(spec)) = (self.handshake.clone(), self.graph.interaction.clone()) else {
+        let (Some(h), Some(spec)) = (self.handshake.clone(), self.graph.interaction.clone()) else {
             return (None, None);
         };
         let c = self.config.handshake;
@@ -291,7 +272,7 @@ impl ArbiterCore {
                 let Some(hand) = self.fresh_hand(now).map(|t| Vector2::new(t.position.x, t.position.y)) else {
                     return (Some(Twist::default()), None);
                 };
-                let side = *h.side.get_or_insert(if hand.y >= 0.0 { 1.0 } else { -1.0 });
+                let side = h.side.unwrap_or(if hand.y >= 0.0 { 1.0 } else { -1.0 });
                 if let Some(live) = &mut self.handshake {
                     live.side = Some(side);
                 }
@@ -358,38 +339,22 @@ impl ArbiterCore {
     }
 
     fn start_reach(&mut self, reference: MotionReference, spec: &InteractionSpec, now: Nanos) {
-        let Some(hold) = hold_window(&reference) else {
+        let Some(found) = abot_motions::library::hold_of(&reference, &self.model) else {
             self.end_handshake(None, now, format!("handshake: reference `{}` has no hold", reference.name));
             return;
         };
-        // The active leg: the one whose foot is highest in the hold.
-        let k = (hold.0 * reference.fps).round() as usize;
-        let frame = &reference.frames[k.min(reference.frames.len() - 1)];
-        let q = self.model.reorder_from(&reference.joint_names, &frame.joint_positions).ok();
-        let poses = q.and_then(|q| self.model.forward_kinematics(&q).ok());
-        let active = poses.and_then(|poses| {
-            let legs = self.model.legs();
-            legs.iter()
-                .max_by(|a, b| {
-                    let z = |l: &abot_robot::Leg| poses.get(l.foot_link).translation.vector.z;
-                    z(a).total_cmp(&z(b))
-                })
-                .map(|leg| (vec![leg.joints[1], leg.joints[2]], leg.foot_link))
-        });
-        let Some((active, foot_link)) = active else {
-            self.end_handshake(None, now, format!("handshake: reference `{}` does not fit the robot", reference.name));
-            return;
-        };
+        let hold = found.seconds(reference.fps);
+        let leg = &self.model.legs()[found.leg];
+        let (active, foot_link) = (vec![leg.joints[1], leg.joints[2]], leg.foot_link);
         if let Err(e) = self.entry_guard(&spec.track, now) {
             self.end_handshake(None, now, format!("handshake: cannot reach: {e}"));
             return;
         }
         let name = reference.name.clone();
         self.enter(&spec.track, now, format!("handshake: reaching with `{name}`"));
-        self.requested_motion = Some(name.clone());
+        self.requested_motion = Some(name);
         self.motion_request = Some(reference);
         let shake = Shake {
-            name,
             start: now,
             hold,
             active,
@@ -441,9 +406,6 @@ impl ArbiterCore {
         }
         let runner = self.runner_of(&spec.track).unwrap_or_default();
         let s = self.stimulus(&shake, &runner, now).unwrap_or(0.0);
-        if let Some(h) = &mut self.handshake {
-            h.stimulus = s;
-        }
         shake.peak = shake.peak.max(s);
         let dt = (now - shake.envelope_at) as f64 / 1e9;
         shake.envelope = s.max(shake.envelope * (-dt / c.envelope_s.max(1e-3)).exp());
@@ -478,10 +440,5 @@ impl ArbiterCore {
                 targets.kp[j] = targets.kp[j].min(self.config.handshake.support_kp);
             }
         }
-    }
-
-    /// The handshake's last stimulus (rad/s), while it holds.
-    pub fn handshake_stimulus(&self) -> Option<f64> {
-        self.handshake.as_ref().filter(|h| matches!(h.phase, Phase::Shaking(_))).map(|h| h.stimulus)
     }
 }

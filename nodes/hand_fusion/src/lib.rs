@@ -302,9 +302,8 @@ impl HandFusionCore {
             .iter()
             .map(|v| {
                 let odom = self.odom_at(v.stamp);
-                (odom * nalgebra::Point3::from(v.origin), odom.rotation * v.direction, v)
+                ((odom * nalgebra::Point3::from(v.origin)).coords, odom.rotation * v.direction, v)
             })
-            .map(|(o, d, v)| (o.coords, d, v))
             .collect();
         let pixel_angle = self.config.pixel_sigma / rays[0].2.focal;
         let (point, cov, cameras) = match self.triangulate(&rays, pixel_angle)? {
@@ -488,8 +487,9 @@ impl HandFusionCore {
         };
         // Through a gap in the detections the hand is held where it was heading, not extrapolated
         // on and on: the velocity counts for `EXTRAPOLATE` at most.
-        let (x, p) = self.predict(&track, now.min(track.stamp + EXTRAPOLATE));
-        let p = if now > track.stamp + EXTRAPOLATE { self.predict(&track, now).1 } else { p };
+        // (The uncertainty still grows with the whole gap.)
+        let (x, _) = self.predict(&track, now.min(track.stamp + EXTRAPOLATE));
+        let (_, p) = self.predict(&track, now);
         let base = self.odom_at(now).inverse();
         let position = base * nalgebra::Point3::from(x.fixed_rows::<3>(0).into_owned());
         // The hand's own motion in the world (a person moving it), in the base frame's axes.

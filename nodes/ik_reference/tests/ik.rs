@@ -145,3 +145,15 @@ fn bad_requests_are_refused_named_and_counted() {
     core.on_request(&request(0.36, -0.1, 0.0), 0).unwrap();
     assert_eq!(core.status().generated, 1);
 }
+
+#[test]
+fn the_hold_found_in_a_generated_reference_is_its_own_hold_and_leg() {
+    let mut core = core();
+    let reference = core.on_request(&request(0.38, -0.12, 0.0), 0).unwrap();
+    let robot = RobotModel::tutu();
+    let hold = motion_tracker::library::hold_of(&reference, &robot).unwrap();
+    let (start, end) = hold.seconds(reference.fps);
+    let status = core.status();
+    assert!((start - status.hold_start_s).abs() < 1e-9 && (end - status.hold_end_s).abs() < 1e-9, "{start} {end}");
+    assert_eq!(robot.legs()[hold.leg].name, "FR");
+}

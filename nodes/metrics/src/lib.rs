@@ -63,6 +63,26 @@ pub fn mean(values: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
+/// Mean, median, P90 and max of a set of values (NaN for none): an evaluation's summary row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spread {
+    pub mean: f64,
+    pub median: f64,
+    pub p90: f64,
+    pub max: f64,
+}
+
+/// The [`Spread`] of `values` (percentiles by the nearest rank).
+pub fn spread(values: &[f64]) -> Spread {
+    if values.is_empty() {
+        return Spread { mean: f64::NAN, median: f64::NAN, p90: f64::NAN, max: f64::NAN };
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let at = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    Spread { mean: mean(v.iter().copied()), median: at(0.5), p90: at(0.9), max: v[v.len() - 1] }
+}
+
 /// The largest tilt of the samples, deg (0 for none).
 pub fn worst_tilt<'a>(samples: impl IntoIterator<Item = &'a GroundTruth>) -> f64 {
     samples.into_iter().map(|s| s.tilt_deg).fold(0.0, f64::max)

@@ -191,6 +191,43 @@ pub fn from_reference(r: &MotionReference, robot: &RobotModel) -> Result<Clip, S
     check_clip(&entry, &file, &r.joint_names, robot).map_err(|e| e.to_string())
 }
 
+/// A reach's hold in a reference: the longest run of frames whose joints do not move (the first
+/// and last frame of it), and the leg whose foot is highest there (the reaching leg, model order).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hold {
+    pub first: usize,
+    pub last: usize,
+    pub leg: usize,
+}
+
+impl Hold {
+    /// The hold's start and end in the reference's time, s.
+    pub fn seconds(&self, fps: f64) -> (f64, f64) {
+        (self.first as f64 / fps, self.last as f64 / fps)
+    }
+}
+
+/// The hold of `r` (joints matched by name), if it has one.
+pub fn hold_of(r: &MotionReference, robot: &RobotModel) -> Option<Hold> {
+    let still = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+    let (mut best, mut run_start) = ((0, 0), 0);
+    for k in 1..r.frames.len() {
+        if !still(&r.frames[k - 1].joint_positions, &r.frames[k].joint_positions) {
+            run_start = k;
+        } else if k - run_start > best.1 - best.0 {
+            best = (run_start, k);
+        }
+    }
+    if best.1 == best.0 {
+        return None;
+    }
+    let q = robot.reorder_from(&r.joint_names, &r.frames[best.0].joint_positions).ok()?;
+    let poses = robot.forward_kinematics(&q).ok()?;
+    let height = |leg: usize| poses.get(robot.legs()[leg].foot_link).translation.vector.z;
+    let leg = (0..robot.legs().len()).max_by(|&a, &b| height(a).total_cmp(&height(b)))?;
+    Some(Hold { first: best.0, last: best.1, leg })
+}
+
 fn check_clip(
     entry: &IndexEntry,
     file: &ClipFile,

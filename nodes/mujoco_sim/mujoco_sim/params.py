@@ -257,24 +257,23 @@ def _person(x: dict) -> Person:
         kw["hand"] = tuple(_vector(x["hand"], f"{where}.hand", 20.0))
     if "drift" in x:
         kw["drift"] = tuple(_vector(x["drift"], f"{where}.drift", 2.0))
-    for key, low, high in (
-        ("appear_s", 0.0, math.inf),
-        ("shake_amplitude_m", 0.0, 0.2),
-        ("shake_hz", 0.0, 10.0),
-        ("hand_length_m", 0.04, 0.2),
-        ("stiffness", 1.0, 1e5),
-        ("max_force_n", 0.1, 500.0),
-        ("grab_radius_m", 0.0, 0.5),
-        ("pull_n", 0.0, 500.0),
-        ("pull_after_s", 0.0, 60.0),
-        ("pull_s", 0.0, 10.0),
-        ("pull_m", 0.0, 1.0),
-    ):
-        if key in x:
-            v = _number(x[key], f"{where}.{key}")
-            if not low <= v <= high:
-                raise ParamError(f"parameter {where}.{key} must be in [{low}, {high}], got {v}")
-            kw[key] = v
+    kw.update(
+        _in_ranges(
+            x,
+            where,
+            ("appear_s", 0.0, math.inf),
+            ("shake_amplitude_m", 0.0, 0.2),
+            ("shake_hz", 0.0, 10.0),
+            ("hand_length_m", 0.04, 0.2),
+            ("stiffness", 1.0, 1e5),
+            ("max_force_n", 0.1, 500.0),
+            ("grab_radius_m", 0.0, 0.5),
+            ("pull_n", 0.0, 500.0),
+            ("pull_after_s", 0.0, 60.0),
+            ("pull_s", 0.0, 10.0),
+            ("pull_m", 0.0, 1.0),
+        )
+    )
     for key in ("shake_for_s", "withdraw_after_shake_s"):
         if x.get(key) is not None:
             kw[key] = _number(x[key], f"{where}.{key}")
@@ -310,19 +309,18 @@ def _detector(x: Any) -> Detector:
         if key not in _DETECTOR_KEYS:
             raise ParamError(f"unknown parameter {where}.{key} (known: {', '.join(_DETECTOR_KEYS)})")
     kw: dict[str, Any] = {}
-    for key, low, high in (
-        ("rate_hz", 1.0, 200.0),
-        ("pixel_sigma", 0.0, 50.0),
-        ("miss_rate", 0.0, 1.0),
-        ("false_rate", 0.0, 1.0),
-        ("delay_s", 0.0, 1.0),
-        ("score", 0.0, 1.0),
-    ):
-        if key in x:
-            v = _number(x[key], f"{where}.{key}")
-            if not low <= v <= high:
-                raise ParamError(f"parameter {where}.{key} must be in [{low}, {high}], got {v}")
-            kw[key] = v
+    kw.update(
+        _in_ranges(
+            x,
+            where,
+            ("rate_hz", 1.0, 200.0),
+            ("pixel_sigma", 0.0, 50.0),
+            ("miss_rate", 0.0, 1.0),
+            ("false_rate", 0.0, 1.0),
+            ("delay_s", 0.0, 1.0),
+            ("score", 0.0, 1.0),
+        )
+    )
     if "rate_hz" in kw:
         ticks = (1.0 / kw["rate_hz"]) / TICK_S
         if abs(ticks - round(ticks)) > 1e-9:
@@ -332,3 +330,15 @@ def _detector(x: Any) -> Detector:
             raise ParamError(f"parameter {where}.seed must be an integer, got {x['seed']!r}")
         kw["seed"] = x["seed"]
     return Detector(**kw)
+
+
+def _in_ranges(x: dict, where: str, *ranges: tuple[str, float, float]) -> dict[str, float]:
+    """The keys of `x` that `ranges` name, each a number in its [low, high]."""
+    out = {}
+    for key, low, high in ranges:
+        if key in x:
+            v = _number(x[key], f"{where}.{key}")
+            if not low <= v <= high:
+                raise ParamError(f"parameter {where}.{key} must be in [{low}, {high}], got {v}")
+            out[key] = v
+    return out

@@ -166,7 +166,9 @@ class HandScene:
         self.pending: list[tuple[float, object]] = []  # (publish at, message)
         self.frames = 0
         self.grab: tuple[float, np.ndarray] | None = None
-        self.paws = [model.body(f"{leg}_foot").id for leg in ("FL", "FR")]
+        # Any foot of the robot (a hand held out in front only ever meets a front paw).
+        self.paws = [model.body(foot).id for foot in profile.foot_order]
+        self.robot_base = model.body("base").id
         self.apply_arm(0.0)
         start = person.target(0.0, None)
         data.qpos[self.qadr] = (PARKED if start is None else start) - self.home
@@ -216,19 +218,10 @@ class HandScene:
         since = t - self.grab[0] - self.p.pull_after_s
         if not 0.0 <= since < self.p.pull_s:
             return None
-        towards = self.data.xpos[self.model.body("base").id] - self.position()
+        towards = self.data.xpos[self.robot_base] - self.position()
         towards[2] = 0.0
         towards /= max(float(np.linalg.norm(towards)), 1e-6)
         return self.p.pull_m * (0.5 * towards + np.array([0.0, 0.0, math.sqrt(0.75)]))
-
-    def touching(self) -> bool:
-        """Whether a robot geom touches the hand now."""
-        d = self.data
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if self.geom in (c.geom1, c.geom2):
-                return True
-        return False
 
     # --- cameras ---------------------------------------------------------------------------------
 
