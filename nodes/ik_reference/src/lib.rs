@@ -97,6 +97,11 @@ impl IkReferenceCore {
         &self.status
     }
 
+    /// The references' frame rate: the robot profile's decision rate, Hz.
+    pub fn rate_hz(&self) -> f64 {
+        self.fps
+    }
+
     /// The front leg on the target's side (left for y ≥ 0).
     pub fn leg_for(&self, target_base: &Vector3<f64>) -> usize {
         let name = if target_base.y >= 0.0 { "FL" } else { "FR" };

@@ -14,9 +14,6 @@ use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
 use anyhow::Result;
 use ik_reference::{IkConfig, IkReferenceCore};
 
-/// Requests are rare (one per handshake); the node looks for them at the decision rate.
-const POLL_HZ: f64 = 50.0;
-
 struct IkNode {
     core: IkReferenceCore,
     requests: Subscription<HandTarget>,
@@ -51,7 +48,8 @@ impl NodeMain for IkNode {
     }
 
     fn schedule(&self, _sim_clock: bool) -> Schedule {
-        Schedule::Rate(POLL_HZ)
+        // Requests are rare (one per handshake); the node looks for them at the decision rate.
+        Schedule::Rate(self.core.rate_hz())
     }
 
     fn tick(&mut self, tick: &Tick) {
