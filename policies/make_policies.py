@@ -112,7 +112,17 @@ SEEDS = {
     "flow_velocity": 2003,
     "residual": 2004,
     "reference_inputs": 3001,
+    "lidar_encoder": 4001,
 }
+
+# LiDAR memory encoder (§3.2.3: an 8-frame memory, each scan a body-frame occupancy grid with its
+# scan age; per-frame CNN features pooled into one latent). The grid is the lidar_memory node's
+# default (nodes/lidar_memory: 5 cm voxels over x [-1.0, 1.6], y [-0.8, 0.8], z [-1.2, 1.2] m of the
+# heading frame); the node refuses an encoder made for another grid.
+LIDAR_MEMORY = {"frames": 8, "resolution_m": 0.05, "x_m": [-1.0, 1.6], "y_m": [-0.8, 0.8], "z_m": [-1.2, 1.2]}
+LIDAR_GRID = [round((hi - lo) / LIDAR_MEMORY["resolution_m"]) for lo, hi in (LIDAR_MEMORY[k] for k in ("z_m", "y_m", "x_m"))]
+LIDAR_LATENT = 64
+LIDAR_RATE_HZ = int(PROFILE.lidar.rate_hz)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -371,6 +381,56 @@ def residual_model() -> onnx.ModelProto:
 # Reference inputs (plausible magnitudes, seeded) and outputs (onnxruntime)
 
 
+def lidar_encoder_model() -> onnx.ModelProto:
+    """`memory` [1, 8, nz, ny, nx] + `scan_age` [1, 8] -> `latent` [1, 64]: per frame (height folded
+    into channels) 2x2 average pooling, two stride-2 3x3 convolutions with Elu, global mean; the
+    scan age appended; a linear layer with Elu; the mean over frames; a linear layer. (The report's
+    encoder runs a GRU over the frames; a mean keeps this fixture to basic operators.)"""
+    g = Graph(SEEDS["lidar_encoder"])
+    frames, (nz, ny, nx) = LIDAR_MEMORY["frames"], LIDAR_GRID
+    x = g.reshape("memory", [frames, nz, ny, nx])
+    x = g.op("AveragePool", [x], kernel_shape=[2, 2], strides=[2, 2])
+
+    def conv(x: str, c_in: int, c_out: int, prefix: str) -> str:
+        w = g.rng.standard_normal((c_out, c_in, 3, 3)) * math.sqrt(2.0 / (c_in * 9))
+        b = g.rng.standard_normal(c_out) * 0.02
+        y = g.op("Conv", [x, g.const(w, f"{prefix}_w"), g.const(b, f"{prefix}_b")], strides=[2, 2], pads=[1, 1, 1, 1])
+        return g.op("Elu", [y], alpha=1.0)
+
+    x = conv(conv(x, nz, 16, "conv0"), 16, 32, "conv1")
+    x = g.op("ReduceMean", [x], axes=[2, 3], keepdims=0)  # [frames, 32]
+    age = g.reshape("scan_age", [frames, 1])
+    x = g.op("Concat", [x, age], axis=1)  # [frames, 33]
+    x = g.op("Elu", [g.linear(x, 33, LIDAR_LATENT, 1.0, "frame")], alpha=1.0)
+    x = g.op("ReduceMean", [x], axes=[0], keepdims=1)  # [1, 64]
+    g.linear(x, LIDAR_LATENT, LIDAR_LATENT, 1.0, "latent", out="latent")
+    shapes = {"memory": [1, frames, nz, ny, nx], "scan_age": [1, frames], "latent": [1, LIDAR_LATENT]}
+    contract = common_contract("lidar_memory_encoder", JOINT_NAMES) | {
+        "rate_hz": LIDAR_RATE_HZ,
+        "inputs": {n: {"name": n, "shape": shapes[n]} for n in ("memory", "scan_age")},
+        "outputs": {"latent": {"name": "latent", "shape": shapes["latent"]}},
+        "memory": LIDAR_MEMORY,
+    }
+    graph = helper.make_graph(
+        g.nodes,
+        "lidar_encoder",
+        [helper.make_tensor_value_info(n, TensorProto.FLOAT, shapes[n]) for n in ("memory", "scan_age")],
+        [helper.make_tensor_value_info("latent", TensorProto.FLOAT, shapes["latent"])],
+        initializer=g.initializers,
+    )
+    model = helper.make_model(
+        graph,
+        opset_imports=[helper.make_opsetid("", OPSET)],
+        ir_version=IR_VERSION,
+        producer_name=PRODUCER,
+        producer_version="1",
+        doc_string="ABot-C0 LiDAR memory encoder TEST model: RANDOM weights, no learned representation.",
+    )
+    helper.set_model_props(model, {CONTRACT_KEY: json.dumps(contract)})
+    onnx.checker.check_model(model, full_check=True)
+    return model
+
+
 def f32(a) -> np.ndarray:
     return np.asarray(a, dtype=np.float32)
 
@@ -587,6 +647,9 @@ def generate(out_dir: Path) -> None:
     }
     track_ref = reference_header() | {"models": track_models, "tick": tick}
     write(track_dir / "reference.json", dumps(track_ref) + "\n")
+
+    # The LiDAR memory encoder (no reference file: each input is 640 k values).
+    write(out_dir / "lidar_random" / "encoder.onnx", lidar_encoder_model().SerializeToString())
 
 
 def main() -> None:

@@ -76,3 +76,9 @@ cameras:
   front: {link: camera_front, width: 640, height: 480, hfov_deg: 120.0, vfov_deg: 90.0}
   left: {link: camera_left, width: 640, height: 480, hfov_deg: 120.0, vfov_deg: 90.0}
   right: {link: camera_right, width: 640, height: 480, hfov_deg: 120.0, vfov_deg: 90.0}
+
+# The LiDAR (report §4: a 96-channel RoboSense Airy, 360° x 90°): a hemispherical pattern about its
+# URDF link's x axis, so the dome looks ahead and, by the mount's pitch, a little down to the ground
+# in front of the feet. `channels` rings at even angles from the dome's rim (90° off the axis) to
+# its axis, each swept through 360° in `horizontal_steps` steps per scan: 96 x 900 = 86,400 points.
+lidar: {link: lidar, channels: 96, horizontal_steps: 900, rate_hz: 10.0, fov_deg: 90.0, range_m: [0.1, 30.0]}

@@ -41,6 +41,52 @@ fn main() {
         Ok(code) => std::fs::write(out_dir.join("topics.rs"), code).unwrap(),
         Err(e) => panic!("{}: {e}", topics_file.display()),
     }
+    let shm_file = msgs_root.join("shm.yaml");
+    println!("cargo:rerun-if-changed={}", shm_file.display());
+    match generate_shm(&shm_file) {
+        Ok(code) => std::fs::write(out_dir.join("shm.rs"), code).unwrap(),
+        Err(e) => panic!("{}: {e}", shm_file.display()),
+    }
+}
+
+/// One entry of `msgs/shm.yaml`.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ShmEntry {
+    key: String,
+    name: String,
+    element: String,
+    header: String,
+    rate_hz: Option<f64>,
+}
+
+/// `abot_msgs::shm`: one constant per shared-memory channel (unique keys and names).
+fn generate_shm(path: &Path) -> Result<String, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
+    let entries: Vec<ShmEntry> = serde_yaml::from_str(&text).map_err(|e| e.to_string())?;
+    let mut out = String::from("/// The graph's shared-memory channels, declared once in `msgs/shm.yaml`.\npub mod shm {\n");
+    out.push_str("    pub use crate::ShmChannel;\n");
+    let (mut keys, mut names) = (BTreeSet::new(), BTreeSet::new());
+    for c in &entries {
+        if !keys.insert(c.key.clone()) || !names.insert(c.name.clone()) || c.name.starts_with('/') {
+            return Err(format!("{}: keys and names are unique, and a name is relative", c.key));
+        }
+        if c.rate_hz.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
+            return Err(format!("{}: rate_hz must be > 0 or null", c.key));
+        }
+        writeln!(
+            out,
+            "    pub const {}: ShmChannel = ShmChannel {{ name: {:?}, element: {:?}, header: {:?}, rate_hz: {:?} }};",
+            c.key.to_uppercase(),
+            c.name,
+            c.element,
+            c.header,
+            c.rate_hz
+        )
+        .unwrap();
+    }
+    out.push_str("}\n");
+    Ok(out)
 }
 
 /// One entry of `msgs/topics.yaml`.

@@ -34,6 +34,7 @@ KINDS = {
     TRACK / "flow_encoder.onnx": "tracking_flow_encoder",
     TRACK / "flow_velocity.onnx": "tracking_flow_velocity",
     TRACK / "residual.onnx": "tracking_residual",
+    POLICIES / "lidar_random" / "encoder.onnx": "lidar_memory_encoder",
 }
 MODELS = list(KINDS)
 TRACKING = [p for p in MODELS if p.parent == TRACK]
@@ -42,6 +43,7 @@ TRACKING = [p for p in MODELS if p.parent == TRACK]
 ALLOWED_OPS = {
     *("MatMul", "Gemm", "Add", "Mul", "Sub", "Div", "Tanh", "Relu", "Elu", "Sigmoid", "Concat"),
     *("Reshape", "Transpose", "Softmax", "ReduceMean", "Sqrt", "Slice", "Split", "Sin", "Cos"),
+    *("Conv", "AveragePool"),  # the LiDAR memory encoder's per-frame CNN
 }
 COMMON_FIELDS = {"format", "kind", "rate_hz", "joint_names", "default_pose", "action_scale", "kp", "kd"}
 TOLERANCE = 1e-6
@@ -88,7 +90,9 @@ def test_contract_is_present_and_well_formed(path: Path):
     assert COMMON_FIELDS <= c.keys()
     assert c["format"] == "abot-policy-contract/1"
     assert c["kind"] == KINDS[path]
-    assert c["rate_hz"] == PROFILE.decision_hz
+    # An encoder runs once per LiDAR scan, a policy at the decision rate.
+    rate = PROFILE.lidar.rate_hz if c["kind"] == "lidar_memory_encoder" else PROFILE.decision_hz
+    assert c["rate_hz"] == rate
     assert c["action_scale"] == 0.25
     assert len(c["joint_names"]) == 12 and len(set(c["joint_names"])) == 12
     assert c["kp"] == [PROFILE.stand_kp] * 12 and c["kd"] == [PROFILE.stand_kd] * 12
@@ -109,7 +113,7 @@ def test_contract_is_present_and_well_formed(path: Path):
     assert declared_in == graph_io(model.graph.input)
     assert declared_out == graph_io(model.graph.output)
     for shape in [*declared_in.values(), *declared_out.values()]:
-        assert len(shape) == 2 and shape[0] == 1 and shape[1] > 0
+        assert len(shape) >= 2 and shape[0] == 1 and all(d > 0 for d in shape[1:])
 
 
 @pytest.mark.parametrize("path", MODELS, ids=lambda p: f"{p.parent.name}/{p.name}")
@@ -201,7 +205,9 @@ def reference_cases() -> list[tuple[Path, dict]]:
 def test_onnxruntime_reproduces_the_reference_outputs():
     sessions: dict[Path, ort.InferenceSession] = {}
     cases = reference_cases()
-    assert {p for p, _ in cases} == {p for p in MODELS if p.name != "policy_wrong_joint.onnx"}
+    # The LiDAR encoder has no reference file (its input is 640 k values): see its own test.
+    with_cases = {p for p in MODELS if p.name != "policy_wrong_joint.onnx" and p.parent.name != "lidar_random"}
+    assert {p for p, _ in cases} == with_cases
     for path, case in cases:
         sess = sessions.setdefault(path, session(path))
         names = list(case["outputs"])
@@ -271,3 +277,20 @@ def test_the_tick_benchmark_runs(mode: list[str]):
     result = json.loads(out)
     assert 0 < result["median_us"] <= result["p99_us"]
     assert result["iterations"] == 20
+
+
+def test_the_lidar_encoder_takes_the_memory_grid_it_declares():
+    path = POLICIES / "lidar_random" / "encoder.onnx"
+    contract = contract_of(load(path))
+    memory = contract["memory"]
+    cells = [round((hi - lo) / memory["resolution_m"]) for lo, hi in (memory[k] for k in ("z_m", "y_m", "x_m"))]
+    assert contract["inputs"]["memory"]["shape"] == [1, memory["frames"], *cells]
+    assert contract["inputs"]["scan_age"]["shape"] == [1, memory["frames"]]
+    rng = np.random.default_rng(0)
+    occupancy = (rng.random((1, memory["frames"], *cells)) < 0.05).astype(np.float32)
+    ages = (np.arange(memory["frames"], dtype=np.float32) * 0.1)[None]
+    (latent,) = session(path).run(["latent"], {"memory": occupancy, "scan_age": ages})
+    assert latent.shape == (1, 64) and np.all(np.isfinite(latent))
+    # Another memory gives another latent: the encoder reads its input.
+    (other,) = session(path).run(["latent"], {"memory": np.zeros_like(occupancy), "scan_age": ages})
+    assert np.abs(latent - other).max() > 1e-3

@@ -38,7 +38,7 @@ KINDS = ("hip", "thigh", "calf")
 N_MOTORS = 12
 N_FEET = 4
 # Sections of the file; command_envelope is Rust's (the locomotion runner's) and passed over here.
-_SECTIONS = ("motor_order", "foot_order", "poses", "gains", "rates", "command_envelope", "cameras")
+_SECTIONS = ("motor_order", "foot_order", "poses", "gains", "rates", "command_envelope", "cameras", "lidar")
 _REQUIRED_POSES = ("nominal", "lying")
 
 
@@ -75,6 +75,24 @@ class Camera:
 
 
 @dataclass(frozen=True)
+class Lidar:
+    """A spinning LiDAR on a URDF link: ``channels`` rings about the link's x axis, from
+    ``fov_deg`` off the axis (the rim) to the axis, each swept through 360 degrees in
+    ``horizontal_steps`` steps per scan, ``rate_hz`` scans a second (as abot_robot's)."""
+
+    link: str
+    channels: int
+    horizontal_steps: int
+    rate_hz: float
+    fov_deg: float
+    range_m: tuple[float, float]
+
+    @property
+    def points_per_scan(self) -> int:
+        return self.channels * self.horizontal_steps
+
+
+@dataclass(frozen=True)
 class RobotProfile:
     motor_order: tuple[str, ...]
     """The driver's joint order: index i of LowState.motor_state and LowCmd.motor_cmd (URDF names)."""
@@ -91,6 +109,8 @@ class RobotProfile:
     decision_hz: float
     cameras: Mapping[str, Camera] = field(default_factory=dict)
     """Camera name -> camera (read-only); empty without the section."""
+    lidar: Lidar | None = None
+    """The LiDAR; None without the section."""
     path: Path = field(default=PROFILE_FILE, compare=False)
     """The file it was read from."""
 
@@ -152,6 +172,7 @@ class RobotProfile:
         if "command_envelope" in doc and not isinstance(doc["command_envelope"], dict):
             raise ValueError("command_envelope must be a mapping")
         cameras = _cameras(doc.get("cameras", {}))
+        lidar = _lidar(doc["lidar"]) if "lidar" in doc else None
         return cls(
             motor_order=motor_order,
             foot_order=foot_order,
@@ -164,6 +185,7 @@ class RobotProfile:
             motor_hz=motor_hz,
             decision_hz=decision_hz,
             cameras=cameras,
+            lidar=lidar,
             path=path,
         )
 
@@ -243,6 +265,35 @@ def _poses(poses: dict) -> Mapping[str, Mapping[str, float]]:
         if name not in out:
             raise ValueError(f"poses.{name} is missing")
     return MappingProxyType(out)
+
+
+def _lidar(lidar: Any) -> Lidar:
+    if not isinstance(lidar, dict):
+        raise ValueError(f"lidar must be a mapping, got {lidar!r}")
+    _only(lidar, ("link", "channels", "horizontal_steps", "rate_hz", "fov_deg", "range_m"), "lidar")
+    if not (isinstance(lidar.get("link"), str) and lidar["link"]):
+        raise ValueError(f"lidar.link must be a link name, got {lidar.get('link')!r}")
+    counts = {k: lidar.get(k) for k in ("channels", "horizontal_steps")}
+    for k, v in counts.items():
+        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+            raise ValueError(f"lidar.{k} must be a positive whole number, got {v!r}")
+    rate_hz = _number(lidar, "rate_hz", "lidar.rate_hz", positive=True)
+    fov_deg = _number(lidar, "fov_deg", "lidar.fov_deg")
+    if not 0.0 < fov_deg <= 180.0:
+        raise ValueError(f"lidar.fov_deg must be in (0, 180], got {fov_deg}")
+    span = lidar.get("range_m")
+    ok = isinstance(span, list) and len(span) == 2
+    ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in span)
+    if not (ok and 0.0 <= span[0] < span[1]):
+        raise ValueError(f"lidar.range_m must be [min, max] with 0 <= min < max, got {span!r}")
+    return Lidar(
+        link=lidar["link"],
+        channels=counts["channels"],
+        horizontal_steps=counts["horizontal_steps"],
+        rate_hz=rate_hz,
+        fov_deg=fov_deg,
+        range_m=(float(span[0]), float(span[1])),
+    )
 
 
 def _cameras(cameras: Any) -> Mapping[str, Camera]:

@@ -9,12 +9,33 @@
 //! With the feature `dds` (enabled by the node shells, `abot-runtime`) every type also implements
 //! `ros2_client::Message`; without it this crate has no DDS dependency, so the pure node cores that
 //! use it build without one. [`topics`] declares the graph's topics (`msgs/topics.yaml`), [`time`]
-//! converts ROS stamps.
+//! converts ROS stamps, [`shm`] declares the shared-memory channels (`msgs/shm.yaml`).
 
 use serde::de::DeserializeOwned;
 
 include!(concat!(env!("OUT_DIR"), "/generated.rs"));
 include!(concat!(env!("OUT_DIR"), "/topics.rs"));
+include!(concat!(env!("OUT_DIR"), "/shm.rs"));
+
+/// A shared-memory channel of `msgs/shm.yaml` ([`shm`]): its iceoryx2 service is
+/// `abot/domain<ROS_DOMAIN_ID>/<name>` ([`ShmChannel::service`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShmChannel {
+    pub name: &'static str,
+    /// The payload's element type name (the payload is a slice of them).
+    pub element: &'static str,
+    /// The user header's type name.
+    pub header: &'static str,
+    /// The writer's nominal rate.
+    pub rate_hz: Option<f64>,
+}
+
+impl ShmChannel {
+    /// The iceoryx2 service name of this channel on a DDS domain.
+    pub fn service(&self, domain: u16) -> String {
+        format!("abot/domain{domain}/{}", self.name)
+    }
+}
 
 pub mod time;
 pub mod topic;

@@ -21,7 +21,7 @@ use abot_runtime::dds::DomainLease;
 use abot_runtime::time::{from_ros_time, to_ros_time, Nanos};
 use abot_runtime::{qos, NodeFile, NodeSetup, Publisher, Shell, Subscription};
 use anyhow::{bail, Context, Result};
-use nalgebra::{Quaternion, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Vector2, Vector3};
 use serde_yaml::Value;
 
 pub(crate) const SEC: Nanos = 1_000_000_000;
@@ -527,7 +527,8 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
         while now < end {
             for odom in truth.drain() {
                 now = from_ros_time(&odom.header.stamp);
-                poses.push((now, pose_of(&odom), odom.twist.twist.linear.clone()));
+                let Some(pose) = abot_robot::pose_of(&odom) else { continue };
+                poses.push((now, pose, odom.twist.twist.linear.clone()));
                 last_progress = Instant::now();
             }
             joints.extend(lowstate.drain());
@@ -589,14 +590,6 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
     unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
     let _ = graph.wait();
     result
-}
-
-pub(crate) fn pose_of(odom: &Odometry) -> nalgebra::Isometry3<f64> {
-    let (p, o) = (&odom.pose.pose.position, &odom.pose.pose.orientation);
-    nalgebra::Isometry3::from_parts(
-        nalgebra::Translation3::new(p.x, p.y, p.z),
-        UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)),
-    )
 }
 
 pub fn tracking(backend: String, out: Option<PathBuf>) -> Result<ExitCode> {

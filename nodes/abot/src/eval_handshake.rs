@@ -27,7 +27,7 @@ use rand::{RngExt, SeedableRng};
 
 use abot_metrics::{spread, Spread};
 
-use crate::eval::{config_with_params, pose_of, progress, repo_root};
+use crate::eval::{config_with_params, progress, repo_root};
 
 const CONFIG: &str = "launch_configs/sim_hand.yaml";
 const SEC: Nanos = 1_000_000_000;
@@ -119,7 +119,9 @@ fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
             for odom in truth.drain() {
                 now = from_ros_time(&odom.header.stamp);
                 fell |= now > SHAKE_AT && abot_metrics::is_fall(&abot_metrics::GroundTruth::from_odometry(&odom));
-                poses.push((now, pose_of(&odom)));
+                if let Some(pose) = abot_robot::pose_of(&odom) {
+                    poses.push((now, pose));
+                }
                 last_progress = Instant::now();
             }
             hand_at.extend(hands.drain().iter().map(|h| (from_ros_time(&h.header.stamp), point(h))));

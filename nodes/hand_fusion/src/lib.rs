@@ -15,7 +15,7 @@ use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::time::{from_ros_time, to_ros_time, Nanos};
 use abot_robot::profile::Camera;
 use abot_robot::RobotModel;
-use nalgebra::{Isometry3, Matrix3, Matrix6, Quaternion, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
 /// MediaPipe's hand landmarks: the wrist and the four knuckles (MCP joints) span the palm.
@@ -157,18 +157,6 @@ const EXTRAPOLATE: Nanos = 250_000_000;
 pub const RAY_GATE: f64 = 8.0;
 const ODOM_HISTORY: Nanos = 2_000_000_000;
 
-fn pose_of(odom: &Odometry) -> Option<Isometry3<f64>> {
-    let (p, o) = (&odom.pose.pose.position, &odom.pose.pose.orientation);
-    let values = [p.x, p.y, p.z, o.w, o.x, o.y, o.z];
-    if values.iter().any(|v| !v.is_finite()) || (o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z) < 0.5 {
-        return None;
-    }
-    Some(Isometry3::from_parts(
-        Translation3::new(p.x, p.y, p.z),
-        UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)),
-    ))
-}
-
 impl HandFusionCore {
     pub fn new(robot: &RobotModel, config: FusionConfig, base_frame: &str) -> Result<Self, String> {
         config.validate()?;
@@ -206,7 +194,7 @@ impl HandFusionCore {
 
     /// The robot's pose (`/odom`); refused when not finite.
     pub fn on_odometry(&mut self, odom: &Odometry) -> Result<(), String> {
-        let Some(pose) = pose_of(odom) else {
+        let Some(pose) = abot_robot::pose_of(odom) else {
             return Err("odometry pose is not finite".into());
         };
         let stamp = from_ros_time(&odom.header.stamp);

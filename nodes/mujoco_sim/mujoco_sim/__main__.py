@@ -11,7 +11,7 @@ from pathlib import Path
 from .model import ModelConfig
 from .params import NodeParams, ParamError, load, parse
 from .person import add_person
-from .sim import Sim, SimConfig
+from .sim import PROFILE, Sim, SimConfig
 from .terrain import com_offset_step, friction_step, payload_step, scene_step
 
 log = logging.getLogger("mujoco_sim")
@@ -68,7 +68,10 @@ def make_sim(params: NodeParams) -> Sim:
         ),
         pushes=params.pushes,
         person=params.person,
+        lidar=params.lidar,
     )
+    if params.lidar.enabled and PROFILE.lidar is None:
+        raise ParamError(f"parameter params.lidar.enabled: {PROFILE.path} has no `lidar` section")
     try:
         return Sim(cfg)
     except KeyError as exc:

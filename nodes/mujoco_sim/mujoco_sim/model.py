@@ -22,6 +22,9 @@ TIMESTEP_S = 0.001
 # stand-up motion would otherwise need hand-tuned exclusions, and a real leg does not hit the trunk.
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 1, 0
 WORLD_CONTYPE, WORLD_CONAFFINITY = 0, 1
+# The robot's geoms are in this geom group (the rest of the scene in 0), so its LiDAR does not see
+# the robot itself.
+ROBOT_GEOM_GROUP = 2
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,7 @@ def _add_joint_dynamics(spec: mujoco.MjSpec, cfg: ModelConfig) -> None:
 def _set_contacts(spec: mujoco.MjSpec, cfg: ModelConfig) -> None:
     for geom in spec.geoms:
         geom.contype, geom.conaffinity = ROBOT_CONTYPE, ROBOT_CONAFFINITY
+        geom.group = ROBOT_GEOM_GROUP
         geom.solref = cfg.contact_solref
         geom.friction = cfg.ground_friction
 

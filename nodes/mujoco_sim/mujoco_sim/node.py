@@ -7,9 +7,12 @@ tick's sim time, so a node that reacts to LowState already knows the time it bel
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import time
+
+import numpy as np
 
 from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
 from cyclonedds.domain import DomainParticipant
@@ -18,7 +21,7 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
-from abot_msgs_py import topics
+from abot_msgs_py import shm, topics
 
 from .params import NodeParams
 from .sim import TICK_S, Sim
@@ -48,6 +51,44 @@ def _require_loopback_config() -> None:
         raise RuntimeError(f"CYCLONEDDS_URI={uri!r} is not {_LOOPBACK.as_uri()}: refusing to leave loopback")
 
 
+class ScanPublisher:
+    """The LiDAR's scans over iceoryx2 shared memory (``msgs/shm.yaml``'s ``lidar_scan``): each a
+    slice of ``LidarPoint`` with a ``ScanHeader``, written straight into the shared sample."""
+
+    def __init__(self, service: str, lidar) -> None:
+        import iceoryx2 as iox2  # only a sim with a LiDAR needs shared memory
+
+        iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
+        self.service = service
+        self.frame = lidar.lidar.link.encode()
+        self.node = iox2.NodeBuilder.new().name(iox2.NodeName.new("mujoco_sim")).create(iox2.ServiceType.Ipc)
+        port = (
+            self.node.service_builder(iox2.ServiceName.new(service))
+            .publish_subscribe(iox2.Slice[shm.LidarPoint])
+            .user_header(shm.ScanHeader)
+            .open_or_create()
+        )
+        self.publisher = (
+            port.publisher_builder()
+            .initial_max_slice_len(lidar.lidar.points_per_scan)
+            .allocation_strategy(iox2.AllocationStrategy.PowerOfTwo)  # a bigger scan grows the segment
+            .create()
+        )
+        self._port = port
+        self.sent = 0
+        log.info("LiDAR scans on iceoryx2 service %s", service)
+
+    def send(self, scan) -> None:
+        points = np.ascontiguousarray(scan.points, dtype=np.float32)
+        sample = self.publisher.loan_slice_uninit(len(points))
+        if len(points):
+            ctypes.memmove(sample.payload().as_ptr(), points.ctypes.data, points.nbytes)
+        header = sample.user_header().contents
+        header.stamp_ns, header.seq, header.frame = scan.stamp_ns, scan.seq, self.frame
+        sample.assume_init().send()
+        self.sent += 1
+
+
 class SimNode:
     def __init__(self, params: NodeParams, sim: Sim) -> None:
         self.p = params
@@ -62,6 +103,7 @@ class SimNode:
         self.w_clock = self._writer(CLOCK)
         self.w_truth = self._writer(GROUND_TRUTH)
         self.w_state = self._writer(LOWSTATE)
+        self.scans = ScanPublisher(shm.LIDAR_SCAN.service(domain), sim.lidar) if sim.lidar is not None else None
         if sim.hand is not None:
             self.w_landmarks = self._writer(HAND_LANDMARKS)
             self.w_hand = self._writer(SIM_HAND)
@@ -84,6 +126,9 @@ class SimNode:
         clock.clock = state.header.stamp
         self.w_clock.write(clock)
         self.w_truth.write(self._odometry(state.header.stamp))
+        if self.scans is not None:
+            for scan in self.sim.take_scans():
+                self.scans.send(scan)
         if not self._in_dropout(state.header.stamp):
             self.w_state.write(state)
         if self.sim.hand is not None:

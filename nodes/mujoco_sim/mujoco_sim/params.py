@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from .model import DEFAULT_URDF
+from .lidar import LidarConfig, LidarNoise
 from .person import Detector, Person
 from .sim import PROFILE, TICK_S, UNITREE_FOOT_NAMES, UNITREE_JOINT_ORDER, Push
 from .terrain import check_scene
@@ -57,6 +58,8 @@ class NodeParams:
     lowstate_dropout: list[float] = field(default_factory=list)
     # A person holding out a hand, seen by the robot's cameras (person.py); None: nobody there.
     person: Person | None = None
+    # The robot's LiDAR (lidar.py): off unless `lidar.enabled`; its scans go out over shared memory.
+    lidar: LidarConfig = field(default_factory=LidarConfig)
 
     def tick_limit(self) -> int | None:
         """Ticks after which the node exits 0, or None (both limits off)."""
@@ -87,6 +90,7 @@ _PARAM_TYPES: dict[str, tuple[type, ...]] = {
     "pushes": (list,),
     "lowstate_dropout": (list,),
     "person": (dict,),
+    "lidar": (dict,),
 }
 MAX_PAYLOAD_KG = 20.0  # more than the robot's own ~15 kg is not a payload test any more
 MAX_COM_OFFSET_M = 0.2  # inside the trunk
@@ -124,6 +128,8 @@ def parse(doc: Any) -> NodeParams:
         values["pushes"] = tuple(_push(x, i) for i, x in enumerate(values["pushes"]))
     if "person" in values:
         values["person"] = _person(values["person"])
+    if "lidar" in values:
+        values["lidar"] = _lidar(values["lidar"])
     top = {k: doc[k] for k in ("name", "namespace", "use_sim_time") if k in doc}
     p = NodeParams(**top, networks=networks, **values)
     _check_values(p)
@@ -342,3 +348,70 @@ def _in_ranges(x: dict, where: str, *ranges: tuple[str, float, float]) -> dict[s
                 raise ParamError(f"parameter {where}.{key} must be in [{low}, {high}], got {v}")
             out[key] = v
     return out
+
+
+_LIDAR_KEYS = ("enabled", "rate_hz", "seed", "noise", "stop", "nan_at_s", "empty_at_s", "oversized_at_s")
+_LIDAR_NOISE_RANGES = (
+    ("range_sigma_m", 0.0, 0.5),
+    ("dropout", 0.0, 1.0),
+    ("hole_deg", 0.0, 90.0),
+    ("pose_sigma_m", 0.0, 0.5),
+    ("pose_sigma_rad", 0.0, 0.5),
+    ("delay_s", 0.0, 1.0),
+)
+
+
+def _lidar(x: dict) -> LidarConfig:
+    """``params.lidar``: on or off, the scan rate, the randomisation and the fault injections."""
+    where = "params.lidar"
+    for key in x:
+        if key not in _LIDAR_KEYS:
+            raise ParamError(f"unknown parameter {where}.{key} (known: {', '.join(_LIDAR_KEYS)})")
+    kw: dict[str, Any] = {}
+    if "enabled" in x:
+        if not isinstance(x["enabled"], bool):
+            raise ParamError(f"parameter {where}.enabled must be true or false, got {x['enabled']!r}")
+        kw["enabled"] = x["enabled"]
+    if x.get("rate_hz") is not None:
+        rate = _number(x["rate_hz"], f"{where}.rate_hz")
+        ticks = (1.0 / rate) / TICK_S if rate > 0 else 0.0
+        if not (0.0 < rate <= 50.0 and abs(ticks - round(ticks)) < 1e-9):
+            raise ParamError(f"parameter {where}.rate_hz must be in (0, 50] and divide the motor rate, got {rate}")
+        kw["rate_hz"] = rate
+    if "seed" in x:
+        if isinstance(x["seed"], bool) or not isinstance(x["seed"], int):
+            raise ParamError(f"parameter {where}.seed must be an integer, got {x['seed']!r}")
+        kw["seed"] = x["seed"]
+    if "noise" in x:
+        kw["noise"] = _lidar_noise(x["noise"])
+    if x.get("stop") is not None:
+        w = [_number(v, f"{where}.stop") for v in x["stop"]] if isinstance(x["stop"], list) else []
+        if len(w) != 2 or not 0.0 <= w[0] < w[1]:
+            raise ParamError(f"parameter {where}.stop must be [start, end] s with 0 <= start < end, got {x['stop']!r}")
+        kw["stop"] = (w[0], w[1])
+    for key in ("nan_at_s", "empty_at_s", "oversized_at_s"):
+        if x.get(key) is not None:
+            kw[key] = _number(x[key], f"{where}.{key}")
+            if kw[key] < 0:
+                raise ParamError(f"parameter {where}.{key} must be >= 0, got {kw[key]}")
+    return LidarConfig(**kw)
+
+
+def _lidar_noise(x: Any) -> LidarNoise:
+    where = "params.lidar.noise"
+    known = [k for k, _, _ in _LIDAR_NOISE_RANGES] + ["holes", "extrinsic_m", "extrinsic_rad"]
+    if not isinstance(x, dict):
+        raise ParamError(f"parameter {where} must be a mapping, got {x!r}")
+    for key in x:
+        if key not in known:
+            raise ParamError(f"unknown parameter {where}.{key} (known: {', '.join(known)})")
+    kw: dict[str, Any] = _in_ranges(x, where, *_LIDAR_NOISE_RANGES)
+    if "holes" in x:
+        if isinstance(x["holes"], bool) or not isinstance(x["holes"], int) or not 0 <= x["holes"] <= 100:
+            raise ParamError(f"parameter {where}.holes must be an integer in [0, 100], got {x['holes']!r}")
+        kw["holes"] = x["holes"]
+    if "extrinsic_m" in x:
+        kw["extrinsic_m"] = tuple(_vector(x["extrinsic_m"], f"{where}.extrinsic_m", 0.2))
+    if "extrinsic_rad" in x:
+        kw["extrinsic_rad"] = tuple(_vector(x["extrinsic_rad"], f"{where}.extrinsic_rad", 0.5))
+    return LidarNoise(**kw)

@@ -18,6 +18,7 @@ import numpy as np
 import abot_msgs_py as msgs
 from abot_msgs_py.profile import RobotProfile
 
+from .lidar import LidarConfig, Scan, SimLidar
 from .model import TIMESTEP_S, ModelConfig, actuator_ids, build_model
 from .person import HandScene, Person
 
@@ -57,6 +58,8 @@ class SimConfig:
     pushes: tuple[Push, ...] = ()
     # A person holding out a hand (person.py); the model must have been built with add_person.
     person: Person | None = None
+    # The robot's LiDAR (lidar.py); scans are taken with take_scans().
+    lidar: LidarConfig = field(default_factory=LidarConfig)
 
 
 @dataclass(frozen=True)
@@ -115,6 +118,10 @@ class Sim:
         self.hand = HandScene(self.model, self.data, cfg.person, PROFILE) if cfg.person is not None else None
         if self.hand is not None:
             mujoco.mj_forward(self.model, self.data)
+        if cfg.lidar.enabled and PROFILE.lidar is None:
+            raise ValueError(f"the LiDAR is enabled but {PROFILE.path} has no `lidar` section")
+        self.lidar = SimLidar(self.model, self.data, PROFILE.lidar, cfg.lidar, TICK_S) if cfg.lidar.enabled else None
+        self._scans: list[Scan] = []
 
     def _sensor_adr(self, name: str) -> int:
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, name)
@@ -234,7 +241,14 @@ class Sim:
         # new state so the LowState's IMU, foot forces and tau_est belong to the same instant as q.
         mujoco.mj_forward(self.model, self.data)
         self.tick += 1
+        if self.lidar is not None:
+            self._scans.extend(self.lidar.step(self.time_s))
         return self.lowstate()
+
+    def take_scans(self) -> list[Scan]:
+        """The LiDAR scans delivered since the last call (none without a LiDAR)."""
+        scans, self._scans = self._scans, []
+        return scans
 
     def _apply_pushes(self, step: int) -> None:
         force = np.zeros(3)

@@ -70,6 +70,27 @@ pub struct TrackingSpec {
     pub window_std: Vec<f64>,
 }
 
+/// A LiDAR memory encoder's grid (report §3.2.3): the memory it was trained on. The `lidar_memory`
+/// node refuses an encoder whose grid is not its own.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MemorySpec {
+    pub frames: usize,
+    pub resolution_m: f64,
+    /// The grid's extent in the heading frame, m: [min, max] along x, y and z.
+    pub x_m: [f64; 2],
+    pub y_m: [f64; 2],
+    pub z_m: [f64; 2],
+}
+
+impl MemorySpec {
+    /// Cells along (x, y, z).
+    pub fn shape(&self) -> [usize; 3] {
+        let n = |s: [f64; 2]| ((s[1] - s[0]) / self.resolution_m).round() as usize;
+        [n(self.x_m), n(self.y_m), n(self.z_m)]
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolicyContract {
@@ -91,6 +112,8 @@ pub struct PolicyContract {
     pub observation: Option<ObservationSpec>,
     #[serde(default)]
     pub tracking: Option<TrackingSpec>,
+    #[serde(default)]
+    pub memory: Option<MemorySpec>,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -219,6 +242,7 @@ impl PolicyContract {
             "tracking_flow_encoder" | "tracking_flow_velocity" | "tracking_vae_encoder" | "tracking_residual" => {
                 self.validate_tracking(n)?
             }
+            "lidar_memory_encoder" => self.validate_memory()?,
             other => return Err(field("kind", format!("unknown kind `{other}`"))),
         }
         Ok(JointMapping { to_urdf })
@@ -266,6 +290,31 @@ impl PolicyContract {
         let action = self.output("action")?;
         if action.len() != joints {
             return Err(field("outputs.action.shape", format!("{:?}: one action per joint ({joints})", action.shape)));
+        }
+        Ok(())
+    }
+
+    /// A LiDAR memory encoder: `memory` [1, frames, nz, ny, nx] (occupancy, newest frame first)
+    /// and `scan_age` [1, frames] in, `latent` [1, d] out.
+    fn validate_memory(&self) -> Result<(), ContractError> {
+        let m = self.memory.as_ref().ok_or_else(|| field("memory", "a LiDAR memory encoder needs one"))?;
+        if !(m.resolution_m.is_finite() && m.resolution_m > 0.0) || m.frames == 0 {
+            return Err(field("memory", format!("{m:?}")));
+        }
+        let [nx, ny, nz] = m.shape();
+        let want = [
+            ("memory", vec![1, m.frames, nz, ny, nx], false),
+            ("scan_age", vec![1, m.frames], false),
+        ];
+        for (role, shape, _) in want {
+            let spec = self.input(role)?;
+            if spec.shape != shape {
+                return Err(field(&format!("inputs.{role}.shape"), format!("{:?}, expected {shape:?}", spec.shape)));
+            }
+        }
+        let latent = self.output("latent")?;
+        if latent.shape.len() != 2 {
+            return Err(field("outputs.latent.shape", format!("{:?}, expected [1, d]", latent.shape)));
         }
         Ok(())
     }

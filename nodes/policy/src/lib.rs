@@ -6,7 +6,7 @@ pub mod contract;
 pub mod history;
 pub mod onnx;
 
-pub use contract::{ContractError, JointMapping, PolicyContract, TensorSpec, TermSpec};
+pub use contract::{ContractError, JointMapping, MemorySpec, PolicyContract, TensorSpec, TermSpec};
 pub use history::FrameHistory;
 pub use onnx::{find_onnxruntime, find_onnxruntime_in, read_contract, Engine, OnnxModel, PolicyError};
 

@@ -329,6 +329,11 @@ impl RobotModel {
                 return Err(format!("cameras.{name}: `{}` is not a link of the URDF", camera.link));
             }
         }
+        if let Some(lidar) = &p.lidar {
+            if !self.link_index.contains_key(&lidar.link) {
+                return Err(format!("lidar: `{}` is not a link of the URDF", lidar.link));
+            }
+        }
         Ok(())
     }
 
@@ -690,4 +695,18 @@ impl RobotModel {
         }
         out
     }
+}
+
+/// The pose of an odometry message (`pose.pose`: the child frame in the odometry frame); None when
+/// a value is not finite or the quaternion is far from unit length.
+pub fn pose_of(odom: &abot_msgs::nav_msgs::msg::Odometry) -> Option<Isometry3<f64>> {
+    let (p, o) = (&odom.pose.pose.position, &odom.pose.pose.orientation);
+    let values = [p.x, p.y, p.z, o.w, o.x, o.y, o.z];
+    if values.iter().any(|v| !v.is_finite()) || (o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z) < 0.5 {
+        return None;
+    }
+    Some(Isometry3::from_parts(
+        nalgebra::Translation3::new(p.x, p.y, p.z),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(o.w, o.x, o.y, o.z)),
+    ))
 }

@@ -26,6 +26,48 @@ pub struct RobotProfile {
     /// The cameras by name (`HandLandmarks.camera`); none when the section is absent.
     #[serde(default)]
     pub cameras: BTreeMap<String, Camera>,
+    /// The LiDAR; none when the section is absent.
+    #[serde(default)]
+    pub lidar: Option<Lidar>,
+}
+
+/// A spinning LiDAR on a URDF link: `channels` rings about the link's x axis, from `fov_deg` off
+/// the axis (the rim) to the axis, each swept through 360° in `horizontal_steps` steps per scan,
+/// `rate_hz` scans a second. Points are reported in the link's frame.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lidar {
+    pub link: String,
+    pub channels: u32,
+    pub horizontal_steps: u32,
+    pub rate_hz: f64,
+    pub fov_deg: f64,
+    /// [min, max] range of a return, m.
+    pub range_m: [f64; 2],
+}
+
+impl Lidar {
+    /// Points in a full scan.
+    pub fn points_per_scan(&self) -> usize {
+        self.channels as usize * self.horizontal_steps as usize
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        if self.channels == 0 || self.horizontal_steps == 0 {
+            return Err(format!("{} channels x {} steps", self.channels, self.horizontal_steps));
+        }
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
+            return Err(format!("rate_hz must be > 0, got {}", self.rate_hz));
+        }
+        if !(self.fov_deg.is_finite() && self.fov_deg > 0.0 && self.fov_deg <= 180.0) {
+            return Err(format!("fov_deg must be in (0, 180], got {}", self.fov_deg));
+        }
+        let [lo, hi] = self.range_m;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo < hi) {
+            return Err(format!("range_m must be [min, max] with 0 <= min < max, got {:?}", self.range_m));
+        }
+        Ok(())
+    }
 }
 
 /// A pinhole camera on a URDF link that looks along its x axis (y left, z up). Pixels: u to the
@@ -149,6 +191,9 @@ impl RobotProfile {
         self.command_envelope.validate().map_err(|e| format!("command_envelope.{e}"))?;
         for (name, camera) in &self.cameras {
             camera.validate().map_err(|e| format!("cameras.{name}: {e}"))?;
+        }
+        if let Some(lidar) = &self.lidar {
+            lidar.validate().map_err(|e| format!("lidar: {e}"))?;
         }
         for name in ["nominal", "lying"] {
             if !self.poses.contains_key(name) {

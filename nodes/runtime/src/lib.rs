@@ -14,6 +14,7 @@ pub mod params;
 pub mod pubsub;
 pub mod qos;
 pub mod rate;
+pub mod shm;
 pub mod realtime;
 pub mod ros_params;
 pub mod time;

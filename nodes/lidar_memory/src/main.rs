@@ -1,0 +1,312 @@
+//! lidar_memory node: the I/O shell around `LidarMemory`. Takes LiDAR scans over iceoryx2 shared
+//! memory (`msgs/shm.yaml`'s `lidar_scan`, from the sim or a driver) and `/odom`; per scan it
+//! publishes `/lidar/height_map` and, with an encoder, `/lidar/latent`; a downsampled copy of the
+//! scan goes out as `/lidar/points` (PointCloud2, for tools and the recorder) at its own rate, and
+//! `/lidar_memory/status` at 10 Hz.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use abot_msgs::abot_msgs::msg::{HeightMap, LidarLatent, LidarMemoryStatus};
+use abot_msgs::geometry_msgs::msg::{Point, Pose, Quaternion};
+use abot_msgs::nav_msgs::msg::Odometry;
+use abot_msgs::sensor_msgs::msg::{PointCloud2, PointField};
+use abot_msgs::time::{from_ros_time, to_ros_time};
+use abot_msgs::{shm, topics};
+use abot_policy::OnnxModel;
+use abot_runtime::node_main::{every_nth, NodeMain, Schedule, Tick};
+use abot_runtime::shm::{LidarPoint, ScanSubscriber};
+use abot_runtime::{run_node, DdsNode, Nanos, Parameters, Publisher, Subscription};
+use anyhow::{bail, Context, Result};
+use lidar_memory::{LidarMemory, MemoryConfig};
+use log::{error, info, warn};
+use nalgebra::Vector3;
+
+/// How long the scan service may be missing before it is reported as an error.
+const MISSING_GRACE_S: f64 = 2.0;
+
+struct Memory {
+    scans: ScanSubscriber,
+    odometry: Subscription<Odometry>,
+    status_pub: Publisher<LidarMemoryStatus>,
+    rate_hz: f64,
+    started: Option<Nanos>,
+    reported_missing: bool,
+    out: Outputs,
+}
+
+/// The core and what it publishes per scan.
+struct Outputs {
+    core: LidarMemory,
+    encoder: Option<Encoder>,
+    height_map: Publisher<HeightMap>,
+    latent: Publisher<LidarLatent>,
+    points: Publisher<PointCloud2>,
+    status: LidarMemoryStatus,
+    points_every: u64,
+    points_max: usize,
+    odom_frame: String,
+}
+
+struct Encoder {
+    model: OnnxModel,
+    name: String,
+    occupancy: Vec<f32>,
+    ages: Vec<f32>,
+}
+
+struct Config {
+    core: LidarMemory,
+    encoder: Option<Encoder>,
+    rate_hz: f64,
+    points_every: u64,
+    points_max: usize,
+    odom_frame: String,
+}
+
+fn load_encoder(path: &PathBuf, cfg: &MemoryConfig) -> Result<Encoder> {
+    let model = OnnxModel::load(path).with_context(|| format!("parameter `encoder`: {}", path.display()))?;
+    let spec = model.contract.memory.clone();
+    let ok = model.contract.kind == "lidar_memory_encoder"
+        && spec.as_ref().is_some_and(|m| {
+            m.frames == cfg.frames
+                && m.resolution_m == cfg.resolution_m
+                && m.x_m == cfg.x_m
+                && m.y_m == cfg.y_m
+                && m.z_m == cfg.z_m
+        });
+    if !ok {
+        bail!(
+            "parameter `encoder`: {} is a `{}` model for the memory {:?}, not this node's {} frames of {} m over x {:?}, y {:?}, z {:?}",
+            path.display(),
+            model.contract.kind,
+            spec,
+            cfg.frames,
+            cfg.resolution_m,
+            cfg.x_m,
+            cfg.y_m,
+            cfg.z_m
+        );
+    }
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    Ok(Encoder { model, name, occupancy: Vec::new(), ages: Vec::new() })
+}
+
+impl NodeMain for Memory {
+    const NAME: &'static str = "lidar_memory";
+    type Config = Config;
+
+    fn configure(p: &mut Parameters) -> Result<Config> {
+        let model = p.robot()?;
+        let memory: MemoryConfig = p.get("memory", MemoryConfig::default())?;
+        let encoder_path: String = p.get("encoder", String::new())?;
+        let points_hz = p.get_in_range("points_rate_hz", topics::LIDAR_POINTS.rate_hz.unwrap_or(2.0), 0.0, 50.0)?;
+        let points_max = p.get_in_range("points_max", 8000.0, 100.0, 200_000.0)? as usize;
+        let lidar = model.profile().lidar.clone().context("the robot profile has no `lidar` section")?;
+        let mount = model.link_pose(&model.nominal_pose(), &lidar.link)?;
+        // A scan of more points than the LiDAR makes is not one of its scans.
+        let core = LidarMemory::new(memory.clone(), mount, &lidar.link, lidar.points_per_scan())
+            .map_err(|e| anyhow::anyhow!("parameter `memory`: {e}"))?;
+        let encoder = if encoder_path.is_empty() {
+            None
+        } else {
+            Some(load_encoder(&PathBuf::from(&encoder_path), &memory)?)
+        };
+        // 0: no point clouds. Else every n-th scan.
+        let points_every = if points_hz > 0.0 { (lidar.rate_hz / points_hz).round().max(1.0) as u64 } else { 0 };
+        Ok(Config {
+            core,
+            encoder,
+            rate_hz: model.profile().rates.decision_hz,
+            points_every,
+            points_max,
+            odom_frame: p.frames().odom.clone(),
+        })
+    }
+
+    fn connect(c: Config, node: &mut DdsNode) -> Result<Self> {
+        let domain = abot_runtime::dds::domain_id_from_env()?;
+        let scans = ScanSubscriber::new(&shm::LIDAR_SCAN, domain, "lidar_memory")?;
+        let status =
+            LidarMemoryStatus { scan_source: scans.service().to_string(), scan_age_s: -1.0, ..Default::default() };
+        info!("scans from iceoryx2 service {}", scans.service());
+        Ok(Memory {
+            scans,
+            odometry: Subscription::on(node, topics::ODOM, 20)?,
+            status_pub: Publisher::on(node, topics::LIDAR_MEMORY_STATUS)?,
+            rate_hz: c.rate_hz,
+            started: None,
+            reported_missing: false,
+            out: Outputs {
+                core: c.core,
+                encoder: c.encoder,
+                height_map: Publisher::on(node, topics::HEIGHT_MAP)?,
+                latent: Publisher::on(node, topics::LIDAR_LATENT)?,
+                points: Publisher::on(node, topics::LIDAR_POINTS)?,
+                status,
+                points_every: c.points_every,
+                points_max: c.points_max,
+                odom_frame: c.odom_frame,
+            },
+        })
+    }
+
+    fn schedule(&self, _sim_clock: bool) -> Schedule {
+        Schedule::Rate(self.rate_hz)
+    }
+
+    fn tick(&mut self, tick: &Tick) {
+        let started = *self.started.get_or_insert(tick.now);
+        let core = &mut self.out.core;
+        self.odometry.for_each(|odom| match abot_robot::pose_of(&odom) {
+            Some(pose) => {
+                core.on_odometry(from_ros_time(&odom.header.stamp) as f64 * 1e-9, pose);
+                Ok(())
+            }
+            None => Err("a non-finite pose".into()),
+        });
+        // Each scan is read where it lies in shared memory (zero copy), then handed back.
+        let out = &mut self.out;
+        let polled = self.scans.poll(|header, points| {
+            out.on_scan(header.stamp_ns, header.frame(), LidarPoint::as_xyz(points));
+        });
+        if let Err(e) = polled {
+            error!("{e}");
+        }
+        self.check_source(tick.now, started);
+        if tick.every(every_nth(self.rate_hz, &topics::LIDAR_MEMORY_STATUS)) {
+            let mut status = self.out.status.clone();
+            status.header.stamp = to_ros_time(tick.now);
+            status.source_connected = self.scans.connected();
+            status.frames = self.out.core.len() as u32;
+            status.scan_age_s = self.out.core.newest_scan().map_or(-1.0, |t| tick.now as f64 * 1e-9 - t);
+            status.inputs = vec![self.odometry.stats()];
+            self.status_pub.publish(status);
+        }
+    }
+}
+
+impl Outputs {
+    fn on_scan(&mut self, stamp_ns: i64, frame: &str, points: &[[f32; 3]]) {
+        let t = stamp_ns as f64 * 1e-9;
+        let start = Instant::now();
+        let result = self.core.on_scan(t, frame, points);
+        let stats = match result {
+            Ok(stats) => stats,
+            Err(why) => {
+                self.status.rejected += 1;
+                self.status.last_rejection = why.to_string();
+                warn!("refused a scan ({} so far): {why}", self.status.rejected);
+                return;
+            }
+        };
+        let map = self.core.height_map(t).expect("a scan was just taken");
+        self.status.update_ms_last = start.elapsed().as_secs_f64() * 1e3;
+        self.status.scans += 1;
+        self.status.points_last = stats.points as u32;
+        self.status.voxels_last = stats.voxels as u32;
+        self.height_map.publish(height_map_msg(&map, stamp_ns, &self.odom_frame, self.core.config()));
+        if let Some(encoder) = &mut self.encoder {
+            let start = Instant::now();
+            self.core.tensor(t, &mut encoder.occupancy, &mut encoder.ages);
+            let out = encoder.model.run(&[("memory", &encoder.occupancy), ("scan_age", &encoder.ages)]);
+            self.status.encoder_ms_last = start.elapsed().as_secs_f64() * 1e3;
+            match out {
+                Ok(mut outputs) => {
+                    let mut msg = LidarLatent { model: encoder.name.clone(), ..Default::default() };
+                    msg.header.stamp = to_ros_time(stamp_ns);
+                    msg.header.frame_id = self.odom_frame.clone();
+                    msg.latent = outputs.remove("latent").unwrap_or_default();
+                    self.latent.publish(msg);
+                }
+                Err(e) => error!("encoder: {e}"),
+            }
+        }
+        if self.points_every > 0 && self.status.scans.is_multiple_of(self.points_every) {
+            self.points.publish(point_cloud(points, stamp_ns, frame, self.points_max));
+        }
+    }
+}
+
+impl Memory {
+    /// Says once, by name, that the scan service is missing, and once that it came.
+    fn check_source(&mut self, now: Nanos, started: Nanos) {
+        let connected = self.scans.connected();
+        if !connected && !self.reported_missing && (now - started) as f64 * 1e-9 > MISSING_GRACE_S {
+            self.reported_missing = true;
+            let why = self.scans.last_error.clone().unwrap_or_else(|| "no publisher".into());
+            error!(
+                "no LiDAR scans: iceoryx2 service `{}` is missing ({why}); is the LiDAR driver running (the sim's `lidar.enabled`)? Retrying.",
+                self.scans.service()
+            );
+        } else if connected && self.reported_missing {
+            self.reported_missing = false;
+            info!("LiDAR scans on iceoryx2 service `{}` now", self.scans.service());
+        }
+    }
+}
+
+fn height_map_msg(map: &lidar_memory::HeightMap, stamp_ns: i64, frame: &str, cfg: &MemoryConfig) -> HeightMap {
+    let mut msg = HeightMap {
+        resolution: map.resolution,
+        size_x: map.nx as u32,
+        size_y: map.ny as u32,
+        elevation: map.elevation.clone(),
+        confidence: map.confidence.clone(),
+        age: map.age.clone(),
+        frames: map.frames as u32,
+        ego_motion: cfg.ego_motion,
+        ..Default::default()
+    };
+    msg.header.stamp = to_ros_time(stamp_ns);
+    msg.header.frame_id = frame.to_string();
+    // The map's centre, in the odometry frame.
+    let half = Vector3::new(
+        map.x0 as f64 + map.nx as f64 * map.resolution as f64 / 2.0,
+        map.y0 as f64 + map.ny as f64 * map.resolution as f64 / 2.0,
+        0.0,
+    );
+    let centre = map.heading * nalgebra::Point3::from(half);
+    let q = map.heading.rotation;
+    msg.pose = Pose {
+        position: Point { x: centre.x, y: centre.y, z: centre.z },
+        orientation: Quaternion { x: q.i, y: q.j, z: q.k, w: q.w },
+    };
+    msg
+}
+
+/// A `PointCloud2` of x, y, z float32 (little-endian) of at most `max` of the points (every k-th).
+fn point_cloud(points: &[[f32; 3]], stamp_ns: i64, frame: &str, max: usize) -> PointCloud2 {
+    let stride = points.len().div_ceil(max.max(1)).max(1);
+    let mut data = Vec::with_capacity(points.len() / stride * 12 + 12);
+    for p in points.iter().step_by(stride) {
+        for v in p {
+            data.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let n = (data.len() / 12) as u32;
+    let field = |name: &str, offset: u32| PointField {
+        name: name.into(),
+        offset,
+        datatype: PointField::FLOAT32,
+        count: 1,
+    };
+    let mut msg = PointCloud2 {
+        height: 1,
+        width: n,
+        fields: vec![field("x", 0), field("y", 4), field("z", 8)],
+        is_bigendian: false,
+        point_step: 12,
+        row_step: 12 * n,
+        data,
+        is_dense: true,
+        ..Default::default()
+    };
+    msg.header.stamp = to_ros_time(stamp_ns);
+    msg.header.frame_id = frame.to_string();
+    msg
+}
+
+fn main() -> std::process::ExitCode {
+    run_node::<Memory>()
+}
