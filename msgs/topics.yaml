@@ -42,6 +42,7 @@
 - {key: robot_description, name: /robot_description, type: std_msgs/String, qos: latched, foreign: false, rate_hz: null}
 - {key: clock, name: /clock, type: rosgraph_msgs/Clock, qos: sensor, foreign: false, rate_hz: 200}
 - {key: sim_hand, name: /sim/hand, type: geometry_msgs/PointStamped, qos: sensor, foreign: false, rate_hz: 200}
+- {key: sim_terrain, name: /sim/terrain, type: abot_msgs/HeightMap, qos: latched, foreign: false, rate_hz: null}
 - {key: ground_truth, name: /sim/ground_truth, type: nav_msgs/Odometry, qos: sensor, foreign: false, rate_hz: 200}
 - {key: ping, name: /ping, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}
 - {key: pong, name: /pong, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}

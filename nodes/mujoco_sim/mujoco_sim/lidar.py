@@ -207,3 +207,37 @@ class SimLidar:
         due = [scan for at, scan in self._pending if at <= t_s + 1e-9]
         self._pending = [(at, scan) for at, scan in self._pending if at > t_s + 1e-9]
         return due
+
+
+@dataclass(frozen=True)
+class TerrainTruth:
+    """The scene's true surface heights on a grid (ground truth, for grading the robot's height
+    map): cell (i, j) at index i + j * nx, its centre at (x0 + (i + 0.5) res, y0 + (j + 0.5) res)."""
+
+    x0: float
+    y0: float
+    resolution: float
+    nx: int
+    ny: int
+    elevation: np.ndarray  # (ny, nx) float32, m; NaN where nothing is below
+
+
+def terrain_truth(
+    model: mujoco.MjModel, data: mujoco.MjData, x: tuple[float, float], y: tuple[float, float], res: float
+) -> TerrainTruth:
+    """Heights of the highest static surface (the robot and the person excluded) under each cell
+    centre, by a ray straight down from above."""
+    nx, ny = round((x[1] - x[0]) / res), round((y[1] - y[0]) / res)
+    group = np.ones(6, dtype=np.uint8)
+    group[ROBOT_GEOM_GROUP] = 0
+    top = 50.0
+    down = np.array([0.0, 0.0, -1.0])
+    geomid = np.zeros(1, dtype=np.int32)
+    out = np.full((ny, nx), np.nan, dtype=np.float32)
+    for j in range(ny):
+        for i in range(nx):
+            origin = np.array([x[0] + (i + 0.5) * res, y[0] + (j + 0.5) * res, top])
+            dist = mujoco.mj_ray(model, data, origin, down, group, 1, -1, geomid)
+            if dist >= 0:
+                out[j, i] = top - dist
+    return TerrainTruth(x[0], y[0], res, nx, ny, out)

@@ -23,6 +23,7 @@ from cyclonedds.util import duration
 
 from abot_msgs_py import shm, topics
 
+from .lidar import terrain_truth
 from .params import NodeParams
 from .sim import TICK_S, Sim
 
@@ -35,6 +36,9 @@ CLOCK, GROUND_TRUTH = topics.CLOCK, topics.GROUND_TRUTH
 LOWSTATE, LOWCMD = topics.TUTU_LOWSTATE, topics.TUTU_LOWCMD
 # With a person in the scene: the cameras' hand detections, and where the hand truly is.
 HAND_LANDMARKS, SIM_HAND = topics.HAND_LANDMARKS, topics.SIM_HAND
+# With the LiDAR: the scene's true heights, once (latched), for grading the robot's height map.
+SIM_TERRAIN = topics.SIM_TERRAIN
+TERRAIN_X_M, TERRAIN_Y_M, TERRAIN_RES_M = (-3.0, 12.0), (-2.0, 2.0), 0.025
 PointStamped = SIM_HAND.msg_type()
 
 Clock = CLOCK.msg_type()
@@ -104,6 +108,9 @@ class SimNode:
         self.w_truth = self._writer(GROUND_TRUTH)
         self.w_state = self._writer(LOWSTATE)
         self.scans = ScanPublisher(shm.LIDAR_SCAN.service(domain), sim.lidar) if sim.lidar is not None else None
+        if sim.lidar is not None:
+            self.w_terrain = self._writer(SIM_TERRAIN)
+            self.w_terrain.write(self._terrain())
         if sim.hand is not None:
             self.w_landmarks = self._writer(HAND_LANDMARKS)
             self.w_hand = self._writer(SIM_HAND)
@@ -144,6 +151,18 @@ class SimNode:
             hand.detect(t, stamp)
         for msg in hand.due(t):
             self.w_landmarks.write(msg)
+
+    def _terrain(self):
+        truth = terrain_truth(self.sim.model, self.sim.data, TERRAIN_X_M, TERRAIN_Y_M, TERRAIN_RES_M)
+        msg = SIM_TERRAIN.msg_type()()
+        msg.header.frame_id = "world"
+        msg.pose.position.x = truth.x0 + truth.nx * truth.resolution / 2
+        msg.pose.position.y = truth.y0 + truth.ny * truth.resolution / 2
+        msg.pose.orientation.w = 1.0
+        msg.resolution, msg.size_x, msg.size_y = truth.resolution, truth.nx, truth.ny
+        msg.elevation = [float(v) for v in truth.elevation.ravel()]
+        msg.frames = 1
+        return msg
 
     def _in_dropout(self, stamp) -> bool:
         """Inside the fault-injection window of ``lowstate_dropout``."""

@@ -1,0 +1,253 @@
+//! The LiDAR memory through the graph in lockstep (launch_configs/sim_terrain.yaml): the sim's LiDAR
+//! sends its scans over iceoryx2 shared memory, `lidar_memory` makes the height map. Graded
+//! against `/sim/terrain` (the scene's true heights) and `/sim/ground_truth`, which no node of the
+//! graph reads.
+
+use std::sync::Mutex;
+use std::time::Duration;
+
+use abot_integration::graph::{start_standing, GraphRun, Observer};
+use abot_msgs::abot_msgs::msg::{HeightMap, LidarLatent, LidarMemoryStatus};
+use abot_msgs::nav_msgs::msg::Odometry;
+use abot_msgs::sensor_msgs::msg::PointCloud2;
+use abot_msgs::topics;
+use abot_runtime::time::{from_ros_time, Nanos};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+
+const SEC: Nanos = 1_000_000_000;
+const WALL: Duration = Duration::from_secs(240);
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// sim_terrain.yaml with `sim` merged into the sim's params and `memory` into lidar_memory's,
+/// under runs/ where the launcher finds the project.
+fn config(tag: &str, sim: serde_json::Value, memory: serde_json::Value) -> String {
+    let root = abot_integration::root();
+    let text = std::fs::read_to_string(root.join("launch_configs/sim_terrain.yaml")).unwrap();
+    let mut config: serde_yaml::Value = serde_yaml::from_str(&text).unwrap();
+    for (node, extra) in [("mujoco_sim", sim), ("lidar_memory", memory)] {
+        let entry = config["nodes"].as_sequence_mut().unwrap().iter_mut().find(|n| n["name"] == node).unwrap();
+        for (key, value) in extra.as_object().unwrap() {
+            entry["params"][key.as_str()] = serde_yaml::to_value(value).unwrap();
+        }
+    }
+    std::fs::create_dir_all(root.join("runs")).unwrap();
+    let path = root.join(format!("runs/test-lidar-{}-{tag}.yaml", std::process::id()));
+    std::fs::write(&path, serde_yaml::to_string(&config).unwrap()).unwrap();
+    path.display().to_string()
+}
+
+fn pose(p: &abot_msgs::geometry_msgs::msg::Pose) -> Isometry3<f64> {
+    let o = &p.orientation;
+    Isometry3::from_parts(
+        Translation3::new(p.position.x, p.position.y, p.position.z),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(o.w, o.x, o.y, o.z)),
+    )
+}
+
+/// The centre of cell (i, j) of a height map in the map's own frame.
+fn cell_centre(map: &HeightMap, i: usize, j: usize) -> Point3<f64> {
+    let r = map.resolution as f64;
+    Point3::new(
+        (i as f64 + 0.5) * r - map.size_x as f64 * r / 2.0,
+        (j as f64 + 0.5) * r - map.size_y as f64 * r / 2.0,
+        0.0,
+    )
+}
+
+/// The true height under world (x, y): the sim's `/sim/terrain` (world frame, no rotation).
+fn true_height(terrain: &HeightMap, x: f64, y: f64) -> Option<f64> {
+    let local = pose(&terrain.pose).inverse_transform_point(&Point3::new(x, y, 0.0));
+    let r = terrain.resolution as f64;
+    let i = (local.x / r + terrain.size_x as f64 / 2.0).floor();
+    let j = (local.y / r + terrain.size_y as f64 / 2.0).floor();
+    if i < 0.0 || j < 0.0 || i >= terrain.size_x as f64 || j >= terrain.size_y as f64 {
+        return None;
+    }
+    let v = terrain.elevation[i as usize + j as usize * terrain.size_x as usize];
+    (!v.is_nan()).then_some(v as f64)
+}
+
+/// Height errors of a map, m, split into every seen cell and those under the robot (within its
+/// 0.7 m x 0.4 m footprint): each cell put in the world through the odometry and the true pose at
+/// the map's stamp.
+fn grade(map: &HeightMap, terrain: &HeightMap, odom: &[Odometry], obs: &Observer) -> Option<(Vec<f64>, Vec<f64>)> {
+    let t = from_ros_time(&map.header.stamp);
+    let odom = odom.iter().min_by_key(|o| (from_ros_time(&o.header.stamp) - t).abs())?;
+    let truth = obs.truth.iter().min_by_key(|s| (s.time - t).abs())?;
+    if (from_ros_time(&odom.header.stamp) - t).abs() > 30_000_000 || (truth.time - t).abs() > 10_000_000 {
+        return None;
+    }
+    let true_base = Isometry3::from_parts(Translation3::from(truth.position), truth.orientation);
+    let world_from_odom = true_base * abot_robot::pose_of(odom)?.inverse();
+    let map_pose = pose(&map.pose);
+    let (mut all, mut under) = (Vec::new(), Vec::new());
+    for j in 0..map.size_y as usize {
+        for i in 0..map.size_x as usize {
+            let e = map.elevation[i + j * map.size_x as usize];
+            if e.is_nan() {
+                continue;
+            }
+            let mut p = map_pose * cell_centre(map, i, j);
+            p.z = e as f64;
+            let w = world_from_odom * p;
+            let Some(h) = true_height(terrain, w.x, w.y) else { continue };
+            let err = (w.z - h).abs();
+            all.push(err);
+            let b = true_base.inverse_transform_point(&w);
+            if b.x.abs() < 0.35 && b.y.abs() < 0.2 {
+                under.push(err);
+            }
+        }
+    }
+    Some((all, under))
+}
+
+fn spread(v: &mut [f64]) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+    (mean, v.get(v.len() * 9 / 10).copied().unwrap_or(f64::NAN))
+}
+
+struct Walk {
+    maps: Vec<HeightMap>,
+    status: Option<LidarMemoryStatus>,
+    latents: Vec<LidarLatent>,
+    clouds: Vec<PointCloud2>,
+    terrain: HeightMap,
+    odom: Vec<Odometry>,
+}
+
+/// Stands, then walks `seconds` at `vx` (0: keeps standing), collecting the LiDAR memory's output.
+fn walk(graph: &mut GraphRun, obs: &mut Observer, vx: f64, seconds: f64) -> Walk {
+    let mut maps_sub = obs.subscription(topics::HEIGHT_MAP);
+    let mut status_sub = obs.subscription(topics::LIDAR_MEMORY_STATUS);
+    let mut latent_sub = obs.subscription(topics::LIDAR_LATENT);
+    let mut cloud_sub = obs.subscription(topics::LIDAR_POINTS);
+    let mut terrain_sub = obs.subscription(topics::SIM_TERRAIN);
+    if vx != 0.0 {
+        obs.command("walk", 0);
+    }
+    let end = obs.sim_time() + (seconds * 1e9) as Nanos;
+    let mut out = Walk {
+        maps: Vec::new(),
+        status: None,
+        latents: Vec::new(),
+        clouds: Vec::new(),
+        terrain: HeightMap::default(),
+        odom: Vec::new(),
+    };
+    while obs.sim_time() < end {
+        let until = (obs.sim_time() + SEC / 5).min(end);
+        obs.drive(vx, 0.0, 0.0, until, WALL);
+        out.maps.extend(maps_sub.drain());
+        out.latents.extend(latent_sub.drain());
+        out.clouds.extend(cloud_sub.drain());
+        if let Some(s) = status_sub.take_latest() {
+            out.status = Some(s);
+        }
+        if let Some(t) = terrain_sub.take_latest() {
+            out.terrain = t;
+        }
+    }
+    obs.poll();
+    out.odom = obs.odometry.clone();
+    assert!(out.terrain.size_x > 0, "no /sim/terrain\n{}", graph.dump());
+    out
+}
+
+#[test]
+fn the_height_map_shows_the_stairs_ahead_within_centimetres() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = start_standing(&config("stairs", serde_json::json!({}), serde_json::json!({})));
+    let w = walk(&mut graph, &mut obs, 0.0, 2.0);
+    let status = w.status.clone().expect("a /lidar_memory/status");
+    assert!(status.source_connected && status.scans >= 15 && status.rejected == 0, "{status:?}");
+    assert_eq!(status.frames, 8, "{status:?}");
+    let (mut all, mut under) = (Vec::new(), Vec::new());
+    for map in w.maps.iter().skip(8) {
+        let (a, u) = grade(map, &w.terrain, &w.odom, &obs).expect("odometry and truth at the map's stamp");
+        all.extend(a);
+        under.extend(u);
+    }
+    let seen = w.maps.last().unwrap().elevation.iter().filter(|e| !e.is_nan()).count();
+    let ((mean, p90), (mean_under, p90_under)) = (spread(&mut all), spread(&mut under));
+    println!(
+        "standing 1 m before stairs_up level 3: {} maps, {seen} cells seen; error mean {:.1} mm, P90 {:.1} mm; under the robot {} cells, mean {:.1} mm, P90 {:.1} mm; update {:.2} ms, encoder {:.2} ms",
+        w.maps.len(),
+        mean * 1e3,
+        p90 * 1e3,
+        under.len(),
+        mean_under * 1e3,
+        p90_under * 1e3,
+        status.update_ms_last,
+        status.encoder_ms_last
+    );
+    assert!(w.maps.len() >= 15, "{} maps", w.maps.len());
+    assert!(p90 < 0.03, "P90 {p90}");
+    // The stairs: some cell ahead is at least two steps up.
+    let last = w.maps.last().unwrap();
+    // The stairs, in the odometry frame's heights: two steps up (0.33 m) above the ground in view.
+    let seen = last.elevation.iter().filter(|e| !e.is_nan());
+    let (lowest, highest) = seen.fold((f32::MAX, f32::MIN), |(lo, hi), &e| (lo.min(e), hi.max(e)));
+    assert!(highest - lowest > 0.3, "cells from {lowest} to {highest}");
+    assert!(!w.latents.is_empty() && w.latents[0].latent.len() == 64, "{} latents", w.latents.len());
+    assert!(!w.clouds.is_empty() && w.clouds[0].width > 1000, "{} clouds", w.clouds.len());
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
+#[test]
+fn bad_scans_are_refused_and_counted_and_a_stopped_lidar_ages_the_memory() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // Each fault once, after the robot stands (about 3.5 s); the LiDAR off from 5.5 s to 7 s.
+    let lidar = serde_json::json!({"enabled": true, "nan_at_s": 4.0, "empty_at_s": 4.5, "oversized_at_s": 5.0, "stop": [5.5, 7.0]});
+    let (mut graph, mut obs) = start_standing(&config("faults", serde_json::json!({"lidar": lidar}), serde_json::json!({})));
+    let start = obs.sim_time();
+    let mut status_sub = obs.subscription(topics::LIDAR_MEMORY_STATUS);
+    let mut during_stop = None;
+    let mut last = None;
+    assert!(obs.wait_until(WALL, |o| {
+        if let Some(s) = status_sub.take_latest() {
+            let t = o.sim_time();
+            if (6_800_000_000..7_000_000_000).contains(&t) {
+                during_stop = Some(s.clone());
+            }
+            last = Some(s);
+        }
+        o.sim_time() > 8 * SEC
+    }));
+    let last = last.expect("a status");
+    let stopped = during_stop.expect("a status while the LiDAR was off");
+    println!("after the faults: {last:?}\nwhile stopped: scan age {:.2} s", stopped.scan_age_s);
+    assert_eq!(last.rejected, 3, "NaN, empty and oversized scans: {last:?}");
+    assert!(stopped.scan_age_s > 1.0, "the newest scan ages while the LiDAR is off: {stopped:?}");
+    assert!(last.scan_age_s < 0.3, "scans again after: {last:?}");
+    // The robot kept standing through it all.
+    let fell = obs.truth.iter().filter(|s| s.time > start).any(abot_metrics::is_fall);
+    assert!(!fell);
+    graph.collect_output();
+    for what in ["non-finite", "an empty scan", "more than the"] {
+        assert!(graph.output.iter().any(|l| l.contains(what)), "no log line naming `{what}`\n{}", graph.dump());
+    }
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
+#[test]
+fn a_missing_scan_service_is_named() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // No LiDAR in the sim: nobody creates the shared-memory service.
+    let mut graph = GraphRun::start(&config("missing", serde_json::json!({"lidar": {"enabled": false}}), serde_json::json!({})));
+    let domain = graph.lease.domain;
+    let line = graph.wait_for("no LiDAR scans", Duration::from_secs(60));
+    assert!(line.contains(&format!("abot/domain{domain}/lidar/scan")), "{line}");
+    let mut obs = Observer::new(domain);
+    let mut status_sub = obs.subscription(topics::LIDAR_MEMORY_STATUS);
+    let mut status = None;
+    assert!(obs.wait_until(Duration::from_secs(30), |_| {
+        status = status_sub.take_latest().or(status.take());
+        status.is_some()
+    }));
+    let status = status.unwrap();
+    assert!(!status.source_connected && status.scans == 0, "{status:?}");
+    assert!(graph.stop(), "{}", graph.dump());
+}
