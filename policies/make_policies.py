@@ -120,7 +120,10 @@ SEEDS = {
 # default (nodes/lidar_memory: 5 cm voxels over x [-1.0, 1.6], y [-0.8, 0.8], z [-1.2, 1.2] m of the
 # heading frame); the node refuses an encoder made for another grid.
 LIDAR_MEMORY = {"frames": 8, "resolution_m": 0.05, "x_m": [-1.0, 1.6], "y_m": [-0.8, 0.8], "z_m": [-1.2, 1.2]}
-LIDAR_GRID = [round((hi - lo) / LIDAR_MEMORY["resolution_m"]) for lo, hi in (LIDAR_MEMORY[k] for k in ("z_m", "y_m", "x_m"))]
+LIDAR_GRID = [
+    round((hi - lo) / LIDAR_MEMORY["resolution_m"])
+    for lo, hi in (LIDAR_MEMORY[k] for k in ("z_m", "y_m", "x_m"))
+]
 LIDAR_LATENT = 64
 LIDAR_RATE_HZ = int(PROFILE.lidar.rate_hz)
 
@@ -394,7 +397,12 @@ def lidar_encoder_model() -> onnx.ModelProto:
     def conv(x: str, c_in: int, c_out: int, prefix: str) -> str:
         w = g.rng.standard_normal((c_out, c_in, 3, 3)) * math.sqrt(2.0 / (c_in * 9))
         b = g.rng.standard_normal(c_out) * 0.02
-        y = g.op("Conv", [x, g.const(w, f"{prefix}_w"), g.const(b, f"{prefix}_b")], strides=[2, 2], pads=[1, 1, 1, 1])
+        y = g.op(
+            "Conv",
+            [x, g.const(w, f"{prefix}_w"), g.const(b, f"{prefix}_b")],
+            strides=[2, 2],
+            pads=[1, 1, 1, 1],
+        )
         return g.op("Elu", [y], alpha=1.0)
 
     x = conv(conv(x, nz, 16, "conv0"), 16, 32, "conv1")

@@ -201,7 +201,8 @@ fn bad_scans_are_refused_and_counted_and_a_stopped_lidar_ages_the_memory() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // Each fault once, after the robot stands (about 3.5 s); the LiDAR off from 5.5 s to 7 s.
     let lidar = serde_json::json!({"enabled": true, "nan_at_s": 4.0, "empty_at_s": 4.5, "oversized_at_s": 5.0, "stop": [5.5, 7.0]});
-    let (mut graph, mut obs) = start_standing(&config("faults", serde_json::json!({"lidar": lidar}), serde_json::json!({})));
+    let (mut graph, mut obs) =
+        start_standing(&config("faults", serde_json::json!({"lidar": lidar}), serde_json::json!({})));
     let start = obs.sim_time();
     let mut status_sub = obs.subscription(topics::LIDAR_MEMORY_STATUS);
     let mut during_stop = None;
@@ -236,7 +237,8 @@ fn bad_scans_are_refused_and_counted_and_a_stopped_lidar_ages_the_memory() {
 fn a_missing_scan_service_is_named() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // No LiDAR in the sim: nobody creates the shared-memory service.
-    let mut graph = GraphRun::start(&config("missing", serde_json::json!({"lidar": {"enabled": false}}), serde_json::json!({})));
+    let mut graph =
+        GraphRun::start(&config("missing", serde_json::json!({"lidar": {"enabled": false}}), serde_json::json!({})));
     let domain = graph.lease.domain;
     let line = graph.wait_for("no LiDAR scans", Duration::from_secs(60));
     assert!(line.contains(&format!("abot/domain{domain}/lidar/scan")), "{line}");

@@ -64,7 +64,8 @@ struct ShmEntry {
 fn generate_shm(path: &Path) -> Result<String, String> {
     let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
     let entries: Vec<ShmEntry> = serde_yaml::from_str(&text).map_err(|e| e.to_string())?;
-    let mut out = String::from("/// The graph's shared-memory channels, declared once in `msgs/shm.yaml`.\npub mod shm {\n");
+    let mut out =
+        String::from("/// The graph's shared-memory channels, declared once in `msgs/shm.yaml`.\npub mod shm {\n");
     out.push_str("    pub use crate::ShmChannel;\n");
     let (mut keys, mut names) = (BTreeSet::new(), BTreeSet::new());
     for c in &entries {

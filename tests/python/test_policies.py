@@ -206,7 +206,9 @@ def test_onnxruntime_reproduces_the_reference_outputs():
     sessions: dict[Path, ort.InferenceSession] = {}
     cases = reference_cases()
     # The LiDAR encoder has no reference file (its input is 640 k values): see its own test.
-    with_cases = {p for p in MODELS if p.name != "policy_wrong_joint.onnx" and p.parent.name != "lidar_random"}
+    with_cases = {
+        p for p in MODELS if p.name != "policy_wrong_joint.onnx" and p.parent.name != "lidar_random"
+    }
     assert {p for p, _ in cases} == with_cases
     for path, case in cases:
         sess = sessions.setdefault(path, session(path))
@@ -283,7 +285,9 @@ def test_the_lidar_encoder_takes_the_memory_grid_it_declares():
     path = POLICIES / "lidar_random" / "encoder.onnx"
     contract = contract_of(load(path))
     memory = contract["memory"]
-    cells = [round((hi - lo) / memory["resolution_m"]) for lo, hi in (memory[k] for k in ("z_m", "y_m", "x_m"))]
+    cells = [
+        round((hi - lo) / memory["resolution_m"]) for lo, hi in (memory[k] for k in ("z_m", "y_m", "x_m"))
+    ]
     assert contract["inputs"]["memory"]["shape"] == [1, memory["frames"], *cells]
     assert contract["inputs"]["scan_age"]["shape"] == [1, memory["frames"]]
     rng = np.random.default_rng(0)

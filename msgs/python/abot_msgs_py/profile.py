@@ -283,7 +283,9 @@ def _lidar(lidar: Any) -> Lidar:
         raise ValueError(f"lidar.fov_deg must be in (0, 180], got {fov_deg}")
     span = lidar.get("range_m")
     ok = isinstance(span, list) and len(span) == 2
-    ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in span)
+    ok = ok and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in span
+    )
     if not (ok and 0.0 <= span[0] < span[1]):
         raise ValueError(f"lidar.range_m must be [min, max] with 0 <= min < max, got {span!r}")
     return Lidar(

@@ -227,10 +227,6 @@ impl HeightMap {
 
     /// The heading-frame centre of cell (i, j).
     pub fn centre(&self, i: usize, j: usize) -> Point3<f32> {
-        Point3::new(
-            self.x0 + (i as f32 + 0.5) * self.resolution,
-            self.y0 + (j as f32 + 0.5) * self.resolution,
-            0.0,
-        )
+        Point3::new(self.x0 + (i as f32 + 0.5) * self.resolution, self.y0 + (j as f32 + 0.5) * self.resolution, 0.0)
     }
 }

@@ -147,7 +147,12 @@ pub struct LidarMemory {
 impl LidarMemory {
     /// `lidar_in_base`: the LiDAR link in the base frame (the URDF); `frame_id`: its link name;
     /// `max_points`: the most points a scan may have (a bigger one is refused).
-    pub fn new(cfg: MemoryConfig, lidar_in_base: Isometry3<f64>, frame_id: &str, max_points: usize) -> Result<Self, String> {
+    pub fn new(
+        cfg: MemoryConfig,
+        lidar_in_base: Isometry3<f64>,
+        frame_id: &str,
+        max_points: usize,
+    ) -> Result<Self, String> {
         cfg.validate()?;
         let scratch = Grid::new(&cfg);
         Ok(LidarMemory {
@@ -183,7 +188,8 @@ impl LidarMemory {
     /// Takes one odometry pose (base in the odometry frame at time t). Non-finite poses and ones
     /// not after the newest are ignored (returns false).
     pub fn on_odometry(&mut self, t: f64, pose: Isometry3<f64>) -> bool {
-        let finite = pose.translation.vector.iter().all(|v| v.is_finite()) && pose.rotation.coords.iter().all(|v| v.is_finite());
+        let finite =
+            pose.translation.vector.iter().all(|v| v.is_finite()) && pose.rotation.coords.iter().all(|v| v.is_finite());
         if !finite || !t.is_finite() || self.odometry.back().is_some_and(|o| t <= o.t) {
             return false;
         }

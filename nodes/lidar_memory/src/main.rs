@@ -4,7 +4,7 @@
 //! scan goes out as `/lidar/points` (PointCloud2, for tools and the recorder) at its own rate, and
 //! `/lidar_memory/status` at 10 Hz.
 
-use std::path::PathBuf;
+use std::path::Path;
 use std::time::Instant;
 
 use abot_msgs::abot_msgs::msg::{HeightMap, LidarLatent, LidarMemoryStatus};
@@ -64,7 +64,7 @@ struct Config {
     odom_frame: String,
 }
 
-fn load_encoder(path: &PathBuf, cfg: &MemoryConfig) -> Result<Encoder> {
+fn load_encoder(path: &Path, cfg: &MemoryConfig) -> Result<Encoder> {
     let model = OnnxModel::load(path).with_context(|| format!("parameter `encoder`: {}", path.display()))?;
     let spec = model.contract.memory.clone();
     let ok = model.contract.kind == "lidar_memory_encoder"
@@ -107,11 +107,8 @@ impl NodeMain for Memory {
         // A scan of more points than the LiDAR makes is not one of its scans.
         let core = LidarMemory::new(memory.clone(), mount, &lidar.link, lidar.points_per_scan())
             .map_err(|e| anyhow::anyhow!("parameter `memory`: {e}"))?;
-        let encoder = if encoder_path.is_empty() {
-            None
-        } else {
-            Some(load_encoder(&PathBuf::from(&encoder_path), &memory)?)
-        };
+        let encoder =
+            if encoder_path.is_empty() { None } else { Some(load_encoder(Path::new(&encoder_path), &memory)?) };
         // 0: no point clouds. Else every n-th scan.
         let points_every = if points_hz > 0.0 { (lidar.rate_hz / points_hz).round().max(1.0) as u64 } else { 0 };
         Ok(Config {
@@ -285,12 +282,8 @@ fn point_cloud(points: &[[f32; 3]], stamp_ns: i64, frame: &str, max: usize) -> P
         }
     }
     let n = (data.len() / 12) as u32;
-    let field = |name: &str, offset: u32| PointField {
-        name: name.into(),
-        offset,
-        datatype: PointField::FLOAT32,
-        count: 1,
-    };
+    let field =
+        |name: &str, offset: u32| PointField { name: name.into(), offset, datatype: PointField::FLOAT32, count: 1 };
     let mut msg = PointCloud2 {
         height: 1,
         width: n,

@@ -23,10 +23,7 @@ impl NaiveMemory {
     /// (i, j) -> highest point, m, in the heading frame.
     pub fn update(&mut self, base: &Isometry3<f64>, points: &[[f32; 3]]) -> HashMap<(i64, i64), f64> {
         let to_odom = base * self.lidar_in_base;
-        let frame = points
-            .iter()
-            .map(|p| to_odom * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            .collect();
+        let frame = points.iter().map(|p| to_odom * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
         self.frames.push_back(frame);
         while self.frames.len() > self.cfg.frames {
             self.frames.pop_front();

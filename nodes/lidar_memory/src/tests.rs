@@ -126,7 +126,10 @@ fn the_memory_keeps_its_frames_and_one_frame_forgets() {
         let (nx, ny, nz) = m.shape();
         assert_eq!(occupancy.len(), frames * nx * ny * nz);
         assert_eq!(ages.len(), frames);
-        assert!((ages[0] - 0.0).abs() < 1e-6 && (ages[frames - 1] - 0.1 * (frames - 1) as f32).abs() < 1e-5, "{ages:?}");
+        assert!(
+            (ages[0] - 0.0).abs() < 1e-6 && (ages[frames - 1] - 0.1 * (frames - 1) as f32).abs() < 1e-5,
+            "{ages:?}"
+        );
         for k in 0..frames {
             let ones = occupancy[k * nx * ny * nz..(k + 1) * nx * ny * nz].iter().filter(|&&v| v == 1.0).count();
             assert!(ones > 10, "frame {k}: {ones} voxels");

@@ -89,8 +89,12 @@ class SimLidar:
         self.rays = directions(lidar)
         self.period_s = 1.0 / (cfg.rate_hz or lidar.rate_hz)
         self.ticks_per_scan = round(self.period_s / tick_s)
-        if self.ticks_per_scan < 1 or not math.isclose(self.ticks_per_scan * tick_s, self.period_s, rel_tol=1e-9):
-            raise ValueError(f"a LiDAR scan period of {self.period_s} s is not a whole number of {tick_s} s ticks")
+        if self.ticks_per_scan < 1 or not math.isclose(
+            self.ticks_per_scan * tick_s, self.period_s, rel_tol=1e-9
+        ):
+            raise ValueError(
+                f"a LiDAR scan period of {self.period_s} s is not a whole number of {tick_s} s ticks"
+            )
         self.tick_s = tick_s
         self.rng = np.random.default_rng(cfg.seed)
         noise = cfg.noise
@@ -122,7 +126,11 @@ class SimLidar:
     def _new_sweep(self, t_s: float) -> None:
         noise = self.cfg.noise
         shift = self.rng.normal(0.0, noise.pose_sigma_m, 3) if noise.pose_sigma_m > 0 else np.zeros(3)
-        turn = _rotation(self.rng.normal(0.0, noise.pose_sigma_rad, 3)) if noise.pose_sigma_rad > 0 else np.eye(3)
+        turn = (
+            _rotation(self.rng.normal(0.0, noise.pose_sigma_rad, 3))
+            if noise.pose_sigma_rad > 0
+            else np.eye(3)
+        )
         self._jitter = (shift, turn)
         self._sweep_start_s = t_s
         self._hit[:] = False
@@ -151,7 +159,9 @@ class SimLidar:
         )
         dist = self._ray_dist[:n]
         self._dist[first:end] = dist.reshape(end - first, -1)
-        self._hit[first:end] = ((self._geomid[:n] >= 0) & (dist >= lo) & (dist <= hi)).reshape(end - first, -1)
+        self._hit[first:end] = ((self._geomid[:n] >= 0) & (dist >= lo) & (dist <= hi)).reshape(
+            end - first, -1
+        )
 
     def _finish(self, t_end_s: float) -> Scan:
         """The sweep's points, with the configured noise, dropout and holes."""

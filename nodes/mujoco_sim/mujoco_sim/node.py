@@ -13,7 +13,6 @@ import os
 import time
 
 import numpy as np
-
 from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.pub import DataWriter
@@ -107,7 +106,9 @@ class SimNode:
         self.w_clock = self._writer(CLOCK)
         self.w_truth = self._writer(GROUND_TRUTH)
         self.w_state = self._writer(LOWSTATE)
-        self.scans = ScanPublisher(shm.LIDAR_SCAN.service(domain), sim.lidar) if sim.lidar is not None else None
+        self.scans = (
+            ScanPublisher(shm.LIDAR_SCAN.service(domain), sim.lidar) if sim.lidar is not None else None
+        )
         if sim.lidar is not None:
             self.w_terrain = self._writer(SIM_TERRAIN)
             self.w_terrain.write(self._terrain())

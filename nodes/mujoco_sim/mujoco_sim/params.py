@@ -14,8 +14,8 @@ from typing import Any
 
 import yaml
 
-from .model import DEFAULT_URDF
 from .lidar import LidarConfig, LidarNoise
+from .model import DEFAULT_URDF
 from .person import Detector, Person
 from .sim import PROFILE, TICK_S, UNITREE_FOOT_NAMES, UNITREE_JOINT_ORDER, Push
 from .terrain import check_scene
@@ -376,7 +376,9 @@ def _lidar(x: dict) -> LidarConfig:
         rate = _number(x["rate_hz"], f"{where}.rate_hz")
         ticks = (1.0 / rate) / TICK_S if rate > 0 else 0.0
         if not (0.0 < rate <= 50.0 and abs(ticks - round(ticks)) < 1e-9):
-            raise ParamError(f"parameter {where}.rate_hz must be in (0, 50] and divide the motor rate, got {rate}")
+            raise ParamError(
+                f"parameter {where}.rate_hz must be in (0, 50] and divide the motor rate, got {rate}"
+            )
         kw["rate_hz"] = rate
     if "seed" in x:
         if isinstance(x["seed"], bool) or not isinstance(x["seed"], int):
@@ -387,7 +389,9 @@ def _lidar(x: dict) -> LidarConfig:
     if x.get("stop") is not None:
         w = [_number(v, f"{where}.stop") for v in x["stop"]] if isinstance(x["stop"], list) else []
         if len(w) != 2 or not 0.0 <= w[0] < w[1]:
-            raise ParamError(f"parameter {where}.stop must be [start, end] s with 0 <= start < end, got {x['stop']!r}")
+            raise ParamError(
+                f"parameter {where}.stop must be [start, end] s with 0 <= start < end, got {x['stop']!r}"
+            )
         kw["stop"] = (w[0], w[1])
     for key in ("nan_at_s", "empty_at_s", "oversized_at_s"):
         if x.get(key) is not None:

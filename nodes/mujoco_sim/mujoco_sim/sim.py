@@ -120,7 +120,9 @@ class Sim:
             mujoco.mj_forward(self.model, self.data)
         if cfg.lidar.enabled and PROFILE.lidar is None:
             raise ValueError(f"the LiDAR is enabled but {PROFILE.path} has no `lidar` section")
-        self.lidar = SimLidar(self.model, self.data, PROFILE.lidar, cfg.lidar, TICK_S) if cfg.lidar.enabled else None
+        self.lidar = (
+            SimLidar(self.model, self.data, PROFILE.lidar, cfg.lidar, TICK_S) if cfg.lidar.enabled else None
+        )
         self._scans: list[Scan] = []
 
     def _sensor_adr(self, name: str) -> int:

@@ -302,10 +302,7 @@ impl PolicyContract {
             return Err(field("memory", format!("{m:?}")));
         }
         let [nx, ny, nz] = m.shape();
-        let want = [
-            ("memory", vec![1, m.frames, nz, ny, nx], false),
-            ("scan_age", vec![1, m.frames], false),
-        ];
+        let want = [("memory", vec![1, m.frames, nz, ny, nx], false), ("scan_age", vec![1, m.frames], false)];
         for (role, shape, _) in want {
             let spec = self.input(role)?;
             if spec.shape != shape {

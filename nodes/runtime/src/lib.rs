@@ -14,9 +14,9 @@ pub mod params;
 pub mod pubsub;
 pub mod qos;
 pub mod rate;
-pub mod shm;
 pub mod realtime;
 pub mod ros_params;
+pub mod shm;
 pub mod time;
 
 pub use dds::{DdsConfig, MAX_PARTICIPANTS_PER_HOST};

@@ -35,19 +35,13 @@ impl LidarPoint {
 
 /// A scan's header: capture time (the sensor's clock, ns), sequence number, and the URDF link
 /// whose frame the points are in (NUL-padded).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("abot::ScanHeader")]
 #[repr(C)]
 pub struct ScanHeader {
     pub stamp_ns: i64,
     pub seq: u64,
     pub frame: [u8; 32],
-}
-
-impl Default for ScanHeader {
-    fn default() -> Self {
-        ScanHeader { stamp_ns: 0, seq: 0, frame: [0; 32] }
-    }
 }
 
 impl ScanHeader {
@@ -80,19 +74,25 @@ fn node(name: &str) -> Result<Node<ipc::Service>, RuntimeError> {
 }
 
 type Factory<E, H> = PubSubFactory<ipc::Service, [E], H>;
+type OpenPort<E, H> = (Factory<E, H>, Subscriber<ipc::Service, [E], H>);
 
 /// The receiving end of a channel. The service may not exist yet (its publisher not started):
 /// `poll` keeps trying to open it, and says whether it is there.
-pub struct ShmSubscriber<E: ZeroCopySend + std::fmt::Debug + 'static, H: ZeroCopySend + std::fmt::Debug + Default + 'static> {
+pub struct ShmSubscriber<
+    E: ZeroCopySend + std::fmt::Debug + 'static,
+    H: ZeroCopySend + std::fmt::Debug + Default + 'static,
+> {
     service: String,
     node: Node<ipc::Service>,
-    port: Option<(Factory<E, H>, Subscriber<ipc::Service, [E], H>)>,
+    port: Option<OpenPort<E, H>>,
     /// Why the last open failed (`DoesNotExist` until the publisher creates the service).
     pub last_error: Option<String>,
 }
 
 /// What a poll found: the samples, each handed to the callback while it is still in shared memory.
-impl<E: ZeroCopySend + std::fmt::Debug + 'static, H: ZeroCopySend + std::fmt::Debug + Default + 'static> ShmSubscriber<E, H> {
+impl<E: ZeroCopySend + std::fmt::Debug + 'static, H: ZeroCopySend + std::fmt::Debug + Default + 'static>
+    ShmSubscriber<E, H>
+{
     pub fn new(channel: &ShmChannel, domain: u16, node_name: &str) -> Result<Self, RuntimeError> {
         Ok(ShmSubscriber { service: channel.service(domain), node: node(node_name)?, port: None, last_error: None })
     }
@@ -160,14 +160,21 @@ impl<E: ZeroCopySend + std::fmt::Debug + 'static, H: ZeroCopySend + std::fmt::De
 
 /// The sending end of a channel: creates the service (or opens it), and copies each message
 /// straight into a loaned shared-memory sample (the segment grows for a bigger one).
-pub struct ShmPublisher<E: ZeroCopySend + std::fmt::Debug + Copy + 'static, H: ZeroCopySend + std::fmt::Debug + Default + 'static> {
+pub struct ShmPublisher<
+    E: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+    H: ZeroCopySend + std::fmt::Debug + Default + 'static,
+> {
     service: String,
     _node: Node<ipc::Service>,
     _factory: Factory<E, H>,
     publisher: Publisher<ipc::Service, [E], H>,
 }
 
-impl<E: ZeroCopySend + std::fmt::Debug + Copy + 'static, H: ZeroCopySend + std::fmt::Debug + Default + Copy + 'static> ShmPublisher<E, H> {
+impl<
+        E: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+        H: ZeroCopySend + std::fmt::Debug + Default + Copy + 'static,
+    > ShmPublisher<E, H>
+{
     pub fn new(channel: &ShmChannel, domain: u16, node_name: &str, max_len: usize) -> Result<Self, RuntimeError> {
         let service = channel.service(domain);
         let node = node(node_name)?;
