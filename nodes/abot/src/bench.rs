@@ -17,7 +17,7 @@ fn repo_root() -> PathBuf {
 }
 
 /// A tool node on the benchmark's own domain.
-fn bench_shell(name: &str, domain: u16) -> Result<Shell> {
+pub(crate) fn bench_shell(name: &str, domain: u16) -> Result<Shell> {
     let mut setup = NodeSetup::from_node_file(NodeFile::loopback(name))?;
     setup.domain = domain;
     Ok(Shell::start(&setup)?)

@@ -4,6 +4,7 @@
 
 mod bag;
 mod bench;
+mod bench_lidar;
 mod command;
 mod eval;
 mod eval_envelope;
@@ -277,6 +278,12 @@ enum BenchCommand {
         #[arg(long, default_value_t = 1000)]
         iterations: usize,
     },
+    /// The LiDAR memory per 86k-point scan beside a naive memory; a scan over iceoryx2 beside
+    /// PointCloud2 over DDS.
+    Lidar {
+        #[arg(long, default_value_t = 200)]
+        scans: usize,
+    },
 }
 
 fn main() -> ExitCode {
@@ -307,6 +314,7 @@ fn main() -> ExitCode {
         Verb::Bench { which: BenchCommand::Relay { seconds } } => bench::relay(seconds),
         Verb::Bench { which: BenchCommand::Record { seconds } } => bench::record(seconds),
         Verb::Bench { which: BenchCommand::Tracker { iterations } } => bench::tracker(iterations),
+        Verb::Bench { which: BenchCommand::Lidar { scans } } => bench_lidar::lidar(scans),
         Verb::Eval {
             which: EvalCommand::Locomotion { quick, out, part, sequences, sequence_minutes, fault_seeds },
         } => eval::locomotion(eval::EvalOptions { quick, out, part, sequences, sequence_minutes, fault_seeds }),
