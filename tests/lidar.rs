@@ -12,7 +12,7 @@ use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::sensor_msgs::msg::PointCloud2;
 use abot_msgs::topics;
 use abot_runtime::time::{from_ros_time, Nanos};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Translation3};
 
 const SEC: Nanos = 1_000_000_000;
 const WALL: Duration = Duration::from_secs(240);
@@ -37,40 +37,8 @@ fn config(tag: &str, sim: serde_json::Value, memory: serde_json::Value) -> Strin
     path.display().to_string()
 }
 
-fn pose(p: &abot_msgs::geometry_msgs::msg::Pose) -> Isometry3<f64> {
-    let o = &p.orientation;
-    Isometry3::from_parts(
-        Translation3::new(p.position.x, p.position.y, p.position.z),
-        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(o.w, o.x, o.y, o.z)),
-    )
-}
-
-/// The centre of cell (i, j) of a height map in the map's own frame.
-fn cell_centre(map: &HeightMap, i: usize, j: usize) -> Point3<f64> {
-    let r = map.resolution as f64;
-    Point3::new(
-        (i as f64 + 0.5) * r - map.size_x as f64 * r / 2.0,
-        (j as f64 + 0.5) * r - map.size_y as f64 * r / 2.0,
-        0.0,
-    )
-}
-
-/// The true height under world (x, y): the sim's `/sim/terrain` (world frame, no rotation).
-fn true_height(terrain: &HeightMap, x: f64, y: f64) -> Option<f64> {
-    let local = pose(&terrain.pose).inverse_transform_point(&Point3::new(x, y, 0.0));
-    let r = terrain.resolution as f64;
-    let i = (local.x / r + terrain.size_x as f64 / 2.0).floor();
-    let j = (local.y / r + terrain.size_y as f64 / 2.0).floor();
-    if i < 0.0 || j < 0.0 || i >= terrain.size_x as f64 || j >= terrain.size_y as f64 {
-        return None;
-    }
-    let v = terrain.elevation[i as usize + j as usize * terrain.size_x as usize];
-    (!v.is_nan()).then_some(v as f64)
-}
-
-/// Height errors of a map, m, split into every seen cell and those under the robot (within its
-/// 0.7 m x 0.4 m footprint): each cell put in the world through the odometry and the true pose at
-/// the map's stamp.
+/// Height errors of a map (every seen cell, those under the robot), m, through the odometry and
+/// the true pose nearest the map's stamp.
 fn grade(map: &HeightMap, terrain: &HeightMap, odom: &[Odometry], obs: &Observer) -> Option<(Vec<f64>, Vec<f64>)> {
     let t = from_ros_time(&map.header.stamp);
     let odom = odom.iter().min_by_key(|o| (from_ros_time(&o.header.stamp) - t).abs())?;
@@ -79,28 +47,8 @@ fn grade(map: &HeightMap, terrain: &HeightMap, odom: &[Odometry], obs: &Observer
         return None;
     }
     let true_base = Isometry3::from_parts(Translation3::from(truth.position), truth.orientation);
-    let world_from_odom = true_base * abot_robot::pose_of(odom)?.inverse();
-    let map_pose = pose(&map.pose);
-    let (mut all, mut under) = (Vec::new(), Vec::new());
-    for j in 0..map.size_y as usize {
-        for i in 0..map.size_x as usize {
-            let e = map.elevation[i + j * map.size_x as usize];
-            if e.is_nan() {
-                continue;
-            }
-            let mut p = map_pose * cell_centre(map, i, j);
-            p.z = e as f64;
-            let w = world_from_odom * p;
-            let Some(h) = true_height(terrain, w.x, w.y) else { continue };
-            let err = (w.z - h).abs();
-            all.push(err);
-            let b = true_base.inverse_transform_point(&w);
-            if b.x.abs() < 0.35 && b.y.abs() < 0.2 {
-                under.push(err);
-            }
-        }
-    }
-    Some((all, under))
+    let errors = abot_metrics::terrain::height_map_errors(map, terrain, &abot_robot::pose_of(odom)?, &true_base);
+    Some((errors.all, errors.under))
 }
 
 fn spread(v: &mut [f64]) -> (f64, f64) {

@@ -91,6 +91,13 @@ pub(crate) fn launch(config: &Path, run_dir: &Path, domain: u16) -> Result<Child
     crate::bench::launch_quietly(config, run_dir, domain)
 }
 
+/// Stops a graph started by [`launch`] (SIGINT to its launcher) and waits for it.
+pub(crate) fn stop_graph(graph: &mut Child) {
+    // SAFETY: SIGINT to the launcher we started.
+    unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
+    let _ = graph.wait();
+}
+
 /// Waits until the graph's arbiter speaks (its latched state), early enough in sim time for the
 /// stamped script to run as written; fails if the graph exits or never comes up.
 pub(crate) fn wait_for_graph(graph: &mut Child, states: &mut Subscription<BehaviorState>) -> Result<()> {

@@ -5,6 +5,7 @@
 mod bag;
 mod bench;
 mod bench_lidar;
+mod eval_lidar;
 mod command;
 mod eval;
 mod eval_envelope;
@@ -230,6 +231,20 @@ enum EvalCommand {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The LiDAR memory's height map against the true terrain while walking at 0.5 m/s, with and
+    /// without ego-motion compensation.
+    HeightMap {
+        #[arg(long, default_value = "rough")]
+        scene: String,
+        #[arg(long, default_value_t = 3)]
+        level: u32,
+        /// Seconds of walking.
+        #[arg(long, default_value_t = 6.0)]
+        seconds: f64,
+        /// Output folder (default runs/eval-height-map-<time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Plays every clip of motions/ in the lockstep sim: MPJPE and success rate (Table 2 layout).
     Tracking {
         /// The tracker backend: `reference` (PD on the reference) or `flow` (the ONNX policy).
@@ -324,6 +339,9 @@ fn main() -> ExitCode {
         Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
         Verb::Eval { which: EvalCommand::Handshake { trials, quick, seed, out } } => {
             eval_handshake::handshake(if quick { 3 } else { trials }, seed, out)
+        }
+        Verb::Eval { which: EvalCommand::HeightMap { scene, level, seconds, out } } => {
+            eval_lidar::height_map(scene, level, seconds, out)
         }
         Verb::Eval { which: EvalCommand::Ik { samples, quick, seed, out } } => {
             eval_ik::ik(if quick { 256 } else { samples }, seed, out)

@@ -8,6 +8,8 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector2, Vector3};
 
 pub use abot_robot::tilt_deg;
 
+pub mod terrain;
+
 /// One ground-truth sample of the base.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroundTruth {
