@@ -201,3 +201,60 @@ fn a_missing_scan_service_is_named() {
     assert!(!status.source_connected && status.scans == 0, "{status:?}");
     assert!(graph.stop(), "{}", graph.dump());
 }
+
+/// The recorded messages of one topic, decoded, with their position in the recording.
+fn recorded<M: abot_msgs::RosMessage>(recording: &abot_recorder::Recording, name: &str) -> Vec<(usize, M)> {
+    let channel = |m| recording.channel(m).topic == name;
+    let messages = recording.messages.iter().enumerate().filter(|(_, m)| channel(m));
+    messages.map(|(i, m)| (i, abot_msgs::decode::<M>(&m.data).unwrap_or_else(|e| panic!("{name}: {e}")))).collect()
+}
+
+#[test]
+fn the_memory_core_replayed_from_the_bag_makes_the_recorded_height_maps() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // Every scan whole on /lidar/points (the bag keeps the DDS copy), no encoder.
+    let memory = serde_json::json!({"points_rate_hz": 10.0, "points_max": 86400, "encoder": ""});
+    let config = config("replay", serde_json::json!({}), memory);
+    let mut graph = GraphRun::start_recorded_with(&config, "^/(odom|lidar/points|lidar/height_map)$");
+    let mut obs = Observer::new(graph.lease.domain);
+    assert!(obs.wait_until(Duration::from_secs(60), |o| !o.states.is_empty() && o.sim_time() > 0), "{}", graph.dump());
+    std::thread::sleep(Duration::from_millis(300));
+    obs.poll();
+    let at = obs.sim_time() + SEC / 10;
+    obs.command("stand", at);
+    obs.wait_sim_time(at + 4 * SEC, WALL);
+    assert!(graph.stop(), "{}", graph.dump());
+    let recording = abot_recorder::read(&graph.run_dir.join("bag")).unwrap();
+    let odom: Vec<(usize, Odometry)> = recorded(&recording, topics::ODOM.name);
+    let clouds: Vec<(usize, PointCloud2)> = recorded(&recording, topics::LIDAR_POINTS.name);
+    let maps: Vec<(usize, HeightMap)> = recorded(&recording, topics::HEIGHT_MAP.name);
+    assert!(clouds.len() >= 30 && maps.len() >= 30, "{} clouds, {} maps", clouds.len(), maps.len());
+
+    let model = abot_robot::RobotModel::tutu();
+    let lidar = model.profile().lidar.clone().unwrap();
+    let mount = model.link_pose(&model.nominal_pose(), &lidar.link).unwrap();
+    let mut core =
+        lidar_memory::LidarMemory::new(Default::default(), mount, &lidar.link, lidar.points_per_scan()).unwrap();
+    let (mut next_odom, mut compared) = (0, 0);
+    for (_, cloud) in &clouds {
+        let t = from_ros_time(&cloud.header.stamp);
+        // The odometry the node had when the scan came: everything up to the end of its sweep.
+        while next_odom < odom.len() && from_ros_time(&odom[next_odom].1.header.stamp) <= t + 60_000_000 {
+            let o = &odom[next_odom].1;
+            core.on_odometry(from_ros_time(&o.header.stamp) as f64 * 1e-9, abot_robot::pose_of(o).unwrap());
+            next_odom += 1;
+        }
+        let points = lidar_memory::cloud::points_of(cloud).unwrap();
+        core.on_scan(t as f64 * 1e-9, &cloud.header.frame_id, &points).unwrap();
+        let mine = core.height_map(t as f64 * 1e-9).unwrap();
+        let Some((_, theirs)) = maps.iter().find(|(_, m)| m.header.stamp == cloud.header.stamp) else { continue };
+        let same = |a: &[f32], b: &[f32]| {
+            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x == y || (x.is_nan() && y.is_nan()))
+        };
+        assert!(same(&mine.elevation, &theirs.elevation), "elevation differs at {t}");
+        assert!(same(&mine.confidence, &theirs.confidence) && same(&mine.age, &theirs.age), "layers differ at {t}");
+        compared += 1;
+    }
+    println!("replayed {} scans from the bag: {compared} height maps identical to the recorded ones", clouds.len());
+    assert!(compared >= 30, "{compared}");
+}

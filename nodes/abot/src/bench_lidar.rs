@@ -63,7 +63,11 @@ pub fn lidar(scans: usize) -> Result<ExitCode> {
     let cfg = MemoryConfig::default();
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
         .unwrap_or_default();
     println!(
         "LiDAR memory per scan: {} points ({} channels x {} steps), {} frames of {} m voxels over x {:?}, y {:?}, z {:?} m; \
@@ -77,14 +81,17 @@ pub fn lidar(scans: usize) -> Result<ExitCode> {
         cfg.y_m,
         cfg.z_m
     );
-    let mut memory = LidarMemory::new(cfg.clone(), mount, &lidar.link, lidar.points_per_scan())
-        .map_err(anyhow::Error::msg)?;
+    let mut memory =
+        LidarMemory::new(cfg.clone(), mount, &lidar.link, lidar.points_per_scan()).map_err(anyhow::Error::msg)?;
     let mut naive = NaiveMemory::new(cfg.clone(), mount);
     let (mut fast_ms, mut naive_ms) = (Vec::new(), Vec::new());
     let mut voxels = 0;
     for k in 0..scans + cfg.frames {
         let t = k as f64 / lidar.rate_hz;
-        let base = Isometry3::new(Vector3::new(STEP_M * k as f64, 0.0, BASE_HEIGHT_M), Vector3::new(0.0, 0.0, 0.01 * k as f64));
+        let base = Isometry3::new(
+            Vector3::new(STEP_M * k as f64, 0.0, BASE_HEIGHT_M),
+            Vector3::new(0.0, 0.0, 0.01 * k as f64),
+        );
         let scan = room_scan(&(base * mount), &rays);
         memory.on_odometry(t, base);
         let start = Instant::now();
@@ -105,7 +112,10 @@ pub fn lidar(scans: usize) -> Result<ExitCode> {
     let (f50, f90, fmax) = stats(fast_ms);
     let (n50, n90, nmax) = stats(naive_ms);
     println!("{:<58} {:>10} {:>10} {:>10}", "per scan (ms)", "median", "P90", "max");
-    println!("{:<58} {f50:>10.2} {f90:>10.2} {fmax:>10.2}", format!("lidar_memory (voxel tops kept, {voxels} voxels/scan)"));
+    println!(
+        "{:<58} {f50:>10.2} {f90:>10.2} {fmax:>10.2}",
+        format!("lidar_memory (voxel tops kept, {voxels} voxels/scan)")
+    );
     println!("{:<58} {n50:>10.2} {n90:>10.2} {nmax:>10.2}", "naive (every point of 8 frames re-binned, hash maps)");
     println!("goal (issue 14): <= 2 ms per 86k-point scan on one core: {}", if f50 <= 2.0 { "met" } else { "NOT met" });
     transport(&model, &lidar, &rays, mount)?;
@@ -162,7 +172,11 @@ fn transport(
         }
     }
     let bytes = cloud.data.len();
-    println!("one scan ({} points, {:.2} MB) from send to receipt, {N} times, one thread (ms):", scan.len(), bytes as f64 / 1e6);
+    println!(
+        "one scan ({} points, {:.2} MB) from send to receipt, {N} times, one thread (ms):",
+        scan.len(),
+        bytes as f64 / 1e6
+    );
     let (s50, s90, smax) = stats(shm_ms);
     println!("{:<58} {s50:>10.3} {s90:>10.3} {smax:>10.3}", "iceoryx2 shared memory (loan, copy in, send; receive)");
     if dds_ms.is_empty() {

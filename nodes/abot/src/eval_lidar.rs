@@ -100,10 +100,8 @@ fn run(scene: &str, level: u32, ego_motion: bool, seconds: f64, dir: &std::path:
         }
         let terrain = terrain.ok_or_else(|| anyhow::anyhow!("no /sim/terrain"))?;
         // Both poses at the map's stamp exactly (interpolated), as the memory placed its scan.
-        let odom_series: Vec<(Nanos, Isometry3<f64>)> = odometry
-            .iter()
-            .filter_map(|o| Some((from_ros_time(&o.header.stamp), abot_robot::pose_of(o)?)))
-            .collect();
+        let odom_series: Vec<(Nanos, Isometry3<f64>)> =
+            odometry.iter().filter_map(|o| Some((from_ros_time(&o.header.stamp), abot_robot::pose_of(o)?))).collect();
         let true_series: Vec<(Nanos, Isometry3<f64>)> = poses
             .iter()
             .map(|g| (g.time, Isometry3::from_parts(Translation3::from(g.position), g.orientation)))
@@ -139,7 +137,8 @@ pub fn height_map(scene: String, level: u32, seconds: f64, out: Option<PathBuf>)
          on {CONFIG}; the LiDAR memory with and without ego-motion compensation"
     );
     let mut rows = Vec::new();
-    let mut csv = String::from("ego_motion,maps,cells,mean_mm,p90_mm,under_cells,under_mean_mm,under_p90_mm,walked_m,fell\n");
+    let mut csv =
+        String::from("ego_motion,maps,cells,mean_mm,p90_mm,under_cells,under_mean_mm,under_p90_mm,walked_m,fell\n");
     for ego in [true, false] {
         let started = Instant::now();
         let r = run(&scene, level, ego, seconds, &work)?;
@@ -162,7 +161,10 @@ pub fn height_map(scene: String, level: u32, seconds: f64, out: Option<PathBuf>)
     std::fs::write(out.join("height_map.csv"), csv)?;
     println!();
     println!("Height-map error against the true terrain (mm; ours, no report figure):");
-    println!("  {:<32} {:>8} {:>16} {:>9} {:>16} {:>9} {:>6}", "", "maps", "all: mean / P90", "cells", "under: mean / P90", "cells", "fell");
+    println!(
+        "  {:<32} {:>8} {:>16} {:>9} {:>16} {:>9} {:>6}",
+        "", "maps", "all: mean / P90", "cells", "under: mean / P90", "cells", "fell"
+    );
     for (ego, r, a, u) in &rows {
         let Spread { mean, p90, .. } = a;
         let label = if *ego { "with ego-motion compensation" } else { "without (Table 12's ablation)" };

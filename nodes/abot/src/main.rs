@@ -5,13 +5,13 @@
 mod bag;
 mod bench;
 mod bench_lidar;
-mod eval_lidar;
 mod command;
 mod eval;
 mod eval_envelope;
 mod eval_faults;
 mod eval_handshake;
 mod eval_ik;
+mod eval_lidar;
 mod launch;
 mod ping;
 mod soak;

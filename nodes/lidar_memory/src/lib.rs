@@ -14,6 +14,7 @@
 //! ablation of Table 12) a frame is kept in the heading frame it was captured in and reused as if
 //! the robot had not moved since.
 
+pub mod cloud;
 pub mod grid;
 pub mod naive;
 

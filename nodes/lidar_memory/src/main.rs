@@ -1,8 +1,9 @@
 //! lidar_memory node: the I/O shell around `LidarMemory`. Takes LiDAR scans over iceoryx2 shared
-//! memory (`msgs/shm.yaml`'s `lidar_scan`, from the sim or a driver) and `/odom`; per scan it
-//! publishes `/lidar/height_map` and, with an encoder, `/lidar/latent`; a downsampled copy of the
-//! scan goes out as `/lidar/points` (PointCloud2, for tools and the recorder) at its own rate, and
-//! `/lidar_memory/status` at 10 Hz.
+//! memory (`msgs/shm.yaml`'s `lidar_scan`, from the sim or a driver; `source: shm`) or as
+//! `sensor_msgs/PointCloud2` on a DDS topic (a driver's, or a bag's on replay; `source: points`),
+//! and `/odom`; per scan it publishes `/lidar/height_map` and, with an encoder, `/lidar/latent`; a
+//! downsampled copy of a shared-memory scan goes out as `/lidar/points` (for tools and the
+//! recorder) at its own rate, and `/lidar_memory/status` at 10 Hz.
 
 use std::path::Path;
 use std::time::Instant;
@@ -25,8 +26,14 @@ use nalgebra::Vector3;
 /// How long the scan service may be missing before it is reported as an error.
 const MISSING_GRACE_S: f64 = 2.0;
 
+/// Where scans come from.
+enum Source {
+    Shm(ScanSubscriber),
+    Points(Subscription<PointCloud2>),
+}
+
 struct Memory {
-    scans: ScanSubscriber,
+    source: Source,
     odometry: Subscription<Odometry>,
     status_pub: Publisher<LidarMemoryStatus>,
     rate_hz: f64,
@@ -56,6 +63,7 @@ struct Encoder {
 }
 
 struct Config {
+    points_source: Option<String>,
     core: LidarMemory,
     encoder: Option<Encoder>,
     rate_hz: f64,
@@ -100,6 +108,15 @@ impl NodeMain for Memory {
         let model = p.robot()?;
         let memory: MemoryConfig = p.get("memory", MemoryConfig::default())?;
         let encoder_path: String = p.get("encoder", String::new())?;
+        let source: String = p.get("source", "shm".to_string())?;
+        let points_topic: String = p.get("points_topic", topics::LIDAR_POINTS.name.to_string())?;
+        let points_source = match source.as_str() {
+            "shm" => None,
+            "points" => Some(points_topic),
+            other => {
+                bail!("parameter `source`: `{other}` is neither `shm` (iceoryx2) nor `points` (a PointCloud2 topic)")
+            }
+        };
         let points_hz = p.get_in_range("points_rate_hz", topics::LIDAR_POINTS.rate_hz.unwrap_or(2.0), 0.0, 50.0)?;
         let points_max = p.get_in_range("points_max", 8000.0, 100.0, 200_000.0)? as usize;
         let lidar = model.profile().lidar.clone().context("the robot profile has no `lidar` section")?;
@@ -110,8 +127,14 @@ impl NodeMain for Memory {
         let encoder =
             if encoder_path.is_empty() { None } else { Some(load_encoder(Path::new(&encoder_path), &memory)?) };
         // 0: no point clouds. Else every n-th scan.
-        let points_every = if points_hz > 0.0 { (lidar.rate_hz / points_hz).round().max(1.0) as u64 } else { 0 };
+        // A PointCloud2 source is not echoed back out.
+        let points_every = if points_hz > 0.0 && points_source.is_none() {
+            (lidar.rate_hz / points_hz).round().max(1.0) as u64
+        } else {
+            0
+        };
         Ok(Config {
+            points_source,
             core,
             encoder,
             rate_hz: model.profile().rates.decision_hz,
@@ -122,13 +145,20 @@ impl NodeMain for Memory {
     }
 
     fn connect(c: Config, node: &mut DdsNode) -> Result<Self> {
-        let domain = abot_runtime::dds::domain_id_from_env()?;
-        let scans = ScanSubscriber::new(&shm::LIDAR_SCAN, domain, "lidar_memory")?;
-        let status =
-            LidarMemoryStatus { scan_source: scans.service().to_string(), scan_age_s: -1.0, ..Default::default() };
-        info!("scans from iceoryx2 service {}", scans.service());
+        let (source, name) = match &c.points_source {
+            None => {
+                let domain = abot_runtime::dds::domain_id_from_env()?;
+                let scans = ScanSubscriber::new(&shm::LIDAR_SCAN, domain, "lidar_memory")?;
+                let name = format!("iceoryx2 service {}", scans.service());
+                (Source::Shm(scans), name)
+            }
+            // A driver's (or a bag's) clouds, any QoS.
+            Some(topic) => (Source::Points(Subscription::from_any(node, topic, 4)?), format!("PointCloud2 on {topic}")),
+        };
+        info!("scans from {name}");
+        let status = LidarMemoryStatus { scan_source: name, scan_age_s: -1.0, ..Default::default() };
         Ok(Memory {
-            scans,
+            source,
             odometry: Subscription::on(node, topics::ODOM, 20)?,
             status_pub: Publisher::on(node, topics::LIDAR_MEMORY_STATUS)?,
             rate_hz: c.rate_hz,
@@ -162,40 +192,56 @@ impl NodeMain for Memory {
             }
             None => Err("a non-finite pose".into()),
         });
-        // Each scan is read where it lies in shared memory (zero copy), then handed back.
         let out = &mut self.out;
-        let polled = self.scans.poll(|header, points| {
-            out.on_scan(header.stamp_ns, header.frame(), LidarPoint::as_xyz(points));
-        });
-        if let Err(e) = polled {
-            error!("{e}");
+        match &mut self.source {
+            // Each scan is read where it lies in shared memory (zero copy), then handed back.
+            Source::Shm(scans) => {
+                let polled = scans.poll(|header, points| {
+                    out.on_scan(header.stamp_ns, header.frame(), LidarPoint::as_xyz(points));
+                });
+                if let Err(e) = polled {
+                    error!("{e}");
+                }
+            }
+            Source::Points(clouds) => {
+                for cloud in clouds.drain() {
+                    match lidar_memory::cloud::points_of(&cloud) {
+                        Ok(points) => out.on_scan(from_ros_time(&cloud.header.stamp), &cloud.header.frame_id, &points),
+                        Err(why) => out.refuse(&why.to_string()),
+                    }
+                }
+            }
         }
         self.check_source(tick.now, started);
         if tick.every(every_nth(self.rate_hz, &topics::LIDAR_MEMORY_STATUS)) {
             let mut status = self.out.status.clone();
             status.header.stamp = to_ros_time(tick.now);
-            status.source_connected = self.scans.connected();
+            status.source_connected = self.connected();
             status.frames = self.out.core.len() as u32;
             status.scan_age_s = self.out.core.newest_scan().map_or(-1.0, |t| tick.now as f64 * 1e-9 - t);
             status.inputs = vec![self.odometry.stats()];
+            if let Source::Points(clouds) = &mut self.source {
+                status.inputs.push(clouds.stats());
+            }
             self.status_pub.publish(status);
         }
     }
 }
 
 impl Outputs {
+    fn refuse(&mut self, why: &str) {
+        self.status.rejected += 1;
+        self.status.last_rejection = why.to_string();
+        warn!("refused a scan ({} so far): {why}", self.status.rejected);
+    }
+
     fn on_scan(&mut self, stamp_ns: i64, frame: &str, points: &[[f32; 3]]) {
         let t = stamp_ns as f64 * 1e-9;
         let start = Instant::now();
         let result = self.core.on_scan(t, frame, points);
         let stats = match result {
             Ok(stats) => stats,
-            Err(why) => {
-                self.status.rejected += 1;
-                self.status.last_rejection = why.to_string();
-                warn!("refused a scan ({} so far): {why}", self.status.rejected);
-                return;
-            }
+            Err(why) => return self.refuse(&why.to_string()),
         };
         let map = self.core.height_map(t).expect("a scan was just taken");
         self.status.update_ms_last = start.elapsed().as_secs_f64() * 1e3;
@@ -226,19 +272,31 @@ impl Outputs {
 }
 
 impl Memory {
-    /// Says once, by name, that the scan service is missing, and once that it came.
+    fn connected(&mut self) -> bool {
+        match &mut self.source {
+            Source::Shm(scans) => scans.connected(),
+            Source::Points(clouds) => clouds.stats().writers > 0,
+        }
+    }
+
+    /// Says once, by name, that the scan source is missing, and once that it came.
     fn check_source(&mut self, now: Nanos, started: Nanos) {
-        let connected = self.scans.connected();
+        let connected = self.connected();
         if !connected && !self.reported_missing && (now - started) as f64 * 1e-9 > MISSING_GRACE_S {
             self.reported_missing = true;
-            let why = self.scans.last_error.clone().unwrap_or_else(|| "no publisher".into());
-            error!(
-                "no LiDAR scans: iceoryx2 service `{}` is missing ({why}); is the LiDAR driver running (the sim's `lidar.enabled`)? Retrying.",
-                self.scans.service()
-            );
+            match &self.source {
+                Source::Shm(scans) => error!(
+                    "no LiDAR scans: iceoryx2 service `{}` is missing ({}); is the LiDAR driver running (the sim's `lidar.enabled`)? Retrying.",
+                    scans.service(),
+                    scans.last_error.clone().unwrap_or_else(|| "no publisher".into())
+                ),
+                Source::Points(clouds) => {
+                    error!("no LiDAR scans: no writer on `{}` (PointCloud2); is the LiDAR driver running?", clouds.topic())
+                }
+            }
         } else if connected && self.reported_missing {
             self.reported_missing = false;
-            info!("LiDAR scans on iceoryx2 service `{}` now", self.scans.service());
+            info!("LiDAR scans from {} now", self.out.status.scan_source);
         }
     }
 }
