@@ -258,3 +258,35 @@ fn the_memory_core_replayed_from_the_bag_makes_the_recorded_height_maps() {
     println!("replayed {} scans from the bag: {compared} height maps identical to the recorded ones", clouds.len());
     assert!(compared >= 30, "{compared}");
 }
+
+#[test]
+fn a_lidar_that_stops_mid_walk_leaves_the_runner_blind_and_slower_and_the_robot_up() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // Flat ground; the LiDAR off from 7 s (the walk starts at about 3.5 s) to the end.
+    let sim = serde_json::json!({"scene": "flat", "scene_level": 0, "lidar": {"enabled": true, "stop": [7.0, 60.0]}});
+    let (mut graph, mut obs) = start_standing(&config("stop", sim, serde_json::json!({"encoder": ""})));
+    let start = obs.sim_time();
+    obs.command("walk", 0);
+    let mut modes = Vec::new();
+    while obs.sim_time() < 10 * SEC {
+        let until = (obs.sim_time() + SEC / 5).min(10 * SEC);
+        obs.drive(0.6, 0.0, 0.0, until, WALL);
+        if let Some(l) = &obs.locomotion {
+            modes.push((obs.sim_time(), l.terrain.clone(), l.command.x, l.height_map_age_s));
+        }
+    }
+    let fell = obs.truth.iter().filter(|s| s.time > start).any(abot_metrics::is_fall);
+    let before: Vec<_> = modes.iter().filter(|(t, ..)| (5 * SEC..7 * SEC).contains(t)).collect();
+    let after: Vec<_> = modes.iter().filter(|(t, ..)| *t > 8 * SEC).collect();
+    println!("before the stop: {:?}\nafter: {:?}", before.last(), after.last());
+    assert!(!fell);
+    assert!(before.iter().any(|(_, m, ..)| m == "perceptive"), "{before:?}");
+    let (_, mode, _, age) = after.last().expect("statuses after the stop");
+    assert_eq!(mode, "blind: height map lost");
+    assert!(*age > 0.5, "the newest map is {age} s old");
+    // Slowed to the blind speed (0.3 m/s), not the 0.6 m/s asked.
+    let v: Vec<f64> = obs.truth.iter().filter(|s| s.time > 9 * SEC).map(|s| s.velocity_body.x).collect();
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    assert!(mean < 0.4, "walking {mean} m/s blind");
+    assert!(graph.stop(), "{}", graph.dump());
+}

@@ -14,3 +14,6 @@ uint64 goal_velocity_rejected   # /behavior/cmd_vel samples refused
 uint64 lowstate_rejected        # robot states with NaN/Inf, ignored (the runner goes quiet when none is fresh)
 string last_rejection
 InputStats[] inputs        # every subscription of the node: received, rejected, writers, QoS mismatches
+string terrain                  # blind (no height map) | perceptive (stepping on /lidar/height_map) | blind: height map lost (slowed down)
+float64 height_map_age_s        # age of the newest height map, s; -1 without one
+uint64 height_maps_rejected     # malformed or in another frame than the odometry's

@@ -16,6 +16,7 @@
 
 pub mod cloud;
 pub mod grid;
+pub mod layout;
 pub mod naive;
 
 use std::collections::VecDeque;

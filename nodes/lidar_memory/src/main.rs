@@ -29,7 +29,7 @@ const MISSING_GRACE_S: f64 = 2.0;
 /// Where scans come from.
 enum Source {
     Shm(ScanSubscriber),
-    Points(Subscription<PointCloud2>),
+    Points(Box<Subscription<PointCloud2>>),
 }
 
 struct Memory {
@@ -153,7 +153,9 @@ impl NodeMain for Memory {
                 (Source::Shm(scans), name)
             }
             // A driver's (or a bag's) clouds, any QoS.
-            Some(topic) => (Source::Points(Subscription::from_any(node, topic, 4)?), format!("PointCloud2 on {topic}")),
+            Some(topic) => {
+                (Source::Points(Box::new(Subscription::from_any(node, topic, 4)?)), format!("PointCloud2 on {topic}"))
+            }
         };
         info!("scans from {name}");
         let status = LidarMemoryStatus { scan_source: name, scan_age_s: -1.0, ..Default::default() };

@@ -2,43 +2,11 @@
 //! (`/sim/terrain`, the same message type in the world frame).
 
 use abot_msgs::abot_msgs::msg::HeightMap;
-use abot_msgs::geometry_msgs::msg::Pose;
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use lidar_memory::layout::{cell_centre, elevation_at, isometry};
+use nalgebra::{Isometry3, Translation3};
 
 /// The robot's footprint for "under the robot": half its length and width, m (base frame).
 pub const FOOTPRINT_HALF_M: [f64; 2] = [0.35, 0.2];
-
-pub fn isometry(p: &Pose) -> Isometry3<f64> {
-    let o = &p.orientation;
-    Isometry3::from_parts(
-        Translation3::new(p.position.x, p.position.y, p.position.z),
-        UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)),
-    )
-}
-
-/// The centre of cell (i, j) in the map's own frame (the message's layout).
-pub fn cell_centre(map: &HeightMap, i: usize, j: usize) -> Point3<f64> {
-    let r = map.resolution as f64;
-    Point3::new(
-        (i as f64 + 0.5) * r - map.size_x as f64 * r / 2.0,
-        (j as f64 + 0.5) * r - map.size_y as f64 * r / 2.0,
-        0.0,
-    )
-}
-
-/// The elevation of the map's cell holding (x, y) of its own frame's parent (`header.frame_id`);
-/// None outside or unseen.
-pub fn elevation_at(map: &HeightMap, x: f64, y: f64) -> Option<f64> {
-    let local = isometry(&map.pose).inverse_transform_point(&Point3::new(x, y, 0.0));
-    let r = map.resolution as f64;
-    let i = (local.x / r + map.size_x as f64 / 2.0).floor();
-    let j = (local.y / r + map.size_y as f64 / 2.0).floor();
-    if i < 0.0 || j < 0.0 || i >= map.size_x as f64 || j >= map.size_y as f64 {
-        return None;
-    }
-    let v = map.elevation[i as usize + j as usize * map.size_x as usize];
-    (!v.is_nan()).then_some(v as f64)
-}
 
 /// Height errors of a map's seen cells, m: every one, and those under the robot's footprint.
 #[derive(Debug, Clone, Default, PartialEq)]

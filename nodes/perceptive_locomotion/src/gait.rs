@@ -8,9 +8,20 @@
 //! half a stance of travel and corrected by the velocity error. Leg IK turns foot targets into
 //! joint targets; the stance legs carry the weight through gravity feedforward. With a zero command
 //! the trot steps in place for one period and then stands on all four feet.
+//!
+//! With a fresh height map (`/lidar/height_map`, [`TerrainView`]) the trot steps on the terrain
+//! (issue 14): each foot remembers the ground height it landed on; the body keeps its height above
+//! the mean of its feet's ground and pitches to the line from the rear feet's ground to the front
+//! feet's (stairs, slopes); a foothold on an edge, a riser or over a gap moves to the nearest safe
+//! spot within `foothold_search_m`; a swing clears the highest ground its path crosses by
+//! `swing_height`; and the speed is capped where the ground ahead is rough. Without one (never
+//! had, or stale) it is the blind trot above on the ground it last knew, slowed to `blind_speed`
+//! once a map was lost while walking.
 
 use abot_estimator::BaseEstimate;
 use abot_robot::{min_jerk, RobotModel};
+
+use crate::terrain::TerrainView;
 use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 
 /// Gait parameters (launch-config parameters).
@@ -50,6 +61,17 @@ pub struct GaitConfig {
     /// The robot profile's command envelope: what the gait executes (the command plus its
     /// velocity feedback) stays inside it. Set by `with_envelope`.
     pub envelope: Option<abot_robot::profile::CommandEnvelope>,
+    /// Perceptive stepping: how far a foothold may move off an edge, m; the speed cap where the
+    /// ground ahead varies by more than `rough_above_m` (m/s); the cap after the height map was
+    /// lost while walking (m/s); the body's pitch limit (rad) and how fast its height reference
+    /// (m/s) and pitch (rad/s) follow the feet.
+    pub foothold_search_m: f64,
+    pub rough_above_m: f64,
+    pub terrain_speed: f64,
+    pub blind_speed: f64,
+    pub max_pitch: f64,
+    pub height_rate: f64,
+    pub pitch_rate: f64,
 }
 
 impl Default for GaitConfig {
@@ -77,6 +99,13 @@ impl Default for GaitConfig {
             max_yaw_acceleration: f64::NAN,
             max_yaw_deceleration: f64::NAN,
             envelope: None,
+            foothold_search_m: 0.08,
+            rough_above_m: 0.05,
+            terrain_speed: 0.25,
+            blind_speed: 0.3,
+            max_pitch: 0.5,
+            height_rate: 0.3,
+            pitch_rate: 0.6,
         }
     }
 }
@@ -156,6 +185,29 @@ pub struct GaitInput<'a> {
     /// stepping in place first.
     pub settle: bool,
     pub dt: f64,
+    /// The terrain, when a fresh height map is there.
+    pub terrain: Option<&'a TerrainView<'a>>,
+}
+
+/// How the gait sees the ground.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TerrainMode {
+    /// No height map yet: flat ground assumed.
+    Blind,
+    /// Stepping on the height map.
+    Perceptive,
+    /// The height map went stale while walking: blind, slowed down.
+    Lost,
+}
+
+impl TerrainMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            TerrainMode::Blind => "blind",
+            TerrainMode::Perceptive => "perceptive",
+            TerrainMode::Lost => "blind: height map lost",
+        }
+    }
 }
 
 /// Joint-space targets, URDF order (the robot crate's type, the one the arbiter and bridge check).
@@ -187,6 +239,17 @@ pub struct TrotGait {
     /// The last joint targets, held for a leg whose foot target is out of reach.
     last_q: Vec<f64>,
     pub ik_failures: u64,
+    /// The ground height (odometry z) under each foot where it stands or will land, whether it
+    /// was seen, the body's height reference (their mean, rate-limited) and its pitch, rad (nose
+    /// up positive).
+    ground: [f64; 4],
+    ground_seen: [bool; 4],
+    reference: f64,
+    pitch: f64,
+    terrain_mode: TerrainMode,
+    /// Footholds moved off an edge, riser or gap (at touchdown), and whether each foot's was.
+    pub footholds_moved: u64,
+    moved: [bool; 4],
 }
 
 /// Swing apex profile: 64 s³(1−s)³ peaks at 1 at s = ½ with zero slope at both ends, and its
@@ -226,8 +289,74 @@ impl TrotGait {
             quiet_for: 0.0,
             last_q: q0,
             ik_failures: 0,
+            ground: [0.0; 4],
+            ground_seen: [false; 4],
+            reference: 0.0,
+            pitch: 0.0,
+            terrain_mode: TerrainMode::Blind,
+            footholds_moved: 0,
+            moved: [false; 4],
             model,
         })
+    }
+
+    pub fn terrain_mode(&self) -> TerrainMode {
+        self.terrain_mode
+    }
+
+    /// The body's pitch set point from the terrain, rad (nose up positive).
+    pub fn body_pitch(&self) -> f64 {
+        self.pitch
+    }
+
+    /// The plan height of a foot on ground `g`: the body `height` above the feet's mean ground.
+    fn foot_z(&self, g: f64) -> f64 {
+        -self.height + (g - self.reference)
+    }
+
+    /// Feet the terrain has not placed yet take the ground under them; the height reference and
+    /// pitch follow the feet's ground (swing feet count with where they land).
+    fn follow_terrain(&mut self, terrain: Option<&TerrainView>, dt: f64) {
+        if let Some(t) = terrain {
+            let first = !self.ground_seen.iter().any(|&s| s);
+            for leg in 0..4 {
+                if !self.ground_seen[leg] && !self.in_swing[leg] {
+                    if let Some(h) = t.height(self.feet[leg].x, self.feet[leg].y) {
+                        self.ground[leg] = h;
+                        self.ground_seen[leg] = true;
+                    }
+                }
+            }
+            let seen: Vec<f64> = (0..4).filter(|&l| self.ground_seen[l]).map(|l| self.ground[l]).collect();
+            if seen.is_empty() {
+                return;
+            }
+            // A foot the map does not see yet (under the body, at first) stands where the seen
+            // ones do; at first sight the reference jumps with them (the plan does not move).
+            let mean_seen = seen.iter().sum::<f64>() / seen.len() as f64;
+            for leg in 0..4 {
+                if !self.ground_seen[leg] {
+                    self.ground[leg] = mean_seen;
+                }
+            }
+            if first {
+                self.reference = self.ground.iter().sum::<f64>() / 4.0;
+            }
+        }
+        let c = &self.config;
+        let mean = self.ground.iter().sum::<f64>() / 4.0;
+        let step = c.height_rate * dt;
+        self.reference += (mean - self.reference).clamp(-step, step);
+        let (mut front, mut rear) = ((0.0, 0.0, 0), (0.0, 0.0, 0));
+        for (leg, info) in self.model.legs().iter().enumerate() {
+            let side = if info.name.starts_with('F') { &mut front } else { &mut rear };
+            *side = (side.0 + self.ground[leg], side.1 + self.nominal[leg].x, side.2 + 1);
+        }
+        let n = |s: (f64, f64, i32)| (s.0 / s.2.max(1) as f64, s.1 / s.2.max(1) as f64);
+        let ((gf, xf), (gr, xr)) = (n(front), n(rear));
+        let want = ((gf - gr) / (xf - xr).max(0.1)).atan().clamp(-c.max_pitch, c.max_pitch);
+        let turn = c.pitch_rate * dt;
+        self.pitch += (want - self.pitch).clamp(-turn, turn);
     }
 
     pub fn mode(&self) -> GaitMode {
@@ -249,6 +378,8 @@ impl TrotGait {
         self.smoothed = Vector3::zeros();
         self.quiet_for = 0.0;
         self.last_q = self.model.nominal_pose();
+        self.ground_seen = [false; 4];
+        self.ground = [self.reference; 4];
     }
 
     /// Stance per leg as planned (model leg order).
@@ -268,6 +399,27 @@ impl TrotGait {
     pub fn step(&mut self, input: &GaitInput) -> JointCommand {
         let c = self.config.clone();
         let dt = input.dt.clamp(0.0, 0.1);
+        let terrain = input.terrain;
+        self.terrain_mode = match (terrain, self.terrain_mode) {
+            (Some(_), _) => TerrainMode::Perceptive,
+            (None, TerrainMode::Perceptive) if self.mode == GaitMode::Trotting => TerrainMode::Lost,
+            (None, TerrainMode::Lost) => TerrainMode::Lost,
+            (None, _) => TerrainMode::Blind,
+        };
+        // Slower where the ground ahead is rough, and once blind after seeing it.
+        let cap = match (terrain, self.terrain_mode) {
+            (Some(t), _) if t.roughness_ahead(0.8, 0.3) > c.rough_above_m => c.terrain_speed,
+            (None, TerrainMode::Lost) => c.blind_speed,
+            _ => f64::INFINITY,
+        };
+        let mut requested_command = input.command;
+        let planar = requested_command.xy().norm();
+        if planar > cap {
+            let k = cap / planar;
+            requested_command.x *= k;
+            requested_command.y *= k;
+        }
+        let input = &GaitInput { command: requested_command, ..input.clone() };
         // Acceleration limits: a step in the request becomes a ramp (a sudden stop would leave
         // the body swinging over planted feet; a sudden start into a fast combined walk tipped it
         // over). Speeding up is gentler than slowing down.
@@ -325,11 +477,13 @@ impl TrotGait {
             self.integral = Vector3::zeros();
             for leg in 0..4 {
                 if self.in_swing[leg] {
-                    self.feet[leg] = self.foothold(leg, &Vector3::zeros(), &Vector3::zeros());
+                    self.feet[leg] = self.foothold(leg, &Vector3::zeros(), &Vector3::zeros(), terrain);
+                    self.land(leg, terrain);
                 }
             }
             self.in_swing = [false; 4];
         }
+        self.follow_terrain(terrain, dt);
 
         // The integral term only acts while asked to move: at a standstill it would creep.
         if self.mode == GaitMode::Trotting && requested {
@@ -366,27 +520,52 @@ impl TrotGait {
                 }
                 if !swing && self.in_swing[leg] {
                     // Touchdown: the foot is where its swing was going.
-                    self.feet[leg] = self.foothold(leg, &velocity, &measured);
+                    self.feet[leg] = self.foothold(leg, &velocity, &measured, terrain);
+                    self.land(leg, terrain);
                 }
                 self.in_swing[leg] = swing;
                 if swing {
                     let s = local / self.swing_fraction();
-                    let target = self.foothold(leg, &velocity, &measured);
+                    let target = self.foothold(leg, &velocity, &measured, terrain);
                     let start = self.liftoff[leg];
                     let (m, dm) = min_jerk(s);
                     let (b, db) = swing_bump(s);
+                    // Lift off where the foot stood, land on the ground of the foothold, and clear
+                    // the highest ground in between by the swing height.
+                    let landing = terrain.and_then(|t| t.height(target.x, target.y)).unwrap_or(self.reference);
+                    let (z0, z1) = (start.z, self.foot_z(landing));
+                    let top = terrain
+                        .and_then(|t| t.highest_along((start.x, start.y), (target.x, target.y), 0.03))
+                        .map_or(f64::NEG_INFINITY, |h| self.foot_z(h));
+                    // Up a step the foot rises to its landing height in the first half of the
+                    // swing, down one it keeps its height for the first half: it is over the
+                    // edge at its new height. The bump clears what is higher still.
+                    let (mz, dmz) = if z1 > z0 {
+                        let (m, dm) = min_jerk((2.0 * s).min(1.0));
+                        (m, if s < 0.5 { 2.0 * dm } else { 0.0 })
+                    } else {
+                        let (m, dm) = min_jerk((2.0 * s - 1.0).max(0.0));
+                        (m, if s > 0.5 { 2.0 * dm } else { 0.0 })
+                    };
+                    let lift = c.swing_height + (top - z0.max(z1)).max(0.0);
                     let xy = start.xy() + (target.xy() - start.xy()) * m;
-                    self.feet[leg] = Vector3::new(xy.x, xy.y, -self.height + c.swing_height * b);
+                    self.feet[leg] = Vector3::new(xy.x, xy.y, z0 + (z1 - z0) * mz + lift * b);
                     let vxy = (target.xy() - start.xy()) * dm / swing_time;
-                    *leg_velocity = Vector3::new(vxy.x, vxy.y, c.swing_height * db / swing_time);
+                    *leg_velocity = Vector3::new(vxy.x, vxy.y, ((z1 - z0) * dmz + lift * db) / swing_time);
                 } else {
                     // On the ground the foot moves opposite to the body: −(v + ω × p).
                     let p = self.feet[leg];
                     let ground = -Vector2::new(velocity.x - velocity.z * p.y, velocity.y + velocity.z * p.x);
                     let xy = p.xy() + ground * dt;
-                    self.feet[leg] = Vector3::new(xy.x, xy.y, -self.height);
+                    self.feet[leg] = Vector3::new(xy.x, xy.y, self.foot_z(self.ground[leg]));
                     *leg_velocity = Vector3::new(ground.x, ground.y, 0.0);
                 }
+            }
+        }
+        if self.mode == GaitMode::Standing {
+            // Standing: each foot on its own ground (the blind trot's flat footprint without a map).
+            for leg in 0..4 {
+                self.feet[leg].z = self.foot_z(self.ground[leg]);
             }
         }
         self.joint_command(input, &foot_velocity)
@@ -394,7 +573,41 @@ impl TrotGait {
 
     /// Where a swinging foot lands: its nominal spot, moved ahead by half a stance of travel
     /// (linear and turning), plus the Raibert correction for the velocity error.
-    fn foothold(&self, leg: usize, velocity: &Vector3<f64>, measured: &Vector3<f64>) -> Vector3<f64> {
+    /// A foot lands: it stands on the ground of its foothold from now (what it was, where the
+    /// map does not see it).
+    fn land(&mut self, leg: usize, terrain: Option<&TerrainView>) {
+        self.footholds_moved += u64::from(self.moved[leg]);
+        match terrain.and_then(|t| t.height(self.feet[leg].x, self.feet[leg].y)) {
+            Some(h) => {
+                self.ground[leg] = h;
+                self.ground_seen[leg] = true;
+            }
+            None if terrain.is_none() => self.ground[leg] = self.reference,
+            None => {}
+        }
+        self.feet[leg].z = self.foot_z(self.ground[leg]);
+    }
+
+    fn foothold(
+        &mut self,
+        leg: usize,
+        velocity: &Vector3<f64>,
+        measured: &Vector3<f64>,
+        terrain: Option<&TerrainView>,
+    ) -> Vector3<f64> {
+        let p = self.raibert(leg, velocity, measured);
+        self.moved[leg] = false;
+        let Some(t) = terrain else { return p };
+        match t.nearest_safe(p.x, p.y, self.config.foothold_search_m) {
+            Some((x, y)) if (x, y) != (p.x, p.y) => {
+                self.moved[leg] = true;
+                Vector3::new(x, y, p.z)
+            }
+            _ => p,
+        }
+    }
+
+    fn raibert(&self, leg: usize, velocity: &Vector3<f64>, measured: &Vector3<f64>) -> Vector3<f64> {
         let c = &self.config;
         let p0 = self.nominal[leg];
         let half_stance = 0.5 * c.period_s * c.duty;
@@ -413,8 +626,16 @@ impl TrotGait {
         // Foot targets in the base frame make the stance legs' stiffness hold the body parallel
         // to the ground; `attitude_gain` adds feedback on the IMU's roll and pitch on top (a
         // nose-down body extends its front legs).
-        let correction = abot_robot::level(&input.estimate.orientation);
-        let to_base = UnitQuaternion::identity().slerp(&correction, c.attitude_gain);
+        // With a terrain pitch, the body's set point is pitched (level ← base, nose up for a
+        // positive pitch): the feet are put in the pitched body's frame, and the feedback acts on
+        // the error from it.
+        let measured = abot_robot::level(&input.estimate.orientation);
+        let to_base = if self.pitch == 0.0 {
+            UnitQuaternion::identity().slerp(&measured, c.attitude_gain)
+        } else {
+            let desired = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -self.pitch);
+            UnitQuaternion::identity().slerp(&(desired.inverse() * measured), c.attitude_gain) * desired.inverse()
+        };
         let mut q = self.last_q.clone();
         let mut dq = vec![0.0; n];
         let (mut kp, mut kd) = (vec![c.stance_kp; n], vec![c.stance_kd; n]);
@@ -469,6 +690,7 @@ fn crossed(from: f64, to: f64, mark: f64) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::terrain::TerrainMemory;
 
     fn level_estimate(v: Vector3<f64>) -> BaseEstimate {
         BaseEstimate {
@@ -492,7 +714,9 @@ mod tests {
         let q0 = RobotModel::tutu().nominal_pose();
         let estimate = level_estimate(Vector3::new(command.x, command.y, 0.0));
         (0..(seconds / 0.02) as usize)
-            .map(|_| gait.step(&GaitInput { q: &q0, estimate: &estimate, command, settle: false, dt: 0.02 }))
+            .map(|_| {
+                gait.step(&GaitInput { q: &q0, estimate: &estimate, command, settle: false, dt: 0.02, terrain: None })
+            })
             .collect()
     }
 
@@ -523,7 +747,14 @@ mod tests {
         let estimate = level_estimate(Vector3::new(0.6, 0.3, 0.0));
         let mut settled = None;
         for _ in 0..50 {
-            let input = GaitInput { q: &q0, estimate: &estimate, command: Vector3::zeros(), settle: true, dt: 0.02 };
+            let input = GaitInput {
+                q: &q0,
+                estimate: &estimate,
+                command: Vector3::zeros(),
+                settle: true,
+                dt: 0.02,
+                terrain: None,
+            };
             settled = Some(gait.step(&input));
         }
         assert_eq!(gait.mode(), GaitMode::Standing);
@@ -551,6 +782,7 @@ mod tests {
                 command: Vector3::new(0.5, 0.0, 0.0),
                 settle: false,
                 dt: 0.02,
+                terrain: None,
             });
             let stance = gait.stance();
             assert_eq!(stance.iter().filter(|s| **s).count(), 2, "{stance:?} at phase {}", gait.phase());
@@ -608,6 +840,7 @@ mod tests {
                 command: Vector3::new(0.3, 0.0, 0.0),
                 settle: false,
                 dt: 0.005,
+                terrain: None,
             });
             for leg in 0..4 {
                 apex = apex.max(gait.feet[leg].z + gait.height);
@@ -616,6 +849,113 @@ mod tests {
         assert!((apex - 0.07).abs() < 0.005, "apex {apex}");
         assert_eq!(swing_bump(0.0), (0.0, 0.0));
         assert_eq!(swing_bump(1.0).0, 0.0);
+    }
+
+    /// Steps the gait `seconds` at `command` over `map` (the robot held at the odometry origin,
+    /// level: the map moves under it only through the plan), and returns each touchdown's foot.
+    fn run_on(
+        gait: &mut TrotGait,
+        map: &TerrainMemory,
+        command: Vector3<f64>,
+        seconds: f64,
+    ) -> Vec<(usize, Vector3<f64>)> {
+        let q0 = RobotModel::tutu().nominal_pose();
+        let estimate = BaseEstimate { position: Vector3::new(0.0, 0.0, 0.33), ..level_estimate(command) };
+        let view = TerrainView::new(map, &estimate.position, &estimate.orientation);
+        let mut landed = Vec::new();
+        for _ in 0..(seconds / 0.02) as usize {
+            let swinging = gait.in_swing;
+            gait.step(&GaitInput {
+                q: &q0,
+                estimate: &estimate,
+                command,
+                settle: false,
+                dt: 0.02,
+                terrain: Some(&view),
+            });
+            for (leg, was) in swinging.iter().enumerate() {
+                if *was && !gait.in_swing[leg] {
+                    landed.push((leg, gait.feet[leg]));
+                }
+            }
+        }
+        landed
+    }
+
+    #[test]
+    fn on_a_step_the_front_feet_stand_higher_and_the_body_pitches_up() {
+        // The front feet (x ~ 0.19) on a 0.1 m step that starts at x = 0, the rear ones below it.
+        let map = crate::terrain::tests::memory_of(|x, _| if x >= 0.0 { 0.1 } else { 0.0 }, (0.0, 0.0));
+        let mut gait = TrotGait::new(RobotModel::tutu(), config()).unwrap();
+        run_on(&mut gait, &map, Vector3::zeros(), 1.0);
+        assert_eq!(gait.terrain_mode(), TerrainMode::Perceptive);
+        let legs = RobotModel::tutu().legs().iter().map(|l| l.name).collect::<Vec<_>>();
+        for (leg, name) in legs.iter().enumerate() {
+            let want = if name.starts_with('F') { 0.05 } else { -0.05 };
+            let z = gait.feet[leg].z + gait.height;
+            assert!((z - want).abs() < 1e-6, "{name}: foot at {z} from the body's height, want {want}");
+        }
+        let slope = (0.1 / (gait.nominal[0].x - gait.nominal[2].x)).atan();
+        assert!((gait.body_pitch() - slope).abs() < 1e-6, "pitch {} for a slope of {slope}", gait.body_pitch());
+        // Back on flat ground (no map): the pitch and heights return to the blind trot's.
+        let flat = crate::terrain::tests::memory_of(|_, _| 0.1, (0.0, 0.0));
+        run_on(&mut gait, &flat, Vector3::new(0.3, 0.0, 0.0), 2.0);
+        assert!(gait.body_pitch().abs() < 1e-6, "{}", gait.body_pitch());
+    }
+
+    #[test]
+    fn footholds_move_off_an_edge_and_swings_clear_a_step() {
+        // A 0.15 m step 0.27 m ahead: the front feet's footholds at 0.5 m/s fall on its edge.
+        let map = crate::terrain::tests::memory_of(|x, _| if x >= 0.27 { 0.15 } else { 0.0 }, (0.0, 0.0));
+        let view = TerrainView::new(&map, &Vector3::new(0.0, 0.0, 0.33), &UnitQuaternion::identity());
+        let mut gait = TrotGait::new(RobotModel::tutu(), config()).unwrap();
+        let landed = run_on(&mut gait, &map, Vector3::new(0.5, 0.0, 0.0), 3.0);
+        assert!(gait.footholds_moved > 0);
+        assert!(landed.len() > 20);
+        for (leg, p) in &landed {
+            assert!(view.is_safe(p.x, p.y), "leg {leg} landed on an edge at {p:?}");
+        }
+        // A step at 0.22 m: the front feet land on it, and a swing over its edge clears it.
+        let edge = 0.22;
+        let map = crate::terrain::tests::memory_of(|x, _| if x >= edge { 0.15 } else { 0.0 }, (0.0, 0.0));
+        let view = TerrainView::new(&map, &Vector3::new(0.0, 0.0, 0.33), &UnitQuaternion::identity());
+        let mut gait = TrotGait::new(RobotModel::tutu(), config()).unwrap();
+        let mut lowest_over_edge = f64::INFINITY;
+        let q0 = RobotModel::tutu().nominal_pose();
+        let command = Vector3::new(0.5, 0.0, 0.0);
+        let estimate = BaseEstimate { position: Vector3::new(0.0, 0.0, 0.33), ..level_estimate(command) };
+        for _ in 0..150 {
+            gait.step(&GaitInput {
+                q: &q0,
+                estimate: &estimate,
+                command,
+                settle: false,
+                dt: 0.02,
+                terrain: Some(&view),
+            });
+            for leg in 0..4 {
+                let crossing =
+                    gait.liftoff[leg].x < edge - 0.04 && (edge - 0.02..edge + 0.02).contains(&gait.feet[leg].x);
+                if gait.in_swing[leg] && crossing {
+                    let d = gait.feet[leg].z - gait.foot_z(0.15);
+                    lowest_over_edge = lowest_over_edge.min(d);
+                }
+            }
+        }
+        assert!(lowest_over_edge.is_finite(), "no swing crossed the edge");
+        assert!(lowest_over_edge > 0.03, "a swing crossed the edge {lowest_over_edge} m above the step");
+    }
+
+    #[test]
+    fn a_lost_height_map_slows_the_trot_and_says_so() {
+        let map = crate::terrain::tests::memory_of(|_, _| 0.0, (0.0, 0.0));
+        let mut gait = TrotGait::new(RobotModel::tutu(), config()).unwrap();
+        run_on(&mut gait, &map, Vector3::new(0.8, 0.0, 0.0), 1.0);
+        assert_eq!(gait.terrain_mode(), TerrainMode::Perceptive);
+        let out = run(&mut gait, Vector3::new(0.8, 0.0, 0.0), 2.0);
+        assert!(!out.is_empty());
+        assert_eq!(gait.terrain_mode(), TerrainMode::Lost);
+        assert!(gait.smoothed.xy().norm() <= gait.config.blind_speed + 1e-9, "{}", gait.smoothed);
     }
 
     #[test]

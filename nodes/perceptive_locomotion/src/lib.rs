@@ -8,6 +8,7 @@
 pub mod command;
 pub mod gait;
 pub mod onnx_backend;
+pub mod terrain;
 
 use abot_estimator::{BaseEstimate, BaseEstimator, EstimatorConfig};
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, LowState};
@@ -21,9 +22,11 @@ use abot_robot::tf::Frames;
 use abot_robot::RobotModel;
 use nalgebra::Vector3;
 
+use abot_msgs::abot_msgs::msg::HeightMap;
 pub use command::{CommandLimits, CommandSource, VelocityInput};
 pub use gait::{GaitConfig, GaitMode, JointCommand, TrotGait};
 pub use onnx_backend::OnnxLocomotion;
+pub use terrain::TerrainView;
 
 /// The name the arbiter gives this runner in `BehaviorState.active_runner`.
 pub const RUNNER_NAME: &str = "locomotion";
@@ -34,8 +37,8 @@ pub trait LocomotionBackend: Send {
     /// What the backend is doing, for `/locomotion/status`.
     fn mode(&self) -> &'static str;
     /// One control tick: measured joints (URDF order), the estimate, the command (v_x, v_y, yaw
-    /// rate), whether the arbiter forwards this runner, dt. Errors are reported and produce no
-    /// targets.
+    /// rate), whether the arbiter forwards this runner, dt, and the terrain when a fresh height
+    /// map is there. Errors are reported and produce no targets.
     fn step(
         &mut self,
         state: &LowState,
@@ -43,7 +46,12 @@ pub trait LocomotionBackend: Send {
         command: Vector3<f64>,
         active: bool,
         dt: f64,
+        terrain: Option<&TerrainView>,
     ) -> Result<JointCommand, String>;
+    /// How the backend sees the ground, for `/locomotion/status`.
+    fn terrain_mode(&self) -> &'static str {
+        "blind"
+    }
     /// The arbiter starts forwarding this runner (from `stand`): start from standing there. By
     /// default the state is kept (a learned policy's history has followed the robot all along).
     fn take_over(&mut self) {}
@@ -65,9 +73,14 @@ impl LocomotionBackend for TrotGait {
         command: Vector3<f64>,
         active: bool,
         dt: f64,
+        terrain: Option<&TerrainView>,
     ) -> Result<JointCommand, String> {
         let q: Vec<f64> = state.motor_state.iter().map(|m| m.q).collect();
-        Ok(TrotGait::step(self, &gait::GaitInput { q: &q, estimate, command, settle: !active, dt }))
+        Ok(TrotGait::step(self, &gait::GaitInput { q: &q, estimate, command, settle: !active, dt, terrain }))
+    }
+
+    fn terrain_mode(&self) -> &'static str {
+        TrotGait::terrain_mode(self).name()
     }
 
     fn take_over(&mut self) {
@@ -109,6 +122,12 @@ pub struct LocomotionCore {
     pub last_backend_error: String,
     /// The frames of `/odom` and `/tf` (the graph's; REP 105's by default).
     pub frames: Frames,
+    /// The newest height map (`/lidar/height_map`), and how old (its scan's stamp against the
+    /// runner's clock) it may be to be stepped on.
+    height_map: Option<HeightMap>,
+    terrain: terrain::TerrainMemory,
+    pub height_map_max_age: Nanos,
+    pub height_maps_rejected: u64,
 }
 
 impl LocomotionCore {
@@ -137,7 +156,33 @@ impl LocomotionCore {
             backend_errors: 0,
             last_backend_error: String::new(),
             frames: Frames::default(),
+            height_map: None,
+            terrain: terrain::TerrainMemory::default(),
+            height_map_max_age: 500_000_000,
+            height_maps_rejected: 0,
         }
+    }
+
+    /// A height map of the LiDAR memory (in the odometry frame this runner publishes); a
+    /// malformed one is refused.
+    pub fn on_height_map(&mut self, map: HeightMap) -> Result<(), String> {
+        if let Err(e) = lidar_memory::layout::check(&map) {
+            self.height_maps_rejected += 1;
+            return Err(format!("height map: {e}"));
+        }
+        if map.header.frame_id != self.frames.odom {
+            self.height_maps_rejected += 1;
+            return Err(format!("height map in frame `{}`, not `{}`", map.header.frame_id, self.frames.odom));
+        }
+        let robot = self.estimate.as_ref().map_or((0.0, 0.0), |e| (e.position.x, e.position.y));
+        self.terrain.update(&map, robot);
+        self.height_map = Some(map);
+        Ok(())
+    }
+
+    /// Age of the newest height map at `now`, s; None without one.
+    pub fn height_map_age(&self, now: Nanos) -> Option<f64> {
+        self.height_map.as_ref().map(|m| (now - from_ros_time(&m.header.stamp)) as f64 / 1e9)
     }
 
     /// Robot state (URDF joint order) received at `now`; the estimator runs on every one, at the
@@ -199,7 +244,11 @@ impl LocomotionCore {
         if self.active {
             self.active_for += dt;
         }
-        let command = match self.backend.step(state, estimate, self.executed.0, self.active, dt) {
+        let fresh =
+            self.height_map.as_ref().filter(|m| now - from_ros_time(&m.header.stamp) <= self.height_map_max_age);
+        let terrain = &self.terrain;
+        let view = fresh.map(|_| TerrainView::new(terrain, &estimate.position, &estimate.orientation));
+        let command = match self.backend.step(state, estimate, self.executed.0, self.active, dt, view.as_ref()) {
             Ok(command) => command,
             Err(e) => {
                 self.backend_errors += 1;
@@ -246,6 +295,9 @@ impl LocomotionCore {
                 format!("{} (backend: {})", counts.last_rejection, self.last_backend_error)
             },
             inputs: Vec::new(), // the shell's subscriptions
+            terrain: self.backend.terrain_mode().into(),
+            height_map_age_s: self.height_map_age(now).unwrap_or(-1.0),
+            height_maps_rejected: self.height_maps_rejected,
         }
     }
 }

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use abot_estimator::EstimatorConfig;
-use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, LowState};
+use abot_msgs::abot_msgs::msg::{BehaviorState, HeightMap, JointTargets, LocomotionStatus, LowState};
 use abot_msgs::geometry_msgs::msg::Twist;
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::tf2_msgs::msg::TFMessage;
@@ -25,6 +25,7 @@ struct Locomotion {
     cmd_vel: CmdVelSubscription,
     goal_vel: Subscription<Twist>,
     behavior: Subscription<BehaviorState>,
+    height_map: Subscription<HeightMap>,
     targets: Publisher<JointTargets>,
     odom: Publisher<Odometry>,
     tf: Publisher<TFMessage>,
@@ -89,6 +90,8 @@ impl NodeMain for Locomotion {
         let engine: String = p.get("engine", "tract".to_string())?;
         let onnxruntime_library: Option<String> = p.get("onnxruntime_library", None)?;
         let state_stale = p.millis("state_stale_ms", 100.0, 1.0, 10_000.0)?;
+        // A height map older than this is not stepped on (blind stepping instead).
+        let height_map_max_age = p.millis("height_map_max_age_ms", 500.0, 50.0, 5_000.0)?;
         // `/cmd_vel` as geometry_msgs/TwistStamped instead of Twist (Nav2 on Jazzy can send either).
         let cmd_vel_stamped: bool = p.get("cmd_vel_stamped", false)?;
         let cmd_vel_frames = abot_runtime::cmd_vel::base_frames(p.frames(), &model);
@@ -118,6 +121,7 @@ impl NodeMain for Locomotion {
         log::info!("locomotion runner: backend `{backend_name}`");
         let mut core = LocomotionCore::new(model, backend, limits, estimator);
         core.state_stale_after = state_stale.as_nanos() as Nanos;
+        core.height_map_max_age = height_map_max_age.as_nanos() as Nanos;
         core.frames = p.frames().clone();
         Ok(Config { core, rate_hz, cmd_vel_stamped, cmd_vel_frames })
     }
@@ -129,6 +133,7 @@ impl NodeMain for Locomotion {
             cmd_vel: CmdVelSubscription::new(node, topics::CMD_VEL.name, c.cmd_vel_stamped, c.cmd_vel_frames)?,
             goal_vel: Subscription::on(node, topics::BEHAVIOR_CMD_VEL, 10)?,
             behavior: Subscription::on(node, topics::BEHAVIOR_STATE, 10)?,
+            height_map: Subscription::on(node, topics::HEIGHT_MAP, 2)?,
             targets: Publisher::on(node, topics::JOINT_TARGETS_LOCOMOTION)?,
             odom: Publisher::on(node, topics::ODOM)?,
             tf: Publisher::on(node, topics::TF)?,
@@ -157,6 +162,7 @@ impl NodeMain for Locomotion {
         self.behavior.drain().iter().for_each(|state| core.on_behavior_state(state));
         self.cmd_vel.for_each(|twist| core.on_cmd_vel(&twist, now));
         self.goal_vel.for_each(|twist| core.on_goal_velocity(&twist, now));
+        self.height_map.for_each(|map| core.on_height_map(map));
         if let Some(out) = core.step(now) {
             self.targets.publish(out.targets);
             self.odom.publish(out.odometry);
@@ -164,8 +170,13 @@ impl NodeMain for Locomotion {
         }
         if tick.every(every_nth(self.rate_hz, &topics::LOCOMOTION_STATUS)) {
             let mut out = core.status(now);
-            out.inputs =
-                vec![self.lowstate.stats(), self.cmd_vel.stats(), self.goal_vel.stats(), self.behavior.stats()];
+            out.inputs = vec![
+                self.lowstate.stats(),
+                self.cmd_vel.stats(),
+                self.goal_vel.stats(),
+                self.behavior.stats(),
+                self.height_map.stats(),
+            ];
             self.status.publish(out);
         }
     }

@@ -108,6 +108,8 @@ impl LocomotionBackend for OnnxLocomotion {
         command: Vector3<f64>,
         _active: bool,
         _dt: f64,
+        // A blind policy: the test policy takes no height map.
+        _terrain: Option<&crate::TerrainView>,
     ) -> Result<JointCommand, String> {
         let frame = self.frame(state, estimate, command);
         self.history.push(frame);

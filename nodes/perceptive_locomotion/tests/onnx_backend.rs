@@ -69,7 +69,7 @@ fn a_step_feeds_ten_frames_and_turns_the_action_into_targets_by_joint_name() {
     let (s, estimate) = state();
     let command = Vector3::new(0.5, 0.0, 0.0);
     let frame = backend.frame(&s, &estimate, command);
-    let out = backend.step(&s, &estimate, command, false, 0.02).unwrap();
+    let out = backend.step(&s, &estimate, command, false, 0.02, None).unwrap();
     // The first frame fills the whole history (oldest first, 10 × 45).
     let stacked = backend.stacked_history();
     assert_eq!(stacked.len(), 450);
