@@ -223,13 +223,15 @@ def attention(g: Graph, x: str, prefix: str) -> str:
 def make_model(
     g: Graph,
     name: str,
-    inputs: dict[str, int],
-    outputs: dict[str, int],
+    inputs: dict[str, int | list[int]],
+    outputs: dict[str, int | list[int]],
     contract: dict,
     doc: str,
 ) -> onnx.ModelProto:
-    def info(n: str, dim: int):
-        return helper.make_tensor_value_info(n, TensorProto.FLOAT, [1, dim])
+    """The model of graph `g`; a tensor's size is its width ([1, width]) or its whole shape."""
+
+    def info(n: str, dim: int | list[int]):
+        return helper.make_tensor_value_info(n, TensorProto.FLOAT, dim if isinstance(dim, list) else [1, dim])
 
     graph = helper.make_graph(
         g.nodes,
@@ -419,24 +421,9 @@ def lidar_encoder_model() -> onnx.ModelProto:
         "outputs": {"latent": {"name": "latent", "shape": shapes["latent"]}},
         "memory": LIDAR_MEMORY,
     }
-    graph = helper.make_graph(
-        g.nodes,
-        "lidar_encoder",
-        [helper.make_tensor_value_info(n, TensorProto.FLOAT, shapes[n]) for n in ("memory", "scan_age")],
-        [helper.make_tensor_value_info("latent", TensorProto.FLOAT, shapes["latent"])],
-        initializer=g.initializers,
-    )
-    model = helper.make_model(
-        graph,
-        opset_imports=[helper.make_opsetid("", OPSET)],
-        ir_version=IR_VERSION,
-        producer_name=PRODUCER,
-        producer_version="1",
-        doc_string="ABot-C0 LiDAR memory encoder TEST model: RANDOM weights, no learned representation.",
-    )
-    helper.set_model_props(model, {CONTRACT_KEY: json.dumps(contract)})
-    onnx.checker.check_model(model, full_check=True)
-    return model
+    doc = "ABot-C0 LiDAR memory encoder TEST model: RANDOM weights, no learned representation."
+    inputs = {n: shapes[n] for n in ("memory", "scan_age")}
+    return make_model(g, "lidar_encoder", inputs, {"latent": shapes["latent"]}, contract, doc)
 
 
 def f32(a) -> np.ndarray:

@@ -99,7 +99,7 @@ impl Default for GaitConfig {
             max_yaw_acceleration: f64::NAN,
             max_yaw_deceleration: f64::NAN,
             envelope: None,
-            foothold_search_m: 0.08,
+            foothold_search_m: 0.12,
             rough_above_m: 0.05,
             terrain_speed: 0.25,
             blind_speed: 0.3,
@@ -316,13 +316,20 @@ impl TrotGait {
 
     /// Feet the terrain has not placed yet take the ground under them; the height reference and
     /// pitch follow the feet's ground (swing feet count with where they land).
-    fn follow_terrain(&mut self, terrain: Option<&TerrainView>, dt: f64) {
+    fn follow_terrain(&mut self, terrain: Option<&TerrainView>, stance_feet: &[Option<Vector3<f64>>; 4], dt: f64) {
         if let Some(t) = terrain {
+            // A planted foot's ground is where the leg measures it (kinematics, levelled): the
+            // map's heights drift with the odometry's height, a leg's do not.
+            for (leg, foot) in stance_feet.iter().enumerate() {
+                if let (Some(p), true) = (foot, self.ground_seen[leg]) {
+                    self.ground[leg] = t.base_height() + p.z;
+                }
+            }
             let first = !self.ground_seen.iter().any(|&s| s);
             for leg in 0..4 {
                 if !self.ground_seen[leg] && !self.in_swing[leg] {
                     if let Some(h) = t.height(self.feet[leg].x, self.feet[leg].y) {
-                        self.ground[leg] = h;
+                        self.ground[leg] = h + self.model.legs()[leg].foot_radius;
                         self.ground_seen[leg] = true;
                     }
                 }
@@ -483,7 +490,17 @@ impl TrotGait {
             }
             self.in_swing = [false; 4];
         }
-        self.follow_terrain(terrain, dt);
+        // The stance feet as the legs measure them, in the level frame (perceptive stepping only).
+        let mut stance_feet = [None; 4];
+        if terrain.is_some() {
+            let level = abot_robot::level(&input.estimate.orientation);
+            for (leg, slot) in stance_feet.iter_mut().enumerate() {
+                if !self.in_swing[leg] && input.estimate.contacts[leg] {
+                    *slot = self.model.foot_position(input.q, leg).ok().map(|p| level * p);
+                }
+            }
+        }
+        self.follow_terrain(terrain, &stance_feet, dt);
 
         // The integral term only acts while asked to move: at a standstill it would creep.
         if self.mode == GaitMode::Trotting && requested {
@@ -532,11 +549,13 @@ impl TrotGait {
                     let (b, db) = swing_bump(s);
                     // Lift off where the foot stood, land on the ground of the foothold, and clear
                     // the highest ground in between by the swing height.
-                    let landing = terrain.and_then(|t| t.height(target.x, target.y)).unwrap_or(self.reference);
+                    let radius = self.model.legs()[leg].foot_radius;
+                    let landing =
+                        terrain.and_then(|t| t.height(target.x, target.y)).map_or(self.reference, |h| h + radius);
                     let (z0, z1) = (start.z, self.foot_z(landing));
                     let top = terrain
-                        .and_then(|t| t.highest_along((start.x, start.y), (target.x, target.y), 0.03))
-                        .map_or(f64::NEG_INFINITY, |h| self.foot_z(h));
+                        .and_then(|t| t.highest_along((start.x, start.y), (target.x, target.y), radius))
+                        .map_or(f64::NEG_INFINITY, |h| self.foot_z(h + radius));
                     // Up a step the foot rises to its landing height in the first half of the
                     // swing, down one it keeps its height for the first half: it is over the
                     // edge at its new height. The bump clears what is higher still.
@@ -579,7 +598,7 @@ impl TrotGait {
         self.footholds_moved += u64::from(self.moved[leg]);
         match terrain.and_then(|t| t.height(self.feet[leg].x, self.feet[leg].y)) {
             Some(h) => {
-                self.ground[leg] = h;
+                self.ground[leg] = h + self.model.legs()[leg].foot_radius;
                 self.ground_seen[leg] = true;
             }
             None if terrain.is_none() => self.ground[leg] = self.reference,
@@ -859,20 +878,20 @@ mod tests {
         command: Vector3<f64>,
         seconds: f64,
     ) -> Vec<(usize, Vector3<f64>)> {
-        let q0 = RobotModel::tutu().nominal_pose();
-        let estimate = BaseEstimate { position: Vector3::new(0.0, 0.0, 0.33), ..level_estimate(command) };
-        let view = TerrainView::new(map, &estimate.position, &estimate.orientation);
+        // The legs go where they are sent and the body where it is set: the measured joints are
+        // the last targets, the attitude and height the set points (the map is seen from the
+        // odometry origin: the plan moves over it, the body does not).
+        let mut q = RobotModel::tutu().nominal_pose();
+        let mut estimate = level_estimate(command);
         let mut landed = Vec::new();
         for _ in 0..(seconds / 0.02) as usize {
+            estimate.orientation = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -gait.body_pitch());
+            estimate.position.z = if gait.ground_seen.iter().any(|&s| s) { gait.reference + gait.height } else { 0.33 };
+            let view = TerrainView::new(map, &Vector3::new(0.0, 0.0, estimate.position.z), &UnitQuaternion::identity());
             let swinging = gait.in_swing;
-            gait.step(&GaitInput {
-                q: &q0,
-                estimate: &estimate,
-                command,
-                settle: false,
-                dt: 0.02,
-                terrain: Some(&view),
-            });
+            q = gait
+                .step(&GaitInput { q: &q, estimate: &estimate, command, settle: false, dt: 0.02, terrain: Some(&view) })
+                .q;
             for (leg, was) in swinging.iter().enumerate() {
                 if *was && !gait.in_swing[leg] {
                     landed.push((leg, gait.feet[leg]));
@@ -889,18 +908,23 @@ mod tests {
         let mut gait = TrotGait::new(RobotModel::tutu(), config()).unwrap();
         run_on(&mut gait, &map, Vector3::zeros(), 1.0);
         assert_eq!(gait.terrain_mode(), TerrainMode::Perceptive);
+        // The feet's ground as the legs measure it (the body lags its set points here, so not to
+        // the millimetre): the front ones higher, and the body pitched nose up towards the slope.
         let legs = RobotModel::tutu().legs().iter().map(|l| l.name).collect::<Vec<_>>();
-        for (leg, name) in legs.iter().enumerate() {
-            let want = if name.starts_with('F') { 0.05 } else { -0.05 };
-            let z = gait.feet[leg].z + gait.height;
-            assert!((z - want).abs() < 1e-6, "{name}: foot at {z} from the body's height, want {want}");
-        }
+        let (front, rear): (Vec<usize>, Vec<usize>) = (0..4).partition(|&l| legs[l].starts_with('F'));
+        let mean = |ls: &[usize]| ls.iter().map(|&l| gait.feet[l].z).sum::<f64>() / ls.len() as f64;
+        let rise = mean(&front) - mean(&rear);
+        assert!((0.05..=0.1).contains(&rise), "the front feet {rise} m above the rear ones in the plan");
         let slope = (0.1 / (gait.nominal[0].x - gait.nominal[2].x)).atan();
-        assert!((gait.body_pitch() - slope).abs() < 1e-6, "pitch {} for a slope of {slope}", gait.body_pitch());
-        // Back on flat ground (no map): the pitch and heights return to the blind trot's.
+        assert!(
+            gait.body_pitch() > 0.5 * slope && gait.body_pitch() <= slope + 1e-9,
+            "pitch {} for a slope of {slope}",
+            gait.body_pitch()
+        );
+        // On flat ground again the pitch goes back to level.
         let flat = crate::terrain::tests::memory_of(|_, _| 0.1, (0.0, 0.0));
         run_on(&mut gait, &flat, Vector3::new(0.3, 0.0, 0.0), 2.0);
-        assert!(gait.body_pitch().abs() < 1e-6, "{}", gait.body_pitch());
+        assert!(gait.body_pitch().abs() < 0.01, "{}", gait.body_pitch());
     }
 
     #[test]

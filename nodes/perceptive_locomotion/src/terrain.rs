@@ -73,7 +73,7 @@ impl TerrainMemory {
 }
 
 /// A foothold this close to a height step is unsafe, m.
-pub const EDGE_MARGIN_M: f64 = 0.04;
+pub const EDGE_MARGIN_M: f64 = 0.06;
 /// A height difference within the margin that makes an edge, m.
 pub const EDGE_STEP_M: f64 = 0.03;
 
