@@ -136,6 +136,9 @@ pub fn run_pinger(
             let Some(echo) = sub.next_within(Duration::from_nanos(remaining as u64)) else { break };
             if let Some(t0) = in_flight.remove(&echo.seq) {
                 rtts.push(monotonic_ns() - t0);
+                if rtts.len() == 1 {
+                    log::info!("first round trip {:.1} us", rtts[0] as f64 / 1e3);
+                }
             }
         }
     }

@@ -20,8 +20,9 @@ fn alive(pid: i32) -> bool {
 fn ctrl_c_stops_both_nodes_cleanly() {
     let mut graph = launch("launch_configs/ping_echo.yaml");
     let (echo, ping) = (graph.pid_of("echo"), graph.pid_of("ping"));
-    // Both are up and talking to each other over DDS.
-    graph.wait_for("echo found", Duration::from_secs(30));
+    // Both are up and talking to each other over DDS: a timed sample has come back. (Interrupting
+    // right at discovery would stop the echo before the ping's first sample returns.)
+    graph.wait_for("first round trip", Duration::from_secs(30));
     graph.interrupt();
     let status = graph.wait_exit(Duration::from_secs(15));
     assert!(status.success(), "launcher exit {status:?}:\n{}", graph.dump());
