@@ -290,3 +290,34 @@ fn a_lidar_that_stops_mid_walk_leaves_the_runner_blind_and_slower_and_the_robot_
     assert!(mean < 0.4, "walking {mean} m/s blind");
     assert!(graph.stop(), "{}", graph.dump());
 }
+
+#[test]
+fn abot_eval_terrain_quick_prints_table_12_and_the_robot_crosses_flat_ground() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let out = std::env::temp_dir().join(format!("abot-eval-terrain-{}", std::process::id()));
+    let result = std::process::Command::new(abot_integration::root().join("target/release/abot"))
+        .args(["eval", "terrain", "--quick", "--out"])
+        .arg(&out)
+        .current_dir(abot_integration::root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&result.stdout).to_string();
+    println!("{stdout}{}", String::from_utf8_lossy(&result.stderr));
+    assert!(result.status.success(), "a rollout failed to run");
+    for line in ["Table 12", "Proprioception-only", "83.2", "rollouts/min", "Max level passed"] {
+        assert!(stdout.contains(line), "no `{line}` in the report");
+    }
+    let csv = std::fs::read_to_string(out.join("rollouts.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    // Both methods cross flat ground (level 0) at the commanded pace, and every rollout is graded.
+    for method in ["blind", "full"] {
+        let flat = rows.iter().find(|r| r[0] == method && r[1] == "flat").expect("a flat rollout");
+        assert_eq!(flat[6], "reached", "{method} on flat: {flat:?}");
+        let sim_s: f64 = flat[9].parse().unwrap();
+        assert!(sim_s < 16.0, "{method} took {sim_s} s for 5.5 m");
+        let (touchdowns, energy): (u64, f64) = (flat[11].parse().unwrap(), flat[14].parse().unwrap());
+        assert!(touchdowns > 40 && energy > 50.0, "{method} on flat: {touchdowns} touchdowns, {energy} J");
+    }
+    assert!(rows.iter().any(|r| r[1] == "stairs_up"), "no stairs rollout");
+    assert!(out.join("success_by_level.csv").exists());
+}

@@ -12,6 +12,7 @@ mod eval_faults;
 mod eval_handshake;
 mod eval_ik;
 mod eval_lidar;
+mod eval_terrain;
 mod launch;
 mod ping;
 mod soak;
@@ -245,6 +246,38 @@ enum EvalCommand {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The all-terrain curriculum (§5.2.3, Table 12): blind, full, no-memory and no-ego methods
+    /// over the terrains' levels, in parallel lockstep graphs; success, max level, bad impulse,
+    /// unsafe footholds and energy beside the report.
+    Terrain {
+        /// Two methods (blind, full), two terrains (flat, stairs_up), levels 0-1, one repeat.
+        #[arg(long)]
+        quick: bool,
+        /// Comma-separated: blind, full, no-memory, no-ego.
+        #[arg(long, value_delimiter = ',', default_value = "blind,full,no-memory,no-ego")]
+        methods: Vec<String>,
+        /// Comma-separated terrains (default: all eight).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "flat,rough,obstacles,slope,stairs_up,stairs_down,platform,gap"
+        )]
+        terrains: Vec<String>,
+        /// Rollouts per level (the report's 10).
+        #[arg(long, default_value_t = 10)]
+        repeats: usize,
+        /// The curriculum's top level (0-9).
+        #[arg(long, default_value_t = 9)]
+        max_level: u32,
+        /// Parallel graphs (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output folder (default runs/eval-terrain-<time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Plays every clip of motions/ in the lockstep sim: MPJPE and success rate (Table 2 layout).
     Tracking {
         /// The tracker backend: `reference` (PD on the reference) or `flow` (the ONNX policy).
@@ -342,6 +375,16 @@ fn main() -> ExitCode {
         }
         Verb::Eval { which: EvalCommand::HeightMap { scene, level, seconds, out } } => {
             eval_lidar::height_map(scene, level, seconds, out)
+        }
+        Verb::Eval {
+            which: EvalCommand::Terrain { quick, methods, terrains, repeats, max_level, jobs, seed, out },
+        } => {
+            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            eval_terrain::terrain(if quick {
+                eval_terrain::Options::quick(jobs, seed, out)
+            } else {
+                eval_terrain::Options { methods, terrains, repeats, max_level, jobs, seed, out }
+            })
         }
         Verb::Eval { which: EvalCommand::Ik { samples, quick, seed, out } } => {
             eval_ik::ik(if quick { 256 } else { samples }, seed, out)

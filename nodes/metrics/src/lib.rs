@@ -52,7 +52,12 @@ pub const FALL_HEIGHT_M: f64 = 0.15;
 
 /// Tipped over or down on the ground.
 pub fn is_fall(s: &GroundTruth) -> bool {
-    s.tilt_deg > FALL_TILT_DEG || s.position.z < FALL_HEIGHT_M
+    is_fall_on(s, 0.0)
+}
+
+/// Tipped over or down on a ground at height `ground_z` (raised terrain, the floor of a gap).
+pub fn is_fall_on(s: &GroundTruth, ground_z: f64) -> bool {
+    s.tilt_deg > FALL_TILT_DEG || s.position.z - ground_z < FALL_HEIGHT_M
 }
 
 /// The mean; NaN for no values (so an empty window never passes for a good one).

@@ -69,6 +69,7 @@ def make_sim(params: NodeParams) -> Sim:
         pushes=params.pushes,
         person=params.person,
         lidar=params.lidar,
+        grading_from_s=params.grading_from_s if params.grading_out is not None else None,
     )
     if params.lidar.enabled and PROFILE.lidar is None:
         raise ParamError(f"parameter params.lidar.enabled: {PROFILE.path} has no `lidar` section")

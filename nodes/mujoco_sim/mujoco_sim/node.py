@@ -22,9 +22,10 @@ from cyclonedds.util import duration
 
 from abot_msgs_py import shm, topics
 
-from .lidar import terrain_truth
+from .grading import write_json
 from .params import NodeParams
 from .sim import TICK_S, Sim
+from .terrain import goal_x
 
 log = logging.getLogger("mujoco_sim")
 
@@ -35,9 +36,9 @@ CLOCK, GROUND_TRUTH = topics.CLOCK, topics.GROUND_TRUTH
 LOWSTATE, LOWCMD = topics.TUTU_LOWSTATE, topics.TUTU_LOWCMD
 # With a person in the scene: the cameras' hand detections, and where the hand truly is.
 HAND_LANDMARKS, SIM_HAND = topics.HAND_LANDMARKS, topics.SIM_HAND
-# With the LiDAR: the scene's true heights, once (latched), for grading the robot's height map.
+# With the LiDAR or grading: the scene's true heights, once (latched), for grading the robot's
+# height map and for the evaluations' falls on raised terrain.
 SIM_TERRAIN = topics.SIM_TERRAIN
-TERRAIN_X_M, TERRAIN_Y_M, TERRAIN_RES_M = (-3.0, 12.0), (-2.0, 2.0), 0.025
 PointStamped = SIM_HAND.msg_type()
 
 Clock = CLOCK.msg_type()
@@ -109,7 +110,7 @@ class SimNode:
         self.scans = (
             ScanPublisher(shm.LIDAR_SCAN.service(domain), sim.lidar) if sim.lidar is not None else None
         )
-        if sim.lidar is not None:
+        if sim.truth is not None:
             self.w_terrain = self._writer(SIM_TERRAIN)
             self.w_terrain.write(self._terrain())
         if sim.hand is not None:
@@ -154,7 +155,7 @@ class SimNode:
             self.w_landmarks.write(msg)
 
     def _terrain(self):
-        truth = terrain_truth(self.sim.model, self.sim.data, TERRAIN_X_M, TERRAIN_Y_M, TERRAIN_RES_M)
+        truth = self.sim.truth
         msg = SIM_TERRAIN.msg_type()()
         msg.header.frame_id = "world"
         msg.pose.position.x = truth.x0 + truth.nx * truth.resolution / 2
@@ -269,9 +270,28 @@ class SimNode:
             cmds = self._take_cmds()
             self.publish(self.sim.step_tick(cmds[-1] if cmds else None))
 
+    def _grading(self, final: bool) -> None:
+        """The rollout's record for the terrain evaluation: the goal before tick 0, the totals at
+        the end (grading.py)."""
+        if self.p.grading_out is None or self.sim.grader is None:
+            return
+        record = {
+            "scene": self.p.scene,
+            "level": self.p.scene_level,
+            "seed": self.p.scene_seed,
+            "goal_x": goal_x(self.p.scene, self.p.scene_level),
+            "final": final,
+            "time_s": self.sim.time_s,
+        }
+        if final:
+            record.update(self.sim.grader.summary())
+        write_json(self.p.grading_out, record)
+
     def run(self) -> None:
         t0, tick0 = time.monotonic(), self.sim.tick
+        self._grading(final=False)
         (self.run_lockstep if self.p.mode == "lockstep" else self.run_realtime)()
+        self._grading(final=True)
         wall = time.monotonic() - t0
         ticks = self.sim.tick - tick0
         log.info(

@@ -60,6 +60,9 @@ class NodeParams:
     person: Person | None = None
     # The robot's LiDAR (lidar.py): off unless `lidar.enabled`; its scans go out over shared memory.
     lidar: LidarConfig = field(default_factory=LidarConfig)
+    # Grading for the terrain evaluation (grading.py): the JSON file it goes to; None: no grading.
+    grading_out: str | None = None
+    grading_from_s: float = 0.0  # sim time from which the rollout is graded (before: standing up)
 
     def tick_limit(self) -> int | None:
         """Ticks after which the node exits 0, or None (both limits off)."""
@@ -91,6 +94,8 @@ _PARAM_TYPES: dict[str, tuple[type, ...]] = {
     "lowstate_dropout": (list,),
     "person": (dict,),
     "lidar": (dict,),
+    "grading_out": (str,),
+    "grading_from_s": (int, float),
 }
 MAX_PAYLOAD_KG = 20.0  # more than the robot's own ~15 kg is not a payload test any more
 MAX_COM_OFFSET_M = 0.2  # inside the trunk
@@ -163,7 +168,7 @@ def _check_values(p: NodeParams) -> None:
     for key in ("lockstep_timeout_s", "watchdog_s"):
         if not getattr(p, key) > 0:
             raise ParamError(f"parameter params.{key} must be > 0, got {getattr(p, key)}")
-    for key in ("max_ticks", "duration_s", "wait_for_peer_s", "damping_kd"):
+    for key in ("max_ticks", "duration_s", "wait_for_peer_s", "damping_kd", "grading_from_s"):
         if getattr(p, key) < 0:
             raise ParamError(f"parameter params.{key} must be >= 0, got {getattr(p, key)}")
     for key in (
@@ -173,6 +178,7 @@ def _check_values(p: NodeParams) -> None:
         "watchdog_s",
         "damping_kd",
         "payload_kg",
+        "grading_from_s",
     ):
         if not math.isfinite(getattr(p, key)):
             raise ParamError(f"parameter params.{key} must be finite, got {getattr(p, key)}")

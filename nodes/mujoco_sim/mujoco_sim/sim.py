@@ -18,7 +18,8 @@ import numpy as np
 import abot_msgs_py as msgs
 from abot_msgs_py.profile import RobotProfile
 
-from .lidar import LidarConfig, Scan, SimLidar
+from .grading import Grader
+from .lidar import LidarConfig, Scan, SimLidar, TerrainTruth, terrain_truth
 from .model import TIMESTEP_S, ModelConfig, actuator_ids, build_model
 from .person import HandScene, Person
 
@@ -41,6 +42,8 @@ BOOT_POSE = "lying"
 # Passive settling before t = 0, so tick 0 already shows the robot at rest on the floor.
 SETTLE_S = 1.0
 MOTOR_TEMPERATURE_C = 30.0
+# The grid of the scene's true heights (/sim/terrain, grading): the whole curriculum's extent.
+TRUTH_X_M, TRUTH_Y_M, TRUTH_RES_M = (-3.0, 12.0), (-2.0, 2.0), 0.025
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,9 @@ class SimConfig:
     person: Person | None = None
     # The robot's LiDAR (lidar.py); scans are taken with take_scans().
     lidar: LidarConfig = field(default_factory=LidarConfig)
+    # Grade the rollout from this sim time (grading.py): bad impulse, footholds, energy. Ground
+    # truth for evaluations; None: no grading.
+    grading_from_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -124,6 +130,24 @@ class Sim:
             SimLidar(self.model, self.data, PROFILE.lidar, cfg.lidar, TICK_S) if cfg.lidar.enabled else None
         )
         self._scans: list[Scan] = []
+        # The scene's true heights, computed once, only when something grades against them.
+        self.truth: TerrainTruth | None = None
+        if cfg.lidar.enabled or cfg.grading_from_s is not None:
+            self.truth = terrain_truth(self.model, self.data, TRUTH_X_M, TRUTH_Y_M, TRUTH_RES_M)
+        self.grader = (
+            Grader(
+                self.model,
+                self.data,
+                self.truth,
+                list(cfg.foot_names),
+                self.foot_sensors,
+                self.dadr,
+                self.act,
+                TIMESTEP_S,
+            )
+            if cfg.grading_from_s is not None
+            else None
+        )
 
     def _sensor_adr(self, name: str) -> int:
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, name)
@@ -239,10 +263,14 @@ class Sim:
             if self.hand is not None:
                 self.hand.apply_arm((self.tick * STEPS_PER_TICK + i) * TIMESTEP_S)
             mujoco.mj_step(self.model, self.data)
+            if self.grader is not None and self.data.time >= self.cfg.grading_from_s:
+                self.grader.physics_step()
         # mj_step evaluates sensors and actuator forces before integrating: recompute them at the
         # new state so the LowState's IMU, foot forces and tau_est belong to the same instant as q.
         mujoco.mj_forward(self.model, self.data)
         self.tick += 1
+        if self.grader is not None and self.time_s >= self.cfg.grading_from_s:
+            self.grader.tick()
         if self.lidar is not None:
             self._scans.extend(self.lidar.step(self.time_s))
         return self.lowstate()

@@ -87,6 +87,28 @@ def scene_params(scene: str, level: int) -> dict[str, float]:
     return {"gaps": GAP_COUNT, "width_m": lerp(GAP_WIDTH_M, lv), "depth_m": GAP_DEPTH_M}
 
 
+GOAL_PAST_M = 0.5  # the base this far past a feature's end has all four feet beyond it (ours)
+
+
+def goal_x(scene: str, level: int) -> float:
+    """World x the base must pass for a traversal to count (terrain evaluation): GOAL_PAST_M beyond
+    the end of the scene's feature (the last step's edge, the platform's far edge, the last gap)."""
+    p = scene_params(scene, level)
+    if scene in ("flat", "rough"):
+        end = FEATURE_X + ROUGH_LENGTH_M
+    elif scene == "obstacles":
+        end = FEATURE_X + OBSTACLE_FIELD_M
+    elif scene == "slope":
+        end = FEATURE_X + 2 * SLOPE_RUN_M + SLOPE_TOP_M
+    elif scene in ("stairs_up", "stairs_down"):
+        end = FEATURE_X + (STAIR_COUNT - 1) * p["step_length_m"]
+    elif scene == "platform":
+        end = FEATURE_X + PLATFORM_LENGTH_M
+    else:
+        end = FEATURE_X + GAP_COUNT * p["width_m"] + (GAP_COUNT - 1) * GAP_SEGMENT_M
+    return end + GOAL_PAST_M
+
+
 def check_scene(scene: str, level: int) -> None:
     """ValueError naming the parameter for an unknown scene or a level outside 0..9."""
     if scene not in SCENES:
