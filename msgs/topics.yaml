@@ -33,7 +33,7 @@
 - {key: ik_request, name: /ik_reference/request, type: abot_msgs/HandTarget, qos: default, foreign: true, rate_hz: null}
 - {key: ik_status, name: /ik_reference/status, type: abot_msgs/IkStatus, qos: default, foreign: false, rate_hz: 10}
 - {key: lidar_points, name: /lidar/points, type: sensor_msgs/PointCloud2, qos: sensor, foreign: false, rate_hz: 2}
-- {key: height_map, name: /lidar/height_map, type: abot_msgs/HeightMap, qos: default, foreign: false, rate_hz: 10}
+- {key: height_map, name: /lidar/height_map, type: abot_msgs/HeightMap, qos: default, foreign: true, rate_hz: 10}
 - {key: lidar_latent, name: /lidar/latent, type: abot_msgs/LidarLatent, qos: default, foreign: false, rate_hz: 10}
 - {key: lidar_memory_status, name: /lidar_memory/status, type: abot_msgs/LidarMemoryStatus, qos: default, foreign: false, rate_hz: 10}
 - {key: estop, name: /estop, type: std_msgs/Bool, qos: latched, foreign: true, rate_hz: null}

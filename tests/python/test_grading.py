@@ -34,10 +34,10 @@ def graded(scene: str = "flat", level: int = 0, tmp: Path | None = None, from_s:
 
 
 def edge_xs(sim) -> np.ndarray:
-    """x of the cells marked as edges along the centre line."""
+    """x of the height changes along the centre line."""
     tr = sim.truth
-    row = sim.grader.edges[tr.ny // 2]
-    return tr.x0 + (np.flatnonzero(row) + 0.5) * tr.resolution
+    row = sim.grader.x_edges[tr.ny // 2]
+    return tr.x0 + (np.flatnonzero(row) + 1) * tr.resolution
 
 
 def test_stair_risers_are_edges_and_slopes_are_not():
@@ -92,6 +92,10 @@ def test_a_foot_next_to_an_edge_is_unsafe_and_one_mid_tread_is_not():
     riser = terrain.FEATURE_X + 2 * run
     assert sim.grader._near_edge(riser + 0.01, 0.0)
     assert sim.grader._near_edge(riser - 0.03, 0.0)
+    assert sim.grader._near_edge(riser + 0.035, 0.0)
+    # The margin is a distance from the edge itself, not a window of cells around the foot.
+    assert not sim.grader._near_edge(riser + grading.EDGE_MARGIN_M + 0.015, 0.0)
+    assert not sim.grader._near_edge(riser - grading.EDGE_MARGIN_M - 0.015, 0.0)
     assert not sim.grader._near_edge(riser + run / 2, 0.0)
     assert not sim.grader._near_edge(0.0, 0.0)
 

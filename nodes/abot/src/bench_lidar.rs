@@ -20,20 +20,6 @@ const ROOM: [[f64; 2]; 3] = [[-3.0, 7.0], [-4.0, 4.0], [0.0, 2.5]];
 const STEP_M: f64 = 0.05;
 const BASE_HEIGHT_M: f64 = 0.33;
 
-/// The profile's pattern (see the sim's `lidar.directions`): `channels` rings about the link's x
-/// axis from `fov_deg` off it to it, `horizontal_steps` azimuths each.
-fn directions(lidar: &abot_robot::profile::Lidar) -> Vec<Vector3<f64>> {
-    let mut out = Vec::with_capacity(lidar.points_per_scan());
-    for j in 0..lidar.horizontal_steps {
-        let az = std::f64::consts::TAU * j as f64 / lidar.horizontal_steps as f64;
-        for k in 0..lidar.channels {
-            let off = lidar.fov_deg.to_radians() * (1.0 - k as f64 / (lidar.channels.max(2) - 1) as f64);
-            out.push(Vector3::new(off.cos(), off.sin() * az.cos(), off.sin() * az.sin()));
-        }
-    }
-    out
-}
-
 /// Every ray of the pattern from the LiDAR at `sensor` (world) to the room's walls, floor or
 /// ceiling: a full scan, in the LiDAR's frame.
 fn room_scan(sensor: &Isometry3<f64>, rays: &[Vector3<f64>]) -> Vec<[f32; 3]> {
@@ -59,7 +45,7 @@ pub fn lidar(scans: usize) -> Result<ExitCode> {
     let model = abot_robot::RobotModel::tutu();
     let lidar = model.profile().lidar.clone().context("the robot profile has no `lidar` section")?;
     let mount = model.link_pose(&model.nominal_pose(), &lidar.link)?;
-    let rays = directions(&lidar);
+    let rays = lidar.directions();
     let cfg = MemoryConfig::default();
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -118,18 +104,13 @@ pub fn lidar(scans: usize) -> Result<ExitCode> {
     );
     println!("{:<58} {n50:>10.2} {n90:>10.2} {nmax:>10.2}", "naive (every point of 8 frames re-binned, hash maps)");
     println!("goal (issue 14): <= 2 ms per 86k-point scan on one core: {}", if f50 <= 2.0 { "met" } else { "NOT met" });
-    transport(&model, &lidar, &rays, mount)?;
+    transport(&lidar, &rays, mount)?;
     Ok(ExitCode::SUCCESS)
 }
 
 /// One full scan from send to receipt: iceoryx2 (loan, copy in, send; receive) beside a
 /// PointCloud2 of the same points over DDS (reliable, loopback), one after the other in one thread.
-fn transport(
-    _model: &abot_robot::RobotModel,
-    lidar: &abot_robot::profile::Lidar,
-    rays: &[Vector3<f64>],
-    mount: Isometry3<f64>,
-) -> Result<()> {
+fn transport(lidar: &abot_robot::profile::Lidar, rays: &[Vector3<f64>], mount: Isometry3<f64>) -> Result<()> {
     const N: usize = 50;
     let lease = DomainLease::acquire()?;
     let base = Isometry3::new(Vector3::new(0.0, 0.0, BASE_HEIGHT_M), Vector3::zeros());

@@ -91,6 +91,49 @@ pub(crate) fn launch(config: &Path, run_dir: &Path, domain: u16) -> Result<Child
     crate::bench::launch_quietly(config, run_dir, domain)
 }
 
+/// An evaluation's own DDS participant on a domain of its own, where it launches the graph it
+/// grades. The participant comes first, so it has discovered the graph by the time the sim's
+/// clock runs.
+pub(crate) struct EvalDomain {
+    pub shell: Shell,
+    lease: DomainLease,
+}
+
+impl EvalDomain {
+    pub fn open() -> Result<EvalDomain> {
+        let lease = DomainLease::acquire()?;
+        let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
+        setup.domain = lease.domain;
+        Ok(EvalDomain { shell: Shell::start(&setup)?, lease })
+    }
+
+    /// Launches `config` on this domain, its logs in `run_dir`.
+    pub fn launch(&self, config: &Path, run_dir: &Path) -> Result<Child> {
+        launch(config, run_dir, self.lease.domain)
+    }
+}
+
+/// A skill request stamped with the sim time it is for.
+pub(crate) fn skill_at(skill: &str, at: Nanos) -> BehaviorCommand {
+    let mut c = BehaviorCommand { skill: skill.into(), ..Default::default() };
+    c.header.stamp = to_ros_time(at);
+    c
+}
+
+/// Waits for the graph ([`wait_for_graph`]), then sends the stamped script of skill requests.
+pub(crate) fn start_script(
+    graph: &mut Child,
+    states: &mut Subscription<BehaviorState>,
+    skills: &mut Publisher<BehaviorCommand>,
+    script: impl IntoIterator<Item = BehaviorCommand>,
+) -> Result<()> {
+    wait_for_graph(graph, states)?;
+    for c in script {
+        skills.publish(c);
+    }
+    Ok(())
+}
+
 /// Stops a graph started by [`launch`] (SIGINT to its launcher) and waits for it.
 pub(crate) fn stop_graph(graph: &mut Child) {
     // SAFETY: SIGINT to the launcher we started.
@@ -139,16 +182,10 @@ pub(crate) fn run_schedule_until(
     end: Nanos,
     stop_on_fall: bool,
 ) -> Result<Run> {
-    let lease = DomainLease::acquire()?;
-    // Our node first, so it has discovered the graph by the time the sim's clock runs.
-    let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
-    setup.domain = lease.domain;
-    let mut shell = Shell::start(&setup)?;
-    let mut graph = launch(config, run_dir, lease.domain)?;
-    let result = drive(&mut shell, &mut graph, schedule, end, stop_on_fall);
-    // SAFETY: SIGINT to the launcher we started.
-    unsafe { libc::kill(graph.id() as i32, libc::SIGINT) };
-    let _ = graph.wait();
+    let mut domain = EvalDomain::open()?;
+    let mut graph = domain.launch(config, run_dir)?;
+    let result = drive(&mut domain.shell, &mut graph, schedule, end, stop_on_fall);
+    stop_graph(&mut graph);
     if let Ok(run) = &result {
         let lines: Vec<String> =
             run.transitions.iter().map(|(t, s, r)| format!("{:.2} {s} ({r})", *t as f64 / 1e9)).collect();
@@ -169,12 +206,7 @@ fn drive(shell: &mut Shell, graph: &mut Child, schedule: &Schedule, end: Nanos, 
 
     // Wait for the arbiter (its latched state) and let it discover our writer, then script the
     // stand-up and the switch to walking by stamp.
-    wait_for_graph(graph, &mut states)?;
-    for (skill, at) in [("stand", STAND_AT), ("walk", WALK_AT)] {
-        let mut c = BehaviorCommand { skill: skill.into(), ..Default::default() };
-        c.header.stamp = to_ros_time(at);
-        skills.publish(c);
-    }
+    start_script(graph, &mut states, &mut skills, [skill_at("stand", STAND_AT), skill_at("walk", WALK_AT)])?;
     let mut run = Run { samples: Vec::new(), recovered_by_arbiter: false, transitions: Vec::new() };
     let mut next_cmd: Nanos = 0;
     let mut last_progress = Instant::now();
@@ -506,27 +538,19 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
         run_dir.join("config.yaml"),
         &[("backend", Value::from(backend))],
     )?;
-    let lease = DomainLease::acquire()?;
-    let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
-    setup.domain = lease.domain;
-    let mut shell = Shell::start(&setup)?;
-    let node = &mut shell.node;
+    let mut domain = EvalDomain::open()?;
+    let node = &mut domain.shell.node;
     let record = qos::ros_default().history(ros2_client::qos::History::KeepLast { depth: 5000 });
     let mut truth = Subscription::<Odometry>::new(node, topics::GROUND_TRUTH.name, qos::sensor())?;
     let mut lowstate = Subscription::<LowState>::new(node, topics::LOWSTATE.name, record.clone())?;
     let mut tracking = Subscription::<TrackingStatus>::new(node, topics::TRACKING_STATUS.name, record)?;
     let mut states = Subscription::<BehaviorState>::new(node, topics::BEHAVIOR_STATE.name, qos::latched())?;
     let mut skills = Publisher::<BehaviorCommand>::new(node, topics::BEHAVIOR_COMMAND.name, qos::ros_default())?;
-    let mut graph = launch(&config, run_dir, lease.domain)?;
+    let mut graph = domain.launch(&config, run_dir)?;
 
     let result = (|| -> Result<ClipResult> {
-        wait_for_graph(&mut graph, &mut states)?;
-        let mut c = BehaviorCommand { skill: "stand".into(), ..Default::default() };
-        c.header.stamp = to_ros_time(STAND_AT);
-        skills.publish(c);
-        let mut c = BehaviorCommand { skill: "play".into(), motion: clip.name.clone(), ..Default::default() };
-        c.header.stamp = to_ros_time(WALK_AT);
-        skills.publish(c);
+        let play = BehaviorCommand { motion: clip.name.clone(), ..skill_at("play", WALK_AT) };
+        start_script(&mut graph, &mut states, &mut skills, [skill_at("stand", STAND_AT), play])?;
         let end = WALK_AT + ((clip.duration() + 2.0) * 1e9) as Nanos;
         let (mut poses, mut joints, mut statuses, mut transitions) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut now: Nanos = 0;

@@ -16,9 +16,8 @@ use abot_msgs::geometry_msgs::msg::PointStamped;
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::topics;
 use abot_robot::RobotModel;
-use abot_runtime::dds::DomainLease;
-use abot_runtime::time::{from_ros_time, to_ros_time, Nanos};
-use abot_runtime::{qos, NodeFile, NodeSetup, Publisher, Shell, Subscription};
+use abot_runtime::time::{from_ros_time, Nanos};
+use abot_runtime::{qos, Publisher, Subscription};
 use anyhow::{bail, Result};
 use motion_tracker::metrics::align;
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -27,7 +26,7 @@ use rand::{RngExt, SeedableRng};
 
 use abot_metrics::{spread, Spread};
 
-use crate::eval::{config_with_params, progress, repo_root};
+use crate::eval::{config_with_params, progress, repo_root, skill_at};
 
 const CONFIG: &str = "launch_configs/sim_hand.yaml";
 const SEC: Nanos = 1_000_000_000;
@@ -83,11 +82,8 @@ fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
         "detector": {"rate_hz": 25.0, "pixel_sigma": 2.0, "miss_rate": 0.05, "delay_s": 0.03, "seed": 1},
     }))?;
     let config = config_with_params(CONFIG, "mujoco_sim", dir.join("config.yaml"), &[("person", person)])?;
-    let lease = DomainLease::acquire()?;
-    let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
-    setup.domain = lease.domain;
-    let mut shell = Shell::start(&setup)?;
-    let node = &mut shell.node;
+    let mut domain = crate::eval::EvalDomain::open()?;
+    let node = &mut domain.shell.node;
     let record = qos::ros_default().history(ros2_client::qos::History::KeepLast { depth: 10_000 });
     // The sim's ground truth is best effort: read it so, with room for a burst.
     let sensor = qos::sensor().history(ros2_client::qos::History::KeepLast { depth: 10_000 });
@@ -100,14 +96,10 @@ fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
         Subscription::<MotionReference>::new(node, topics::BEHAVIOR_REFERENCE.name, qos::ros_default())?;
     let mut states = Subscription::<BehaviorState>::new(node, topics::BEHAVIOR_STATE.name, qos::latched())?;
     let mut skills = Publisher::<BehaviorCommand>::new(node, topics::BEHAVIOR_COMMAND.name, qos::ros_default())?;
-    let mut graph = crate::eval::launch(&config, dir, lease.domain)?;
+    let mut graph = domain.launch(&config, dir)?;
     let result = (|| -> Result<Trial> {
-        crate::eval::wait_for_graph(&mut graph, &mut states)?;
-        for (skill, at) in [("stand", STAND_AT), ("handshake", SHAKE_AT)] {
-            let mut c = BehaviorCommand { skill: skill.into(), ..Default::default() };
-            c.header.stamp = to_ros_time(at);
-            skills.publish(c);
-        }
+        let script = [skill_at("stand", STAND_AT), skill_at("handshake", SHAKE_AT)];
+        crate::eval::start_script(&mut graph, &mut states, &mut skills, script)?;
         let (mut poses, mut hand_at, mut joints, mut statuses, mut fused) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut fell = false;

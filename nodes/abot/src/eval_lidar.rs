@@ -17,14 +17,13 @@ use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, HeightMap};
 use abot_msgs::geometry_msgs::msg::Twist;
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::topics;
-use abot_runtime::dds::DomainLease;
 use abot_runtime::qos;
-use abot_runtime::time::{from_ros_time, to_ros_time, Nanos};
-use abot_runtime::{NodeFile, NodeSetup, Publisher, Shell, Subscription};
+use abot_runtime::time::{from_ros_time, Nanos};
+use abot_runtime::{Publisher, Subscription};
 use anyhow::{bail, Result};
 use nalgebra::{Isometry3, Translation3};
 
-use crate::eval::{config_with_params, repo_root};
+use crate::eval::{config_with_params, repo_root, skill_at};
 
 const CONFIG: &str = "launch_configs/sim_terrain.yaml";
 const SEC: Nanos = 1_000_000_000;
@@ -47,11 +46,8 @@ fn run(scene: &str, level: u32, ego_motion: bool, seconds: f64, dir: &std::path:
     config_with_params(CONFIG, "mujoco_sim", path.clone(), &sim)?;
     let memory = serde_yaml::to_value(serde_json::json!({"ego_motion": ego_motion}))?;
     let config = config_with_params(path.to_str().unwrap(), "lidar_memory", path.clone(), &[("memory", memory)])?;
-    let lease = DomainLease::acquire()?;
-    let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
-    setup.domain = lease.domain;
-    let mut shell = Shell::start(&setup)?;
-    let node = &mut shell.node;
+    let mut domain = crate::eval::EvalDomain::open()?;
+    let node = &mut domain.shell.node;
     let record = qos::ros_default().history(ros2_client::qos::History::KeepLast { depth: 10_000 });
     let sensor = qos::sensor().history(ros2_client::qos::History::KeepLast { depth: 10_000 });
     let mut truth = Subscription::<Odometry>::new(node, topics::GROUND_TRUTH.name, sensor)?;
@@ -61,14 +57,10 @@ fn run(scene: &str, level: u32, ego_motion: bool, seconds: f64, dir: &std::path:
     let mut states = Subscription::<BehaviorState>::new(node, topics::BEHAVIOR_STATE.name, qos::latched())?;
     let mut skills = Publisher::<BehaviorCommand>::new(node, topics::BEHAVIOR_COMMAND.name, qos::ros_default())?;
     let mut cmd_vel = Publisher::<Twist>::new(node, topics::CMD_VEL.name, qos::ros_default())?;
-    let mut graph = crate::eval::launch(&config, dir, lease.domain)?;
+    let mut graph = domain.launch(&config, dir)?;
     let result = (|| -> Result<Run> {
-        crate::eval::wait_for_graph(&mut graph, &mut states)?;
-        for (skill, at) in [("stand", STAND_AT), ("walk", WALK_AT)] {
-            let mut c = BehaviorCommand { skill: skill.into(), ..Default::default() };
-            c.header.stamp = to_ros_time(at);
-            skills.publish(c);
-        }
+        let script = [skill_at("stand", STAND_AT), skill_at("walk", WALK_AT)];
+        crate::eval::start_script(&mut graph, &mut states, &mut skills, script)?;
         let end = WALK_AT + (seconds * 1e9) as Nanos;
         let (mut poses, mut odometry, mut got) = (Vec::new(), Vec::new(), Vec::new());
         let mut terrain = None;

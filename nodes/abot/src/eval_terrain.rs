@@ -29,14 +29,13 @@ use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, HeightMap};
 use abot_msgs::geometry_msgs::msg::Twist;
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::topics;
-use abot_runtime::dds::DomainLease;
 use abot_runtime::qos;
-use abot_runtime::time::{to_ros_time, Nanos};
-use abot_runtime::{NodeFile, NodeSetup, Publisher, Shell, Subscription};
+use abot_runtime::time::Nanos;
+use abot_runtime::{Publisher, Subscription};
 use anyhow::{bail, Context, Result};
 use serde_yaml::Value;
 
-use crate::eval::{repo_root, SEC};
+use crate::eval::{repo_root, skill_at, start_script, EvalDomain, SEC};
 
 const CONFIG: &str = "launch_configs/sim_terrain.yaml";
 const STAND_AT: Nanos = SEC / 2;
@@ -269,6 +268,11 @@ fn rollout_config(job: &Job, dir: &Path) -> Result<PathBuf> {
                 serde_json::json!({"ego_motion": false})
             };
             memory.insert(Value::from("memory"), serde_yaml::to_value(ablation)?);
+            if job.method == Method::NoMemory {
+                // The encoder is made for the 8-frame memory (its contract says so, and the node
+                // refuses it for any other); the gait does not read the latent.
+                memory.remove("encoder");
+            }
             put(nodes, "lidar_memory", memory);
         }
     }
@@ -298,39 +302,41 @@ fn run_rollout(job: &Job, dir: &Path, keep_map: bool) -> Result<Outcome> {
     std::fs::create_dir_all(dir)?;
     let config = rollout_config(job, dir)?;
     let started = Instant::now();
-    let lease = DomainLease::acquire()?;
-    let mut setup = NodeSetup::from_node_file(NodeFile::loopback("abot_eval"))?;
-    setup.domain = lease.domain;
-    let mut shell = Shell::start(&setup)?;
-    let node = &mut shell.node;
+    let mut domain = EvalDomain::open()?;
+    let node = &mut domain.shell.node;
     let mut truth = Subscription::<Odometry>::new(node, topics::GROUND_TRUTH.name, qos::sensor())?;
     let mut terrain_sub = Subscription::<HeightMap>::new(node, topics::SIM_TERRAIN.name, qos::latched())?;
     let mut maps = Subscription::<HeightMap>::new(node, topics::HEIGHT_MAP.name, qos::ros_default())?;
     let mut states = Subscription::<BehaviorState>::new(node, topics::BEHAVIOR_STATE.name, qos::latched())?;
     let mut skills = Publisher::<BehaviorCommand>::new(node, topics::BEHAVIOR_COMMAND.name, qos::ros_default())?;
     let mut cmd_vel = Publisher::<Twist>::new(node, topics::CMD_VEL.name, qos::ros_default())?;
-    let mut graph = crate::eval::launch(&config, dir, lease.domain)?;
+    let mut graph = domain.launch(&config, dir)?;
     let grading_path = dir.join("grading.json");
     let result = (|| -> Result<Outcome> {
-        crate::eval::wait_for_graph(&mut graph, &mut states)?;
-        for (skill, at) in [("stand", STAND_AT), ("walk", WALK_AT)] {
-            let mut c = BehaviorCommand { skill: skill.into(), ..Default::default() };
-            c.header.stamp = to_ros_time(at);
-            skills.publish(c);
-        }
+        let script = [skill_at("stand", STAND_AT), skill_at("walk", WALK_AT)];
+        start_script(&mut graph, &mut states, &mut skills, script)?;
         let goal_x = read_grading(&grading_path, false, Duration::from_secs(10))?["goal_x"]
             .as_f64()
             .context("grading without goal_x")?;
         let limit = WALK_AT + (goal_x / LIMIT_SPEED * 1e9) as Nanos + TIME_SLACK;
-        let mut terrain: Option<HeightMap> = None;
+        // The true terrain (latched, published before tick 0): falls are judged over it.
+        let waited = Instant::now();
+        let terrain = loop {
+            if let Some(t) = terrain_sub.take_latest() {
+                break t;
+            }
+            if waited.elapsed() > Duration::from_secs(20) {
+                bail!("no {} from the sim", topics::SIM_TERRAIN.name);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        };
         let (mut now, mut next_cmd) = (0, WALK_AT);
         let (mut start_x, mut best_x, mut best_at) = (None::<f64>, f64::NEG_INFINITY, WALK_AT);
         let mut last_progress = Instant::now();
         let mut height_map = None;
+        let mut maps_seen = 0;
+        let mut trajectory = vec!["t,x,y,z,roll,pitch,yaw".to_string()];
         let end = loop {
-            if terrain.is_none() {
-                terrain = terrain_sub.take_latest();
-            }
             let mut ended = None;
             for o in truth.drain() {
                 let g = GroundTruth::from_odometry(&o);
@@ -339,10 +345,19 @@ fn run_rollout(job: &Job, dir: &Path, keep_map: bool) -> Result<Outcome> {
                 if now < WALK_AT {
                     continue;
                 }
+                let (roll, pitch, yaw) = g.orientation.euler_angles();
+                let p = g.position;
+                trajectory.push(format!(
+                    "{:.3},{:.4},{:.4},{:.4},{roll:.4},{pitch:.4},{yaw:.4}",
+                    now as f64 / 1e9,
+                    p.x,
+                    p.y,
+                    p.z
+                ));
                 let x = g.position.x;
                 start_x.get_or_insert(x);
-                let ground = terrain.as_ref().and_then(|t| lidar_memory::layout::elevation_at(t, x, g.position.y));
-                let ground = ground.unwrap_or(0.0);
+                // Off the truth's grid (or over nothing): the ground plane.
+                let ground = lidar_memory::layout::elevation_at(&terrain, x, g.position.y).unwrap_or(0.0);
                 if abot_metrics::is_fall_on(&g, ground) {
                     ended = Some(format!(
                         "fell: tilt {:.0} deg, base {:.2} m over the ground",
@@ -364,6 +379,7 @@ fn run_rollout(job: &Job, dir: &Path, keep_map: bool) -> Result<Outcome> {
                 }
             }
             let latest_map = maps.take_latest();
+            maps_seen += usize::from(latest_map.is_some());
             if keep_map && height_map.is_none() && best_x >= goal_x / 2.0 {
                 height_map = latest_map;
             }
@@ -381,6 +397,11 @@ fn run_rollout(job: &Job, dir: &Path, keep_map: bool) -> Result<Outcome> {
             }
             std::thread::sleep(Duration::from_millis(1));
         };
+        std::fs::write(dir.join("trajectory.csv"), trajectory.join("\n") + "\n")?;
+        // A perceptive method whose memory never spoke would be graded as the blind gait.
+        if job.method != Method::Blind && maps_seen == 0 {
+            bail!("no {} during the rollout: is lidar_memory running? (see launch.log)", topics::HEIGHT_MAP.name);
+        }
         Ok(Outcome {
             success: end == "reached",
             end,

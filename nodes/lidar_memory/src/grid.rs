@@ -55,15 +55,10 @@ impl Grid {
     /// The voxel holding a point of the heading frame, x fastest; None outside the box.
     #[inline]
     pub fn index(&self, p: &[f32; 3]) -> Option<usize> {
-        let fx = (p[0] - self.origin[0]) * self.inv_res;
-        let fy = (p[1] - self.origin[1]) * self.inv_res;
-        let fz = (p[2] - self.origin[2]) * self.inv_res;
-        // Negative or NaN fails the comparisons; `as usize` then cannot wrap.
-        if !(fx >= 0.0 && fy >= 0.0 && fz >= 0.0) {
-            return None;
-        }
-        let (ix, iy, iz) = (fx as usize, fy as usize, fz as usize);
-        (ix < self.nx && iy < self.ny && iz < self.nz).then(|| ix + self.nx * (iy + self.ny * iz))
+        let ix = bin((p[0] - self.origin[0]) * self.inv_res, self.nx)?;
+        let iy = bin((p[1] - self.origin[1]) * self.inv_res, self.ny)?;
+        let iz = bin((p[2] - self.origin[2]) * self.inv_res, self.nz)?;
+        Some(ix + self.nx * (iy + self.ny * iz))
     }
 
     /// Bins points (of the frame `to_heading` maps into the heading frame): afterwards the
@@ -171,13 +166,9 @@ impl HeightMap {
     /// The cell holding a heading-frame point (x, y); None outside the map.
     #[inline]
     pub fn cell(&self, x: f32, y: f32) -> Option<usize> {
-        let fx = (x - self.x0) / self.resolution;
-        let fy = (y - self.y0) / self.resolution;
-        if !(fx >= 0.0 && fy >= 0.0) {
-            return None;
-        }
-        let (i, j) = (fx as usize, fy as usize);
-        (i < self.nx && j < self.ny).then_some(i + j * self.nx)
+        let i = bin((x - self.x0) / self.resolution, self.nx)?;
+        let j = bin((y - self.y0) / self.resolution, self.ny)?;
+        Some(i + j * self.nx)
     }
 
     /// Adds one frame's voxels (heading frame), frames taken newest first: a cell keeps the first
@@ -229,4 +220,11 @@ impl HeightMap {
     pub fn centre(&self, i: usize, j: usize) -> Point3<f32> {
         Point3::new(self.x0 + (i as f32 + 0.5) * self.resolution, self.y0 + (j as f32 + 0.5) * self.resolution, 0.0)
     }
+}
+
+/// The bin of a coordinate in cells along an axis of `n` bins; None before the first, past the
+/// last, or NaN (which fails the comparison, so `as usize` never sees it or a negative value).
+#[inline]
+fn bin(cells: f32, n: usize) -> Option<usize> {
+    (cells >= 0.0).then_some(cells as usize).filter(|&i| i < n)
 }

@@ -249,7 +249,7 @@ impl LidarMemory {
         let mut voxels = self.scratch.occupied_voxels();
         if self.cfg.ego_motion {
             // Kept in the odometry frame, so any later heading frame can re-express it.
-            let h = cast(&heading);
+            let h = heading.cast::<f32>();
             for v in &mut voxels {
                 let p = h * Point3::new(v[0], v[1], v[2]);
                 *v = [p.x, p.y, p.z];
@@ -271,22 +271,26 @@ impl LidarMemory {
     }
 
     /// Every kept frame, newest first, as (capture time, voxels in the newest heading frame).
-    fn frames_in_heading(&self) -> impl Iterator<Item = (f64, Vec<[f32; 3]>)> + '_ {
-        let to_heading = self.heading.map(|(_, h)| cast(&h.inverse())).unwrap_or_else(Isometry3::identity);
-        self.frames.iter().rev().map(move |f| {
-            if !self.cfg.ego_motion {
-                return (f.t, f.voxels.clone());
-            }
-            let voxels = f
-                .voxels
-                .iter()
-                .map(|v| {
-                    let p = to_heading * Point3::new(v[0], v[1], v[2]);
-                    [p.x, p.y, p.z]
-                })
-                .collect();
-            (f.t, voxels)
-        })
+    fn frames_in_heading(&self) -> Vec<(f64, Vec<[f32; 3]>)> {
+        let to_heading = self.heading.map(|(_, h)| h.inverse().cast::<f32>()).unwrap_or_else(Isometry3::identity);
+        self.frames
+            .iter()
+            .rev()
+            .map(|f| {
+                if !self.cfg.ego_motion {
+                    return (f.t, f.voxels.clone());
+                }
+                let voxels = f
+                    .voxels
+                    .iter()
+                    .map(|v| {
+                        let p = to_heading * Point3::new(v[0], v[1], v[2]);
+                        [p.x, p.y, p.z]
+                    })
+                    .collect();
+                (f.t, voxels)
+            })
+            .collect()
     }
 
     /// The height map of the memory at time `now` (ages are counted to it), in the newest scan's
@@ -294,32 +298,40 @@ impl LidarMemory {
     /// kept frames that saw it, and the age of that frame. None before the first scan.
     pub fn height_map(&self, now: f64) -> Option<HeightMap> {
         let (_, heading) = self.heading?;
-        let mut map = HeightMap::new(&self.cfg, heading);
-        for (t, voxels) in self.frames_in_heading() {
-            map.add_frame(&voxels, now - t);
-        }
-        map.finish(heading.translation.z as f32);
-        Some(map)
+        Some(self.map_of(&self.frames_in_heading(), heading, now))
     }
 
-    /// The voxel tensor of the memory for a learned encoder: `frames` occupancy grids (newest
+    /// The height map (as [`LidarMemory::height_map`]) and the voxel tensor of the memory for a
+    /// learned encoder, from one re-expression of the kept frames: `frames` occupancy grids (newest
     /// first; a missing frame is all zeros), each [nz][ny][nx] in the newest heading frame, and the
-    /// age of each frame at `now` (s; -1 for a missing frame).
-    pub fn tensor(&self, now: f64, occupancy: &mut Vec<f32>, ages: &mut Vec<f32>) {
+    /// age of each frame at `now` (s; -1 for a missing frame). None before the first scan.
+    pub fn height_map_and_tensor(&self, now: f64, occupancy: &mut Vec<f32>, ages: &mut Vec<f32>) -> Option<HeightMap> {
+        let (_, heading) = self.heading?;
+        let frames = self.frames_in_heading();
         let cells = self.scratch.cells();
         occupancy.clear();
         occupancy.resize(self.cfg.frames * cells, 0.0);
         ages.clear();
         ages.resize(self.cfg.frames, -1.0);
-        for (k, (t, voxels)) in self.frames_in_heading().enumerate() {
+        for (k, (t, voxels)) in frames.iter().enumerate() {
             ages[k] = (now - t) as f32;
             let slab = &mut occupancy[k * cells..(k + 1) * cells];
-            for v in &voxels {
+            for v in voxels {
                 if let Some(i) = self.scratch.index(v) {
                     slab[i] = 1.0;
                 }
             }
         }
+        Some(self.map_of(&frames, heading, now))
+    }
+
+    fn map_of(&self, frames: &[(f64, Vec<[f32; 3]>)], heading: Isometry3<f64>, now: f64) -> HeightMap {
+        let mut map = HeightMap::new(&self.cfg, heading);
+        for (t, voxels) in frames {
+            map.add_frame(voxels, now - t);
+        }
+        map.finish(heading.translation.z as f32);
+        map
     }
 
     /// The grid's shape (nx, ny, nz).
@@ -332,10 +344,6 @@ impl LidarMemory {
 pub fn heading_of(base: &Isometry3<f64>) -> Isometry3<f64> {
     let (_, _, yaw) = base.rotation.euler_angles();
     Isometry3::from_parts(base.translation, UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
-}
-
-fn cast(iso: &Isometry3<f64>) -> Isometry3<f32> {
-    iso.cast::<f32>()
 }
 
 #[cfg(test)]

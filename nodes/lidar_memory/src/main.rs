@@ -245,7 +245,12 @@ impl Outputs {
             Ok(stats) => stats,
             Err(why) => return self.refuse(&why.to_string()),
         };
-        let map = self.core.height_map(t).expect("a scan was just taken");
+        // With an encoder the kept frames are re-expressed once for both the map and its tensor.
+        let map = match &mut self.encoder {
+            Some(e) => self.core.height_map_and_tensor(t, &mut e.occupancy, &mut e.ages),
+            None => self.core.height_map(t),
+        }
+        .expect("a scan was just taken");
         self.status.update_ms_last = start.elapsed().as_secs_f64() * 1e3;
         self.status.scans += 1;
         self.status.points_last = stats.points as u32;
@@ -253,7 +258,6 @@ impl Outputs {
         self.height_map.publish(height_map_msg(&map, stamp_ns, &self.odom_frame, self.core.config()));
         if let Some(encoder) = &mut self.encoder {
             let start = Instant::now();
-            self.core.tensor(t, &mut encoder.occupancy, &mut encoder.ages);
             let out = encoder.model.run(&[("memory", &encoder.occupancy), ("scan_age", &encoder.ages)]);
             self.status.encoder_ms_last = start.elapsed().as_secs_f64() * 1e3;
             match out {

@@ -122,7 +122,11 @@ fn the_memory_keeps_its_frames_and_one_frame_forgets() {
         assert!((frames + 1..=frames + 2).contains(&ahead), "frames {frames}: {ahead} columns seen");
         let mut occupancy = Vec::new();
         let mut ages = Vec::new();
-        m.tensor(0.9, &mut occupancy, &mut ages);
+        let same = m.height_map_and_tensor(0.9, &mut occupancy, &mut ages).unwrap();
+        assert_eq!(
+            same.elevation.iter().map(|e| e.to_bits()).collect::<Vec<_>>(),
+            map.elevation.iter().map(|e| e.to_bits()).collect::<Vec<_>>()
+        );
         let (nx, ny, nz) = m.shape();
         assert_eq!(occupancy.len(), frames * nx * ny * nz);
         assert_eq!(ages.len(), frames);

@@ -35,6 +35,7 @@ AIRBORNE_TICKS = 4  # ticks below TOUCH_N before a contact counts as a new touch
 EDGE_MARGIN_M = 0.04  # an edge this close to the foot centre makes the foothold unsafe (foot r 0.022)
 EDGE_STEP_M = 0.03  # a height change between neighbouring 2.5 cm cells that makes an edge (> 50°)
 RISER_NORMAL_Z = math.cos(math.radians(60.0))  # a foot contact with |n_z| below this hits a riser
+MAX_LISTED = 200  # unsafe touchdowns listed one by one in the record
 
 
 @dataclass
@@ -70,8 +71,10 @@ class Grader:
         self.foot_sensor_adr = foot_sensor_adr
         self.qvel_adr, self.actuators = qvel_adr, actuators
         self.airborne = [AIRBORNE_TICKS] * len(feet)
+        self.names = list(feet)
+        self.unsafe: list[dict] = []  # the first MAX_LISTED unsafe touchdowns, for inspection
         self.totals = Totals()
-        self.edges = _edge_cells(truth)
+        self.x_edges, self.y_edges = _edges(truth)
         self._force = np.zeros(6)
 
     def physics_step(self) -> None:
@@ -99,19 +102,33 @@ class Grader:
                 continue
             if self.airborne[k] >= AIRBORNE_TICKS:
                 self.totals.touchdowns += 1
-                x, y = d.xpos[self.feet[k], :2]
-                self.totals.unsafe_footholds += int(self._near_edge(float(x), float(y)))
+                x, y = (float(v) for v in d.xpos[self.feet[k], :2])
+                if self._near_edge(x, y):
+                    self.totals.unsafe_footholds += 1
+                    if len(self.unsafe) < MAX_LISTED:
+                        self.unsafe.append({"t": round(float(d.time), 3), "foot": self.names[k], "x": x, "y": y})
             self.airborne[k] = 0
 
     def _near_edge(self, x: float, y: float) -> bool:
-        tr = self.truth
-        r = math.ceil(EDGE_MARGIN_M / tr.resolution)
-        i = math.floor((x - tr.x0) / tr.resolution)
-        j = math.floor((y - tr.y0) / tr.resolution)
+        """An edge (a height change between two neighbouring cells) within EDGE_MARGIN_M of (x, y),
+        measured to the boundary between the two cells."""
+        tr, res = self.truth, self.truth.resolution
+        r = math.ceil(EDGE_MARGIN_M / res) + 1
+        i = math.floor((x - tr.x0) / res)
+        j = math.floor((y - tr.y0) / res)
         if not (0 <= i < tr.nx and 0 <= j < tr.ny):
             return False  # off the graded grid: nothing known
-        window = self.edges[max(0, j - r) : j + r + 1, max(0, i - r) : i + r + 1]
-        return bool(window.any())
+        j0, i0 = max(0, j - r), max(0, i - r)
+        # Between cells (j, i) and (j, i + 1): the boundary x = x0 + (i + 1) res, over the row.
+        jj, ii = np.nonzero(self.x_edges[j0 : j + r + 1, i0 : i + r + 1])
+        bx, cy = tr.x0 + (i0 + ii + 1) * res, tr.y0 + (j0 + jj + 0.5) * res
+        dx = np.hypot(np.abs(x - bx), np.maximum(0.0, np.abs(y - cy) - res / 2))
+        # Between cells (j, i) and (j + 1, i): the boundary y = y0 + (j + 1) res.
+        jj, ii = np.nonzero(self.y_edges[j0 : j + r + 1, i0 : i + r + 1])
+        cx, by = tr.x0 + (i0 + ii + 0.5) * res, tr.y0 + (j0 + jj + 1) * res
+        dy = np.hypot(np.maximum(0.0, np.abs(x - cx) - res / 2), np.abs(y - by))
+        gaps = np.concatenate([dx, dy])
+        return bool(gaps.size and gaps.min() < EDGE_MARGIN_M)
 
     def summary(self) -> dict:
         t = self.totals
@@ -122,20 +139,15 @@ class Grader:
             "riser_impulse_ns": float(t.riser_impulse_ns),
             "bad_impulse_ns": float(t.body_impulse_ns + t.riser_impulse_ns),
             "energy_j": float(t.energy_j),
+            "unsafe": self.unsafe,
         }
 
 
-def _edge_cells(truth: TerrainTruth) -> np.ndarray:
-    """Cells next to a height change of more than EDGE_STEP_M (or to a cell with nothing below)."""
+def _edges(truth: TerrainTruth) -> tuple[np.ndarray, np.ndarray]:
+    """Height changes of more than EDGE_STEP_M (or to nothing below) between neighbouring cells:
+    along x, (ny, nx - 1), between (j, i) and (j, i + 1); along y, (ny - 1, nx)."""
     h = np.nan_to_num(truth.elevation.astype(np.float64), nan=-10.0)
-    edge = np.zeros(h.shape, dtype=bool)
-    dx = np.abs(np.diff(h, axis=1)) > EDGE_STEP_M
-    dy = np.abs(np.diff(h, axis=0)) > EDGE_STEP_M
-    edge[:, 1:] |= dx
-    edge[:, :-1] |= dx
-    edge[1:, :] |= dy
-    edge[:-1, :] |= dy
-    return edge
+    return np.abs(np.diff(h, axis=1)) > EDGE_STEP_M, np.abs(np.diff(h, axis=0)) > EDGE_STEP_M
 
 
 def write_json(path: str, record: dict) -> None:

@@ -52,6 +52,21 @@ impl Lidar {
         self.channels as usize * self.horizontal_steps as usize
     }
 
+    /// Unit ray directions of a full scan in the link's frame, column by column: column j at
+    /// azimuth 2π j / horizontal_steps from +y towards +z, ring k at fov_deg · (1 − k / (channels
+    /// − 1)) off the x axis (the sim casts the same pattern: `mujoco_sim/lidar.py`'s `directions`).
+    pub fn directions(&self) -> Vec<Vector3<f64>> {
+        let mut out = Vec::with_capacity(self.points_per_scan());
+        for j in 0..self.horizontal_steps {
+            let az = std::f64::consts::TAU * j as f64 / self.horizontal_steps as f64;
+            for k in 0..self.channels {
+                let off = self.fov_deg.to_radians() * (1.0 - k as f64 / (self.channels.max(2) - 1) as f64);
+                out.push(Vector3::new(off.cos(), off.sin() * az.cos(), off.sin() * az.sin()));
+            }
+        }
+        out
+    }
+
     fn validate(&self) -> Result<(), String> {
         if self.channels == 0 || self.horizontal_steps == 0 {
             return Err(format!("{} channels x {} steps", self.channels, self.horizontal_steps));
@@ -318,6 +333,20 @@ mod tests {
 
     fn tutu() -> CommandEnvelope {
         RobotProfile::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/tutu.yaml")).unwrap().command_envelope
+    }
+
+    #[test]
+    fn the_lidar_pattern_is_a_dome_of_unit_rays_from_the_fov_edge_to_the_link_axis() {
+        let profile = RobotProfile::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/tutu.yaml")).unwrap();
+        let lidar = profile.lidar.unwrap();
+        let rays = lidar.directions();
+        assert_eq!(rays.len(), lidar.points_per_scan());
+        assert!(rays.iter().all(|r| (r.norm() - 1.0).abs() < 1e-12));
+        let off_axis = |r: &Vector3<f64>| r.x.clamp(-1.0, 1.0).acos().to_degrees();
+        // Column 0: ring 0 at the field of view's edge (towards +y at azimuth 0), the last on x.
+        assert!((off_axis(&rays[0]) - lidar.fov_deg).abs() < 1e-9 && rays[0].y > 0.0);
+        assert!(off_axis(&rays[lidar.channels as usize - 1]) < 1e-6);
+        assert!(rays.iter().all(|r| off_axis(r) <= lidar.fov_deg + 1e-9));
     }
 
     #[test]
