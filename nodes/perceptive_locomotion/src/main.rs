@@ -63,6 +63,10 @@ fn gait_config(p: &mut Parameters) -> Result<GaitConfig> {
         standstill_threshold: p.get_in_range("standstill_threshold", d.standstill_threshold, 0.0, 0.3)?,
         max_step: p.get_in_range("max_step", d.max_step, 0.02, 0.3)?,
         attitude_gain: p.get_in_range("attitude_gain", d.attitude_gain, 0.0, 2.0)?,
+        foothold_search_m: p.get_in_range("foothold_search_m", d.foothold_search_m, 0.0, 0.3)?,
+        rough_above_m: p.get_in_range("rough_above_m", d.rough_above_m, 0.0, 1.0)?,
+        terrain_speed: p.get_in_range("terrain_speed", d.terrain_speed, 0.05, 2.0)?,
+        blind_speed: p.get_in_range("blind_speed", d.blind_speed, 0.05, 2.0)?,
         ..d
     })
 }
