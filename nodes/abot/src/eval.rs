@@ -113,6 +113,29 @@ impl EvalDomain {
     }
 }
 
+/// One turn of a scripted forward walk's loop: `/cmd_vel` at `speed` once `now` (sim time)
+/// reaches `next_cmd`, then every 50 ms of sim time; an error once the sim has not advanced for
+/// 30 s of wall time (`last_progress`: when a sample last came); then a 1 ms nap.
+pub(crate) fn pace_walk(
+    cmd_vel: &mut Publisher<Twist>,
+    speed: f64,
+    now: Nanos,
+    next_cmd: &mut Nanos,
+    last_progress: Instant,
+) -> Result<()> {
+    if now >= *next_cmd {
+        let mut t = Twist::default();
+        t.linear.x = speed;
+        cmd_vel.publish(t);
+        *next_cmd = now + SEC / 20;
+    }
+    if last_progress.elapsed() > Duration::from_secs(30) {
+        bail!("the sim stalled at {:.2} s", now as f64 / 1e9);
+    }
+    std::thread::sleep(Duration::from_millis(1));
+    Ok(())
+}
+
 /// A skill request stamped with the sim time it is for.
 pub(crate) fn skill_at(skill: &str, at: Nanos) -> BehaviorCommand {
     let mut c = BehaviorCommand { skill: skill.into(), ..Default::default() };

@@ -10,7 +10,7 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use abot_metrics::{spread, Spread};
 use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, HeightMap};
@@ -20,7 +20,7 @@ use abot_msgs::topics;
 use abot_runtime::qos;
 use abot_runtime::time::{from_ros_time, Nanos};
 use abot_runtime::{Publisher, Subscription};
-use anyhow::{bail, Result};
+use anyhow::Result;
 use nalgebra::{Isometry3, Translation3};
 
 use crate::eval::{config_with_params, repo_root, skill_at};
@@ -79,16 +79,7 @@ fn run(scene: &str, level: u32, ego_motion: bool, seconds: f64, dir: &std::path:
             if let Some(t) = terrain_sub.take_latest() {
                 terrain = Some(t);
             }
-            if now >= next_cmd {
-                let mut t = Twist::default();
-                t.linear.x = SPEED;
-                cmd_vel.publish(t);
-                next_cmd = now + SEC / 20;
-            }
-            if last_progress.elapsed() > Duration::from_secs(30) {
-                bail!("the sim stalled at {:.2} s", now as f64 / 1e9);
-            }
-            std::thread::sleep(Duration::from_millis(1));
+            crate::eval::pace_walk(&mut cmd_vel, SPEED, now, &mut next_cmd, last_progress)?;
         }
         let terrain = terrain.ok_or_else(|| anyhow::anyhow!("no /sim/terrain"))?;
         // Both poses at the map's stamp exactly (interpolated), as the memory placed its scan.

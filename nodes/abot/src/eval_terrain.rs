@@ -386,16 +386,7 @@ fn run_rollout(job: &Job, dir: &Path, keep_map: bool) -> Result<Outcome> {
             if let Some(end) = ended.take() {
                 break end;
             }
-            if now >= next_cmd {
-                let mut t = Twist::default();
-                t.linear.x = SPEED;
-                cmd_vel.publish(t);
-                next_cmd = now + SEC / 20;
-            }
-            if last_progress.elapsed() > Duration::from_secs(30) {
-                bail!("the sim stalled at {:.2} s", now as f64 / 1e9);
-            }
-            std::thread::sleep(Duration::from_millis(1));
+            crate::eval::pace_walk(&mut cmd_vel, SPEED, now, &mut next_cmd, last_progress)?;
         };
         std::fs::write(dir.join("trajectory.csv"), trajectory.join("\n") + "\n")?;
         // A perceptive method whose memory never spoke would be graded as the blind gait.

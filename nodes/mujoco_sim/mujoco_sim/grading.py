@@ -106,7 +106,8 @@ class Grader:
                 if self._near_edge(x, y):
                     self.totals.unsafe_footholds += 1
                     if len(self.unsafe) < MAX_LISTED:
-                        self.unsafe.append({"t": round(float(d.time), 3), "foot": self.names[k], "x": x, "y": y})
+                        t = round(float(d.time), 3)
+                        self.unsafe.append({"t": t, "foot": self.names[k], "x": x, "y": y})
             self.airborne[k] = 0
 
     def _near_edge(self, x: float, y: float) -> bool:
