@@ -646,12 +646,15 @@ fn write_outputs(
         }
     }
     drop(per_level);
-    let map = schedule.done.iter().find_map(|(j, o)| o.height_map.as_ref().map(|m| (j, m)));
+    // The picture: a map from the most step-like terrain a `full` rollout kept one on.
+    let map = TERRAINS.iter().rev().find_map(|t| {
+        schedule.done.iter().filter(|(j, _)| j.terrain == *t).find_map(|(j, o)| o.height_map.as_ref().map(|m| (j, m)))
+    });
     if let Some((job, map)) = map {
         let mut file = std::io::BufWriter::new(std::fs::File::create(out.join("height_map.csv"))?);
         writeln!(
             file,
-            "# {} {} level {}: resolution {} m, {} x {} cells, base frame at the centre",
+            "# {} {} level {}: resolution {} m, {} x {} cells, in the robot's heading frame",
             job.method.name(),
             job.terrain,
             job.level,
