@@ -68,23 +68,59 @@ pub(crate) fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// A launch config read for editing (its nodes' params changed, nodes left out), then written
+/// under runs/, where `abot launch` finds the project root.
+pub(crate) struct LaunchConfig {
+    base: String,
+    doc: Value,
+}
+
+impl LaunchConfig {
+    pub fn load(base: &str) -> Result<LaunchConfig> {
+        let text = std::fs::read_to_string(repo_root().join(base)).context(base.to_string())?;
+        Ok(LaunchConfig { base: base.to_string(), doc: serde_yaml::from_str(&text)? })
+    }
+
+    fn nodes(&mut self) -> Result<&mut Vec<Value>> {
+        self.doc.get_mut("nodes").and_then(Value::as_sequence_mut).context("config without nodes")
+    }
+
+    /// The `params` of node `node`.
+    pub fn params_mut(&mut self, node: &str) -> Result<&mut serde_yaml::Mapping> {
+        let base = self.base.clone();
+        let entry = self
+            .nodes()?
+            .iter_mut()
+            .find(|n| n.get("name").and_then(Value::as_str) == Some(node))
+            .with_context(|| format!("{base} has no node {node}"))?;
+        entry.get_mut("params").and_then(Value::as_mapping_mut).with_context(|| format!("{node} without params"))
+    }
+
+    /// Sets `params` (key, value) of node `node`.
+    pub fn set(&mut self, node: &str, params: &[(&str, Value)]) -> Result<&mut LaunchConfig> {
+        let map = self.params_mut(node)?;
+        for (key, value) in params {
+            map.insert(Value::from(*key), value.clone());
+        }
+        Ok(self)
+    }
+
+    /// Leaves node `node` out of the graph.
+    pub fn remove_node(&mut self, node: &str) -> Result<()> {
+        self.nodes()?.retain(|n| n.get("name").and_then(Value::as_str) != Some(node));
+        Ok(())
+    }
+
+    pub fn write(&self, path: PathBuf) -> Result<PathBuf> {
+        std::fs::write(&path, serde_yaml::to_string(&self.doc)?)?;
+        Ok(path)
+    }
+}
+
 /// `base` (a launch config) with extra parameters for its node `node`, written to `path` (under
 /// runs/, where `abot launch` finds the project root).
 pub(crate) fn config_with_params(base: &str, node: &str, path: PathBuf, params: &[(&str, Value)]) -> Result<PathBuf> {
-    let text = std::fs::read_to_string(repo_root().join(base)).context(base.to_string())?;
-    let mut config: Value = serde_yaml::from_str(&text)?;
-    let nodes = config.get_mut("nodes").and_then(Value::as_sequence_mut).context("config without nodes")?;
-    let entry = nodes
-        .iter_mut()
-        .find(|n| n.get("name").and_then(Value::as_str) == Some(node))
-        .with_context(|| format!("{base} has no node {node}"))?;
-    let map =
-        entry.get_mut("params").and_then(Value::as_mapping_mut).with_context(|| format!("{node} without params"))?;
-    for (key, value) in params {
-        map.insert(Value::from(*key), value.clone());
-    }
-    std::fs::write(&path, serde_yaml::to_string(&config)?)?;
-    Ok(path)
+    LaunchConfig::load(base)?.set(node, params)?.write(path)
 }
 
 pub(crate) fn launch(config: &Path, run_dir: &Path, domain: u16) -> Result<Child> {

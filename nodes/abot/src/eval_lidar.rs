@@ -23,7 +23,7 @@ use abot_runtime::{Publisher, Subscription};
 use anyhow::Result;
 use nalgebra::{Isometry3, Translation3};
 
-use crate::eval::{config_with_params, repo_root, skill_at};
+use crate::eval::{repo_root, skill_at, LaunchConfig};
 
 const CONFIG: &str = "launch_configs/sim_terrain.yaml";
 const SEC: Nanos = 1_000_000_000;
@@ -43,9 +43,9 @@ struct Run {
 fn run(scene: &str, level: u32, ego_motion: bool, seconds: f64, dir: &std::path::Path) -> Result<Run> {
     let path = dir.join(format!("config-ego-{ego_motion}.yaml"));
     let sim = [("scene", scene.into()), ("scene_level", level.into())];
-    config_with_params(CONFIG, "mujoco_sim", path.clone(), &sim)?;
     let memory = serde_yaml::to_value(serde_json::json!({"ego_motion": ego_motion}))?;
-    let config = config_with_params(path.to_str().unwrap(), "lidar_memory", path.clone(), &[("memory", memory)])?;
+    let config =
+        LaunchConfig::load(CONFIG)?.set("mujoco_sim", &sim)?.set("lidar_memory", &[("memory", memory)])?.write(path)?;
     let mut domain = crate::eval::EvalDomain::open()?;
     let node = &mut domain.shell.node;
     let record = qos::ros_default().history(ros2_client::qos::History::KeepLast { depth: 10_000 });

@@ -35,7 +35,7 @@ use abot_runtime::{Publisher, Subscription};
 use anyhow::{bail, Context, Result};
 use serde_yaml::Value;
 
-use crate::eval::{repo_root, skill_at, start_script, EvalDomain, SEC};
+use crate::eval::{repo_root, skill_at, start_script, EvalDomain, LaunchConfig, SEC};
 
 const CONFIG: &str = "launch_configs/sim_terrain.yaml";
 const STAND_AT: Nanos = SEC / 2;
@@ -132,8 +132,7 @@ struct Job {
 /// What one rollout gave.
 #[derive(Debug, Clone, Default)]
 struct Outcome {
-    success: bool,
-    /// `reached`, `fell`, `stalled`, `time limit`, or the error that ended it.
+    /// `reached` (a success), `fell: ...`, `stalled`, `time limit`, or the error that ended it.
     end: String,
     progress_m: f64,
     goal_m: f64,
@@ -197,7 +196,7 @@ impl Schedule {
             .expect("a job of a known cell");
         cell.results.push(outcome.clone());
         if cell.results.len() == repeats {
-            let rate = cell.results.iter().filter(|o| o.success).count() as f64 / repeats as f64;
+            let rate = cell.results.iter().filter(|o| o.success()).count() as f64 / repeats as f64;
             if rate >= PASS_RATE {
                 cell.passed = Some(cell.level);
             }
@@ -210,6 +209,11 @@ impl Schedule {
             }
         }
         self.done.push((job, outcome));
+    }
+
+    /// The last level `method` passed on `terrain`; None before level 0 is passed.
+    fn passed(&self, method: Method, terrain: &str) -> Option<u32> {
+        self.cells.iter().find(|c| c.method == method && c.terrain == terrain).and_then(|c| c.passed)
     }
 
     fn all_finished(&self) -> bool {
@@ -231,54 +235,36 @@ impl Schedule {
 
 /// The launch config of one rollout, written into its folder.
 fn rollout_config(job: &Job, dir: &Path) -> Result<PathBuf> {
-    let text = std::fs::read_to_string(repo_root().join(CONFIG)).context(CONFIG)?;
-    let mut config: Value = serde_yaml::from_str(&text)?;
-    let nodes = config.get_mut("nodes").and_then(Value::as_sequence_mut).context("config without nodes")?;
-    let params = |nodes: &mut Vec<Value>, name: &str| -> Result<serde_yaml::Mapping> {
-        let entry = nodes.iter_mut().find(|n| n.get("name").and_then(Value::as_str) == Some(name));
-        let map = entry.and_then(|e| e.get_mut("params")).and_then(Value::as_mapping_mut);
-        map.cloned().with_context(|| format!("{CONFIG} has no node {name} with params"))
-    };
-    let put = |nodes: &mut Vec<Value>, name: &str, map: serde_yaml::Mapping| {
-        if let Some(e) = nodes.iter_mut().find(|n| n.get("name").and_then(Value::as_str) == Some(name)) {
-            e["params"] = Value::Mapping(map);
-        }
-    };
-    let mut sim = params(nodes, "mujoco_sim")?;
+    let mut config = LaunchConfig::load(CONFIG)?;
     let grading = dir.join("grading.json");
-    for (key, value) in [
-        ("scene", Value::from(job.terrain)),
-        ("scene_level", Value::from(job.level)),
-        ("scene_seed", Value::from(job.seed)),
-        ("grading_out", Value::from(grading.to_str().context("a non-UTF-8 run folder")?)),
-        ("grading_from_s", Value::from(WALK_AT as f64 / 1e9)),
-        ("lidar", serde_yaml::to_value(serde_json::json!({"enabled": job.method != Method::Blind, "seed": job.seed}))?),
-    ] {
-        sim.insert(Value::from(key), value);
-    }
-    put(nodes, "mujoco_sim", sim);
+    let lidar = serde_json::json!({"enabled": job.method != Method::Blind, "seed": job.seed});
+    config.set(
+        "mujoco_sim",
+        &[
+            ("scene", Value::from(job.terrain)),
+            ("scene_level", Value::from(job.level)),
+            ("scene_seed", Value::from(job.seed)),
+            ("grading_out", Value::from(grading.to_str().context("a non-UTF-8 run folder")?)),
+            ("grading_from_s", Value::from(WALK_AT as f64 / 1e9)),
+            ("lidar", serde_yaml::to_value(lidar)?),
+        ],
+    )?;
     match job.method {
-        Method::Blind => nodes.retain(|n| n.get("name").and_then(Value::as_str) != Some("lidar_memory")),
+        Method::Blind => config.remove_node("lidar_memory")?,
         Method::Full => {}
-        Method::NoMemory | Method::NoEgo => {
-            let mut memory = params(nodes, "lidar_memory")?;
-            let ablation = if job.method == Method::NoMemory {
-                serde_json::json!({"frames": 1})
-            } else {
-                serde_json::json!({"ego_motion": false})
-            };
-            memory.insert(Value::from("memory"), serde_yaml::to_value(ablation)?);
-            if job.method == Method::NoMemory {
-                // The encoder is made for the 8-frame memory (its contract says so, and the node
-                // refuses it for any other); the gait does not read the latent.
-                memory.remove("encoder");
-            }
-            put(nodes, "lidar_memory", memory);
+        Method::NoMemory => {
+            let memory = config.params_mut("lidar_memory")?;
+            memory.insert(Value::from("memory"), serde_yaml::to_value(serde_json::json!({"frames": 1}))?);
+            // The encoder is made for the 8-frame memory (its contract says so, and the node
+            // refuses it for any other); the gait does not read the latent.
+            memory.remove("encoder");
+        }
+        Method::NoEgo => {
+            let memory = serde_yaml::to_value(serde_json::json!({"ego_motion": false}))?;
+            config.set("lidar_memory", &[("memory", memory)])?;
         }
     }
-    let path = dir.join("config.yaml");
-    std::fs::write(&path, serde_yaml::to_string(&config)?)?;
-    Ok(path)
+    config.write(dir.join("config.yaml"))
 }
 
 /// The sim's grading record (grading.py), once it has been written with `final` as asked.
@@ -320,16 +306,9 @@ fn run_rollout(job: &Job, dir: &Path, keep_map: bool) -> Result<Outcome> {
             .context("grading without goal_x")?;
         let limit = WALK_AT + (goal_x / LIMIT_SPEED * 1e9) as Nanos + TIME_SLACK;
         // The true terrain (latched, published before tick 0): falls are judged over it.
-        let waited = Instant::now();
-        let terrain = loop {
-            if let Some(t) = terrain_sub.take_latest() {
-                break t;
-            }
-            if waited.elapsed() > Duration::from_secs(20) {
-                bail!("no {} from the sim", topics::SIM_TERRAIN.name);
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        };
+        let terrain = terrain_sub
+            .next_within(Duration::from_secs(20))
+            .with_context(|| format!("no {} from the sim", topics::SIM_TERRAIN.name))?;
         let (mut now, mut next_cmd) = (0, WALK_AT);
         let (mut start_x, mut best_x, mut best_at) = (None::<f64>, f64::NEG_INFINITY, WALK_AT);
         let mut last_progress = Instant::now();
@@ -394,7 +373,6 @@ fn run_rollout(job: &Job, dir: &Path, keep_map: bool) -> Result<Outcome> {
             bail!("no {} during the rollout: is lidar_memory running? (see launch.log)", topics::HEIGHT_MAP.name);
         }
         Ok(Outcome {
-            success: end == "reached",
             end,
             progress_m: best_x - start_x.unwrap_or(0.0),
             goal_m: goal_x - start_x.unwrap_or(0.0),
@@ -415,6 +393,12 @@ fn run_rollout(job: &Job, dir: &Path, keep_map: bool) -> Result<Outcome> {
     Ok(outcome)
 }
 
+impl Outcome {
+    fn success(&self) -> bool {
+        self.end == "reached"
+    }
+}
+
 /// Totals over a set of rollouts: success %, bad impulse (mean per rollout), unsafe foothold %,
 /// energy (mean per rollout).
 fn totals<'a>(outcomes: impl Iterator<Item = &'a Outcome>) -> (usize, [f64; 4]) {
@@ -425,7 +409,7 @@ fn totals<'a>(outcomes: impl Iterator<Item = &'a Outcome>) -> (usize, [f64; 4]) 
     (
         all.len(),
         [
-            100.0 * all.iter().filter(|o| o.success).count() as f64 / n,
+            100.0 * all.iter().filter(|o| o.success()).count() as f64 / n,
             all.iter().map(|o| o.bad_impulse_ns).sum::<f64>() / n,
             100.0 * unsafe_ as f64 / touchdowns.max(1) as f64,
             all.iter().map(|o| o.energy_j).sum::<f64>() / n,
@@ -560,7 +544,7 @@ fn write_outputs(
             j.level,
             j.repeat,
             j.seed,
-            o.success,
+            o.success(),
             o.end.replace(',', ";"),
             o.progress_m,
             o.goal_m,
@@ -590,8 +574,7 @@ fn write_outputs(
     for &m in methods {
         print!("  {:<10}", m.name());
         for t in terrains {
-            let cell = schedule.cells.iter().find(|c| c.method == m && c.terrain == *t).expect("cell");
-            print!(" {:>11}", cell.passed.map(|l| l.to_string()).unwrap_or_else(|| "-".into()));
+            print!(" {:>11}", schedule.passed(m, t).map(|l| l.to_string()).unwrap_or_else(|| "-".into()));
         }
         println!();
     }
@@ -607,13 +590,7 @@ fn write_outputs(
     for &m in methods {
         let (runs, [success, impulse, unsafe_, energy]) =
             totals(schedule.done.iter().filter(|(j, _)| j.method == m).map(|(_, o)| o));
-        let levels: Vec<f64> = terrains
-            .iter()
-            .map(|t| {
-                schedule.cells.iter().find(|c| c.method == m && c.terrain == *t).and_then(|c| c.passed).unwrap_or(0)
-                    as f64
-            })
-            .collect();
+        let levels: Vec<f64> = terrains.iter().map(|t| schedule.passed(m, t).unwrap_or(0) as f64).collect();
         let level = levels.iter().sum::<f64>() / levels.len().max(1) as f64;
         let (label, r) = m.report();
         println!(
@@ -705,7 +682,7 @@ mod tests {
     }
 
     fn outcome(success: bool) -> Outcome {
-        Outcome { success, ..Default::default() }
+        Outcome { end: if success { "reached" } else { "fell" }.into(), ..Default::default() }
     }
 
     #[test]
