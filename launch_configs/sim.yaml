@@ -15,7 +15,7 @@ dds:
   networks: loopback
 record:
   enabled: true            # into runs/sim-<time>/bag (printed at start); `abot info` reads it
-  exclude: ^/joint_states$ # a visualizer copy of /lowstate
+  exclude: ^/joint_states$ # a visualizer copy of /motor_bridge/lowstate
 nodes:
   - name: mujoco_sim
     exec: [python, nodes/mujoco_sim/run.py]

@@ -11,7 +11,10 @@
 
 - {key: tutu_lowstate, name: /tutu/lowstate, type: abot_msgs/LowState, qos: default, foreign: true, rate_hz: 200}
 - {key: tutu_lowcmd, name: /tutu/lowcmd, type: abot_msgs/LowCmd, qos: default, foreign: false, rate_hz: 200}
-- {key: lowstate, name: /lowstate, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}
+# A Unitree Go2's own low-level topics (DDS rt/lowstate, rt/lowcmd), for the bridge's `go2` backend.
+- {key: go2_lowstate, name: /lowstate, type: unitree_go/LowState, qos: default, foreign: true, rate_hz: 500}
+- {key: go2_lowcmd, name: /lowcmd, type: unitree_go/LowCmd, qos: default, foreign: false, rate_hz: 200}
+- {key: lowstate, name: /motor_bridge/lowstate, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}
 - {key: joint_states, name: /joint_states, type: sensor_msgs/JointState, qos: default, foreign: false, rate_hz: 50}
 - {key: arbiter_command, name: /arbiter/command, type: abot_msgs/JointTargets, qos: command, foreign: false, rate_hz: 50}
 - {key: bridge_status, name: /motor_bridge/status, type: abot_msgs/BridgeStatus, qos: latched, foreign: false, rate_hz: 10}

@@ -130,7 +130,7 @@ fn the_arbiter_core_reproduces_the_recorded_targets() {
 fn regenerate_stand_fixture() {
     let mut graph = GraphRun::start_recorded_with(
         "launch_configs/sim_stand.yaml",
-        "^/(tutu/.*|lowstate|arbiter/command|behavior/command|estop)$",
+        "^/(tutu/.*|motor_bridge/lowstate|arbiter/command|behavior/command|estop)$",
     );
     let mut obs = Observer::new(graph.lease.domain);
     assert!(obs.wait_until(Duration::from_secs(30), |o| !o.states.is_empty()), "{}", graph.dump());

@@ -82,3 +82,10 @@ cameras:
 # in front of the feet. `channels` rings at even angles from the dome's rim (90° off the axis) to
 # its axis, each swept through 360° in `horizontal_steps` steps per scan: 96 x 900 = 86,400 points.
 lidar: {link: lidar, channels: 96, horizontal_steps: 900, rate_hz: 10.0, fov_deg: 90.0, range_m: [0.1, 30.0]}
+
+# Unitree's low-level interface (unitree_go LowCmd/LowState: the bridge's `go2` backend, a Go2 or
+# the sim speaking its protocol). Motors and feet are in `motor_order` and `foot_order` above,
+# which are Unitree's. The robot's foot sensors report int16 counts: this scale is not measured
+# here on a Go2 (1.0 takes counts for N, as the sim writes them); calibrate it with a known load
+# per foot before the estimator's contact threshold means anything on a real robot.
+unitree_go: {foot_force_n_per_count: 1.0}

@@ -677,7 +677,7 @@ def test_every_standard_type_matches_ros2_field_for_field(store):
     checked = []
     for name, cls in msgs.all_types().items():
         s = cls.__ros_spec__
-        if s.package == "abot_msgs":
+        if s.package in ("abot_msgs", "unitree_go"):  # ours, and a vendor's (not in ROS 2's releases)
             continue
         consts, fields = ts.fielddefs[f"{s.package}/msg/{s.name}"]
         theirs = []

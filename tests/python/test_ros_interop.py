@@ -495,7 +495,7 @@ NODE_ENDPOINTS = {
     "motor_bridge": (
         {
             "/tutu/lowcmd",
-            "/lowstate",
+            "/motor_bridge/lowstate",
             "/joint_states",
             "/motor_bridge/status",
             "/tf_static",
@@ -506,7 +506,7 @@ NODE_ENDPOINTS = {
     "behavior_arbiter": (
         {"/arbiter/command", "/behavior/state", "/behavior/cmd_vel", "/motion_tracker/request"},
         {
-            "/lowstate",
+            "/motor_bridge/lowstate",
             "/behavior/command",
             "/estop",
             "/cmd_vel",
@@ -519,11 +519,11 @@ NODE_ENDPOINTS = {
     ),
     "perceptive_locomotion": (
         {"/joint_targets/locomotion", "/odom", "/tf", "/locomotion/status"},
-        {"/lowstate", "/cmd_vel", "/behavior/cmd_vel", "/behavior/state"},
+        {"/motor_bridge/lowstate", "/cmd_vel", "/behavior/cmd_vel", "/behavior/state"},
     ),
     "motion_tracker": (
         {"/joint_targets/tracking", "/motion_tracker/status"},
-        {"/lowstate", "/behavior/state", "/motion_tracker/request"},
+        {"/motor_bridge/lowstate", "/behavior/state", "/motion_tracker/request"},
     ),
     "ik_reference": ({"/behavior/reference", "/ik_reference/status"}, {"/ik_reference/request"}),
 }

@@ -16,7 +16,7 @@ API::
     m.to_dict(msg); m.from_dict("abot_msgs/LowState", d)
     data = m.encode(msg)                          # b"\\x00\\x01\\x00\\x00" + little-endian XCDR1 body
     m.decode("abot_msgs/LowState", data)          # strict: ValueError on anything malformed
-    m.dds_topic("/lowstate") == "rt/lowstate"
+    m.dds_topic("/motor_bridge/lowstate") == "rt/motor_bridge/lowstate"
 
 The project's other shared declarations live here too: ``abot_msgs_py.topics`` (every topic of the graph,
 from ``msgs/topics.yaml``) and ``abot_msgs_py.profile`` (the robot profile, ``urdf/tutu.yaml``).

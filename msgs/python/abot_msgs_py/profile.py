@@ -38,7 +38,17 @@ KINDS = ("hip", "thigh", "calf")
 N_MOTORS = 12
 N_FEET = 4
 # Sections of the file; command_envelope is Rust's (the locomotion runner's) and passed over here.
-_SECTIONS = ("motor_order", "foot_order", "poses", "gains", "rates", "command_envelope", "cameras", "lidar")
+_SECTIONS = (
+    "motor_order",
+    "foot_order",
+    "poses",
+    "gains",
+    "rates",
+    "command_envelope",
+    "cameras",
+    "lidar",
+    "unitree_go",
+)
 _REQUIRED_POSES = ("nominal", "lying")
 
 
@@ -111,6 +121,9 @@ class RobotProfile:
     """Camera name -> camera (read-only); empty without the section."""
     lidar: Lidar | None = None
     """The LiDAR; None without the section."""
+    foot_force_n_per_count: float | None = None
+    """Unitree's low-level interface: N per count of ``LowState.foot_force``; None without the
+    ``unitree_go`` section."""
     path: Path = field(default=PROFILE_FILE, compare=False)
     """The file it was read from."""
 
@@ -173,6 +186,12 @@ class RobotProfile:
             raise ValueError("command_envelope must be a mapping")
         cameras = _cameras(doc.get("cameras", {}))
         lidar = _lidar(doc["lidar"]) if "lidar" in doc else None
+        foot_force_scale = None
+        if "unitree_go" in doc:
+            go = _mapping(doc, "unitree_go", "unitree_go")
+            _only(go, ("foot_force_n_per_count",), "unitree_go")
+            key = "foot_force_n_per_count"
+            foot_force_scale = _number(go, key, f"unitree_go.{key}", positive=True)
         return cls(
             motor_order=motor_order,
             foot_order=foot_order,
@@ -186,6 +205,7 @@ class RobotProfile:
             decision_hz=decision_hz,
             cameras=cameras,
             lidar=lidar,
+            foot_force_n_per_count=foot_force_scale,
             path=path,
         )
 

@@ -223,7 +223,7 @@ pub(crate) fn launch_quietly(
 }
 
 /// `abot bench relay`: the realtime demo (`sim.yaml`) with a reader of `/tutu/lowstate` (the
-/// robot's states) and one of `/lowstate` (the bridge's relay, as the controllers read it) in one
+/// robot's states) and one of `/motor_bridge/lowstate` (the bridge's relay, as the controllers read it) in one
 /// participant: which robot states reach the controllers, by sequence number, and how long after
 /// the robot's own sample each arrives (the bridge's part of a state's age; both arrive here over
 /// the same loopback DDS). The goal (issue 17): no state lost, at most one 5 ms motor tick.
@@ -260,7 +260,7 @@ pub fn relay(seconds: f64) -> Result<ExitCode> {
     let lost = counted.iter().filter(|s| !at_controllers.contains_key(s)).count();
     let ages = summarize(counted.iter().filter_map(|s| Some(at_controllers.get(s)? - from_robot[s])));
     println!(
-        "realtime demo, {seconds} s: robot states (/tutu/lowstate) and the bridge's relay (/lowstate) at one reader"
+        "realtime demo, {seconds} s: robot states (/tutu/lowstate) and the bridge's relay (/motor_bridge/lowstate) at one reader"
     );
     println!(
         "  robot states: {}; not relayed: {lost} ({:.2} %)",

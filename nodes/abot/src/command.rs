@@ -107,7 +107,7 @@ const ESTOP_CONFIRM: Duration = Duration::from_secs(5);
 
 /// Publishes `/cmd_vel` at 20 Hz for `seconds`, as a navigation stack would, then stops (the runner
 /// brings the robot to a halt when /cmd_vel goes quiet). Reports what the robot did: the worst tilt
-/// of its IMU (`/lowstate`, as the robot itself measures it) and the arbiter's states meanwhile.
+/// of its IMU (`/motor_bridge/lowstate`, as the robot itself measures it) and the arbiter's states meanwhile.
 pub fn drive(vx: f64, vy: f64, yaw_rate: f64, seconds: f64) -> Result<ExitCode> {
     let mut shell = shell("abot_drive")?;
     let mut status =

@@ -306,7 +306,7 @@ enum BenchCommand {
         seconds: f64,
     },
     /// The realtime demo's robot states on their way to the controllers: how many the bridge
-    /// relays on /lowstate, and how much later than they came from the robot.
+    /// relays on /motor_bridge/lowstate, and how much later than they came from the robot.
     Relay {
         #[arg(long, default_value_t = 30.0)]
         seconds: f64,

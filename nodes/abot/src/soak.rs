@@ -2,7 +2,7 @@
 //! demo graph for N minutes: skills, `/cmd_vel` bursts as a planner sends them, goals, clips,
 //! e-stop and reset, and kills and stops of the nodes the launcher restarts. It watches what a
 //! field test would: falls (the sim's ground truth, grading only), joint limits as the bridge saw
-//! them (`/lowstate`), the bridge's 200 Hz deadlines, message loss, and every node's RSS and CPU
+//! them (`/motor_bridge/lowstate`), the bridge's 200 Hz deadlines, message loss, and every node's RSS and CPU
 //! over time (a CSV and a plot). It fails on a fall outside recovery, on any limit violation, on a
 //! node whose RSS grows beyond a bound, and on a graph that does not come back from a fault.
 //!
@@ -241,7 +241,7 @@ fn goal(rng: &mut StdRng) -> Action {
     Action::Goal { frame, x: rng.random_range(-1.0..2.0), y: rng.random_range(-1.0..1.0) }
 }
 
-/// Joint-limit violations seen in one robot state (URDF joint order, as `/lowstate` carries it).
+/// Joint-limit violations seen in one robot state (URDF joint order, as `/motor_bridge/lowstate` carries it).
 #[derive(Debug, Default, Clone, Copy, PartialEq)]
 pub struct LimitWorst {
     /// Beyond the position range, rad (worst).
@@ -1091,7 +1091,7 @@ fn report(
     let l = &soak.limits;
     let violations: u64 = soak.violations.values().sum();
     line(format!(
-        "limit violations in {} robot states on /lowstate: {violations} {:?}; worst: position {:+.3} rad past a limit (slack {POSITION_SLACK_RAD}), velocity {:.2} of its limit, torque {:.2} of its limit",
+        "limit violations in {} robot states on /motor_bridge/lowstate: {violations} {:?}; worst: position {:+.3} rad past a limit (slack {POSITION_SLACK_RAD}), velocity {:.2} of its limit, torque {:.2} of its limit",
         soak.states_checked, soak.violations, l.position_excess, l.velocity_ratio, l.torque_ratio
     ));
     for v in soak.violation_log.iter().take(10) {
@@ -1122,7 +1122,7 @@ fn report(
     let pct = |a: u64, b: u64| a as f64 / (a + b).max(1) as f64 * 100.0;
     let misses = last.lowstate_misses - first.lowstate_misses;
     line(format!(
-        "message loss: /tutu/lowstate at the soak's reader {} of {} ({:.2} %); robot states not relayed on /lowstate {} of {} ({:.2} %); bridge ticks without a fresh robot state {misses} ({:.2} %)",
+        "message loss: /tutu/lowstate at the soak's reader {} of {} ({:.2} %); robot states not relayed on /motor_bridge/lowstate {} of {} ({:.2} %); bridge ticks without a fresh robot state {misses} ({:.2} %)",
         soak.robot_gaps,
         soak.robot_gaps + soak.robot_count,
         pct(soak.robot_gaps, soak.robot_count),

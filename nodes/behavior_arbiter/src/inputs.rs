@@ -4,7 +4,7 @@
 use super::*;
 
 impl ArbiterCore {
-    /// Robot state in URDF joint order (`/lowstate`), received at `now` on the arbiter's clock.
+    /// Robot state in URDF joint order (`/motor_bridge/lowstate`), received at `now` on the arbiter's clock.
     pub fn on_lowstate(&mut self, state: LowState, now: Nanos) {
         let o = &state.imu_orientation;
         let finite = state.motor_state.iter().all(|m| m.q.is_finite() && m.dq.is_finite())

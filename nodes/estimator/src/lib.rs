@@ -1,4 +1,4 @@
-//! Base-state estimation for legged locomotion from the robot's own sensors only (`/lowstate`;
+//! Base-state estimation for legged locomotion from the robot's own sensors only (`/motor_bridge/lowstate`;
 //! never simulator ground truth): orientation and body rates from the IMU, contacts from the foot
 //! forces, and the base's linear velocity from a Kalman filter that predicts with the
 //! accelerometer and corrects with the stance legs' kinematics (a foot on the ground does not move,
@@ -44,7 +44,7 @@ pub struct BaseEstimate {
     pub contacts: [bool; 4],
 }
 
-/// The estimator; feed it `/lowstate` (joints in URDF order) every motor tick.
+/// The estimator; feed it `/motor_bridge/lowstate` (joints in URDF order) every motor tick.
 pub struct BaseEstimator {
     model: RobotModel,
     config: EstimatorConfig,

@@ -16,6 +16,8 @@
 //!
 //! No I/O here: the binary feeds it messages and the time.
 
+pub mod unitree_go;
+
 use abot_msgs::abot_msgs::msg::{BridgeStatus, JointTargets, LowCmd, LowState, MotorCmd};
 use abot_msgs::time::{to_ros_time, Nanos};
 use abot_robot::{JointCommand, JointLimits, NamedTargets, RobotModel};
@@ -187,7 +189,7 @@ impl BridgeCore {
         })
     }
 
-    /// Joint names in URDF order (the order of `/lowstate` and of `/joint_states`).
+    /// Joint names in URDF order (the order of `/motor_bridge/lowstate` and of `/joint_states`).
     pub fn joint_names(&self) -> &[String] {
         &self.joint_names
     }
@@ -374,7 +376,7 @@ impl BridgeCore {
             .collect()
     }
 
-    /// A robot state (the robot's motor order) in URDF joint order, as `/lowstate` carries it.
+    /// A robot state (the robot's motor order) in URDF joint order, as `/motor_bridge/lowstate` carries it.
     pub fn to_urdf_order(&self, robot: &LowState) -> LowState {
         let mut urdf = robot.clone();
         for (slot, &j) in self.slot_to_urdf.iter().enumerate() {

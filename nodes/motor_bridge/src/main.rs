@@ -7,6 +7,9 @@
 //! for the arbiter's command computed from that tick's state, so a lockstep run is deterministic.
 //! There the robot-state watchdog never fires: the sim does not advance without the bridge's
 //! answer, so its state cannot be late.
+//!
+//! Backends (`backend`): `tutu`, the robot's own `/tutu/lowstate` and `/tutu/lowcmd`; `go2`,
+//! Unitree's low-level interface on `rt/lowstate` and `rt/lowcmd` (`motor_bridge::unitree_go`).
 
 use std::time::Duration;
 
@@ -17,20 +20,19 @@ use abot_msgs::std_msgs::msg::{Bool, Header, String as RosString};
 use abot_msgs::tf2_msgs::msg::TFMessage;
 use abot_msgs::time::{from_ros_time, to_ros_time, Nanos};
 use abot_msgs::topics;
+use abot_msgs::unitree_go::msg as go2;
 use abot_runtime::node_main::{every_nth, NodeMain, Schedule, Tick};
 use abot_runtime::rate::{summarize, RateLoop};
 use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
 use anyhow::Result;
+use motor_bridge::unitree_go::Go2Protocol;
 use motor_bridge::{BridgeConfig, BridgeCore, TickOutput, Watchdog};
 
 struct Io {
-    lowstate: Subscription<LowState>,
+    robot: RobotLink,
     command: Subscription<JointTargets>,
     estop: Subscription<Bool>,
     behavior: Subscription<BehaviorCommand>,
-    lowcmd: Publisher<LowCmd>,
-    /// The robot's command topic as the robot hears it: another controller's commands show here.
-    lowcmd_heard: Subscription<LowCmd>,
     /// Other controllers already reported (each once).
     others_reported: Vec<String>,
     relay: Publisher<LowState>,
@@ -58,6 +60,8 @@ struct Bridge {
 
 struct Config {
     core: BridgeCore,
+    /// `None`: the robot's own topics; else Unitree's low-level interface.
+    go2: Option<Go2Protocol>,
     motor_hz: f64,
     decision_period: Nanos,
     /// A second writer of commands or robot state is taken up only after the followed one has
@@ -82,7 +86,23 @@ impl NodeMain for Bridge {
         config.hold_after = p.millis("hold_after_ms", 50.0, 1.0, 1000.0)?.as_nanos() as Nanos;
         config.damp_after = p.millis("damp_after_ms", 200.0, 1.0, 5000.0)?.as_nanos() as Nanos;
         config.lowstate_debounce_ticks = p.get_in_range("lowstate_debounce_ticks", 10.0, 1.0, 1000.0)? as u32;
+        let backend: String = p.get("backend", "tutu".to_string())?;
+        let go2 = match backend.as_str() {
+            "tutu" => None,
+            "go2" => {
+                let profile = model.profile();
+                let Some(go) = profile.unitree_go else {
+                    anyhow::bail!("backend `go2` needs the robot profile's `unitree_go` section")
+                };
+                Some(Go2Protocol {
+                    foot_names: profile.foot_order.clone(),
+                    foot_force_n_per_count: go.foot_force_n_per_count,
+                })
+            }
+            other => anyhow::bail!("parameter `backend`: unknown backend `{other}` (tutu, go2)"),
+        };
         let rates = model.profile().rates;
+        log::info!("backend `{backend}`");
         log::info!(
             "bridging {} joints at {} Hz, robot order {:?}",
             model.num_joints(),
@@ -94,6 +114,7 @@ impl NodeMain for Bridge {
         let command_handover = Duration::from_nanos(config.damp_after as u64);
         Ok(Config {
             core: BridgeCore::new(&model, config)?,
+            go2,
             motor_hz: rates.motor_hz,
             decision_period: rates.decision_period_ns(),
             command_handover,
@@ -107,15 +128,10 @@ impl NodeMain for Bridge {
         // declarations). The e-stop latches here, in the node, not in DDS. Robot state and
         // commands follow one writer each: a second publisher is refused and reported, not obeyed.
         let io = Io {
-            lowstate: Subscription::on(node, topics::TUTU_LOWSTATE, 10)?.pinned(c.state_handover),
+            robot: RobotLink::connect(node, c.go2, c.state_handover)?,
             command: Subscription::on(node, topics::ARBITER_COMMAND, 10)?.pinned(c.command_handover),
             estop: Subscription::on(node, topics::ESTOP, 10)?,
             behavior: Subscription::on(node, topics::BEHAVIOR_COMMAND, 10)?,
-            lowcmd: Publisher::on(node, topics::TUTU_LOWCMD)?,
-            // Best effort, which matches writers of every reliability (another controller may use
-            // any profile) and never holds up this bridge's own reliable writer: a reliable reader
-            // here, in the writer's own participant, filled its window after 8192 commands.
-            lowcmd_heard: Subscription::new(node, topics::TUTU_LOWCMD.name, abot_runtime::qos::sensor())?,
             others_reported: Vec::new(),
             relay: Publisher::on(node, topics::LOWSTATE)?,
             joint_states: Publisher::on(node, topics::JOINT_STATES)?,
@@ -147,8 +163,7 @@ impl NodeMain for Bridge {
     /// Lockstep: the next robot state. The sim does not move on without our answer, so a state
     /// cannot be late: waiting longer only means the sim is starting or has stopped.
     fn next_event(&mut self, timeout: Duration) -> Option<Nanos> {
-        let state = self.io.lowstate.next_within(timeout)?;
-        self.io.lowstate.accept();
+        let state = self.io.robot.next_within(timeout)?;
         let now = from_ros_time(&state.header.stamp);
         self.pending = Some(state);
         Some(now)
@@ -177,11 +192,8 @@ impl NodeMain for Bridge {
                 // Every robot state reaches the controllers: the robot's clock is not this loop's,
                 // so two may arrive within one tick. The older ones are relayed as they are, in
                 // order; the newest is the one this tick acts on (and relays).
-                let mut states = self.io.lowstate.drain();
+                let mut states = self.io.robot.drain();
                 let latest = states.pop();
-                if latest.is_some() {
-                    self.io.lowstate.accept();
-                }
                 for earlier in &states {
                     self.io.relay.publish(self.core.to_urdf_order(earlier));
                 }
@@ -229,14 +241,12 @@ impl Bridge {
 /// Commands, e-stops and resets that arrived since the last tick.
 fn take_inputs(core: &mut BridgeCore, io: &mut Io, now: Nanos, estop_sent: &mut Option<Nanos>) -> Option<Nanos> {
     let mut newest_input_stamp = None;
-    let ours = io.lowcmd.gid();
-    while io.lowcmd_heard.try_take().is_some() {
-        let Some(writer) = io.lowcmd_heard.last_writer().filter(|w| *w != ours) else { continue };
+    for writer in io.robot.other_controllers() {
         let name = format!("{writer:?}");
         if !io.others_reported.contains(&name) {
             log::error!(
                 "another controller is publishing {} (writer {name}): not driving the motors while it does",
-                topics::TUTU_LOWCMD.name
+                io.robot.command_topic()
             );
             io.others_reported.push(name.clone());
         }
@@ -296,7 +306,7 @@ impl Publishing {
     fn publish(&mut self, core: &BridgeCore, io: &mut Io, out: TickOutput, now: Nanos, stats: Option<&RateLoop>) {
         let damping = out.watchdog == Watchdog::Damping;
         if !out.silent {
-            io.lowcmd.publish(out.lowcmd);
+            io.robot.publish(&out.lowcmd);
         }
         if let Some(sent) = self.estop_sent.filter(|_| damping) {
             self.estop_latency_ms = (wall_ns() - sent) as f64 / 1e6;
@@ -326,11 +336,136 @@ impl Publishing {
         if changed || self.ticks.is_multiple_of(self.status_every) {
             let mut message = status(core, out.watchdog, now, stats);
             message.estop_latency_ms = self.estop_latency_ms;
-            message.inputs = vec![io.lowstate.stats(), io.command.stats(), io.estop.stats(), io.behavior.stats()];
+            message.inputs = vec![io.robot.stats(), io.command.stats(), io.estop.stats(), io.behavior.stats()];
             io.status.publish(message);
         }
         self.ticks += 1;
     }
+}
+
+/// The robot's side of the bridge: its state in, its commands out, and its command topic as the
+/// robot hears it (another controller's commands show there).
+enum RobotLink {
+    Tutu {
+        state: Subscription<LowState>,
+        command: Publisher<LowCmd>,
+        heard: Subscription<LowCmd>,
+    },
+    Go2 {
+        protocol: Go2Protocol,
+        state: Subscription<go2::LowState>,
+        command: Publisher<go2::LowCmd>,
+        heard: Subscription<go2::LowCmd>,
+    },
+}
+
+impl RobotLink {
+    /// Robot state follows one writer (`handover`: how long it must be silent before another is
+    /// taken up). The heard command topic is best effort, which matches writers of every
+    /// reliability (another controller may use any profile) and never holds up this bridge's own
+    /// reliable writer: a reliable reader here, in the writer's own participant, filled its window
+    /// after 8192 commands.
+    fn connect(node: &mut DdsNode, go2: Option<Go2Protocol>, handover: Duration) -> Result<Self> {
+        let sensor = abot_runtime::qos::sensor;
+        Ok(match go2 {
+            None => RobotLink::Tutu {
+                state: Subscription::on(node, topics::TUTU_LOWSTATE, 10)?.pinned(handover),
+                command: Publisher::on(node, topics::TUTU_LOWCMD)?,
+                heard: Subscription::new(node, topics::TUTU_LOWCMD.name, sensor())?,
+            },
+            Some(protocol) => RobotLink::Go2 {
+                protocol,
+                state: Subscription::on(node, topics::GO2_LOWSTATE, 10)?.pinned(handover),
+                command: Publisher::on(node, topics::GO2_LOWCMD)?,
+                heard: Subscription::new(node, topics::GO2_LOWCMD.name, sensor())?,
+            },
+        })
+    }
+
+    /// Lockstep: the next robot state within `timeout`. The sim is the clock: a Go2 state's time is
+    /// its `tick` (ms).
+    fn next_within(&mut self, timeout: Duration) -> Option<LowState> {
+        match self {
+            RobotLink::Tutu { state, .. } => {
+                let s = state.next_within(timeout)?;
+                state.accept();
+                Some(s)
+            }
+            RobotLink::Go2 { protocol, state, .. } => {
+                let deadline = std::time::Instant::now() + timeout;
+                loop {
+                    let raw = state.next_within(deadline.checked_duration_since(std::time::Instant::now())?)?;
+                    let stamp = to_ros_time(raw.tick as Nanos * 1_000_000);
+                    if let Some(s) = admit(state, protocol.state(&raw, stamp)) {
+                        return Some(s);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The robot states that arrived since the last call, oldest first. A Go2 state is stamped
+    /// on arrival (its `tick` is the robot's own clock, not ours).
+    fn drain(&mut self) -> Vec<LowState> {
+        match self {
+            RobotLink::Tutu { state, .. } => {
+                let states = state.drain();
+                if !states.is_empty() {
+                    state.accept();
+                }
+                states
+            }
+            RobotLink::Go2 { protocol, state, .. } => std::iter::from_fn(|| state.try_take())
+                .collect::<Vec<_>>()
+                .into_iter()
+                .filter_map(|raw| admit(state, protocol.state(&raw, to_ros_time(wall_ns()))))
+                .collect(),
+        }
+    }
+
+    fn publish(&mut self, lowcmd: &LowCmd) {
+        match self {
+            RobotLink::Tutu { command, .. } => command.publish(lowcmd.clone()),
+            RobotLink::Go2 { protocol, command, .. } => command.publish(protocol.command(lowcmd)),
+        };
+    }
+
+    /// Writers other than this bridge heard on the robot's command topic since the last call.
+    fn other_controllers(&mut self) -> Vec<abot_runtime::Gid> {
+        fn others<M: abot_msgs::RosMessage>(
+            heard: &mut Subscription<M>,
+            ours: abot_runtime::Gid,
+        ) -> Vec<abot_runtime::Gid> {
+            std::iter::from_fn(|| heard.try_take().map(|_| heard.last_writer()))
+                .flatten()
+                .filter(|w| *w != ours)
+                .collect()
+        }
+        match self {
+            RobotLink::Tutu { command, heard, .. } => others(heard, command.gid()),
+            RobotLink::Go2 { command, heard, .. } => others(heard, command.gid()),
+        }
+    }
+
+    fn command_topic(&self) -> &'static str {
+        match self {
+            RobotLink::Tutu { .. } => topics::TUTU_LOWCMD.name,
+            RobotLink::Go2 { .. } => topics::GO2_LOWCMD.name,
+        }
+    }
+
+    fn stats(&mut self) -> abot_msgs::abot_msgs::msg::InputStats {
+        match self {
+            RobotLink::Tutu { state, .. } => state.stats(),
+            RobotLink::Go2 { state, .. } => state.stats(),
+        }
+    }
+}
+
+/// The verdict on a converted robot state: followed when good, refused (counted, logged) when not.
+fn admit<M: abot_msgs::RosMessage>(from: &mut Subscription<M>, state: Result<LowState, String>) -> Option<LowState> {
+    from.verdict(state.as_ref().map(|_| ()).map_err(|reason| format!("robot state refused: {reason}")));
+    state.ok()
 }
 
 /// `/tf_static`: the robot's fixed frames, one message (as tf2's static broadcaster sends them).

@@ -22,9 +22,10 @@ from cyclonedds.util import duration
 
 from abot_msgs_py import shm, topics
 
+from . import unitree_go
 from .grading import write_json
 from .params import NodeParams
-from .sim import TICK_S, Sim
+from .sim import PROFILE, TICK_S, Sim
 from .terrain import goal_x
 
 log = logging.getLogger("mujoco_sim")
@@ -34,6 +35,8 @@ log = logging.getLogger("mujoco_sim")
 # /clock and /sim/ground_truth are `sensor` (best effort, keep last 1: only the newest matters).
 CLOCK, GROUND_TRUTH = topics.CLOCK, topics.GROUND_TRUTH
 LOWSTATE, LOWCMD = topics.TUTU_LOWSTATE, topics.TUTU_LOWCMD
+# As a Unitree Go2 (params.backend: go2): rt/lowstate and rt/lowcmd, reliable as well.
+GO2_LOWSTATE, GO2_LOWCMD = topics.GO2_LOWSTATE, topics.GO2_LOWCMD
 # With a person in the scene: the cameras' hand detections, and where the hand truly is.
 HAND_LANDMARKS, SIM_HAND = topics.HAND_LANDMARKS, topics.SIM_HAND
 # With the LiDAR or grading: the scene's true heights, once (latched), for grading the robot's
@@ -101,12 +104,14 @@ class SimNode:
         self.lockstep_timeouts = 0
         self.overruns = 0
         self.malformed_cmds = 0
+        self.refused_cmds = 0  # as a Go2: bad CRC, head, level or motor mode
+        self.go2 = params.backend == "go2"
         _require_loopback_config()
         domain = int(os.environ.get("ROS_DOMAIN_ID") or 0)
         self.dp = DomainParticipant(domain)
         self.w_clock = self._writer(CLOCK)
         self.w_truth = self._writer(GROUND_TRUTH)
-        self.w_state = self._writer(LOWSTATE)
+        self.w_state = self._writer(GO2_LOWSTATE if self.go2 else LOWSTATE)
         self.scans = (
             ScanPublisher(shm.LIDAR_SCAN.service(domain), sim.lidar) if sim.lidar is not None else None
         )
@@ -117,7 +122,8 @@ class SimNode:
             self.w_landmarks = self._writer(HAND_LANDMARKS)
             self.w_hand = self._writer(SIM_HAND)
             self.detect_every = round((1.0 / params.person.detector.rate_hz) / TICK_S)
-        self.r_cmd = DataReader(self.dp, self._topic(LOWCMD), qos=LOWCMD.dds_qos())
+        cmd_topic = GO2_LOWCMD if self.go2 else LOWCMD
+        self.r_cmd = DataReader(self.dp, self._topic(cmd_topic), qos=cmd_topic.dds_qos())
         self.waitset = WaitSet(self.dp)
         cond = ReadCondition(self.r_cmd, SampleState.NotRead | ViewState.Any | InstanceState.Any)
         self.waitset.attach(cond)
@@ -139,7 +145,11 @@ class SimNode:
             for scan in self.sim.take_scans():
                 self.scans.send(scan)
         if not self._in_dropout(state.header.stamp):
-            self.w_state.write(state)
+            if self.go2:
+                tick_ms = self._answer(state)
+                self.w_state.write(unitree_go.state(state, tick_ms, PROFILE.foot_force_n_per_count))
+            else:
+                self.w_state.write(state)
         if self.sim.hand is not None:
             self._publish_hand(state.header.stamp)
 
@@ -198,7 +208,23 @@ class SimNode:
                 continue
             if not batch:
                 return cmds
-            cmds.extend(s for s in batch if s.sample_info.valid_data)
+            for sample in batch:
+                if not sample.sample_info.valid_data:
+                    continue
+                cmd = unitree_go.command(sample) if self.go2 else sample
+                if isinstance(cmd, str):
+                    self.refused_cmds += 1
+                    if self.refused_cmds == 1 or self.refused_cmds % 100 == 0:
+                        log.warning("refused a Go2 LowCmd (%d so far): %s", self.refused_cmds, cmd)
+                    continue
+                cmds.append(cmd)
+
+    def _answer(self, state) -> int:
+        """What the command answering ``state`` carries: its ``seq`` (as a Go2: the tick in ms)."""
+        if self.go2:
+            stamp = state.header.stamp
+            return stamp.sec * 1000 + stamp.nanosec // 1_000_000
+        return state.seq
 
     def _wait_cmd(self, seq: int, timeout_s: float):
         """The LowCmd answering LowState `seq`, or None after timeout_s. Others are stale: dropped."""
@@ -240,7 +266,7 @@ class SimNode:
         state = self.sim.lowstate()
         self.publish(state)
         while not self._done():
-            cmd = self._wait_cmd(state.seq, self.p.lockstep_timeout_s)
+            cmd = self._wait_cmd(self._answer(state), self.p.lockstep_timeout_s)
             if self.stop:
                 break  # asked to stop while waiting: no extra tick without a command
             if cmd is None:
@@ -296,12 +322,13 @@ class SimNode:
         ticks = self.sim.tick - tick0
         log.info(
             "stopped at tick %d: %.1f ticks/s (real-time factor %.2f), %d lockstep timeouts, %d overruns, "
-            "%d rejected and %d malformed commands",
+            "%d rejected, %d refused (Go2 protocol) and %d malformed commands",
             self.sim.tick,
             ticks / wall if wall > 0 else 0.0,
             ticks * TICK_S / wall if wall > 0 else 0.0,
             self.lockstep_timeouts,
             self.overruns,
             self.sim.rejected_cmds,
+            self.refused_cmds,
             self.malformed_cmds,
         )

@@ -21,6 +21,9 @@ from .sim import PROFILE, TICK_S, UNITREE_FOOT_NAMES, UNITREE_JOINT_ORDER, Push
 from .terrain import check_scene
 
 MODES = ("lockstep", "realtime")
+# The robot's low-level interface: its own /tutu/lowstate and /tutu/lowcmd, or a Unitree Go2's
+# rt/lowstate and rt/lowcmd (unitree_go.py).
+BACKENDS = ("tutu", "go2")
 
 
 class ParamError(ValueError):
@@ -34,6 +37,7 @@ class NodeParams:
     use_sim_time: bool = True
     networks: str = "loopback"
     mode: str = "lockstep"
+    backend: str = "tutu"
     lockstep_timeout_s: float = 1.0
     max_ticks: int = 0  # 0: run until stopped
     duration_s: float = 0.0  # sim seconds; 0: run until stopped
@@ -75,6 +79,7 @@ class NodeParams:
 # Expected type of each `params:` key; bool is excluded from numbers on purpose (YAML `yes`).
 _PARAM_TYPES: dict[str, tuple[type, ...]] = {
     "mode": (str,),
+    "backend": (str,),
     "lockstep_timeout_s": (int, float),
     "max_ticks": (int,),
     "duration_s": (int, float),
@@ -163,6 +168,10 @@ def _parse_dds(dds: dict) -> str:
 
 
 def _check_values(p: NodeParams) -> None:
+    if p.backend not in BACKENDS:
+        raise ParamError(f"parameter params.backend must be one of {BACKENDS}, got {p.backend!r}")
+    if p.backend == "go2" and PROFILE.foot_force_n_per_count is None:
+        raise ParamError("parameter params.backend go2 needs the robot profile's unitree_go section")
     if p.mode not in MODES:
         raise ParamError(f"parameter params.mode must be one of {MODES}, got {p.mode!r}")
     for key in ("lockstep_timeout_s", "watchdog_s"):

@@ -1,7 +1,7 @@
 //! The perceptive-locomotion runner's core (report §3.2, deployment §4.2): robot state and a
 //! velocity command in, joint targets for the arbiter and odometry out. No I/O.
 //!
-//! The runner is resident: it estimates the base state from every `/lowstate` and runs its
+//! The runner is resident: it estimates the base state from every `/motor_bridge/lowstate` and runs its
 //! backend every tick whether or not the arbiter forwards its output, so a switch to locomotion
 //! needs no warm-up (§4.2). While inactive it executes a zero command (it stands).
 

@@ -1,5 +1,5 @@
 //! perceptive_locomotion node: the I/O shell around `LocomotionCore`, ticking at the decision rate
-//! (§4.2: 50 Hz). The estimator sees every `/lowstate`; on sim time each tick waits (bounded) for
+//! (§4.2: 50 Hz). The estimator sees every `/motor_bridge/lowstate`; on sim time each tick waits (bounded) for
 //! the robot state of that instant, so lockstep runs are deterministic.
 
 use std::path::Path;

@@ -29,6 +29,17 @@ pub struct RobotProfile {
     /// The LiDAR; none when the section is absent.
     #[serde(default)]
     pub lidar: Option<Lidar>,
+    /// Unitree's low-level interface (the bridge's `go2` backend); none when the section is absent.
+    #[serde(default)]
+    pub unitree_go: Option<UnitreeGo>,
+}
+
+/// What Unitree's low-level interface (`unitree_go/LowState`) leaves to the robot.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnitreeGo {
+    /// N per count of `LowState.foot_force` (int16).
+    pub foot_force_n_per_count: f64,
 }
 
 /// A spinning LiDAR on a URDF link: `channels` rings about the link's x axis, from `fov_deg` off
@@ -209,6 +220,11 @@ impl RobotProfile {
         }
         if let Some(lidar) = &self.lidar {
             lidar.validate().map_err(|e| format!("lidar: {e}"))?;
+        }
+        if let Some(go) =
+            self.unitree_go.filter(|g| !(g.foot_force_n_per_count.is_finite() && g.foot_force_n_per_count > 0.0))
+        {
+            return Err(format!("unitree_go.foot_force_n_per_count must be > 0, got {}", go.foot_force_n_per_count));
         }
         for name in ["nominal", "lying"] {
             if !self.poses.contains_key(name) {

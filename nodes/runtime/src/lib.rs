@@ -25,6 +25,8 @@ pub use node_main::{run_node, NodeMain, Schedule};
 pub use params::Parameters;
 pub use pubsub::{Publisher, Subscription};
 pub use rate::{RateLoop, Tick};
+/// A DDS writer's GUID, as `Subscription::last_writer` and `Publisher::gid` give it.
+pub use ros2_client::Gid;
 /// The ROS node a shell declares its topics on.
 pub use ros2_client::Node as DdsNode;
 pub use time::{Clock, Nanos};

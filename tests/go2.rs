@@ -1,0 +1,58 @@
+//! The bridge's `go2` backend against "a Go2" (launch_configs/sim_go2.yaml): the sim speaks
+//! Unitree's low-level interface (unitree_go LowState on rt/lowstate, LowCmd on rt/lowcmd, each
+//! command's CRC checked as the robot checks it), and the whole graph stands and walks through it,
+//! graded on the sim's ground truth.
+
+use std::time::Duration;
+
+use abot_integration::graph::{start_standing, Truth};
+use abot_metrics::{mean, worst_tilt};
+use abot_msgs::topics;
+use abot_runtime::time::Nanos;
+use motor_bridge::unitree_go::{lowcmd_crc, HEAD, LEG_MOTORS, LOWLEVEL, MOTOR_SERVO};
+
+const CONFIG: &str = "launch_configs/sim_go2.yaml";
+const SEC: Nanos = 1_000_000_000;
+
+#[test]
+fn a_go2_stands_and_walks_at_the_commanded_speed_through_the_go2_backend() {
+    let (mut graph, mut obs) = start_standing(CONFIG);
+    let mut lowcmd = obs.subscription(topics::GO2_LOWCMD);
+    let standing: Vec<Truth> = obs.truth.iter().rev().take(100).copied().collect();
+    let height = mean(standing.iter().map(|t| t.position.z));
+    println!("standing through the go2 backend: base at {height:.3} m");
+    assert!(height > 0.25, "not standing: base at {height:.3} m\n{}", graph.dump());
+
+    obs.command("walk", 0);
+    assert!(
+        obs.wait_until(Duration::from_secs(20), |o| o.states.last().is_some_and(|s| s.state == "locomotion")),
+        "not walking: {:?}\n{}",
+        obs.states.last(),
+        graph.dump()
+    );
+    let start = obs.sim_time();
+    obs.drive(0.5, 0.0, 0.0, start + 8 * SEC, Duration::from_secs(180));
+    let window: Vec<Truth> = obs.truth.iter().filter(|t| t.time >= start + 2 * SEC).copied().collect();
+    let vx = mean(window.iter().map(|t| t.velocity_body.x));
+    let tilt = worst_tilt(&window);
+    println!("commanded 0.5 m/s -> {vx:.3} m/s over 6 s, worst tilt {tilt:.1} deg");
+    assert!((vx - 0.5).abs() < 0.05, "forward speed {vx:.3} for 0.5\n{}", graph.dump());
+    assert!(tilt < 15.0, "tilted {tilt:.1} deg");
+
+    // What went to the robot: low-level frames with Unitree's CRC, the legs in servo mode.
+    let commands: Vec<_> = std::iter::from_fn(|| lowcmd.try_take()).collect();
+    assert!(!commands.is_empty(), "no rt/lowcmd heard");
+    for c in &commands {
+        assert_eq!((c.head, c.level_flag), (HEAD, LOWLEVEL));
+        assert_eq!(c.crc, lowcmd_crc(c), "a command with a wrong CRC");
+        assert!(c.motor_cmd[..LEG_MOTORS].iter().all(|m| m.mode == MOTOR_SERVO));
+    }
+    let status = obs.status.clone().expect("bridge status");
+    let state_input = status.inputs.iter().find(|i| i.topic == topics::GO2_LOWSTATE.name).expect("rt/lowstate input");
+    println!("{} commands checked; bridge input {state_input:?}", commands.len());
+    assert_eq!(state_input.rejected, 0, "robot states refused");
+    assert!(graph.stop(), "{}", graph.dump());
+    let sim_summary = graph.output.iter().find(|l| l.contains("refused (Go2 protocol)")).cloned().unwrap_or_default();
+    println!("sim: {sim_summary}");
+    assert!(sim_summary.contains(" 0 refused (Go2 protocol)"), "the sim refused commands: {sim_summary}");
+}
