@@ -25,6 +25,10 @@ nodes:
     # pinned to the last core, 1 ns timer slack, a 100 us spin before each deadline.
     realtime: {priority: 80, lock_memory: true, cpu: 3, timer_slack_ns: 1, spin_us: 100.0}
     params:
+      # The robot's low-level interface: tutu (/tutu/lowstate, /tutu/lowcmd) or go2 (a Unitree
+      # Go2's rt/lowstate, rt/lowcmd; its sport mode off first: the bridge does not drive while
+      # another controller publishes rt/lowcmd).
+      backend: tutu
       hold_after_ms: 50.0
       damp_after_ms: 200.0
       lowstate_debounce_ticks: 10
