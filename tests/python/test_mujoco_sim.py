@@ -238,7 +238,7 @@ def test_a_malformed_lowcmd_is_skipped_not_fatal():
             return item
 
     node = object.__new__(SimNode)
-    node.r_cmd, node.malformed_cmds = FlakyReader(), 0
+    node.r_cmd, node.malformed_cmds, node.go2 = FlakyReader(), 0, False
     assert node._take_cmds() == [good, good]
     assert node.malformed_cmds == 1
 
