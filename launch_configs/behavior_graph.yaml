@@ -3,8 +3,8 @@
 # States name a behaviour (damping, move_to a pose over a duration, hold a pose, sided: one pose
 # on the legs of the side the robot tips towards and another on the rest, or forward a runner's
 # /joint_targets/<runner>); `blend_s` blends the previous output into the state's own (min-jerk);
-# `enter_near` guards entry on the measured joints; `max_tilt_deg` / `runner_stale_ms` send the
-# robot to `on_fault` (a tilt to `on_tilt` where given); `on_stale` (with `upright_deg`) is where a
+# `enter_near` guards entry on the measured joints, `enter_still` on the robot having stopped moving;
+# `max_tilt_deg` / `runner_stale_ms` send the robot to `on_fault` (a tilt to `on_tilt` where given); `on_stale` (with `upright_deg`) is where a
 # runner state goes when only its runner went quiet while the robot is upright ("safely recovering
 # to a stable standing state", report §6.1), lost robot state still going to `on_fault`. Skills of
 # /behavior/command move between states and are accepted only from the states listed in `from`
@@ -55,6 +55,10 @@ states:
     runner: tracking
     blend_s: 0.5
     enter_near: {pose: nominal, tolerance_rad: 0.25}
+    # Only once the robot has stopped rocking: `play` 1.1 s after a stand from a 0.8 m/s walk
+    # tipped it to 36 deg (abot soak). After such a stand the IMU rate stays above 0.2 rad/s for
+    # about 1.5 s and the joints above 0.5 rad/s for about 0.75 s (tests/locomotion.rs).
+    enter_still: {max_rate_rad_s: 0.2, max_joint_velocity: 0.5, for_s: 0.25}
     max_tilt_deg: 35.0
     runner_stale_ms: 100.0
     on_fault: recovery

@@ -513,3 +513,56 @@ fn abot_eval_locomotion_quick_prints_ours_beside_the_report() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// `play` right after a stand from a fast walk, the robot still rocking, tipped it to 36° in
+/// `abot soak`: the arbiter enters `tracking` only once the robot has been still for 0.25 s
+/// (`enter_still` in launch_configs/behavior_graph.yaml). This graph has no tracker, so a `play`
+/// the stillness guard lets through is refused next for the runner's missing output.
+#[test]
+fn play_waits_until_the_robot_has_stopped_rocking_after_a_stand_from_a_fast_walk() {
+    use abot_msgs::abot_msgs::msg::LowState;
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = walking();
+    let t0 = obs.sim_time();
+    obs.drive(0.8, 0.0, 0.0, t0 + 4 * SEC, WALL);
+    let stand_at = obs.sim_time();
+    obs.command("stand", 0);
+    obs.wait_sim_time(stand_at + SEC, WALL);
+    obs.play("wave_front_left");
+    obs.wait_sim_time(stand_at + 3 * SEC + SEC / 2, WALL);
+    obs.play("wave_front_left");
+    obs.wait_sim_time(stand_at + 4 * SEC, WALL);
+    let time = |s: &LowState| abot_runtime::time::from_ros_time(&s.header.stamp);
+    let rate = |s: &LowState| {
+        let g = &s.imu_angular_velocity;
+        (g.x * g.x + g.y * g.y + g.z * g.z).sqrt()
+    };
+    let fastest = |s: &LowState| s.motor_state.iter().map(|m| m.dq.abs()).fold(0.0, f64::max);
+    for k in 0..8 {
+        let (a, b) = (stand_at + k * SEC / 2, stand_at + (k + 1) * SEC / 2);
+        let w: Vec<&LowState> = obs.lowstates.iter().filter(|s| (a..b).contains(&time(s))).collect();
+        println!(
+            "{:.1}-{:.1} s after `stand`: IMU rate up to {:.2} rad/s, fastest joint {:.2} rad/s",
+            k as f64 / 2.0,
+            (k + 1) as f64 / 2.0,
+            w.iter().map(|s| rate(s)).fold(0.0, f64::max),
+            w.iter().map(|s| fastest(s)).fold(0.0, f64::max)
+        );
+    }
+    let answer_at = |from: Nanos, to: Nanos| {
+        obs.states
+            .iter()
+            .find(|s| {
+                (from..to).contains(&abot_runtime::time::from_ros_time(&s.header.stamp))
+                    && s.reason.contains("`tracking`")
+            })
+            .map(|s| s.reason.clone())
+    };
+    let early = answer_at(stand_at + SEC, stand_at + 3 * SEC).unwrap_or_default();
+    assert!(early.contains("needs the robot still"), "the early `play`: {early:?}\n{}", graph.dump());
+    let late = answer_at(stand_at + 3 * SEC + SEC / 2, stand_at + 4 * SEC).unwrap_or_default();
+    println!("the `play` 1 s after `stand`: {early}\nthe `play` 3.5 s after: {late}");
+    assert!(late.contains("no fresh output") && !late.contains("still"), "the late `play`: {late:?}");
+    assert!(obs.states.iter().all(|s| s.state != "tracking"));
+    assert!(graph.stop(), "{}", graph.dump());
+}

@@ -34,6 +34,21 @@ pub struct NearPose {
     pub tolerance_rad: f64,
 }
 
+/// Entry guard: the state may be entered only once the base has been still for `for_s`: its IMU
+/// rate at most `max_rate_rad_s` and every joint slower than `max_joint_velocity` over that window.
+/// (`play` 1.1 s after a stand from a 0.8 m/s walk, the robot still rocking, tipped it to 36° in
+/// `abot soak`.)
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Still {
+    pub max_rate_rad_s: f64,
+    pub max_joint_velocity: f64,
+    pub for_s: f64,
+}
+
+/// How long the arbiter keeps the robot's motion (IMU rate, fastest joint) for `Still`, s.
+pub const STILL_HISTORY_S: f64 = 2.0;
+
 /// One state as written in the YAML: `{behavior: move_to, pose: nominal, duration_s: 2.0, next: stand}`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -56,6 +71,9 @@ pub struct StateSpec {
     /// Entry guard on the measured joints.
     #[serde(default)]
     pub enter_near: Option<NearPose>,
+    /// Entry guard on the base's and the joints' motion.
+    #[serde(default)]
+    pub enter_still: Option<Still>,
     /// Safety gating while in the state: base tilt beyond this, or the runner's output older
     /// than `runner_stale_ms`, sends the robot to `on_fault`.
     #[serde(default)]
@@ -314,6 +332,14 @@ impl GraphSpec {
             ] {
                 if value.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
                     return Err(format!("state `{name}`: {key} must be > 0"));
+                }
+            }
+            if let Some(still) = &spec.enter_still {
+                let values = [still.max_rate_rad_s, still.max_joint_velocity, still.for_s];
+                if !values.iter().all(|v| v.is_finite() && *v > 0.0) || still.for_s > STILL_HISTORY_S {
+                    return Err(format!(
+                        "state `{name}`: enter_still needs max_rate_rad_s, max_joint_velocity > 0 and 0 < for_s <= {STILL_HISTORY_S}"
+                    ));
                 }
             }
             if let Some(near) = &spec.enter_near {

@@ -292,7 +292,12 @@ impl ArbiterCore {
                     self.end_handshake(None, now, "handshake: hand lost, standing".into());
                     return (None, None);
                 }
-                let settled = self.blend.is_none() && (now - since) as f64 >= c.settle_s * 1e9;
+                // Standing for `settle_s`, and still if the reach's state asks for it (its entry
+                // guard would refuse the reach otherwise).
+                let still = self.graph.states[&spec.track].enter_still.as_ref();
+                let settled = self.blend.is_none()
+                    && (now - since) as f64 >= c.settle_s * 1e9
+                    && still.is_none_or(|still| self.still_for(still, now).is_ok());
                 match (settled, self.fresh_hand(now).cloned()) {
                     (true, Some(mut target)) => {
                         target.position.x += c.press_m;

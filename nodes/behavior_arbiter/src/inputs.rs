@@ -15,6 +15,14 @@ impl ArbiterCore {
             self.rejected_inputs += 1;
             return;
         }
+        let g = &state.imu_angular_velocity;
+        let rate = (g.x * g.x + g.y * g.y + g.z * g.z).sqrt();
+        let fastest = state.motor_state.iter().map(|m| m.dq.abs()).fold(0.0, f64::max);
+        self.motion.push_back((now, if rate.is_finite() { rate } else { f64::INFINITY }, fastest));
+        let keep_from = now - (graph::STILL_HISTORY_S * 1e9) as Nanos;
+        while self.motion.front().is_some_and(|(t, ..)| *t < keep_from) {
+            self.motion.pop_front();
+        }
         self.latest = Some(state);
         self.latest_received = now;
     }

@@ -115,6 +115,9 @@ pub struct ArbiterCore {
     latest: Option<LowState>,
     /// When the newest state arrived, on the arbiter's clock (the robot stamps with its own).
     latest_received: Nanos,
+    /// Recent robot motion for `enter_still`: (received, IMU rate, fastest joint), the last
+    /// `graph::STILL_HISTORY_S`.
+    motion: std::collections::VecDeque<(Nanos, f64, f64)>,
     estop_latched: bool,
     estop_requested: bool,
     last_command: String,
@@ -226,6 +229,7 @@ impl ArbiterCore {
             pending: Vec::new(),
             latest: None,
             latest_received: 0,
+            motion: std::collections::VecDeque::new(),
             estop_latched: false,
             estop_requested: false,
             last_command: String::new(),

@@ -150,10 +150,33 @@ impl ArbiterCore {
                 ));
             }
         }
+        if let Some(still) = &spec.enter_still {
+            self.still_for(still, now).map_err(|e| format!("`{state}` needs the robot still: {e}"))?;
+        }
         if let Some(runner) = self.runner_of(state) {
             if self.fresh_runner_targets(&runner, now, self.stale_after(state)).is_none() {
                 return Err(format!("runner `{runner}` has no fresh output"));
             }
+        }
+        Ok(())
+    }
+
+    /// Whether the robot has been still (`still`) over the last `for_s` of robot states.
+    pub(crate) fn still_for(&self, still: &graph::Still, now: Nanos) -> Result<(), String> {
+        let from = now - (still.for_s * 1e9) as Nanos;
+        if !self.state_fresh(now) || self.motion.front().is_none_or(|(t, ..)| *t > from) {
+            return Err(format!("no {} s of fresh robot state yet", still.for_s));
+        }
+        let (rate, joints) = self
+            .motion
+            .iter()
+            .filter(|(t, ..)| *t >= from)
+            .fold((0.0f64, 0.0f64), |(r, j), (_, rate, fastest)| (r.max(*rate), j.max(*fastest)));
+        if rate > still.max_rate_rad_s || joints > still.max_joint_velocity || rate.is_nan() || joints.is_nan() {
+            return Err(format!(
+                "over the last {} s the base turned at up to {rate:.2} rad/s (at most {}) and a joint moved at up to {joints:.2} rad/s (at most {})",
+                still.for_s, still.max_rate_rad_s, still.max_joint_velocity
+            ));
         }
         Ok(())
     }
