@@ -5,7 +5,7 @@
 
 use std::time::Duration;
 
-use abot_integration::graph::{start_standing, Truth};
+use abot_integration::graph::{start_walking, Truth};
 use abot_metrics::{mean, worst_tilt};
 use abot_msgs::topics;
 use abot_runtime::time::Nanos;
@@ -16,20 +16,13 @@ const SEC: Nanos = 1_000_000_000;
 
 #[test]
 fn a_go2_stands_and_walks_at_the_commanded_speed_through_the_go2_backend() {
-    let (mut graph, mut obs) = start_standing(CONFIG);
+    let (mut graph, mut obs) = start_walking(CONFIG);
     let mut lowcmd = obs.subscription(topics::GO2_LOWCMD);
+    // Standing still so far: the runner has had no velocity yet.
     let standing: Vec<Truth> = obs.truth.iter().rev().take(100).copied().collect();
     let height = mean(standing.iter().map(|t| t.position.z));
     println!("standing through the go2 backend: base at {height:.3} m");
     assert!(height > 0.25, "not standing: base at {height:.3} m\n{}", graph.dump());
-
-    obs.command("walk", 0);
-    assert!(
-        obs.wait_until(Duration::from_secs(20), |o| o.states.last().is_some_and(|s| s.state == "locomotion")),
-        "not walking: {:?}\n{}",
-        obs.states.last(),
-        graph.dump()
-    );
     let start = obs.sim_time();
     obs.drive(0.5, 0.0, 0.0, start + 8 * SEC, Duration::from_secs(180));
     let window: Vec<Truth> = obs.truth.iter().filter(|t| t.time >= start + 2 * SEC).copied().collect();

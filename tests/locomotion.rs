@@ -5,7 +5,7 @@
 use std::sync::Mutex;
 use std::time::Duration;
 
-use abot_integration::graph::{start_standing, GraphRun, Observer, Truth};
+use abot_integration::graph::{start_walking, GraphRun, Observer, Truth};
 use abot_msgs::abot_msgs::msg::LowCmd;
 use abot_msgs::geometry_msgs::msg::TransformStamped;
 use abot_msgs::tf2_msgs::msg::TFMessage;
@@ -22,15 +22,7 @@ static SERIAL: Mutex<()> = Mutex::new(());
 
 /// Starts the walking graph, stands the robot up and switches to locomotion.
 fn walking() -> (GraphRun, Observer) {
-    let (mut graph, mut obs) = start_standing(CONFIG);
-    obs.command("walk", 0);
-    assert!(
-        obs.wait_until(Duration::from_secs(20), |o| o.states.last().is_some_and(|s| s.state == "locomotion")),
-        "not walking: {:?}\n{}",
-        obs.states.last(),
-        graph.dump()
-    );
-    (graph, obs)
+    start_walking(CONFIG)
 }
 
 fn since(obs: &Observer, from: Nanos) -> Vec<Truth> {

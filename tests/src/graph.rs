@@ -391,6 +391,19 @@ pub fn start_standing(config: &str) -> (GraphRun, Observer) {
     (graph, obs)
 }
 
+/// [`start_standing`], then `walk`: returns once the arbiter forwards the locomotion runner.
+pub fn start_walking(config: &str) -> (GraphRun, Observer) {
+    let (mut graph, mut obs) = start_standing(config);
+    obs.command("walk", 0);
+    assert!(
+        obs.wait_until(Duration::from_secs(20), |o| o.states.last().is_some_and(|s| s.state == "locomotion")),
+        "not walking: {:?}\n{}",
+        obs.states.last(),
+        graph.dump()
+    );
+    (graph, obs)
+}
+
 /// Sim time of one 5 ms motor tick, ns.
 pub const TICK: Nanos = 5_000_000;
 
