@@ -58,7 +58,12 @@ fn position(t: &HandTarget) -> Vector3<f64> {
 /// Fusion error (m) of each valid /hand/target over `seconds` of a standing robot: the target
 /// against the true hand put in the true base frame at the target's stamp.
 fn fusion_errors(hand: [f64; 3], person: serde_json::Value, seconds: f64) -> (Vec<f64>, HandFusionStatus, HandTarget) {
-    let (mut graph, mut obs): (GraphRun, Observer) = start_standing(&config_with_person(hand, person));
+    fusion_errors_on(&config_with_person(hand, person), seconds)
+}
+
+/// [`fusion_errors`] on a config of its own.
+fn fusion_errors_on(config: &str, seconds: f64) -> (Vec<f64>, HandFusionStatus, HandTarget) {
+    let (mut graph, mut obs): (GraphRun, Observer) = start_standing(config);
     let mut targets = obs.subscription(topics::HAND_TARGET);
     let mut truth = obs.subscription(topics::SIM_HAND);
     let mut status = obs.subscription(topics::HAND_FUSION_STATUS);
@@ -95,11 +100,12 @@ fn report(what: &str, errors: &[f64], status: &HandFusionStatus) -> (f64, f64) {
     assert!(errors.len() > 50, "{what}: only {} graded targets; status {status:?}", errors.len());
     let (median, p90) = (errors[errors.len() / 2], errors[errors.len() * 9 / 10]);
     println!(
-        "{what}: fusion error median {:.1} mm, P90 {:.1} mm over {} targets; {} triangulated, {} from the hand's size, {} outliers, {} refused",
+        "{what}: fusion error median {:.1} mm, P90 {:.1} mm over {} targets; {} triangulated, {} from the LiDAR, {} from the hand's size, {} outliers, {} refused",
         median * 1e3,
         p90 * 1e3,
         errors.len(),
         status.triangulated,
+        status.from_lidar,
         status.from_hand_size,
         status.outliers,
         status.rejected
@@ -118,6 +124,28 @@ fn a_hand_seen_by_two_cameras_is_placed_within_centimetres() {
     assert!(median < 0.03, "median {median}");
 }
 
+/// The config at `path` with the sim's LiDAR on (its scans reach hand_fusion over shared memory).
+fn with_lidar(path: &str) -> String {
+    let mut config: serde_yaml::Value = serde_yaml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let sim = config["nodes"].as_sequence_mut().unwrap().iter_mut().find(|n| n["name"] == "mujoco_sim").unwrap();
+    sim["params"]["lidar"] = serde_yaml::from_str("{enabled: true}").unwrap();
+    let out = path.replace(".yaml", "-lidar.yaml");
+    std::fs::write(&out, serde_yaml::to_string(&config).unwrap()).unwrap();
+    out
+}
+
+/// The same hand as the size test below, one camera, with the LiDAR's depth along the ray.
+#[test]
+fn a_hand_ahead_is_placed_from_the_lidar_by_the_front_camera() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let config = with_lidar(&config_with_person([1.5, -0.15, 0.3], serde_json::json!({})));
+    let (errors, status, last) = fusion_errors_on(&config, 3.0);
+    let (median, _) = report("front camera alone at 1.5 m, LiDAR depth", &errors, &status);
+    assert!(status.from_lidar > 20, "{status:?}");
+    assert_eq!(last.num_cameras, 1);
+    assert!(median < 0.03, "median {median}");
+}
+
 #[test]
 fn a_hand_ahead_is_placed_from_its_size_by_the_front_camera() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -125,8 +153,7 @@ fn a_hand_ahead_is_placed_from_its_size_by_the_front_camera() {
     let (median, _) = report("front camera alone at 1.5 m", &errors, &status);
     assert!(status.from_hand_size > 20, "{status:?}");
     assert_eq!(last.num_cameras, 1);
-    // The hand-size prior: a much larger error than triangulation (LiDAR depth is the LiDAR
-    // memory's to add, issue 14).
+    // The hand-size prior (no LiDAR in this graph): a much larger error than triangulation.
     assert!(median < 0.12, "median {median}");
 }
 

@@ -1,9 +1,10 @@
 //! Hand-detection fusion (report §3.3.2: "the perception module estimates the hand position from
 //! camera hand landmarks and LiDAR depth, while odometry helps maintain a stable robot-relative
 //! target during approach"). Each camera's 21 landmarks become a ray through the palm in the base
-//! frame at the image's time; two cameras at one image time give the depth by triangulation, one
-//! camera gives it from the hand's apparent size (a prior with a larger variance; LiDAR depth is the
-//! LiDAR memory's to add). A constant-velocity Kalman filter in the odometry frame keeps the target
+//! frame at the image's time; two cameras at one image time give the depth by triangulation; for a
+//! hand one camera sees, the ray is cast (parry3d) against the newest LiDAR scan, voxelized in the
+//! odometry frame, and the first voxel it hits gives the depth when it agrees with the hand's
+//! apparent size; else the size gives it (a prior with a larger variance). A constant-velocity Kalman filter in the odometry frame keeps the target
 //! still while the robot walks, gates outliers and forgets a hand not seen for a while. The core is
 //! deterministic and does no I/O; `main.rs` is the DDS shell.
 
@@ -16,6 +17,9 @@ use abot_msgs::time::{from_ros_time, to_ros_time, Nanos};
 use abot_robot::profile::Camera;
 use abot_robot::RobotModel;
 use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, Vector3, Vector6};
+use parry3d::math::Vec3;
+use parry3d::query::{Ray, RayCast};
+use parry3d::shape::Voxels;
 use serde::{Deserialize, Serialize};
 
 /// MediaPipe's hand landmarks: the wrist and the four knuckles (MCP joints) span the palm.
@@ -50,6 +54,12 @@ pub struct FusionConfig {
     pub accel_sigma: f64,
     /// Without an accepted measurement for this long the target is lost, ms.
     pub lost_after_ms: f64,
+    /// LiDAR depth: the scan's voxels (m), the depth's σ (m), how far a scan may be from the
+    /// image in time (ms), and how many of the size prior's σ the LiDAR depth may differ from it.
+    pub lidar_voxel_m: f64,
+    pub lidar_depth_sigma_m: f64,
+    pub lidar_max_age_ms: f64,
+    pub lidar_size_gate: f64,
 }
 
 impl Default for FusionConfig {
@@ -68,6 +78,13 @@ impl Default for FusionConfig {
             // Close to the robot a hand leaves the cameras' view (the front camera sits on the nose);
             // the filter holds it in the odometry frame meanwhile.
             lost_after_ms: 2500.0,
+            // The LiDAR's rings are 0.95° apart: 2.5 cm at 1.5 m. A 3 cm voxel closes the gaps
+            // between the returns on a hand there, and its half is most of the depth's error.
+            lidar_voxel_m: 0.03,
+            lidar_depth_sigma_m: 0.02,
+            // A scan takes 100 ms: the one before an image, or the one being swept.
+            lidar_max_age_ms: 150.0,
+            lidar_size_gate: 3.0,
         }
     }
 }
@@ -86,6 +103,10 @@ impl FusionConfig {
             ("gate", self.gate),
             ("accel_sigma", self.accel_sigma),
             ("lost_after_ms", self.lost_after_ms),
+            ("lidar_voxel_m", self.lidar_voxel_m),
+            ("lidar_depth_sigma_m", self.lidar_depth_sigma_m),
+            ("lidar_max_age_ms", self.lidar_max_age_ms),
+            ("lidar_size_gate", self.lidar_size_gate),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name}: {v} (finite, ≥ 0)"));
@@ -97,6 +118,8 @@ impl FusionConfig {
             ("max_range_m", self.max_range_m),
             ("gate", self.gate),
             ("lost_after_ms", self.lost_after_ms),
+            ("lidar_voxel_m", self.lidar_voxel_m),
+            ("lidar_depth_sigma_m", self.lidar_depth_sigma_m),
         ] {
             if v <= 0.0 {
                 return Err(format!("{name} must be positive"));
@@ -148,6 +171,18 @@ pub struct HandFusionCore {
     /// started on a false detection, or the hand jumped), and the next one starts it anew.
     outliers_in_a_row: u32,
     status: HandFusionStatus,
+    /// base ← LiDAR link (fixed), when the robot has a LiDAR.
+    lidar: Option<Isometry3<f64>>,
+    /// The newest scan: its time and its returns as voxels in the odometry frame.
+    scan: Option<(Nanos, Voxels)>,
+}
+
+/// How a measurement's depth was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Depth {
+    Triangulated(u32),
+    Lidar,
+    HandSize,
 }
 
 const RESTART_AFTER_OUTLIERS: u32 = 5;
@@ -170,6 +205,10 @@ impl HandFusionCore {
         if cameras.is_empty() {
             return Err(format!("the profile of {} has no cameras", robot.name()));
         }
+        let lidar = match &robot.profile().lidar {
+            Some(l) => Some(robot.link_pose(&q0, &l.link).map_err(|e| format!("LiDAR: {e}"))?),
+            None => None,
+        };
         Ok(HandFusionCore {
             config,
             cameras,
@@ -179,6 +218,8 @@ impl HandFusionCore {
             track: None,
             outliers_in_a_row: 0,
             status: HandFusionStatus::default(),
+            lidar,
+            scan: None,
         })
     }
 
@@ -225,6 +266,52 @@ impl HandFusionCore {
             Translation3::from(a.translation.vector.lerp(&b.translation.vector, w)),
             a.rotation.slerp(&b.rotation, w),
         )
+    }
+
+    /// A LiDAR scan captured at `stamp`, points in the LiDAR link's frame: kept (the newest) as
+    /// voxels in the odometry frame. Returns within the range a hand is taken at count; others
+    /// (and non-finite ones) are left out.
+    pub fn on_scan(&mut self, stamp: Nanos, points: &[[f32; 3]]) -> Result<(), String> {
+        let Some(base_lidar) = self.lidar else { return Err("the robot profile has no LiDAR".into()) };
+        if self.scan.as_ref().is_some_and(|(t, _)| *t >= stamp) {
+            return Ok(()); // not newer
+        }
+        let odom_lidar = self.odom_at(stamp) * base_lidar;
+        let range = self.config.max_range_m as f32;
+        let kept: Vec<Vec3> = points
+            .iter()
+            .filter(|p| p.iter().all(|v| v.is_finite()) && p[0] * p[0] + p[1] * p[1] + p[2] * p[2] <= range * range)
+            .map(|p| {
+                let q = odom_lidar * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                Vec3::new(q.x as f32, q.y as f32, q.z as f32)
+            })
+            .collect();
+        if kept.is_empty() {
+            self.scan = None;
+            return Err("a LiDAR scan with no return within range".into());
+        }
+        let voxel = self.config.lidar_voxel_m as f32;
+        self.scan = Some((stamp, Voxels::from_points(Vec3::splat(voxel), &kept)));
+        Ok(())
+    }
+
+    /// The depth along a ray (odometry frame) from the scan: to the middle of the first voxel it
+    /// hits, within `max_depth`. None without a scan near `stamp` in time, or no hit.
+    fn lidar_depth(
+        &self,
+        origin: &Vector3<f64>,
+        direction: &Vector3<f64>,
+        stamp: Nanos,
+        max_depth: f64,
+    ) -> Option<f64> {
+        let (scanned, voxels) = self.scan.as_ref()?;
+        if ((stamp - scanned).abs() as f64) > self.config.lidar_max_age_ms * 1e6 {
+            return None;
+        }
+        let f = |v: &Vector3<f64>| Vec3::new(v.x as f32, v.y as f32, v.z as f32);
+        let ray = Ray::new(f(origin), f(&direction.normalize()));
+        let hit = voxels.cast_local_ray(&ray, max_depth as f32, true)?;
+        Some(hit as f64 + self.config.lidar_voxel_m / 2.0)
     }
 
     /// One camera's detection: checked, then kept for the next step as a ray.
@@ -284,7 +371,7 @@ impl HandFusionCore {
     }
 
     /// A measurement from one view group: (position in the odom frame, covariance, cameras, stamp).
-    fn measure(&self, views: &[View]) -> Result<(Vector3<f64>, Matrix3<f64>, u32, Nanos), String> {
+    fn measure(&self, views: &[View]) -> Result<(Vector3<f64>, Matrix3<f64>, Depth, Nanos), String> {
         let stamp = views.iter().map(|v| v.stamp).max().expect("a group has views");
         let rays: Vec<(Vector3<f64>, Vector3<f64>, &View)> = views
             .iter()
@@ -294,17 +381,32 @@ impl HandFusionCore {
             })
             .collect();
         let pixel_angle = self.config.pixel_sigma / rays[0].2.focal;
-        let (point, cov, cameras) = match self.triangulate(&rays, pixel_angle)? {
-            Some(found) => found,
+        let (point, cov, depth) = match self.triangulate(&rays, pixel_angle)? {
+            Some((point, cov, cameras)) => (point, cov, Depth::Triangulated(cameras)),
             None => {
-                let (o, d, view) = rays.iter().find(|(_, _, v)| v.size_depth.is_some()).ok_or_else(|| {
-                    format!("no depth: camera `{}` alone and the hand's size not seen", rays[0].2.camera)
+                // One camera: the LiDAR's depth where it agrees with the hand's size, else the size.
+                let c = &self.config;
+                let lidar = rays.iter().find_map(|(o, d, v)| {
+                    let size = v.size_depth;
+                    let max = size.map_or(c.max_range_m, |s| s * (1.0 + c.lidar_size_gate * c.size_depth_sigma));
+                    let depth = self.lidar_depth(o, d, v.stamp, max)?;
+                    let agrees = size.is_none_or(|s| (depth - s).abs() <= c.lidar_size_gate * c.size_depth_sigma * s);
+                    agrees.then_some((o, d, depth, c.lidar_depth_sigma_m, Depth::Lidar))
+                });
+                let sized = || {
+                    let (o, d, view) = rays.iter().find(|(_, _, v)| v.size_depth.is_some())?;
+                    let depth = view.size_depth.expect("found with a size");
+                    Some((o, d, depth, depth * c.size_depth_sigma, Depth::HandSize))
+                };
+                let (o, d, depth, along, how) = lidar.or_else(sized).ok_or_else(|| {
+                    format!(
+                        "no depth: camera `{}` alone, no LiDAR return on its ray, the hand's size not seen",
+                        rays[0].2.camera
+                    )
                 })?;
-                let depth = view.size_depth.expect("found with a size");
-                let along = depth * self.config.size_depth_sigma;
                 let across = depth * pixel_angle;
                 let cov = Matrix3::identity() * across * across + d * d.transpose() * (along * along - across * across);
-                (o + d * depth, cov, 1)
+                (o + d * depth, cov, how)
             }
         };
         let base = self.odom_at(stamp).inverse() * nalgebra::Point3::from(point);
@@ -314,7 +416,7 @@ impl HandFusionCore {
         if base.coords.norm() > self.config.max_range_m {
             return Err(format!("a hand {:.1} m away (at most {} m)", base.coords.norm(), self.config.max_range_m));
         }
-        Ok((point, cov, cameras, stamp))
+        Ok((point, cov, depth, stamp))
     }
 
     /// The point nearest the rays, Σ (I − d dᵀ) p = Σ (I − d dᵀ) o, with its covariance: of the
@@ -437,16 +539,20 @@ impl HandFusionCore {
                 end += 1;
             }
             match self.measure(&views[start..end]) {
-                Ok((z, r, cameras, stamp)) => {
+                Ok((z, r, depth, stamp)) => {
+                    let cameras = match depth {
+                        Depth::Triangulated(n) => n,
+                        Depth::Lidar | Depth::HandSize => 1,
+                    };
                     // Rays the triangulation left out disagreed with the others: outliers too.
                     if cameras >= 2 {
                         self.status.outliers += (end - start) as u64 - cameras as u64;
                     }
                     if self.update(z, r, cameras, stamp) {
-                        if cameras >= 2 {
-                            self.status.triangulated += 1;
-                        } else {
-                            self.status.from_hand_size += 1;
+                        match depth {
+                            Depth::Triangulated(_) => self.status.triangulated += 1,
+                            Depth::Lidar => self.status.from_lidar += 1,
+                            Depth::HandSize => self.status.from_hand_size += 1,
                         }
                     } else {
                         self.status.outliers += 1;

@@ -248,3 +248,67 @@ fn bad_detections_are_refused_named_and_counted() {
     fusion.on_landmarks(&good).unwrap();
     assert!(fusion.step(0).valid);
 }
+
+/// A scan of the square patch of side `side` (m) facing the robot with its centre at `centre`
+/// (odom frame, the robot at the origin), every 1 cm, in the LiDAR link's frame.
+fn patch_scan(centre: Vector3<f64>, side: f64) -> Vec<[f32; 3]> {
+    let robot = RobotModel::tutu();
+    let link = robot.profile().lidar.clone().expect("a LiDAR").link;
+    let lidar = robot.link_pose(&robot.nominal_pose(), &link).unwrap();
+    let n = (side / 0.01) as i32;
+    let mut points = Vec::new();
+    for i in -n / 2..=n / 2 {
+        for j in -n / 2..=n / 2 {
+            let p = centre + Vector3::new(0.0, i as f64 * 0.01, j as f64 * 0.01);
+            let q = lidar.inverse_transform_point(&Point3::from(p));
+            points.push([q.x as f32, q.y as f32, q.z as f32]);
+        }
+    }
+    points
+}
+
+/// [`run`] with a scan every 100 ms.
+fn run_with_scans(fusion: &mut HandFusionCore, scene: &mut Scene, hand: Vector3<f64>, scan: &[[f32; 3]]) -> f64 {
+    let mut worst: f64 = 0.0;
+    for k in 0..150 {
+        let t = k * TICK;
+        fusion.on_odometry(&odometry(&Isometry3::identity(), t)).unwrap();
+        if k % 5 == 0 {
+            fusion.on_scan(t, scan).unwrap();
+        }
+        if k % 2 == 0 {
+            let l = scene.detect("front", &Isometry3::identity(), &hand, t).expect("in view");
+            fusion.on_landmarks(&l).unwrap();
+        }
+        let target = fusion.step(t);
+        if t >= 1000 * MS {
+            worst = worst.max((position(&target) - hand).norm());
+        }
+    }
+    worst
+}
+
+#[test]
+fn one_camera_places_the_hand_from_the_lidar_when_a_scan_shows_it() {
+    // 1.5 m ahead, where the size prior is tens of mm off; the LiDAR sees the palm's face.
+    let hand = Vector3::new(1.5, -0.1, 0.1);
+    let mut scene = Scene::new(3, 2.0);
+    let mut fusion = core();
+    let worst = run_with_scans(&mut fusion, &mut scene, hand, &patch_scan(hand, 0.08));
+    println!("from the LiDAR at 1.5 m, 2 px noise: worst error {:.1} mm", worst * 1e3);
+    assert!(fusion.status().from_lidar > 50 && fusion.status().from_hand_size == 0, "{:?}", fusion.status());
+    assert!(worst < 0.03, "{worst}");
+}
+
+#[test]
+fn a_lidar_return_that_disagrees_with_the_hands_size_is_not_its_depth() {
+    // The scan shows only a wall 1.5 m behind the hand: the ray hits it, far beyond the size's gate.
+    let hand = Vector3::new(1.5, -0.1, 0.1);
+    let mut scene = Scene::new(4, 2.0);
+    let mut fusion = core();
+    run_with_scans(&mut fusion, &mut scene, hand, &patch_scan(Vector3::new(3.0, -0.2, 0.2), 1.0));
+    assert!(fusion.status().from_lidar == 0 && fusion.status().from_hand_size > 50, "{:?}", fusion.status());
+    // A scan with no return is refused.
+    let mut bare = core();
+    assert!(bare.on_scan(0, &[]).is_err());
+}
