@@ -60,6 +60,11 @@ pub struct FusionConfig {
     pub lidar_depth_sigma_m: f64,
     pub lidar_max_age_ms: f64,
     pub lidar_size_gate: f64,
+    /// Nearer than this (by the hand's size) the size gives the depth, not the LiDAR, m.
+    pub lidar_min_depth_m: f64,
+    /// A scan taken while the robot moved faster than this is not used, m/s: its points are not
+    /// deskewed (one pose, at the sweep's middle, for the whole 100 ms sweep).
+    pub lidar_max_speed_m_s: f64,
 }
 
 impl Default for FusionConfig {
@@ -85,6 +90,11 @@ impl Default for FusionConfig {
             // A scan takes 100 ms: the one before an image, or the one being swept.
             lidar_max_age_ms: 150.0,
             lidar_size_gate: 3.0,
+            // Close up the size prior's error is a few cm already (15 % of the depth), and the
+            // LiDAR, above the cameras, sees the hand from another side.
+            lidar_min_depth_m: 0.8,
+            // Half a sweep (50 ms) at 0.15 m/s: under a quarter of a voxel of smear.
+            lidar_max_speed_m_s: 0.15,
         }
     }
 }
@@ -107,6 +117,8 @@ impl FusionConfig {
             ("lidar_depth_sigma_m", self.lidar_depth_sigma_m),
             ("lidar_max_age_ms", self.lidar_max_age_ms),
             ("lidar_size_gate", self.lidar_size_gate),
+            ("lidar_min_depth_m", self.lidar_min_depth_m),
+            ("lidar_max_speed_m_s", self.lidar_max_speed_m_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name}: {v} (finite, ≥ 0)"));
@@ -276,6 +288,14 @@ impl HandFusionCore {
         if self.scan.as_ref().is_some_and(|(t, _)| *t >= stamp) {
             return Ok(()); // not newer
         }
+        // The robot's speed over the sweep (half a scan period either side of its middle).
+        const HALF_SWEEP: Nanos = 50_000_000;
+        let (before, after) = (self.odom_at(stamp - HALF_SWEEP), self.odom_at(stamp + HALF_SWEEP));
+        let speed = (after.translation.vector - before.translation.vector).norm() / (2.0 * HALF_SWEEP as f64 * 1e-9);
+        if speed > self.config.lidar_max_speed_m_s {
+            self.scan = None;
+            return Ok(()); // smeared: no depth from it
+        }
         let odom_lidar = self.odom_at(stamp) * base_lidar;
         let range = self.config.max_range_m as f32;
         let kept: Vec<Vec3> = points
@@ -388,6 +408,9 @@ impl HandFusionCore {
                 let c = &self.config;
                 let lidar = rays.iter().find_map(|(o, d, v)| {
                     let size = v.size_depth;
+                    if size.is_some_and(|s| s < c.lidar_min_depth_m) {
+                        return None;
+                    }
                     let max = size.map_or(c.max_range_m, |s| s * (1.0 + c.lidar_size_gate * c.size_depth_sigma));
                     let depth = self.lidar_depth(o, d, v.stamp, max)?;
                     let agrees = size.is_none_or(|s| (depth - s).abs() <= c.lidar_size_gate * c.size_depth_sigma * s);
