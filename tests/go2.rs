@@ -1,15 +1,17 @@
 //! The bridge's `go2` backend against "a Go2" (launch_configs/sim_go2.yaml): the sim speaks
 //! Unitree's low-level interface (unitree_go LowState on rt/lowstate, LowCmd on rt/lowcmd, each
 //! command's CRC checked as the robot checks it), and the whole graph stands and walks through it,
-//! graded on the sim's ground truth.
+//! graded on the sim's ground truth; and it stays off the motors while another controller
+//! publishes on the robot's rt/lowcmd.
 
 use std::time::Duration;
 
 use abot_integration::graph::{start_walking, Truth};
 use abot_metrics::{mean, worst_tilt};
+use abot_msgs::abot_msgs::msg::LowCmd;
 use abot_msgs::topics;
 use abot_runtime::time::Nanos;
-use motor_bridge::unitree_go::{lowcmd_crc, HEAD, LEG_MOTORS, LOWLEVEL, MOTOR_SERVO};
+use motor_bridge::unitree_go::{lowcmd_crc, Go2Protocol, HEAD, LEG_MOTORS, LOWLEVEL, MOTOR_SERVO};
 
 const CONFIG: &str = "launch_configs/sim_go2.yaml";
 const SEC: Nanos = 1_000_000_000;
@@ -44,6 +46,20 @@ fn a_go2_stands_and_walks_at_the_commanded_speed_through_the_go2_backend() {
     let state_input = status.inputs.iter().find(|i| i.topic == topics::GO2_LOWSTATE.name).expect("rt/lowstate input");
     println!("{} commands checked; bridge input {state_input:?}", commands.len());
     assert_eq!(state_input.rejected, 0, "robot states refused");
+
+    // Another controller on the robot's rt/lowcmd (a second stack, the robot's own sport mode):
+    // the bridge stops driving the motors and says why. (A signed passive command, which the sim
+    // takes for stale: it answers no state of its own.)
+    let mut foreign = obs.publisher(topics::GO2_LOWCMD);
+    let protocol = Go2Protocol { foot_names: vec![], foot_force_n_per_count: 1.0 };
+    let passive = protocol.command(&LowCmd { mode: LowCmd::MODE_PASSIVE, ..Default::default() });
+    let silenced = obs.wait_until(Duration::from_secs(20), |o| {
+        foreign.publish(passive.clone());
+        o.status.as_ref().is_some_and(|s| s.watchdog_reason.contains("another controller"))
+    });
+    let reason = obs.status.as_ref().map(|s| s.watchdog_reason.clone()).unwrap_or_default();
+    println!("with a second writer on rt/lowcmd: {reason}");
+    assert!(silenced, "the bridge went on driving the motors beside another controller\n{}", graph.dump());
     assert!(graph.stop(), "{}", graph.dump());
     let sim_summary = graph.output.iter().find(|l| l.contains("refused (Go2 protocol)")).cloned().unwrap_or_default();
     println!("sim: {sim_summary}");
