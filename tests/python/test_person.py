@@ -110,3 +110,20 @@ def test_a_withdrawn_hand_leaves_the_scene_and_a_bad_person_is_refused():
     ):
         with pytest.raises(sim_params.ParamError, match=words):
             sim_params.parse({"params": {"person": bad}})
+
+
+def test_a_hand_let_go_is_held_out_again_for_the_next_handshake():
+    """With reoffer_after_s the person's scenario repeats: taken, shaken, let go, held out again."""
+    from mujoco_sim.person import Person
+
+    p = Person(hand=(1.3, -0.1, 0.3), shake_for_s=2.0, withdraw_after_shake_s=1.5, reoffer_after_s=2.0)
+    grab = (10.0, np.array([1.25, -0.1, 0.32]))
+    assert p.target(11.0, grab) is not None  # shaking the paw
+    assert p.target(14.0, grab) is None  # let go and withdrawn
+    assert not p.offered_again(15.4, grab)
+    assert p.offered_again(15.5, grab)  # 2 + 1.5 + 2 s after the grab
+    assert np.allclose(p.target(15.5, None), (1.3, -0.1, 0.3))  # where it was first
+    assert not Person(withdraw_after_shake_s=1.5).offered_again(100.0, grab)  # once only
+    assert sim_params.parse({"params": {"person": {"reoffer_after_s": 2.0}}}).person.reoffer_after_s == 2.0
+    with pytest.raises(sim_params.ParamError, match="reoffer_after_s"):
+        sim_params.parse({"params": {"person": {"reoffer_after_s": -1.0}}})

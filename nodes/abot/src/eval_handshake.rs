@@ -67,20 +67,36 @@ struct Trial {
     path: Vec<(f64, Vector3<f64>, Vector3<f64>)>,
 }
 
+/// The person of the trials: shakes 2 s once the paw is taken, lets go 1.5 s later; held out again
+/// `reoffer_after_s` after that when given.
+fn person(hand: [f64; 3], reoffer_after_s: Option<f64>) -> serde_json::Value {
+    serde_json::json!({
+        "hand": hand,
+        "shake_amplitude_m": 0.02,
+        "shake_hz": 1.5,
+        "shake_for_s": 2.0,
+        "withdraw_after_shake_s": 1.5,
+        "reoffer_after_s": reoffer_after_s,
+        "detector": {"rate_hz": 25.0, "pixel_sigma": 2.0, "miss_rate": 0.05, "delay_s": 0.03, "seed": 1},
+    })
+}
+
+/// Whether an arbiter state ends a handshake: back to `stand` with a handshake's reason, other than
+/// standing at the hand or waiting for the reach.
+fn handshake_over(s: &BehaviorState) -> bool {
+    s.reason.starts_with("handshake:")
+        && s.state == "stand"
+        && !s.reason.contains("at the hand")
+        && !s.reason.contains("reach requested")
+}
+
 fn point(p: &PointStamped) -> Vector3<f64> {
     Vector3::new(p.point.x, p.point.y, p.point.z)
 }
 
 /// One handshake on a fresh lockstep graph.
 fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
-    let person = serde_yaml::to_value(serde_json::json!({
-        "hand": hand,
-        "shake_amplitude_m": 0.02,
-        "shake_hz": 1.5,
-        "shake_for_s": 2.0,
-        "withdraw_after_shake_s": 1.5,
-        "detector": {"rate_hz": 25.0, "pixel_sigma": 2.0, "miss_rate": 0.05, "delay_s": 0.03, "seed": 1},
-    }))?;
+    let person = serde_yaml::to_value(person(hand, None))?;
     let config = config_with_params(CONFIG, "mujoco_sim", dir.join("config.yaml"), &[("person", person)])?;
     let mut domain = crate::eval::EvalDomain::open()?;
     let node = &mut domain.shell.node;
@@ -128,11 +144,7 @@ fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
                 if transitions.last().is_none_or(|(_, st, r)| *st != s.state || *r != s.reason) {
                     transitions.push((t, s.state.clone(), s.reason.clone()));
                 }
-                let over = t > SHAKE_AT
-                    && s.reason.starts_with("handshake:")
-                    && s.state == "stand"
-                    && !s.reason.contains("at the hand")
-                    && !s.reason.contains("reach requested");
+                let over = t > SHAKE_AT && handshake_over(&s);
                 if over && ended.is_none() {
                     ended = Some(t);
                 }
@@ -352,4 +364,105 @@ pub fn handshake(trials: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitC
         started.elapsed().as_secs_f64() / 60.0
     );
     Ok(if completed == trials && fell == 0 { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+/// `abot eval handshake --consecutive N`: N handshakes in a row on one graph, the person holding the
+/// hand out again 2 s after each let-go (the report's 50 in a row without a fall is the goal).
+pub fn consecutive(n: usize, out: Option<PathBuf>) -> Result<ExitCode> {
+    const REOFFER_S: f64 = 2.0;
+    const HAND: [f64; 3] = [1.3, -0.1, 0.3];
+    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
+    let dir = repo_root().join(format!("runs/eval-handshake-consecutive-{stamp}"));
+    std::fs::create_dir_all(&dir)?;
+    let out = out.unwrap_or_else(|| dir.clone());
+    std::fs::create_dir_all(&out)?;
+    println!(
+        "abot eval handshake --consecutive {n}: one lockstep graph ({CONFIG}), the hand at {HAND:?} m, shaken 2 s \
+         once the paw is taken, let go 1.5 s later and held out again {REOFFER_S} s after; `handshake` from standing \
+         each time"
+    );
+    let person = serde_yaml::to_value(person(HAND, Some(REOFFER_S)))?;
+    let config = config_with_params(CONFIG, "mujoco_sim", dir.join("config.yaml"), &[("person", person)])?;
+    let mut domain = crate::eval::EvalDomain::open()?;
+    let node = &mut domain.shell.node;
+    let sensor = qos::sensor().history(ros2_client::qos::History::KeepLast { depth: 10_000 });
+    let mut truth = Subscription::<Odometry>::new(node, topics::GROUND_TRUTH.name, sensor)?;
+    let mut states = Subscription::<BehaviorState>::new(node, topics::BEHAVIOR_STATE.name, qos::latched())?;
+    let mut skills = Publisher::<BehaviorCommand>::new(node, topics::BEHAVIOR_COMMAND.name, qos::ros_default())?;
+    let mut graph = domain.launch(&config, &dir)?;
+    let started = Instant::now();
+    let result = (|| -> Result<Vec<(f64, f64, String, bool)>> {
+        crate::eval::start_script(
+            &mut graph,
+            &mut states,
+            &mut skills,
+            [skill_at("stand", STAND_AT), skill_at("handshake", SHAKE_AT)],
+        )?;
+        // Per handshake: (asked at, ended at, how it ended, a fall meanwhile), s.
+        let mut done = Vec::new();
+        let (mut asked, mut now, mut fell) = (SHAKE_AT, 0, false);
+        let mut last_progress = Instant::now();
+        let mut last_reason = String::new();
+        while done.len() < n {
+            for odom in truth.drain() {
+                now = from_ros_time(&odom.header.stamp);
+                fell |= now > SHAKE_AT && abot_metrics::is_fall(&abot_metrics::GroundTruth::from_odometry(&odom));
+                last_progress = Instant::now();
+            }
+            for s in states.drain() {
+                let t = from_ros_time(&s.header.stamp);
+                fell |= s.state.starts_with("recovery") || s.state == "fall";
+                last_reason.clone_from(&s.reason);
+                if t > asked && handshake_over(&s) {
+                    done.push((asked as f64 / 1e9, t as f64 / 1e9, s.reason.clone(), fell));
+                    progress(done.len(), n, "handshakes in a row");
+                    // The next one once the hand is out again.
+                    asked = t + ((1.5 + REOFFER_S + 1.0) * 1e9) as Nanos;
+                    skills.publish(skill_at("handshake", asked));
+                }
+            }
+            if fell {
+                done.push((asked as f64 / 1e9, now as f64 / 1e9, format!("a fall: {last_reason}"), true));
+                break;
+            }
+            if now > asked + TRIAL {
+                done.push((
+                    asked as f64 / 1e9,
+                    now as f64 / 1e9,
+                    format!("not over after {} s: {last_reason}", TRIAL / SEC),
+                    false,
+                ));
+                break;
+            }
+            if last_progress.elapsed() > Duration::from_secs(30) {
+                bail!("the sim stalled at {:.2} s", now as f64 / 1e9);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(done)
+    })();
+    crate::eval::stop_graph(&mut graph);
+    let done = result?;
+    let completed = done.iter().take_while(|(_, _, reason, fell)| !fell && reason.contains("let go")).count();
+    let falls = done.iter().filter(|d| d.3).count();
+    let durations: Vec<f64> = done.iter().map(|(a, b, _, _)| b - a).collect();
+    let Spread { mean, median, p90, .. } = spread(&durations);
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("consecutive.csv"))?);
+    writeln!(csv, "handshake,asked_s,ended_s,fell,outcome")?;
+    for (k, (a, b, reason, fell)) in done.iter().enumerate() {
+        writeln!(csv, "{k},{a:.2},{b:.2},{fell},\"{}\"", reason.replace('"', "'"))?;
+    }
+    csv.flush()?;
+    println!();
+    println!("  in a row (shaken and let go, no fall): {completed} of {n}; falls: {falls}");
+    println!("  command to the end of each: mean {mean:.1} s, median {median:.1}, P90 {p90:.1} (sim time)");
+    if let Some((_, _, reason, _)) = done.iter().find(|(_, _, reason, fell)| *fell || !reason.contains("let go")) {
+        println!("  the first that did not complete: {reason}");
+    }
+    println!(
+        "  (the report: 50 handshakes in a row on the robot; ours in the sim, one person, one place)\n{}; {:.1} min",
+        std::fs::canonicalize(&out)?.join("consecutive.csv").display(),
+        started.elapsed().as_secs_f64() / 60.0
+    );
+    Ok(if completed == n && falls == 0 { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }

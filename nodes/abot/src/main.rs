@@ -226,6 +226,10 @@ enum EvalCommand {
         /// 3 trials, for a quick look (in CI).
         #[arg(long)]
         quick: bool,
+        /// Instead of the trials: this many handshakes in a row on one graph, the person holding
+        /// the hand out again after each (the report's 50 without a fall).
+        #[arg(long)]
+        consecutive: Option<usize>,
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Output folder (default runs/eval-handshake-<time>).
@@ -370,7 +374,10 @@ fn main() -> ExitCode {
             soak::soak(soak::SoakOptions { minutes, seed, config, out, rss_growth_mb, faults: !no_faults, sample_s })
         }
         Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
-        Verb::Eval { which: EvalCommand::Handshake { trials, quick, seed, out } } => {
+        Verb::Eval { which: EvalCommand::Handshake { consecutive: Some(n), out, .. } } => {
+            eval_handshake::consecutive(n, out)
+        }
+        Verb::Eval { which: EvalCommand::Handshake { trials, quick, seed, out, consecutive: None } } => {
             eval_handshake::handshake(if quick { 3 } else { trials }, seed, out)
         }
         Verb::Eval { which: EvalCommand::HeightMap { scene, level, seconds, out } } => {

@@ -254,6 +254,7 @@ _PERSON_KEYS = {
     "grab_radius_m": "m",
     "shake_for_s": "s from the grab, or null",
     "withdraw_after_shake_s": "s, or null",
+    "reoffer_after_s": "s after the withdrawal, or null",
     "pull_n": "N",
     "pull_after_s": "s after the grab",
     "pull_s": "s",
@@ -295,7 +296,7 @@ def _person(x: dict) -> Person:
             ("pull_m", 0.0, 1.0),
         )
     )
-    for key in ("shake_for_s", "withdraw_after_shake_s"):
+    for key in ("shake_for_s", "withdraw_after_shake_s", "reoffer_after_s"):
         if x.get(key) is not None:
             kw[key] = _number(x[key], f"{where}.{key}")
             if kw[key] < 0:

@@ -76,6 +76,9 @@ class Person:
     shake_hz: float = 1.5
     shake_for_s: float | None = None
     withdraw_after_shake_s: float | None = None
+    # Held out again this long after a withdrawal, where it was first (None: once only), to be
+    # taken again: consecutive handshakes in one run.
+    reoffer_after_s: float | None = None
     # A hard yank of the taken paw: from pull_after_s after the grab for pull_s the hand heads for a
     # point pull_m up and towards the robot's body with up to pull_n (beyond the arm's max_force_n).
     pull_n: float = 0.0
@@ -108,6 +111,13 @@ class Person:
         if shaking is not None:
             p[2] += self.shake_amplitude_m * math.sin(2.0 * math.pi * self.shake_hz * shaking)
         return p
+
+    def offered_again(self, t: float, grab: tuple[float, np.ndarray] | None) -> bool:
+        """Whether the hand that took the paw at ``grab`` is held out again by t (a new handshake)."""
+        if grab is None or self.reoffer_after_s is None or self.withdraw_after_shake_s is None:
+            return False
+        done = (self.shake_for_s or 0.0) + self.withdraw_after_shake_s + self.reoffer_after_s
+        return t - grab[0] >= done
 
     def hidden(self, t: float) -> bool:
         return any(a <= t < b for a, b in self.occluded)
@@ -182,6 +192,8 @@ class HandScene:
     def apply_arm(self, t: float) -> None:
         """The arm's force on the hand for the next physics step: a critically damped spring to the
         scripted position, at most max_force_n, and the hand's weight carried."""
+        if self.p.offered_again(t, self.grab):
+            self.grab = None  # a new handshake: held out where it was first, to be taken again
         if self.grab is None and self.p.target(t) is not None:
             for paw in self.paws:
                 at = self.data.xpos[paw].copy()
