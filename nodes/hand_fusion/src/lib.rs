@@ -4,9 +4,10 @@
 //! frame at the image's time; two cameras at one image time give the depth by triangulation; for a
 //! hand one camera sees, the ray is cast (parry3d) against the newest LiDAR scan, voxelized in the
 //! odometry frame, and the first voxel it hits gives the depth when it agrees with the hand's
-//! apparent size; else the size gives it (a prior with a larger variance). A constant-velocity Kalman filter in the odometry frame keeps the target
-//! still while the robot walks, gates outliers and forgets a hand not seen for a while. The core is
-//! deterministic and does no I/O; `main.rs` is the DDS shell.
+//! apparent size; else the size gives it (a prior with a larger variance). A constant-velocity
+//! Kalman filter in the odometry frame keeps the target still while the robot walks, gates outliers
+//! and forgets a hand not seen for a while. The core is deterministic and does no I/O; `main.rs` is
+//! the DDS shell.
 
 use std::collections::VecDeque;
 

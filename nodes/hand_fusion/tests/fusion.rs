@@ -95,12 +95,28 @@ fn run(
     base: impl Fn(Nanos) -> Isometry3<f64>,
     seconds: f64,
 ) -> (HandTarget, f64) {
+    run_scanned(fusion, scene, cameras, hand, base, seconds, None)
+}
+
+/// [`run`], with `scan` (points in the LiDAR link's frame) every 100 ms when given.
+fn run_scanned(
+    fusion: &mut HandFusionCore,
+    scene: &mut Scene,
+    cameras: &[&str],
+    hand: Vector3<f64>,
+    base: impl Fn(Nanos) -> Isometry3<f64>,
+    seconds: f64,
+    scan: Option<&[[f32; 3]]>,
+) -> (HandTarget, f64) {
     let mut worst: f64 = 0.0;
     let mut last = HandTarget::default();
     let ticks = (seconds * 50.0) as i64;
     for k in 0..ticks {
         let t = k * TICK;
         fusion.on_odometry(&odometry(&base(t), t)).unwrap();
+        if let Some(points) = scan.filter(|_| k % 5 == 0) {
+            fusion.on_scan(t, points).unwrap();
+        }
         if k % 2 == 0 {
             for camera in cameras {
                 if let Some(l) = scene.detect(camera, &base(t), &hand, t) {
@@ -267,34 +283,15 @@ fn patch_scan(centre: Vector3<f64>, side: f64) -> Vec<[f32; 3]> {
     points
 }
 
-/// [`run`] with a scan every 100 ms.
-fn run_with_scans(fusion: &mut HandFusionCore, scene: &mut Scene, hand: Vector3<f64>, scan: &[[f32; 3]]) -> f64 {
-    let mut worst: f64 = 0.0;
-    for k in 0..150 {
-        let t = k * TICK;
-        fusion.on_odometry(&odometry(&Isometry3::identity(), t)).unwrap();
-        if k % 5 == 0 {
-            fusion.on_scan(t, scan).unwrap();
-        }
-        if k % 2 == 0 {
-            let l = scene.detect("front", &Isometry3::identity(), &hand, t).expect("in view");
-            fusion.on_landmarks(&l).unwrap();
-        }
-        let target = fusion.step(t);
-        if t >= 1000 * MS {
-            worst = worst.max((position(&target) - hand).norm());
-        }
-    }
-    worst
-}
-
 #[test]
 fn one_camera_places_the_hand_from_the_lidar_when_a_scan_shows_it() {
     // 1.5 m ahead, where the size prior is tens of mm off; the LiDAR sees the palm's face.
     let hand = Vector3::new(1.5, -0.1, 0.1);
     let mut scene = Scene::new(3, 2.0);
     let mut fusion = core();
-    let worst = run_with_scans(&mut fusion, &mut scene, hand, &patch_scan(hand, 0.08));
+    let scan = patch_scan(hand, 0.08);
+    let (_, worst) =
+        run_scanned(&mut fusion, &mut scene, &["front"], hand, |_| Isometry3::identity(), 3.0, Some(&scan));
     println!("from the LiDAR at 1.5 m, 2 px noise: worst error {:.1} mm", worst * 1e3);
     assert!(fusion.status().from_lidar > 50 && fusion.status().from_hand_size == 0, "{:?}", fusion.status());
     assert!(worst < 0.03, "{worst}");
@@ -306,7 +303,8 @@ fn a_lidar_return_that_disagrees_with_the_hands_size_is_not_its_depth() {
     let hand = Vector3::new(1.5, -0.1, 0.1);
     let mut scene = Scene::new(4, 2.0);
     let mut fusion = core();
-    run_with_scans(&mut fusion, &mut scene, hand, &patch_scan(Vector3::new(3.0, -0.2, 0.2), 1.0));
+    let wall = patch_scan(Vector3::new(3.0, -0.2, 0.2), 1.0);
+    run_scanned(&mut fusion, &mut scene, &["front"], hand, |_| Isometry3::identity(), 3.0, Some(&wall));
     assert!(fusion.status().from_lidar == 0 && fusion.status().from_hand_size > 50, "{:?}", fusion.status());
     // A scan with no return is refused.
     let mut bare = core();

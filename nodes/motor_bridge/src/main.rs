@@ -415,8 +415,8 @@ impl RobotLink {
                 }
                 states
             }
-            RobotLink::Go2 { protocol, state, .. } => std::iter::from_fn(|| state.try_take())
-                .collect::<Vec<_>>()
+            RobotLink::Go2 { protocol, state, .. } => state
+                .drain()
                 .into_iter()
                 .filter_map(|raw| admit(state, protocol.state(&raw, to_ros_time(wall_ns()))))
                 .collect(),
