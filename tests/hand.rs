@@ -182,7 +182,14 @@ struct HandshakeRun {
 }
 
 fn run_handshake(config: &str) -> HandshakeRun {
-    let (graph, mut obs) = start_standing(config);
+    let (mut graph, mut obs) = start_standing(config);
+    // The approach needs the locomotion runner: in one CI run its output was not fresh yet when
+    // `handshake` came 3 s after `stand` (refused: "runner `locomotion` has no fresh output").
+    assert!(
+        obs.wait_until(Duration::from_secs(60), |o| o.locomotion.is_some()),
+        "no /locomotion/status from the runner\n{}",
+        graph.dump()
+    );
     let mut truth = obs.subscription(topics::SIM_HAND);
     let mut targets = obs.subscription(topics::HAND_TARGET);
     let (mut fused, mut hands, mut seen) = (Vec::new(), Vec::new(), Vec::<(String, String)>::new());
