@@ -14,6 +14,12 @@ dds:
   # This computer's address on the robot's internal network (Unitree-style 192.168.123.0/24):
   # DDS binds and announces there only. Edit for your robot.
   networks: [192.168.123.18]
+  # DDS Security (README, "DDS Security"): every node authenticated, its topics access-controlled
+  # and encrypted, by the keystore that `abot keystore create keystore` makes from
+  # launch_configs/security_policy.yaml. The robot's own low-level interface stays open (its
+  # firmware holds no identity). Uncomment once the keystore exists (`abot launch --keystore DIR`
+  # does the same for one run):
+  # security: {keystore: keystore}
 record:
   enabled: true
   exclude: ^/joint_states$

@@ -171,6 +171,7 @@ fn after_the_arbiter_dies_a_second_writers_nan_command_is_rejected_and_the_robot
     let mut bad =
         motor_bridge::posture_command(model.joint_names(), &model.nominal_pose(), 40.0, 1.0, "fault_injection");
     bad.q[4] = f64::NAN;
+    let mut rogue = obs.publisher(abot_msgs::topics::ARBITER_COMMAND);
     obs.poll();
     let before = obs.lowcmds.last().unwrap().seq;
     // Kill the arbiter: while it lives, the bridge follows it and refuses our writer outright.
@@ -179,7 +180,7 @@ fn after_the_arbiter_dies_a_second_writers_nan_command_is_rejected_and_the_robot
     let started = std::time::Instant::now();
     while obs.status.as_ref().is_none_or(|s| s.commands_rejected == 0) {
         assert!(started.elapsed() < Duration::from_secs(30), "the bridge never tried our command");
-        obs.arbiter_pub.publish(bad.clone());
+        rogue.publish(bad.clone());
         std::thread::sleep(Duration::from_millis(20));
         obs.poll();
     }
@@ -213,11 +214,12 @@ fn a_second_publisher_of_commands_or_robot_state_is_refused_and_reported_and_the
         tipped.motor_state[j].q = lie[model.joint_index(name).unwrap()];
     }
     let mut rogue_state = obs.publisher(abot_msgs::topics::TUTU_LOWSTATE);
+    let mut rogue_command = obs.publisher(abot_msgs::topics::ARBITER_COMMAND);
     let since = obs.sim_time();
     let started = std::time::Instant::now();
     let mut k = 0u32;
     while started.elapsed() < Duration::from_secs(3) {
-        obs.arbiter_pub.publish(if k == 50 { nan.clone() } else { fold.clone() });
+        rogue_command.publish(if k == 50 { nan.clone() } else { fold.clone() });
         tipped.header.stamp = abot_runtime::time::to_ros_time(obs.sim_time() + 2_500_000);
         rogue_state.publish(tipped.clone());
         k += 1;

@@ -5,6 +5,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup-python.sh
+# DDS Security (RustDDS's `security` feature, `abot keystore`) links the system's OpenSSL.
+if ! pkg-config --exists openssl 2>/dev/null; then
+  apt-get update -qq && apt-get install -y -qq pkg-config libssl-dev >/dev/null
+fi
 tools/patch-crates.sh
 cargo build --release --locked
 exec target/release/abot launch launch_configs/sim.yaml "$@"

@@ -13,6 +13,10 @@ if ! ldconfig -p | grep -q 'libEGL.so.1'; then
   apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri libgles2 >/dev/null
 fi
 tools/setup-python.sh
+# DDS Security (RustDDS's `security` feature, `abot keystore`) links the system's OpenSSL.
+if ! pkg-config --exists openssl 2>/dev/null; then
+  apt-get update -qq && apt-get install -y -qq pkg-config libssl-dev >/dev/null
+fi
 tools/patch-crates.sh
 
 step "Formatting and lints"

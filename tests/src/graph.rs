@@ -30,7 +30,7 @@ pub struct GraphRun {
     pub lease: DomainLease,
 }
 
-fn abot_binary() -> std::path::PathBuf {
+pub fn abot_binary() -> std::path::PathBuf {
     let path = root().join("target/release/abot");
     assert!(path.exists(), "{} is missing: run `cargo build --release` first", path.display());
     path
@@ -204,7 +204,6 @@ pub struct Observer {
     cmd_vel_pub: Publisher<Twist>,
     goal_pub: Publisher<PoseStamped>,
     estop_pub: Publisher<Bool>,
-    pub arbiter_pub: Publisher<JointTargets>,
     pub truth: Vec<Truth>,
     pub lowcmds: Vec<LowCmd>,
     pub lowstates: Vec<LowState>,
@@ -224,7 +223,15 @@ impl Observer {
 
     /// An observer that records the motor commands from `lowcmd_topic` (a replay's remapped name).
     pub fn new_with_lowcmd_topic(domain: u16, lowcmd_topic: &str) -> Observer {
-        let context = loopback_context(domain);
+        Observer::on(loopback_context(domain), lowcmd_topic)
+    }
+
+    /// An observer of a secured graph, authenticated as `enclave` of `keystore`.
+    pub fn secure(domain: u16, keystore: &std::path::Path, enclave: &str) -> Observer {
+        Observer::on(crate::secure_context(domain, keystore, enclave), topics::TUTU_LOWCMD.name)
+    }
+
+    fn on(context: ros2_client::Context, lowcmd_topic: &str) -> Observer {
         let mut node = create_node(&context, "/", "test_observer").unwrap();
         let record = qos::ros_default().history(History::KeepLast { depth: 5000 });
         Observer {
@@ -247,7 +254,6 @@ impl Observer {
             cmd_vel_pub: Publisher::new(&mut node, topics::CMD_VEL.name, qos::ros_default()).unwrap(),
             goal_pub: Publisher::new(&mut node, topics::GOAL_POSE.name, qos::ros_default()).unwrap(),
             estop_pub: Publisher::new(&mut node, topics::ESTOP.name, qos::latched()).unwrap(),
-            arbiter_pub: Publisher::new(&mut node, topics::ARBITER_COMMAND.name, qos::command()).unwrap(),
             _context: context,
             _node: node,
             truth: Vec::new(),
@@ -379,8 +385,13 @@ impl Observer {
 /// Starts `config`, waits for the arbiter, schedules `stand` 0.1 s of sim time ahead and returns
 /// once the robot has had 3 s to stand up.
 pub fn start_standing(config: &str) -> (GraphRun, Observer) {
-    let mut graph = GraphRun::start(config);
-    let mut obs = Observer::new(graph.lease.domain);
+    let graph = GraphRun::start(config);
+    let obs = Observer::new(graph.lease.domain);
+    stand_up(graph, obs)
+}
+
+/// [`start_standing`] for a graph already started, observed by `obs`.
+pub fn stand_up(mut graph: GraphRun, mut obs: Observer) -> (GraphRun, Observer) {
     assert!(obs.wait_until(Duration::from_secs(60), |o| !o.states.is_empty() && o.sim_time() > 0), "{}", graph.dump());
     // The arbiter's reader needs a moment to discover our writer (the command topic is volatile).
     std::thread::sleep(Duration::from_millis(300));
@@ -393,7 +404,12 @@ pub fn start_standing(config: &str) -> (GraphRun, Observer) {
 
 /// [`start_standing`], then `walk`: returns once the arbiter forwards the locomotion runner.
 pub fn start_walking(config: &str) -> (GraphRun, Observer) {
-    let (mut graph, mut obs) = start_standing(config);
+    let (graph, obs) = start_standing(config);
+    walk_on(graph, obs)
+}
+
+/// `walk` from standing: returns once the arbiter forwards the locomotion runner.
+pub fn walk_on(mut graph: GraphRun, mut obs: Observer) -> (GraphRun, Observer) {
     obs.command("walk", 0);
     assert!(
         obs.wait_until(Duration::from_secs(20), |o| o.states.last().is_some_and(|s| s.state == "locomotion")),

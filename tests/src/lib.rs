@@ -1,7 +1,7 @@
 //! Helpers for tests that cross a process or language boundary: the project's Python, per-test
 //! DDS domains, loopback-pinned contexts.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 pub mod graph;
@@ -34,5 +34,15 @@ pub fn python_script(script: &str) -> Command {
 
 /// A ros2-client context on `domain`, loopback only.
 pub fn loopback_context(domain: u16) -> ros2_client::Context {
-    abot_runtime::dds::create_context(&abot_runtime::DdsConfig::loopback(), domain).expect("DDS context on loopback")
+    abot_runtime::dds::create_context(&abot_runtime::DdsConfig::loopback(), domain, "/abot_test")
+        .expect("DDS context on loopback")
+}
+
+/// A ros2-client context on `domain`, loopback only, secured with `enclave` of `keystore`.
+pub fn secure_context(domain: u16, keystore: &Path, enclave: &str) -> ros2_client::Context {
+    let config = abot_runtime::DdsConfig {
+        security: Some(abot_runtime::dds::DdsSecurity { keystore: keystore.into(), enclave: Some(enclave.into()) }),
+        ..abot_runtime::DdsConfig::loopback()
+    };
+    abot_runtime::dds::create_context(&config, domain, enclave).expect("secure DDS context on loopback")
 }

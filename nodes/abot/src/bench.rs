@@ -3,14 +3,16 @@
 //! (real-time factor of the lockstep sim graph).
 
 use abot_msgs::topics;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::Duration;
 
-use abot_runtime::dds::DomainLease;
+use abot_runtime::dds::{DdsSecurity, DomainLease};
 use abot_runtime::rate::summarize;
 use abot_runtime::{NodeFile, NodeSetup, Shell};
 use anyhow::{Context, Result};
+
+use crate::keystore::{write_keystore, Grant, Policy, Protection};
 
 fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -18,26 +20,61 @@ fn repo_root() -> PathBuf {
 
 /// A tool node on the benchmark's own domain.
 pub(crate) fn bench_shell(name: &str, domain: u16) -> Result<Shell> {
+    secure_bench_shell(name, domain, None)
+}
+
+/// [`bench_shell`], secured with `keystore` when given (its enclave is the node's name).
+fn secure_bench_shell(name: &str, domain: u16, keystore: Option<&Path>) -> Result<Shell> {
     let mut setup = NodeSetup::from_node_file(NodeFile::loopback(name))?;
     setup.domain = domain;
+    setup.dds.security = keystore.map(|k| DdsSecurity { keystore: k.into(), enclave: None });
     Ok(Shell::start(&setup)?)
 }
 
-fn spawn_echo(kind: &str, domain: u16, dir: &std::path::Path) -> Result<Child> {
+/// The paths `abot bench latency` times: the echo's language, and DDS Security's protection.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum EchoPath {
+    Rust,
+    Python,
+    Secure(Protection),
+}
+
+/// A keystore for the benchmark's two Rust nodes, with the graph's governance
+/// (launch_configs/security_policy.yaml) at `protection`.
+fn bench_keystore(dir: &Path, protection: Protection) -> Result<PathBuf> {
+    let mut policy = Policy::read(&repo_root().join("launch_configs/security_policy.yaml"))?;
+    policy.data_protection = protection;
+    let grant = |publish: &str, subscribe: &str| Grant {
+        publish: vec![publish.into()],
+        subscribe: vec![subscribe.into()],
+        parameter_client: false,
+    };
+    policy.enclaves = [
+        ("/bench_echo".to_string(), grant("/bench/pong", "/bench/ping")),
+        ("/bench_ping_secure".to_string(), grant("/bench/ping", "/bench/pong")),
+    ]
+    .into();
+    let keystore = dir.join(format!("keystore-{protection:?}"));
+    write_keystore(&keystore, &policy)?;
+    Ok(keystore)
+}
+
+fn spawn_echo(kind: EchoPath, domain: u16, dir: &std::path::Path, keystore: Option<&Path>) -> Result<Child> {
     let root = repo_root();
     let mut command = match kind {
-        "rust" => {
-            let file = NodeFile {
+        EchoPath::Rust | EchoPath::Secure(_) => {
+            let mut file = NodeFile {
                 params: serde_yaml::from_str("{sub_topic: /bench/ping, pub_topic: /bench/pong}")?,
                 ..NodeFile::loopback("bench_echo")
             };
+            file.dds.security = keystore.map(|k| DdsSecurity { keystore: k.into(), enclave: None });
             let path = dir.join("bench_echo.yaml");
             std::fs::write(&path, serde_yaml::to_string(&file)?)?;
             let mut c = Command::new(std::env::current_exe()?);
             c.arg("echo").arg("--params").arg(path);
             c
         }
-        _ => {
+        EchoPath::Python => {
             let python = root.join(".venv/bin/python");
             let mut c = Command::new(&python);
             c.arg(root.join("tests/python/dds_echo.py"))
@@ -50,7 +87,9 @@ fn spawn_echo(kind: &str, domain: u16, dir: &std::path::Path) -> Result<Child> {
         }
     };
     command.env("ROS_DOMAIN_ID", domain.to_string()).stdin(Stdio::null()).stdout(Stdio::null());
-    command.spawn().with_context(|| format!("starting the {kind} echo (run tools/setup-python.sh for the Python one)"))
+    command
+        .spawn()
+        .with_context(|| format!("starting the {kind:?} echo (run tools/setup-python.sh for the Python one)"))
 }
 
 pub fn latency(seconds: f64, rate: f64) -> Result<ExitCode> {
@@ -63,21 +102,35 @@ pub fn latency(seconds: f64, rate: f64) -> Result<ExitCode> {
         lease.domain
     );
     println!(
-        "{:<24} {:>8} {:>8} {:>12} {:>12} {:>12}",
+        "{:<30} {:>8} {:>8} {:>12} {:>12} {:>12}",
         "path", "sent", "echoed", "median (us)", "p99 (us)", "max (us)"
     );
-    for kind in ["rust", "python"] {
-        let mut echo = spawn_echo(kind, lease.domain, &dir)?;
-        let mut shell = bench_shell(format!("bench_ping_{kind}").as_str(), lease.domain)?;
+    let paths = [
+        (EchoPath::Rust, "Rust -> Rust -> Rust"),
+        (EchoPath::Python, "Rust -> Python -> Rust"),
+        (EchoPath::Secure(Protection::Sign), "Rust -> Rust, DDS Sec sign"),
+        (EchoPath::Secure(Protection::Encrypt), "Rust -> Rust, DDS Sec encrypt"),
+    ];
+    for (kind, label) in paths {
+        let keystore = match kind {
+            EchoPath::Secure(protection) => Some(bench_keystore(&dir, protection)?),
+            _ => None,
+        };
+        let mut echo = spawn_echo(kind, lease.domain, &dir, keystore.as_deref())?;
+        let name = match kind {
+            EchoPath::Rust => "bench_ping_rust",
+            EchoPath::Python => "bench_ping_python",
+            EchoPath::Secure(_) => "bench_ping_secure",
+        };
+        let mut shell = secure_bench_shell(name, lease.domain, keystore.as_deref())?;
         let result = crate::ping::run_pinger(&mut shell, "/bench/pong", "/bench/ping", rate, seconds);
         drop(shell);
         let _ = echo.kill();
         let _ = echo.wait();
         let result = result?;
         let s = summarize(result.rtts_ns.iter().copied());
-        let label = if kind == "rust" { "Rust -> Rust -> Rust" } else { "Rust -> Python -> Rust" };
         println!(
-            "{label:<24} {:>8} {:>8} {:>12.1} {:>12.1} {:>12.1}",
+            "{label:<30} {:>8} {:>8} {:>12.1} {:>12.1} {:>12.1}",
             result.sent,
             result.rtts_ns.len(),
             s.p50 as f64 / 1e3,

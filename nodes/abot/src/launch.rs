@@ -246,17 +246,46 @@ fn forward_lines(
     })
 }
 
+/// What `abot launch` adds to a config from its command line.
+#[derive(Default)]
+pub struct LaunchOptions {
+    /// Where params files and logs go (default runs/<graph>-<time>).
+    pub run_dir: Option<PathBuf>,
+    /// Record even if the config does not ask for it.
+    pub force_record: bool,
+    /// Only these topics (a regular expression) when recording.
+    pub record_include: Option<String>,
+    /// DDS Security with this keystore.
+    pub keystore: Option<PathBuf>,
+}
+
 pub fn run(
     config_path: &Path,
-    run_dir: Option<PathBuf>,
-    force_record: bool,
-    record_include: Option<String>,
+    LaunchOptions { run_dir, force_record, record_include, keystore }: LaunchOptions,
 ) -> Result<ExitCode> {
     let mut config = LaunchConfig::load(config_path)?;
+    if let Some(keystore) = keystore {
+        config.dds.security = Some(abot_runtime::dds::DdsSecurity { keystore, enclave: None });
+    }
     if record_include.is_some() {
         config.record.include = record_include;
     }
     let root = repo_root(config_path)?;
+    if let Some(security) = &mut config.dds.security {
+        if security.keystore.is_relative() {
+            security.keystore = root.join(&security.keystore);
+        }
+        if !security.keystore.join("enclaves/governance.p7s").is_file() {
+            bail!(
+                "dds.security.keystore {}: no keystore there (make it with `abot keystore create {}`)",
+                security.keystore.display(),
+                security.keystore.display()
+            );
+        }
+        if security.enclave.is_some() {
+            bail!("dds.security.enclave: each node's enclave is its name; leave it out of a launch config");
+        }
+    }
     let run_dir = match run_dir {
         Some(dir) => dir,
         None => {

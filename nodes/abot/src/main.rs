@@ -13,6 +13,7 @@ mod eval_handshake;
 mod eval_ik;
 mod eval_lidar;
 mod eval_terrain;
+mod keystore;
 mod launch;
 mod ping;
 mod soak;
@@ -44,6 +45,10 @@ enum Verb {
         /// With --record: only topics matching this regular expression.
         #[arg(long)]
         record_include: Option<String>,
+        /// Turn DDS Security on with this keystore (`abot keystore create`), as the config's
+        /// `dds.security.keystore` would.
+        #[arg(long)]
+        keystore: Option<PathBuf>,
     },
     /// A node that republishes every abot_msgs/LowState from one topic on another.
     Echo {
@@ -170,10 +175,28 @@ enum Verb {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// DDS Security keystores (SROS2 layout).
+    Keystore {
+        #[command(subcommand)]
+        which: KeystoreCommand,
+    },
     /// The report's evaluation protocols in the lockstep sim, our numbers beside the report's.
     Eval {
         #[command(subcommand)]
         which: EvalCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum KeystoreCommand {
+    /// Make a keystore (or add the policy's enclaves to one, keeping its CA): a CA, the signed
+    /// governance, and per enclave an identity and signed permissions.
+    Create {
+        /// The keystore's folder (a launch config's `dds.security.keystore`).
+        keystore: PathBuf,
+        /// Open topics, protection and each enclave's topics.
+        #[arg(long, default_value = "launch_configs/security_policy.yaml")]
+        policy: PathBuf,
     },
 }
 
@@ -341,8 +364,8 @@ enum BenchCommand {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Verb::Launch { config, run_dir, record, record_include } => {
-            launch::run(&config, run_dir, record, record_include)
+        Verb::Launch { config, run_dir, record, record_include, keystore } => {
+            launch::run(&config, launch::LaunchOptions { run_dir, force_record: record, record_include, keystore })
         }
         Verb::Echo { params } => ping::echo_main(params),
         Verb::Ping { params } => ping::ping_main(params),
@@ -360,6 +383,9 @@ fn main() -> ExitCode {
             bag::ReplayOptions { rate, fast, include, exclude, remap, looping, clock: !no_clock, wait_s: wait },
         ),
         Verb::Info { bag } => bag::info(&bag),
+        Verb::Keystore { which: KeystoreCommand::Create { keystore, policy } } => {
+            keystore::create(&keystore, &policy).map(|()| ExitCode::SUCCESS)
+        }
         Verb::Bench { which: BenchCommand::Latency { seconds, rate } } => bench::latency(seconds, rate),
         Verb::Bench { which: BenchCommand::Bridge { seconds } } => bench::bridge(seconds),
         Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),

@@ -158,8 +158,11 @@ def _check_types(d: dict, types: dict[str, tuple[type, ...]], prefix: str) -> No
 
 def _parse_dds(dds: dict) -> str:
     for key in dds:
-        if key != "networks":
-            raise ParamError(f"unknown parameter dds.{key!r} (known: networks)")
+        if key not in ("networks", "security"):
+            raise ParamError(f"unknown parameter dds.{key!r} (known: networks, security)")
+    # A secured graph's keystore (`dds.security`) is not the sim's business: the sim stands in for
+    # the robot, whose interface (launch_configs/security_policy.yaml's open_topics) holds no DDS
+    # identity; it speaks only those topics.
     networks = dds.get("networks", "loopback")
     if networks != "loopback":
         # Only the loopback profile exists for this node; anything else would leak discovery traffic.

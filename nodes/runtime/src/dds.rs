@@ -5,9 +5,10 @@
 //! interfaces (docs/ARCHITECTURE.md, "Decisions").
 
 use std::net::{IpAddr, Ipv4Addr};
+use std::path::{Path, PathBuf};
 
 use ros2_client::{Context, Node, NodeName, NodeOptions};
-use rustdds::DomainParticipantBuilder;
+use rustdds::{DomainParticipantBuilder, DomainParticipantSecurityConfigFiles};
 use serde::{Deserialize, Serialize};
 
 use crate::RuntimeError;
@@ -23,6 +24,97 @@ pub struct DdsConfig {
     /// `loopback` (default: nothing leaves the machine) or a list of interface addresses.
     #[serde(default)]
     pub networks: Networks,
+    /// DDS Security (authentication, access control, encryption) from an SROS2-layout keystore
+    /// made by `abot keystore create`; off when absent, unless the environment asks for it the
+    /// SROS2 way ([`DdsSecurity::from_env`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub security: Option<DdsSecurity>,
+}
+
+/// Where a participant's identity and permissions are: `<keystore>/enclaves/<enclave>/` holds the
+/// files DDS Security's builtin plugins read under ROS 2's names (`cert.pem`, `key.pem`,
+/// `identity_ca.cert.pem`, `permissions_ca.cert.pem`, `governance.p7s`, `permissions.p7s`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DdsSecurity {
+    /// The keystore's root (a relative path is taken from the launch config's directory's parent,
+    /// the repository, by the launcher).
+    pub keystore: PathBuf,
+    /// The enclave this process uses; a launched node's is `/<its name>` unless given here.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub enclave: Option<String>,
+}
+
+/// The SROS2 environment: `ROS_SECURITY_ENABLE=true` with `ROS_SECURITY_KEYSTORE`, and
+/// `ROS_SECURITY_ENCLAVE_OVERRIDE` for the enclave. The strategy is always ROS 2's `Enforce`: a
+/// participant asked to be secure that cannot be is an error, never a quiet plain one.
+const ENV_ENABLE: &str = "ROS_SECURITY_ENABLE";
+const ENV_KEYSTORE: &str = "ROS_SECURITY_KEYSTORE";
+const ENV_ENCLAVE: &str = "ROS_SECURITY_ENCLAVE_OVERRIDE";
+const ENV_STRATEGY: &str = "ROS_SECURITY_STRATEGY";
+
+impl DdsSecurity {
+    /// Security as the SROS2 environment variables ask for it, if they do.
+    pub fn from_env() -> Result<Option<DdsSecurity>, RuntimeError> {
+        let enabled = std::env::var(ENV_ENABLE).unwrap_or_default();
+        match enabled.trim() {
+            "" | "false" => return Ok(None),
+            "true" => {}
+            other => {
+                return Err(RuntimeError::Config(format!("{ENV_ENABLE}=`{other}`: expected `true` or `false`")));
+            }
+        }
+        if let Ok(strategy) = std::env::var(ENV_STRATEGY) {
+            if !strategy.trim().is_empty() && strategy.trim() != "Enforce" {
+                return Err(RuntimeError::Config(format!(
+                    "{ENV_STRATEGY}=`{strategy}`: only `Enforce` is supported (a robot's graph never falls back \
+                     to plain DDS)"
+                )));
+            }
+        }
+        let keystore = std::env::var(ENV_KEYSTORE)
+            .ok()
+            .filter(|k| !k.trim().is_empty())
+            .ok_or_else(|| RuntimeError::Config(format!("{ENV_ENABLE}=true without {ENV_KEYSTORE}")))?;
+        let enclave = std::env::var(ENV_ENCLAVE).ok().filter(|e| !e.trim().is_empty());
+        Ok(Some(DdsSecurity { keystore: keystore.into(), enclave }))
+    }
+
+    /// The enclave's directory for a participant whose default enclave is `default_enclave`.
+    pub fn enclave_dir(&self, default_enclave: &str) -> Result<PathBuf, RuntimeError> {
+        let enclave = self.enclave.as_deref().unwrap_or(default_enclave);
+        let relative = enclave_path(enclave)?;
+        Ok(self.keystore.join("enclaves").join(relative))
+    }
+}
+
+/// An enclave name (`/motor_bridge`, `/operator`) as a path under `enclaves/`; refused unless it
+/// is absolute and made of plain names.
+pub fn enclave_path(enclave: &str) -> Result<PathBuf, RuntimeError> {
+    let parts: Vec<&str> = enclave.strip_prefix('/').unwrap_or("").split('/').collect();
+    let plain = |p: &&str| !p.is_empty() && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    if !enclave.starts_with('/') || !parts.iter().all(plain) {
+        return Err(RuntimeError::Config(format!(
+            "enclave `{enclave}`: expected an absolute name of letters, digits and `_` (e.g. `/motor_bridge`)"
+        )));
+    }
+    Ok(parts.iter().collect())
+}
+
+/// The files the builtin plugins read, each checked to exist so that a missing one is named.
+fn security_files(dir: &Path) -> Result<DomainParticipantSecurityConfigFiles, RuntimeError> {
+    for name in
+        ["identity_ca.cert.pem", "cert.pem", "key.pem", "permissions_ca.cert.pem", "governance.p7s", "permissions.p7s"]
+    {
+        if !dir.join(name).is_file() {
+            return Err(RuntimeError::Config(format!(
+                "DDS Security: {} is missing (make the keystore with `abot keystore create`)",
+                dir.join(name).display()
+            )));
+        }
+    }
+    // The keys are written unencrypted, as SROS2 writes them: file permissions guard them.
+    Ok(DomainParticipantSecurityConfigFiles::with_ros_default_names(dir, String::new()))
 }
 
 /// `loopback`, or the list of interface addresses of a robot's internal network.
@@ -42,6 +134,10 @@ impl Default for Networks {
 impl DdsConfig {
     pub fn loopback() -> Self {
         Self::default()
+    }
+
+    pub fn is_secure(&self) -> bool {
+        self.security.is_some()
     }
 
     /// The addresses DDS binds and announces on.
@@ -75,10 +171,21 @@ pub fn domain_id_from_env() -> Result<u16, RuntimeError> {
     }
 }
 
-/// A ros2-client context on `domain` that uses only the configured networks.
-pub fn create_context(config: &DdsConfig, domain: u16) -> Result<Context, RuntimeError> {
-    let participant = DomainParticipantBuilder::new(domain)
-        .with_only_networks(config.addresses()?)
+/// A ros2-client context on `domain` that uses only the configured networks, secured with the
+/// keystore's `default_enclave` (or the one configured) when security is on in `config` or in the
+/// environment.
+pub fn create_context(config: &DdsConfig, domain: u16, default_enclave: &str) -> Result<Context, RuntimeError> {
+    let mut builder = DomainParticipantBuilder::new(domain).with_only_networks(config.addresses()?);
+    let security = match &config.security {
+        Some(security) => Some(security.clone()),
+        None => DdsSecurity::from_env()?,
+    };
+    if let Some(security) = security {
+        let dir = security.enclave_dir(default_enclave)?;
+        log::info!("DDS Security on: enclave {}", dir.display());
+        builder = builder.builtin_security(security_files(&dir)?);
+    }
+    let participant = builder
         .build()
         .map_err(|e| RuntimeError::Dds(format!("creating the DDS participant on domain {domain}: {e}")))?;
     Context::from_domain_participant(participant)
@@ -149,5 +256,30 @@ impl DomainLease {
             }
         }
         Err(RuntimeError::Config("no free DDS domain id in 1..=101".into()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_enclave_is_an_absolute_name_of_plain_parts() {
+        assert_eq!(enclave_path("/motor_bridge").unwrap(), PathBuf::from("motor_bridge"));
+        assert_eq!(enclave_path("/robot/arm_1").unwrap(), PathBuf::from("robot/arm_1"));
+        for bad in ["motor_bridge", "/", "/../private", "/a//b", "/a b"] {
+            assert!(enclave_path(bad).is_err(), "{bad} accepted");
+        }
+    }
+
+    #[test]
+    fn a_secured_participant_without_its_files_is_refused_naming_the_missing_one() {
+        let config = DdsConfig {
+            security: Some(DdsSecurity { keystore: "/nonexistent/keystore".into(), enclave: None }),
+            ..DdsConfig::loopback()
+        };
+        let error = create_context(&config, 0, "/motor_bridge").err().unwrap().to_string();
+        assert!(error.contains("/nonexistent/keystore/enclaves/motor_bridge/"), "{error}");
+        assert!(error.contains("abot keystore create"), "{error}");
     }
 }

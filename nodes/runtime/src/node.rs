@@ -120,7 +120,8 @@ pub struct Shell {
 
 impl Shell {
     pub fn start(setup: &NodeSetup) -> Result<Shell, RuntimeError> {
-        let context = create_context(&setup.dds, setup.domain)?;
+        let enclave = format!("{}/{}", setup.namespace.trim_end_matches('/'), setup.name);
+        let context = create_context(&setup.dds, setup.domain, &enclave)?;
         let started = Arc::new(AtomicBool::new(false));
         let options = crate::ros_params::read_only_parameters(
             crate::dds::node_options(),
