@@ -18,7 +18,7 @@ data_protection: encrypt
 # Every enclave may also publish and subscribe ros_discovery_info and parameter_events, publish
 # rosout (ROS 2's context makes the topic, though our nodes log to the terminal), answer its
 # own parameter services (rq/<enclave>/*, rr/<enclave>/*), and, with `parameter_client`, call
-# anyone's.
+# anyone's (and answer its own under any node name, as a tool run with the enclave override does).
 enclaves:
   /motor_bridge:
     publish: [lowstate, joint_states, bridge_status, tf_static, robot_description]

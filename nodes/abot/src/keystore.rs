@@ -149,8 +149,9 @@ pub fn permissions_xml(enclave: &str, grant: &Grant, not_before: &str, not_after
     ];
     let mut subscribe = vec!["ros_discovery_info".to_string(), "rt/parameter_events".into(), format!("rq{enclave}/*")];
     if grant.parameter_client {
-        publish.push("rq/*".into());
-        subscribe.push("rr/*".into());
+        // A tool calls any node's services, and answers its own under whatever name it runs as.
+        publish.extend(["rq/*".into(), "rr/*".into()]);
+        subscribe.extend(["rr/*".into(), "rq/*".into()]);
     }
     for key in &grant.publish {
         publish.push(dds_topic(key)?);
