@@ -136,10 +136,6 @@ impl DdsConfig {
         Self::default()
     }
 
-    pub fn is_secure(&self) -> bool {
-        self.security.is_some()
-    }
-
     /// The addresses DDS binds and announces on.
     pub fn addresses(&self) -> Result<Vec<IpAddr>, RuntimeError> {
         match &self.networks {
