@@ -10,7 +10,7 @@
 # sim's clock and ground truth. The robot's firmware and sensors hold no DDS identity (a Go2's
 # rt/lowcmd cannot be authenticated), so these topics stay open to unauthenticated participants
 # (the bridge's writer pinning guards them instead); every other topic is protected.
-open_topics: [tutu_lowstate, tutu_lowcmd, go2_lowstate, go2_lowcmd, hand_landmarks, clock, sim_hand, sim_terrain, ground_truth]
+open_topics: [tutu_lowstate, tutu_lowcmd, go2_lowstate, go2_lowcmd, hand_landmarks, clock, sim_hand, sim_terrain, sim_right, ground_truth]
 
 # How the protected topics' samples travel: encrypt | sign (DDS Security's data_protection_kind).
 data_protection: encrypt

@@ -47,5 +47,8 @@
 - {key: sim_hand, name: /sim/hand, type: geometry_msgs/PointStamped, qos: sensor, foreign: false, rate_hz: 200}
 - {key: sim_terrain, name: /sim/terrain, type: abot_msgs/HeightMap, qos: latched, foreign: false, rate_hz: null}
 - {key: ground_truth, name: /sim/ground_truth, type: nav_msgs/Odometry, qos: sensor, foreign: false, rate_hz: 200}
+# The soak's helping hand: the sim sets a robot that has tipped over and cannot stand up by itself
+# back on its belly, legs folded, where it lies (on the real robot a person does). The reason, logged.
+- {key: sim_right, name: /sim/right, type: std_msgs/String, qos: default, foreign: false, rate_hz: null}
 - {key: ping, name: /ping, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}
 - {key: pong, name: /pong, type: abot_msgs/LowState, qos: default, foreign: false, rate_hz: 200}

@@ -558,3 +558,58 @@ fn play_waits_until_the_robot_has_stopped_rocking_after_a_stand_from_a_fast_walk
     assert!(obs.states.iter().all(|s| s.state != "tracking"));
     assert!(graph.stop(), "{}", graph.dump());
 }
+
+/// Tuning aid, not a check: `ABOT_STALE_SWEEP="vx vy wz"` walks from a stand at that velocity and
+/// stops the runner (SIGSTOP) 0.3..1.5 s in, printing the worst tilt of the stand that follows.
+#[test]
+#[ignore]
+fn stale_sweep() {
+    let drive = std::env::var("ABOT_STALE_SWEEP").unwrap_or("0.4 0 0.2".into());
+    let v: Vec<f64> = drive.split_whitespace().map(|x| x.parse().unwrap()).collect();
+    let (mut graph, mut obs) = abot_integration::graph::start_standing(CONFIG);
+    let state = |o: &Observer| o.states.last().map(|s| s.state.clone()).unwrap_or_default();
+    for step in 0..13 {
+        let delay = 0.3 + 0.1 * step as f64;
+        let fresh = |o: &Observer| {
+            o.locomotion
+                .as_ref()
+                .is_some_and(|s| abot_runtime::time::from_ros_time(&s.header.stamp) > o.sim_time() - SEC / 2)
+        };
+        assert!(obs.wait_until(Duration::from_secs(90), fresh), "{}", graph.dump());
+        obs.command("walk", 0);
+        assert!(obs.wait_until(WALL, |o| state(o) == "locomotion"), "{:?}", obs.states.last());
+        let start = obs.sim_time();
+        obs.drive(v[0], v[1], v[2], start + (delay * 1e9) as Nanos, WALL);
+        graph.signal_node("perceptive_locomotion", 19); // SIGSTOP
+        let stopped = obs.sim_time();
+        let wall = std::time::Instant::now();
+        let stop_s: f64 = std::env::var("ABOT_STOP_S").map_or(0.5, |s| s.parse().unwrap());
+        while wall.elapsed().as_secs_f64() < stop_s {
+            obs.drive(v[0], v[1], v[2], obs.sim_time() + SEC / 20, WALL);
+        }
+        graph.signal_node("perceptive_locomotion", 18); // SIGCONT
+        obs.drive(v[0], v[1], v[2], obs.sim_time() + SEC, WALL);
+        let after = since(&obs, stopped);
+        let seen: Vec<String> = obs
+            .states
+            .iter()
+            .filter(|s| abot_runtime::time::from_ros_time(&s.header.stamp) >= stopped)
+            .map(|s| s.state.clone())
+            .collect();
+        let mut path = seen.clone();
+        path.dedup();
+        println!("stop {delay:.1} s in: worst tilt {:.1} deg, states {path:?}", worst_tilt(&after));
+        // Back to a settled stand.
+        while state(&obs) != "stand" {
+            if ["passive", "locomotion"].contains(&state(&obs).as_str()) {
+                let at = obs.sim_time() + 100_000_000;
+                obs.command("stand", at);
+                obs.wait_sim_time(at + 2_500_000_000, WALL);
+            } else {
+                obs.wait_sim_time(obs.sim_time() + SEC / 2, WALL);
+            }
+        }
+        obs.wait_sim_time(obs.sim_time() + 2 * SEC, WALL);
+    }
+    graph.stop();
+}

@@ -143,6 +143,28 @@ def test_boot_lying_passive_stays_on_ground():
     assert state.imu_linear_acceleration.z == pytest.approx(9.81, abs=0.2)
 
 
+def test_a_robot_on_its_back_is_righted_where_it_lies_and_can_stand_up_again():
+    """/sim/right (abot soak's helping hand): on its belly, legs folded, heading and place kept."""
+    sim = Sim()
+    d = sim.data
+    d.qpos[0:2] = [0.7, -0.4]
+    # On its back, heading 1 rad: yaw 1 rad, then roll 180 deg about the body's x axis.
+    d.qpos[3:7] = [0.0, math.cos(0.5), math.sin(0.5), 0.0]
+    mujoco.mj_forward(sim.model, d)
+    assert math.degrees(sim.ground_truth().tilt_rad()) > 179.0
+    sim.right()
+    for _ in range(100):  # 0.5 s, motors off
+        sim.step_tick(None)
+    gt = sim.ground_truth()
+    heading = math.atan2(2 * (gt.quat_wxyz[0] * gt.quat_wxyz[3]), 1 - 2 * gt.quat_wxyz[3] ** 2)
+    assert math.degrees(gt.tilt_rad()) < 3.0 and gt.pos[2] < 0.1
+    assert gt.pos[0:2] == pytest.approx([0.7, -0.4], abs=0.02)
+    assert heading == pytest.approx(1.0, abs=0.05)
+    for cmd in stand_up_cmds(sim, ticks=600):
+        sim.step_tick(cmd)
+    assert abs(sim.ground_truth().pos[2] - NOMINAL_HEIGHT) < 0.02
+
+
 def test_stands_up_with_pd_and_gravity_feedforward():
     sim = Sim()
     t0 = time.perf_counter()

@@ -48,8 +48,8 @@ const ARBITER_SILENT: Duration = Duration::from_secs(1);
 pub const POSITION_SLACK_RAD: f64 = 0.05;
 /// Longest a fault may keep the graph from a settled state before the soak fails.
 const RECOVERY_TIMEOUT: Duration = Duration::from_secs(45);
-/// Tipped over this long, the robot is taken as stranded (stand-up refuses beyond 45 deg; on the
-/// real robot a person rights it): the soak ends there.
+/// Tipped over this long, the robot is taken as stranded (stand-up refuses beyond 45 deg): the soak
+/// rights it through the sim (`/sim/right`), as a person rights a real robot, and goes on.
 const STRANDED: Duration = Duration::from_secs(10);
 /// Tipped beyond this, the robot counts as tipped over for [`STRANDED`]: one lying on its side at
 /// 40–45 deg tips past the stand-up's 45 deg guard when it tries, and drops back below it
@@ -369,6 +369,10 @@ struct Soak {
     cmd_vel: Publisher<Twist>,
     goals: Publisher<PoseStamped>,
     estop: Publisher<Bool>,
+    /// The sim's helping hand (`/sim/right`).
+    right: Publisher<abot_msgs::std_msgs::msg::String>,
+    /// When and why the robot was righted by hand.
+    righted: Vec<(f64, String)>,
     state: Option<BehaviorState>,
     state_at: Instant,
     state_since: Instant,
@@ -389,7 +393,7 @@ struct Soak {
     last_truth: Option<abot_metrics::GroundTruth>,
     /// Since when the robot has lain tipped over (beyond the fall tilt), wall time.
     tipped_since: Option<Instant>,
-    /// The soak ended early: the robot lay tipped over and cannot right itself.
+    /// The robot lies tipped over and cannot right itself: why (cleared once righted).
     stranded: Option<String>,
     /// `stand`s in a row that did not stand the robot up.
     failed_stands: u32,
@@ -836,6 +840,25 @@ impl Soak {
         })
     }
 
+    /// A stranded robot is set back on its belly where it lies (the sim's `/sim/right`; a person
+    /// does it for a real robot), then the graph is left to settle. Not a failure by itself: the
+    /// fall that stranded it is graded on its own.
+    fn right_by_hand(&mut self, why: &str) -> Result<()> {
+        eprintln!("\nsoak: righting the robot by hand: {why}");
+        self.righted.push((self.t(), why.to_string()));
+        self.right.publish(abot_msgs::std_msgs::msg::String { data: why.to_string() });
+        let righted = |s: &Soak| s.last_truth.is_some_and(|g| g.tilt_deg < 10.0);
+        if !self.wait_for(5.0, righted)? {
+            bail!("the sim did not right the robot within 5 s of /sim/right");
+        }
+        // Left lying folded and damped: the next `stand` gets it up.
+        self.pump(1.0, |_| {})?;
+        self.stranded = None;
+        self.tipped_since = None;
+        self.failed_stands = 0;
+        Ok(())
+    }
+
     /// After a fault: the graph settles (an arbiter speaking, in a state the operator can go on
     /// from) and the faulted node is running again.
     fn recover(&mut self, node: &str) -> Result<std::result::Result<(), String>> {
@@ -895,6 +918,8 @@ pub fn soak(options: SoakOptions) -> Result<ExitCode> {
         cmd_vel: Publisher::on(node, topics::CMD_VEL)?,
         goals: Publisher::on(node, topics::GOAL_POSE)?,
         estop: Publisher::on(node, topics::ESTOP)?,
+        right: Publisher::on(node, topics::SIM_RIGHT)?,
+        righted: Vec::new(),
         state: None,
         state_at: now,
         state_since: now,
@@ -979,7 +1004,11 @@ fn run(
     let mut log = std::io::BufWriter::new(std::fs::File::create(out.join("actions.csv"))?);
     writeln!(log, "t_s,action,state_before,state_after,outcome,detail")?;
     let end = options.minutes * 60.0;
-    while soak.t() < end && soak.stranded.is_none() && !soak.interrupted() {
+    while soak.t() < end && !soak.interrupted() {
+        if let Some(why) = soak.stranded.clone() {
+            soak.right_by_hand(&why)?;
+            writeln!(log, "{:.2},right_by_hand,-,-,ok,{}", soak.t(), why.replace([',', '\n'], ";"))?;
+        }
         let before = soak.arbiter_state().map(String::from);
         let action = next_action(&mut rng, before.as_deref(), clips, envelope, options.faults);
         let t = soak.t();
@@ -1160,9 +1189,9 @@ fn report(
         other => line(format!("plot failed ({other:?}); the numbers are in {}", out.join("resources.csv").display())),
     }
     let mut failures = Vec::new();
-    if let Some(why) = &soak.stranded {
-        line(format!("ended early at {minutes:.1} min: {why}"));
-        failures.push("the robot was left tipped over".to_string());
+    line(format!("righted by hand (/sim/right; a person's job on the real robot): {}", soak.righted.len()));
+    for (t, why) in &soak.righted {
+        line(format!("  at {:.1} min: {why}", t / 60.0));
     }
     if !outside.is_empty() {
         failures.push(format!("{} fall(s) outside recovery", outside.len()));

@@ -42,6 +42,8 @@ HAND_LANDMARKS, SIM_HAND = topics.HAND_LANDMARKS, topics.SIM_HAND
 # With the LiDAR or grading: the scene's true heights, once (latched), for grading the robot's
 # height map and for the evaluations' falls on raised terrain.
 SIM_TERRAIN = topics.SIM_TERRAIN
+# The soak's helping hand: set a robot that has tipped over back on its belly (Sim.right).
+SIM_RIGHT = topics.SIM_RIGHT
 PointStamped = SIM_HAND.msg_type()
 
 Clock = CLOCK.msg_type()
@@ -124,6 +126,8 @@ class SimNode:
             self.detect_every = round((1.0 / params.person.detector.rate_hz) / TICK_S)
         cmd_topic = GO2_LOWCMD if self.go2 else LOWCMD
         self.r_cmd = DataReader(self.dp, self._topic(cmd_topic), qos=cmd_topic.dds_qos())
+        self.r_right = DataReader(self.dp, self._topic(SIM_RIGHT), qos=SIM_RIGHT.dds_qos())
+        self.righted = 0
         self.waitset = WaitSet(self.dp)
         cond = ReadCondition(self.r_cmd, SampleState.NotRead | ViewState.Any | InstanceState.Any)
         self.waitset.attach(cond)
@@ -219,6 +223,19 @@ class SimNode:
                     continue
                 cmds.append(cmd)
 
+    def _step(self, cmd):
+        """One tick; first, if asked on /sim/right, the robot is set back on its belly."""
+        try:
+            asked = [x for x in self.r_right.take(N=8) if x.sample_info.valid_data]
+        except ValueError as exc:
+            log.warning("rejected a malformed /sim/right: %s", exc)
+            asked = []
+        if asked:
+            self.righted += 1
+            log.info("righting the robot (%d so far): %s", self.righted, asked[-1].data[:200])
+            self.sim.right()
+        return self.sim.step_tick(cmd)
+
     def _answer(self, state) -> int:
         """What the command answering ``state`` carries: its ``seq`` (as a Go2: the tick in ms)."""
         if self.go2:
@@ -276,7 +293,7 @@ class SimNode:
                     state.seq,
                     self.p.lockstep_timeout_s,
                 )
-            state = self.sim.step_tick(cmd)
+            state = self._step(cmd)
             self.publish(state)
 
     def run_realtime(self) -> None:
@@ -294,7 +311,7 @@ class SimNode:
                 self.overruns += 1
                 next_t = time.monotonic()
             cmds = self._take_cmds()
-            self.publish(self.sim.step_tick(cmds[-1] if cmds else None))
+            self.publish(self._step(cmds[-1] if cmds else None))
 
     def _grading(self, final: bool) -> None:
         """The rollout's record for the terrain evaluation: the goal before tick 0, the totals at

@@ -165,6 +165,23 @@ class Sim:
         """Deterministic power-on state: legs folded, dropped from just above the floor, motors off,
         left to settle passively; then the clock is set to 0."""
         d = self.data
+        self._place_folded()
+        self._set_passive()
+        for _ in range(round(SETTLE_S / TIMESTEP_S)):
+            mujoco.mj_step(self.model, d)
+        d.time = 0.0
+        mujoco.mj_forward(self.model, d)
+
+    def _place_folded(self) -> None:
+        """Legs in the boot pose, the base level and at rest, lowered onto the ground where it is
+        (x, y and heading kept)."""
+        d = self.data
+        w, x, y, z = d.qpos[3:7]
+        # Where the body's x axis points, projected on the ground (any tilt, lying on its back too).
+        heading = np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+        d.qpos[3:7] = [np.cos(heading / 2.0), 0.0, 0.0, np.sin(heading / 2.0)]
+        d.qvel[0:6] = 0.0
+        d.qvel[self.dadr] = 0.0
         d.qpos[self.qadr] = self._boot_q
         d.qpos[2] = 0.0
         mujoco.mj_kinematics(self.model, d)
@@ -174,11 +191,13 @@ class Sim:
         robot = (bodies > 0) & (self.model.body_rootid[bodies] == self._base)
         lowest = np.min(d.geom_xpos[robot, 2] - self.model.geom_rbound[robot])
         d.qpos[2] = -lowest + 0.002 + self._ground_height()
-        self._set_passive()
-        for _ in range(round(SETTLE_S / TIMESTEP_S)):
-            mujoco.mj_step(self.model, d)
-        d.time = 0.0
-        mujoco.mj_forward(self.model, d)
+
+    def right(self) -> None:
+        """A helping hand: the robot, tipped over, is set back on its belly where it lies, legs
+        folded as at boot (what a person does for a real robot that cannot stand up by itself).
+        Only ``abot soak`` asks for it (/sim/right); the clock and the motors' commands go on."""
+        self._place_folded()
+        mujoco.mj_forward(self.model, self.data)
 
     def _ground_height(self) -> float:
         """Height of the terrain under the boot position (0 on flat ground; raised boot areas of
