@@ -297,8 +297,11 @@ mod tests {
             ticks.push(tick.deadline);
         }
         handle.join().unwrap();
-        // 5 ms sim steps up to 200 ms; 50 Hz deadlines every 20 ms from the first aligned one.
-        assert!(ticks.len() >= 9, "{ticks:?}");
-        assert!(ticks.windows(2).all(|w| w[1] - w[0] == 20_000_000), "{ticks:?}");
+        // 5 ms sim steps up to 200 ms; 50 Hz deadlines on the 20 ms grid, the last at 200 ms, and
+        // then the stall ends the loop. A deadline that sim time had already passed when this
+        // thread got the CPU back is skipped, not delivered late (a loaded CI host skipped 100 ms).
+        assert!(ticks.len() >= 2 && ticks.last() == Some(&200_000_000), "{ticks:?}");
+        assert!(ticks.iter().all(|t| t % 20_000_000 == 0), "{ticks:?}");
+        assert!(ticks.windows(2).all(|w| w[1] > w[0]), "{ticks:?}");
     }
 }
