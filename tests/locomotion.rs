@@ -580,23 +580,22 @@ fn stale_sweep() {
         assert!(obs.wait_until(WALL, |o| state(o) == "locomotion"), "{:?}", obs.states.last());
         let start = obs.sim_time();
         obs.drive(v[0], v[1], v[2], start + (delay * 1e9) as Nanos, WALL);
-        graph.signal_node("perceptive_locomotion", 19); // SIGSTOP
+        graph.signal_node("perceptive_locomotion", libc::SIGSTOP);
         let stopped = obs.sim_time();
         let wall = std::time::Instant::now();
         let stop_s: f64 = std::env::var("ABOT_STOP_S").map_or(0.5, |s| s.parse().unwrap());
         while wall.elapsed().as_secs_f64() < stop_s {
             obs.drive(v[0], v[1], v[2], obs.sim_time() + SEC / 20, WALL);
         }
-        graph.signal_node("perceptive_locomotion", 18); // SIGCONT
+        graph.signal_node("perceptive_locomotion", libc::SIGCONT);
         obs.drive(v[0], v[1], v[2], obs.sim_time() + SEC, WALL);
         let after = since(&obs, stopped);
-        let seen: Vec<String> = obs
+        let mut path: Vec<String> = obs
             .states
             .iter()
             .filter(|s| abot_runtime::time::from_ros_time(&s.header.stamp) >= stopped)
             .map(|s| s.state.clone())
             .collect();
-        let mut path = seen.clone();
         path.dedup();
         println!("stop {delay:.1} s in: worst tilt {:.1} deg, states {path:?}", worst_tilt(&after));
         // Back to a settled stand.

@@ -286,8 +286,23 @@ mod tests {
         let clock = Clock::sim();
         let mut rate = RateLoop::new(clock.clone(), 50.0).with_stall_timeout(Duration::from_millis(50));
         let feeder = clock.clone();
+        // The newest deadline this thread has taken. The feeder does not step past a 20 ms
+        // deadline before it has been taken: the loop skips a deadline that sim time has already
+        // passed when it wakes (by design), and a loaded CI host once kept this thread off the
+        // CPU long enough to skip 100 ms.
+        let taken = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(0));
+        let seen = taken.clone();
         let handle = std::thread::spawn(move || {
             for k in 1..=40 {
+                let previous: Nanos = (k - 1) * 5_000_000;
+                if previous > 0 && previous % 20_000_000 == 0 {
+                    let patience = std::time::Instant::now() + Duration::from_secs(2);
+                    while seen.load(std::sync::atomic::Ordering::Acquire) < previous
+                        && std::time::Instant::now() < patience
+                    {
+                        std::thread::sleep(Duration::from_micros(50));
+                    }
+                }
                 feeder.set_sim_time(k * 5_000_000);
                 std::thread::sleep(Duration::from_micros(300));
             }
@@ -295,13 +310,11 @@ mod tests {
         let mut ticks = Vec::new();
         while let Some(tick) = rate.wait() {
             ticks.push(tick.deadline);
+            taken.store(tick.deadline, std::sync::atomic::Ordering::Release);
         }
         handle.join().unwrap();
-        // 5 ms sim steps up to 200 ms; 50 Hz deadlines on the 20 ms grid, the last at 200 ms, and
-        // then the stall ends the loop. A deadline that sim time had already passed when this
-        // thread got the CPU back is skipped, not delivered late (a loaded CI host skipped 100 ms).
-        assert!(ticks.len() >= 2 && ticks.last() == Some(&200_000_000), "{ticks:?}");
-        assert!(ticks.iter().all(|t| t % 20_000_000 == 0), "{ticks:?}");
-        assert!(ticks.windows(2).all(|w| w[1] > w[0]), "{ticks:?}");
+        // 5 ms sim steps up to 200 ms; 50 Hz deadlines every 20 ms from the first aligned one.
+        assert!(ticks.len() >= 9, "{ticks:?}");
+        assert!(ticks.windows(2).all(|w| w[1] - w[0] == 20_000_000), "{ticks:?}");
     }
 }
