@@ -249,14 +249,18 @@ fn the_relayed_robot_state_arrives_encrypted_at_200_hz() {
         publisher.publish(LowState::default());
         std::thread::sleep(Duration::from_millis(5));
     }
-    let (sent, mut got) = (400usize, 0);
-    for tick in 0..sent as u32 {
-        publisher.publish(LowState { seq: tick, ..Default::default() });
+    // The stream's samples are numbered from 1; warm-up samples (seq 0) still in flight when the
+    // first one arrived are not part of it.
+    let sent = 400u32;
+    let mut got = std::collections::BTreeSet::new();
+    let mut keep = |states: Vec<LowState>| got.extend(states.iter().map(|s| s.seq).filter(|&s| s > 0));
+    for seq in 1..=sent {
+        publisher.publish(LowState { seq, ..Default::default() });
         std::thread::sleep(Duration::from_millis(5));
-        got += sub.drain().len();
+        keep(sub.drain());
     }
     std::thread::sleep(Duration::from_millis(200));
-    got += sub.drain().len();
-    println!("{size}-byte states: {got} of {sent} arrived encrypted");
-    assert_eq!(got, sent, "encrypted states lost");
+    keep(sub.drain());
+    println!("{size}-byte states: {} of {sent} arrived encrypted", got.len());
+    assert_eq!(got, (1..=sent).collect(), "encrypted states lost");
 }
