@@ -1,10 +1,12 @@
 //! Chaos on the lockstep walking graph (launch_configs/sim_walk.yaml, whose arbiter and runner the
 //! launcher restarts on failure): the arbiter and the locomotion runner are killed (SIGKILL) or
 //! stopped and continued (SIGSTOP, SIGCONT) at seeded random moments while the robot stands and
-//! while it walks. After each fault the graph must recover the way the design says: a runner fault
-//! with the robot upright leaves it standing; losing the arbiter damps it (the bridge's watchdog),
-//! and the arbiter that comes back (restarted or continued) finishes the recovery and stands the
-//! robot up again on `stand`; the faulted node takes up its place (the next walk walks).
+//! while it walks, and stopped for longer than a DDS lease while it walks (the node exits once
+//! continued, and is restarted). After each fault the graph must recover the way the design says:
+//! a runner fault with the robot upright leaves it standing; losing the arbiter damps it (the
+//! bridge's watchdog), and the arbiter that comes back (restarted or continued) finishes the
+//! recovery and stands the robot up again on `stand`; the faulted node takes up its place (the next
+//! walk walks).
 //!
 //! `ABOT_CHAOS_ROUNDS` (default 1) repeats the whole set of faults with new moments: the long
 //! version for a benchmark run.
@@ -23,7 +25,10 @@ const WALL: Duration = Duration::from_secs(120);
 const ARBITER: &str = "behavior_arbiter";
 const RUNNER: &str = "perceptive_locomotion";
 
-#[derive(Debug, Clone, Copy)]
+/// A stop longer than a DDS lease (2.5 s).
+const LONG_STOP: Duration = Duration::from_millis(3000);
+
+#[derive(Debug, Clone, Copy, PartialEq)]
 enum Fault {
     Kill,
     /// Stopped for this long (wall time), then continued.
@@ -96,7 +101,8 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
     let rounds: u64 = std::env::var("ABOT_CHAOS_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
     let mut rng = StdRng::seed_from_u64(7);
     let (mut graph, mut obs) = start_standing(CONFIG);
-    let mut kills = [0usize; 2];
+    // Per node (runner, arbiter): the faults after which the launcher must restart it.
+    let mut ended = [0usize; 2];
     let mut outcomes = Vec::new();
     for round in 0..rounds {
         let mut cases = Vec::new();
@@ -106,6 +112,8 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
                     cases.push((node, fault, walking));
                 }
             }
+            // Stopped for longer than DDS survives: the node exits once continued, and is restarted.
+            cases.push((node, Fault::Stop(LONG_STOP), true));
         }
         // A seeded order, so faults meet the graph in every kind of aftermath.
         for k in (1..cases.len()).rev() {
@@ -125,7 +133,7 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
             match fault {
                 Fault::Kill => {
                     graph.kill_node(node);
-                    kills[usize::from(node == ARBITER)] += 1;
+                    ended[usize::from(node == ARBITER)] += 1;
                 }
                 Fault::Stop(pause) => {
                     graph.signal_node(node, libc::SIGSTOP);
@@ -136,6 +144,9 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
                         std::thread::sleep(Duration::from_millis(10));
                     }
                     graph.signal_node(node, libc::SIGCONT);
+                    if pause > abot_runtime::dds::LONGEST_PAUSE {
+                        ended[usize::from(node == ARBITER)] += 1;
+                    }
                 }
             }
             obs.wait_sim_time(obs.sim_time() + 3 * SEC, WALL);
@@ -161,7 +172,7 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
                 // Killed while walking: its output went stale, so the arbiter stood the robot. (A
                 // short stop in lockstep may not: the arbiter's bounded wait for the runner slows
                 // sim time down, and the runner can be back within the stale bound.)
-                if walking && matches!(fault, Fault::Kill) {
+                if walking && (matches!(fault, Fault::Kill) || fault == Fault::Stop(LONG_STOP)) {
                     assert!(states.iter().any(|s| s == "stand"), "{line}");
                 }
             } else {
@@ -174,13 +185,18 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
     }
     stand_again(&mut graph, &mut obs);
     walk(&mut graph, &mut obs, 2.0);
-    assert_eq!(graph.restarts_of(RUNNER), kills[0], "every killed runner restarted\n{}", graph.dump());
-    assert_eq!(graph.restarts_of(ARBITER), kills[1], "every killed arbiter restarted\n{}", graph.dump());
+    assert_eq!(graph.restarts_of(RUNNER), ended[0], "every killed or long-stopped runner restarted\n{}", graph.dump());
+    assert_eq!(
+        graph.restarts_of(ARBITER),
+        ended[1],
+        "every killed or long-stopped arbiter restarted\n{}",
+        graph.dump()
+    );
     println!(
         "{} faults, {} runner and {} arbiter restarts: the robot stood and walked again after each",
         outcomes.len(),
-        kills[0],
-        kills[1]
+        ended[0],
+        ended[1]
     );
     assert!(graph.stop(), "{}", graph.dump());
 }

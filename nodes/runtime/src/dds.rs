@@ -6,6 +6,9 @@
 
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use ros2_client::{Context, Node, NodeName, NodeOptions};
 use rustdds::{DomainParticipantBuilder, DomainParticipantSecurityConfigFiles};
@@ -16,6 +19,64 @@ use crate::RuntimeError;
 /// RustDDS announces itself by unicast only to participant indices 0..=11 on a host, so a graph on
 /// one host can hold at most this many DDS participants.
 pub const MAX_PARTICIPANTS_PER_HOST: usize = 12;
+
+/// How often RustDDS, as built here, announces each participant, and the lease it announces (five
+/// periods): a peer that hears nothing from a participant for a lease drops it
+/// (tools/patches/rustdds-0.15.1-short-lease.patch).
+pub const ANNOUNCE_PERIOD: Duration = Duration::from_millis(500);
+pub const PARTICIPANT_LEASE: Duration = Duration::from_millis(2500);
+
+/// The longest pause of this process (SIGSTOP, a frozen machine) its DDS is known to survive. A
+/// participant silent for a lease is dropped by its peers and drops them, and RustDDS 0.15 matches
+/// none of the endpoints of a participant heard from again after that: the node would go on deaf
+/// and mute. Its last announcement may be a period older than the pause; 200 ms more is margin.
+pub const LONGEST_PAUSE: Duration =
+    Duration::from_millis(PARTICIPANT_LEASE.as_millis() as u64 - ANNOUNCE_PERIOD.as_millis() as u64 - 200);
+
+/// Notices that this process did not run for longer than [`LONGEST_PAUSE`], from the monotonic
+/// clock (which runs on while a process is stopped), read by a thread that wakes often.
+#[derive(Debug, Clone)]
+pub struct PauseWatch {
+    last: Instant,
+    limit: Duration,
+}
+
+impl PauseWatch {
+    pub fn new(now: Instant, limit: Duration) -> PauseWatch {
+        PauseWatch { last: now, limit }
+    }
+
+    /// The pause since the last look, if it was longer than the limit.
+    pub fn look(&mut self, now: Instant) -> Option<Duration> {
+        let pause = now.saturating_duration_since(self.last);
+        self.last = now;
+        (pause > self.limit).then_some(pause)
+    }
+
+    /// Looks every 100 ms on a thread of its own until `stop`; a pause beyond the limit is
+    /// reported as DDS gone ([`crate::logging::dds_failure`]), so the node loop exits non-zero and
+    /// the launcher's restart policy brings the node back as a new participant, which its peers
+    /// match afresh.
+    pub fn follow(stop: Arc<AtomicBool>) -> std::io::Result<()> {
+        let mut watch = PauseWatch::new(Instant::now(), LONGEST_PAUSE);
+        std::thread::Builder::new().name("pause-watch".into()).spawn(move || {
+            while !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(100));
+                if let Some(pause) = watch.look(Instant::now()) {
+                    crate::logging::report_dds_failure(format!(
+                        "this process did not run for {:.1} s, longer than the {:.1} s its DDS survives (peers \
+                         drop a participant silent for its {:.1} s lease and RustDDS does not match it again)",
+                        pause.as_secs_f64(),
+                        LONGEST_PAUSE.as_secs_f64(),
+                        PARTICIPANT_LEASE.as_secs_f64()
+                    ));
+                    return;
+                }
+            }
+        })?;
+        Ok(())
+    }
+}
 
 /// Which networks DDS may use: from the launch config's `dds:` section.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -258,6 +319,22 @@ impl DomainLease {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pause_is_noticed_only_beyond_what_the_lease_survives() {
+        assert_eq!(LONGEST_PAUSE, Duration::from_millis(1800));
+        let start = Instant::now();
+        let mut watch = PauseWatch::new(start, LONGEST_PAUSE);
+        // Woken late under load, and the chaos test's stops of up to 1.5 s: no pause.
+        assert_eq!(watch.look(start + Duration::from_millis(300)), None);
+        assert_eq!(watch.look(start + Duration::from_millis(1800)), None);
+        // Stopped for 3 s: noticed once, measured from the last look.
+        let resumed = start + Duration::from_millis(4800);
+        assert_eq!(watch.look(resumed), Some(Duration::from_millis(3000)));
+        assert_eq!(watch.look(resumed + Duration::from_millis(100)), None);
+        // A clock read out of order is no pause.
+        assert_eq!(watch.look(resumed), None);
+    }
 
     #[test]
     fn an_enclave_is_an_absolute_name_of_plain_parts() {

@@ -171,6 +171,11 @@ impl Shell {
             watch_stop.store(true, Ordering::Relaxed);
             return Err(RuntimeError::Config(format!("spinner thread: {e}")));
         }
+        // A pause longer than DDS survives (SIGSTOP beyond the lease) ends the node, non-zero.
+        if let Err(e) = crate::dds::PauseWatch::follow(watch_stop.clone()) {
+            watch_stop.store(true, Ordering::Relaxed);
+            return Err(RuntimeError::Config(format!("pause-watch thread: {e}")));
+        }
         let shutdown = Arc::new(AtomicBool::new(false));
         for signal in [signal_hook_consts::SIGINT, signal_hook_consts::SIGTERM] {
             install_flag(signal, shutdown.clone());
