@@ -561,13 +561,23 @@ fn play_waits_until_the_robot_has_stopped_rocking_after_a_stand_from_a_fast_walk
 
 /// Tuning aid, not a check: `ABOT_STALE_SWEEP="vx vy wz"` walks from a stand at that velocity and
 /// stops the runner (SIGSTOP) 0.3..1.5 s in, printing the worst tilt of the stand that follows.
+/// `ABOT_STOP_S` is the stop's length (0.5 s), `ABOT_DRIVE_AFTER_S` how long `/cmd_vel` goes on
+/// after it (1 s), `ABOT_STALE_GRAPH` the graph (this file's lockstep one; `launch_configs/sim.yaml`
+/// for the real-time demo, where a stop goes stale as on the robot instead of slowing sim time
+/// down). Prints the arbiter's states after the stop with their times and tilts; a robot that fell
+/// is righted through `/sim/right` and the sweep goes on.
 #[test]
 #[ignore]
 fn stale_sweep() {
     let drive = std::env::var("ABOT_STALE_SWEEP").unwrap_or("0.4 0 0.2".into());
     let v: Vec<f64> = drive.split_whitespace().map(|x| x.parse().unwrap()).collect();
-    let (mut graph, mut obs) = abot_integration::graph::start_standing(CONFIG);
+    let config = std::env::var("ABOT_STALE_GRAPH").unwrap_or(CONFIG.into());
+    let realtime = config != CONFIG;
+    let (mut graph, mut obs) = abot_integration::graph::start_standing(&config);
     let state = |o: &Observer| o.states.last().map(|s| s.state.clone()).unwrap_or_default();
+    let stop_s: f64 = std::env::var("ABOT_STOP_S").map_or(0.5, |s| s.parse().unwrap());
+    let drive_after_s: f64 = std::env::var("ABOT_DRIVE_AFTER_S").map_or(1.0, |s| s.parse().unwrap());
+    let mut right = obs.publisher(abot_msgs::topics::SIM_RIGHT);
     for step in 0..13 {
         let delay = 0.3 + 0.1 * step as f64;
         let fresh = |o: &Observer| {
@@ -577,27 +587,46 @@ fn stale_sweep() {
         };
         assert!(obs.wait_until(Duration::from_secs(90), fresh), "{}", graph.dump());
         obs.command("walk", 0);
-        assert!(obs.wait_until(WALL, |o| state(o) == "locomotion"), "{:?}", obs.states.last());
+        assert!(
+            obs.wait_until(WALL, |o| state(o) == "locomotion"),
+            "{:?}",
+            obs.states.last().map(|s| (&s.state, &s.reason))
+        );
         let start = obs.sim_time();
         obs.drive(v[0], v[1], v[2], start + (delay * 1e9) as Nanos, WALL);
         graph.signal_node("perceptive_locomotion", libc::SIGSTOP);
-        let stopped = obs.sim_time();
+        let (stopped, seen, wall_at_stop) = (obs.sim_time(), obs.states.len(), std::time::SystemTime::now());
         let wall = std::time::Instant::now();
-        let stop_s: f64 = std::env::var("ABOT_STOP_S").map_or(0.5, |s| s.parse().unwrap());
         while wall.elapsed().as_secs_f64() < stop_s {
             obs.drive(v[0], v[1], v[2], obs.sim_time() + SEC / 20, WALL);
         }
         graph.signal_node("perceptive_locomotion", libc::SIGCONT);
-        obs.drive(v[0], v[1], v[2], obs.sim_time() + SEC, WALL);
+        obs.drive(v[0], v[1], v[2], obs.sim_time() + (drive_after_s * 1e9) as Nanos, WALL);
+        obs.wait_sim_time(obs.sim_time() + SEC, WALL);
         let after = since(&obs, stopped);
-        let mut path: Vec<String> = obs
-            .states
-            .iter()
-            .filter(|s| abot_runtime::time::from_ros_time(&s.header.stamp) >= stopped)
-            .map(|s| s.state.clone())
-            .collect();
-        path.dedup();
-        println!("stop {delay:.1} s in: worst tilt {:.1} deg, states {path:?}", worst_tilt(&after));
+        let worst = after.iter().max_by(|a, b| a.tilt_deg.total_cmp(&b.tilt_deg)).unwrap();
+        // States are stamped on the graph's clock: sim time in lockstep, wall time in real time
+        // (where sim time keeps to the wall).
+        let wall_ns = |t: std::time::SystemTime| t.duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as Nanos;
+        let offset = if realtime { wall_ns(wall_at_stop) - stopped } else { 0 };
+        let mut path: Vec<String> = Vec::new();
+        for s in &obs.states[seen..] {
+            if path.last().is_none_or(|p| p.split(' ').next() != Some(s.state.as_str())) {
+                let t = abot_runtime::time::from_ros_time(&s.header.stamp) - offset;
+                let tilt = obs.truth.iter().find(|g| g.time >= t).map_or(f64::NAN, |g| g.tilt_deg);
+                path.push(format!("{} {:+.2} s {tilt:.0} deg", s.state, (t - stopped) as f64 / 1e9));
+            }
+        }
+        println!(
+            "stop {delay:.1} s in: worst tilt {:.1} deg {:.2} s after the stop, states {path:?}",
+            worst.tilt_deg,
+            (worst.time - stopped) as f64 / 1e9
+        );
+        if obs.truth.last().unwrap().tilt_deg > 35.0 {
+            // Fallen: righted where it lies, as a person would (`abot soak` does the same).
+            right.publish(abot_msgs::std_msgs::msg::String { data: "stale_sweep".into() });
+            assert!(obs.wait_until(WALL, |o| o.truth.last().unwrap().tilt_deg < 10.0), "not righted");
+        }
         // Back to a settled stand.
         while state(&obs) != "stand" {
             if ["passive", "locomotion"].contains(&state(&obs).as_str()) {
