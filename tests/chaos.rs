@@ -13,7 +13,7 @@
 
 use std::time::Duration;
 
-use abot_integration::graph::{start_standing, GraphRun, Observer};
+use abot_integration::graph::{stand_again, start_standing, GraphRun, Observer};
 use abot_msgs::abot_msgs::msg::LowCmd;
 use abot_runtime::time::{from_ros_time, Nanos};
 use rand::rngs::StdRng;
@@ -51,26 +51,6 @@ fn latest_state_since(obs: &Observer, t: Nanos) -> Vec<String> {
         }
     }
     seen
-}
-
-/// Back to `stand` from wherever the last fault left the graph (passive after a recovery).
-fn stand_again(graph: &mut GraphRun, obs: &mut Observer) {
-    let stood = |o: &Observer| state(o) == "stand";
-    let deadline = std::time::Instant::now() + WALL;
-    while !stood(obs) {
-        assert!(std::time::Instant::now() < deadline, "never back to `stand` ({})\n{}", state(obs), graph.dump());
-        if ["passive", "locomotion"].contains(&state(obs).as_str()) {
-            let at = obs.sim_time() + 100_000_000;
-            obs.command("stand", at);
-            obs.wait_sim_time(at + 2_500_000_000, WALL);
-        } else {
-            obs.wait_sim_time(obs.sim_time() + SEC / 2, WALL);
-        }
-    }
-    // Settled: the stand blend is over.
-    obs.wait_sim_time(obs.sim_time() + SEC, WALL);
-    let last = *obs.truth.last().unwrap();
-    assert!(last.tilt_deg < 10.0 && last.position.z > 0.25, "not standing after recovery: {last:?}\n{}", graph.dump());
 }
 
 /// Walks on /cmd_vel until the arbiter forwards the runner and the robot has moved.
@@ -120,7 +100,7 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
             cases.swap(k, rng.random_range(0..=k));
         }
         for (node, fault, walking) in cases {
-            stand_again(&mut graph, &mut obs);
+            stand_again(&mut graph, &mut obs, WALL);
             // The faulted node must have taken up its place: the runner walks, the arbiter commands.
             let delay = rng.random_range(0.3..1.5);
             if walking {
@@ -183,7 +163,7 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
             outcomes.push(line);
         }
     }
-    stand_again(&mut graph, &mut obs);
+    stand_again(&mut graph, &mut obs, WALL);
     walk(&mut graph, &mut obs, 2.0);
     assert_eq!(graph.restarts_of(RUNNER), ended[0], "every killed or long-stopped runner restarted\n{}", graph.dump());
     assert_eq!(

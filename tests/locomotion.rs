@@ -627,17 +627,7 @@ fn stale_sweep() {
             right.publish(abot_msgs::std_msgs::msg::String { data: "stale_sweep".into() });
             assert!(obs.wait_until(WALL, |o| o.truth.last().unwrap().tilt_deg < 10.0), "not righted");
         }
-        // Back to a settled stand.
-        while state(&obs) != "stand" {
-            if ["passive", "locomotion"].contains(&state(&obs).as_str()) {
-                let at = obs.sim_time() + 100_000_000;
-                obs.command("stand", at);
-                obs.wait_sim_time(at + 2_500_000_000, WALL);
-            } else {
-                obs.wait_sim_time(obs.sim_time() + SEC / 2, WALL);
-            }
-        }
-        obs.wait_sim_time(obs.sim_time() + 2 * SEC, WALL);
+        abot_integration::graph::stand_again(&mut graph, &mut obs, WALL);
     }
     graph.stop();
 }

@@ -420,6 +420,28 @@ pub fn walk_on(mut graph: GraphRun, mut obs: Observer) -> (GraphRun, Observer) {
     (graph, obs)
 }
 
+/// Back to a settled `stand` from wherever a fault left the graph (`passive` after a recovery, or
+/// still walking): `stand` is sent again until the arbiter is there, then the blend settles. Fails
+/// unless the robot then stands upright (tilt under 10°, base above 0.25 m).
+pub fn stand_again(graph: &mut GraphRun, obs: &mut Observer, timeout: Duration) {
+    let state = |o: &Observer| o.states.last().map(|s| s.state.clone()).unwrap_or_default();
+    let deadline = Instant::now() + timeout;
+    while state(obs) != "stand" {
+        assert!(Instant::now() < deadline, "never back to `stand` ({})\n{}", state(obs), graph.dump());
+        if ["passive", "locomotion"].contains(&state(obs).as_str()) {
+            let at = obs.sim_time() + 100_000_000;
+            obs.command("stand", at);
+            obs.wait_sim_time(at + 2_500_000_000, timeout);
+        } else {
+            obs.wait_sim_time(obs.sim_time() + 500_000_000, timeout);
+        }
+    }
+    // Settled: the stand blend is over.
+    obs.wait_sim_time(obs.sim_time() + 1_000_000_000, timeout);
+    let last = *obs.truth.last().unwrap();
+    assert!(last.tilt_deg < 10.0 && last.position.z > 0.25, "not standing after recovery: {last:?}\n{}", graph.dump());
+}
+
 /// Sim time of one 5 ms motor tick, ns.
 pub const TICK: Nanos = 5_000_000;
 
