@@ -28,19 +28,26 @@ const RUNNER: &str = "perceptive_locomotion";
 /// A stop longer than a DDS lease (2.5 s).
 const LONG_STOP: Duration = Duration::from_millis(3000);
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy)]
 enum Fault {
     Kill,
     /// Stopped for this long (wall time), then continued.
     Stop(Duration),
 }
 
-fn is_damping(cmd: &LowCmd) -> bool {
-    cmd.motor_cmd.iter().all(|m| m.kp == 0.0 && m.kd > 0.0)
+impl Fault {
+    /// Whether the node is gone after it and the launcher must restart it: killed, or stopped for
+    /// longer than its DDS survives (it exits once continued).
+    fn ends_the_node(self) -> bool {
+        match self {
+            Fault::Kill => true,
+            Fault::Stop(pause) => pause > abot_runtime::dds::LONGEST_PAUSE,
+        }
+    }
 }
 
-fn state(obs: &Observer) -> String {
-    obs.states.last().map(|s| s.state.clone()).unwrap_or_default()
+fn is_damping(cmd: &LowCmd) -> bool {
+    cmd.motor_cmd.iter().all(|m| m.kp == 0.0 && m.kd > 0.0)
 }
 
 fn latest_state_since(obs: &Observer, t: Nanos) -> Vec<String> {
@@ -69,9 +76,9 @@ fn walk(graph: &mut GraphRun, obs: &mut Observer, seconds: f64) {
     obs.drive(0.4, 0.0, 0.0, start + (seconds * 1e9) as Nanos, WALL);
     let moved = (obs.truth.last().unwrap().position - x0).xy().norm();
     assert!(
-        state(obs) == "locomotion" && moved > 0.2,
+        obs.state() == "locomotion" && moved > 0.2,
         "did not walk: `{}`, {moved:.2} m\n{}",
-        state(obs),
+        obs.state(),
         graph.dump()
     );
 }
@@ -111,10 +118,7 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
             let at = obs.sim_time();
             let before = obs.lowcmds.last().map_or(0, |c| c.seq);
             match fault {
-                Fault::Kill => {
-                    graph.kill_node(node);
-                    ended[usize::from(node == ARBITER)] += 1;
-                }
+                Fault::Kill => graph.kill_node(node),
                 Fault::Stop(pause) => {
                     graph.signal_node(node, libc::SIGSTOP);
                     // The rest of the graph runs on meanwhile (lockstep waits are bounded).
@@ -124,10 +128,10 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
                         std::thread::sleep(Duration::from_millis(10));
                     }
                     graph.signal_node(node, libc::SIGCONT);
-                    if pause > abot_runtime::dds::LONGEST_PAUSE {
-                        ended[usize::from(node == ARBITER)] += 1;
-                    }
                 }
+            }
+            if fault.ends_the_node() {
+                ended[usize::from(node == ARBITER)] += 1;
             }
             obs.wait_sim_time(obs.sim_time() + 3 * SEC, WALL);
             if node == ARBITER {
@@ -149,10 +153,11 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
                 // Only the runner failed: an upright robot stands, and never goes down.
                 assert!(!damped && worst < 25.0, "{line}\n{}", graph.dump());
                 assert!(!states.iter().any(|s| s.starts_with("recovery") || s == "passive"), "{line}");
-                // Killed while walking: its output went stale, so the arbiter stood the robot. (A
-                // short stop in lockstep may not: the arbiter's bounded wait for the runner slows
-                // sim time down, and the runner can be back within the stale bound.)
-                if walking && (matches!(fault, Fault::Kill) || fault == Fault::Stop(LONG_STOP)) {
+                // Killed (or stopped beyond its lease) while walking: its output went stale, so the
+                // arbiter stood the robot. (A short stop in lockstep may not: the arbiter's bounded
+                // wait for the runner slows sim time down, and the runner can be back within the
+                // stale bound.)
+                if walking && fault.ends_the_node() {
                     assert!(states.iter().any(|s| s == "stand"), "{line}");
                 }
             } else {

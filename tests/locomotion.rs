@@ -574,7 +574,6 @@ fn stale_sweep() {
     let config = std::env::var("ABOT_STALE_GRAPH").unwrap_or(CONFIG.into());
     let realtime = config != CONFIG;
     let (mut graph, mut obs) = abot_integration::graph::start_standing(&config);
-    let state = |o: &Observer| o.states.last().map(|s| s.state.clone()).unwrap_or_default();
     let stop_s: f64 = std::env::var("ABOT_STOP_S").map_or(0.5, |s| s.parse().unwrap());
     let drive_after_s: f64 = std::env::var("ABOT_DRIVE_AFTER_S").map_or(1.0, |s| s.parse().unwrap());
     let mut right = obs.publisher(abot_msgs::topics::SIM_RIGHT);
@@ -588,7 +587,7 @@ fn stale_sweep() {
         assert!(obs.wait_until(Duration::from_secs(90), fresh), "{}", graph.dump());
         obs.command("walk", 0);
         assert!(
-            obs.wait_until(WALL, |o| state(o) == "locomotion"),
+            obs.wait_until(WALL, |o| o.state() == "locomotion"),
             "{:?}",
             obs.states.last().map(|s| (&s.state, &s.reason))
         );

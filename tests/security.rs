@@ -103,7 +103,7 @@ fn walk_under_attack(graph: &mut GraphRun, obs: &mut Observer, stranger: &mut St
     let window: Vec<Truth> = obs.truth.iter().filter(|t| t.time >= start + 2 * SEC).copied().collect();
     let vx = mean(window.iter().map(|t| t.velocity_body.x));
     let yaw_rate = mean(window.iter().map(|t| t.yaw_rate));
-    let state = obs.states.last().map(|s| s.state.clone()).unwrap_or_default();
+    let state = obs.state().to_string();
     let status = obs.status.clone().expect("bridge status");
     println!(
         "{who}: the robot walked at {vx:.3} m/s, yaw rate {yaw_rate:.3} rad/s, state `{state}`, bridge estop {}; \

@@ -373,6 +373,11 @@ impl Observer {
 
     /// The newest behavior state answering `skill`.
     /// The first `/behavior/state` in `state` stamped at or after `t`.
+    /// The arbiter's newest reported state (empty before its first report).
+    pub fn state(&self) -> &str {
+        self.states.last().map_or("", |s| s.state.as_str())
+    }
+
     pub fn state_since(&self, t: Nanos, state: &str) -> Option<&BehaviorState> {
         self.states.iter().find(|s| abot_runtime::time::from_ros_time(&s.header.stamp) >= t && s.state == state)
     }
@@ -424,11 +429,10 @@ pub fn walk_on(mut graph: GraphRun, mut obs: Observer) -> (GraphRun, Observer) {
 /// still walking): `stand` is sent again until the arbiter is there, then the blend settles. Fails
 /// unless the robot then stands upright (tilt under 10°, base above 0.25 m).
 pub fn stand_again(graph: &mut GraphRun, obs: &mut Observer, timeout: Duration) {
-    let state = |o: &Observer| o.states.last().map(|s| s.state.clone()).unwrap_or_default();
     let deadline = Instant::now() + timeout;
-    while state(obs) != "stand" {
-        assert!(Instant::now() < deadline, "never back to `stand` ({})\n{}", state(obs), graph.dump());
-        if ["passive", "locomotion"].contains(&state(obs).as_str()) {
+    while obs.state() != "stand" {
+        assert!(Instant::now() < deadline, "never back to `stand` ({})\n{}", obs.state(), graph.dump());
+        if ["passive", "locomotion"].contains(&obs.state()) {
             let at = obs.sim_time() + 100_000_000;
             obs.command("stand", at);
             obs.wait_sim_time(at + 2_500_000_000, timeout);

@@ -31,7 +31,7 @@ pub const PARTICIPANT_LEASE: Duration = Duration::from_millis(2500);
 /// none of the endpoints of a participant heard from again after that: the node would go on deaf
 /// and mute. Its last announcement may be a period older than the pause; 200 ms more is margin.
 pub const LONGEST_PAUSE: Duration =
-    Duration::from_millis(PARTICIPANT_LEASE.as_millis() as u64 - ANNOUNCE_PERIOD.as_millis() as u64 - 200);
+    PARTICIPANT_LEASE.saturating_sub(ANNOUNCE_PERIOD).saturating_sub(Duration::from_millis(200));
 
 /// Notices that this process did not run for longer than [`LONGEST_PAUSE`], from the monotonic
 /// clock (which runs on while a process is stopped), read by a thread that wakes often.
