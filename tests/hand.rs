@@ -292,6 +292,9 @@ fn a_hard_yank_of_the_paw_does_not_make_the_robot_fall() {
     let person = serde_json::json!({"pull_n": 150.0, "pull_after_s": 0.5, "pull_s": 0.6, "pull_m": 0.2});
     let mut run = run_handshake(&config_with_person([1.5, -0.15, 0.3], person));
     assert!(run.finished, "{}", run.graph.dump());
+    // Watched on for 2 s after the handshake ended: the robot must have come to rest standing.
+    let end = run.obs.sim_time() + 2 * SEC;
+    assert!(run.obs.wait_until(WALL, |o| o.sim_time() >= end), "the sim stopped\n{}", run.graph.dump());
     let tilt = run.worst_tilt();
     let last = run.obs.truth.last().copied().unwrap();
     // The yank moved the hand (and the paw on it) away from where it was held out.
@@ -311,6 +314,8 @@ fn a_hard_yank_of_the_paw_does_not_make_the_robot_fall() {
     assert!(dragged > 0.05, "the pull did not happen: {:.0} mm", dragged * 1e3);
     assert!(last.position.z > 0.25, "not standing afterwards");
     assert!(run.path.iter().any(|p| p.starts_with("tracking")), "never reached");
+    // Neither the tilt guard of `tracking` (35 deg: damping, down) nor any other fault.
+    assert!(!run.path.iter().any(|p| p.contains("fault")), "{:?}", run.path);
     assert!(tilt < abot_metrics::FALL_TILT_DEG, "tipped to {tilt:.1} deg");
     assert!(run.graph.stop(), "{}", run.graph.dump());
 }

@@ -55,6 +55,11 @@ pub struct HandshakeConfig {
     pub engage_s: f64,
     pub quiet_s: f64,
     pub warmup_s: f64,
+    /// Reaching or holding, the base tipped beyond this (deg): the person is pulling the robot off
+    /// balance through the paw. It stands at once: the paw comes down out of the hand (which can
+    /// only push it), back onto the ground, well before the state's tilt guard would damp a robot
+    /// on three legs.
+    pub yield_tilt_deg: f64,
     /// The whole handshake, command to standing again, at most, s.
     pub timeout_s: f64,
 }
@@ -82,6 +87,9 @@ impl Default for HandshakeConfig {
             engage_s: 0.2,
             quiet_s: 1.0,
             warmup_s: 0.5,
+            // A handshake's own worst is 10.2 deg, while walking up (tests/hand.rs); a 150 N yank
+            // went on to 36.8 deg in the hold, past the 35 deg guard of `tracking`.
+            yield_tilt_deg: 15.0,
             timeout_s: 60.0,
         }
     }
@@ -108,6 +116,7 @@ impl HandshakeConfig {
             ("engage_s", self.engage_s),
             ("quiet_s", self.quiet_s),
             ("warmup_s", self.warmup_s),
+            ("yield_tilt_deg", self.yield_tilt_deg),
             ("timeout_s", self.timeout_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -399,6 +408,12 @@ impl ArbiterCore {
         let c = self.config.handshake;
         let t = (now - shake.start) as f64 / 1e9;
         let stand = Some(spec.stand.clone());
+        if let Some(tilt) = self.imu_orientation().map(|o| abot_robot::tilt_deg(&o)).filter(|t| *t > c.yield_tilt_deg) {
+            let why =
+                format!("handshake: pulled off balance (tilt {tilt:.1} deg beyond {} deg), standing", c.yield_tilt_deg);
+            self.end_handshake(stand, now, why);
+            return;
+        }
         // Withdrawing is seen during the reach; in the hold the paw hides the hand from the cameras
         // and letting go is the stimulus's to tell.
         if !shake.engaged && self.hand_lost(now) && t < shake.hold.0 && !self.paw_covers_hand(&shake) {

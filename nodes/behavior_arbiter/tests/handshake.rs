@@ -145,6 +145,55 @@ fn the_handshake_approaches_reaches_holds_softly_shakes_and_stands_again() {
     assert!(!a.handshaking());
 }
 
+/// The person yanks the taken paw and tips the robot back: at the yield tilt (15 deg) it stands, the
+/// paw down out of the hand, long before `tracking`'s 35 deg guard would damp it on three legs; a
+/// smaller sway (12 deg) holds on.
+#[test]
+fn a_robot_pulled_off_balance_in_the_hold_stands_before_its_tilt_guard() {
+    let (mut a, t0) = standing();
+    let (mut t, request) = approached(&mut a, t0);
+    a.on_reference(reference_for(&request)).unwrap();
+    let world = World { dq: vec![0.0; 12], hand: Some([request.position.x, request.position.y, request.position.z]) };
+    t += TICK;
+    tick(&mut a, t, &world);
+    assert_eq!(a.state(), "tracking");
+    let start = t;
+    let tilted = |a: &mut ArbiterCore, t: Nanos, pitch_deg: f64| {
+        let mut state = standing_state(t, &world.dq);
+        let q = nalgebra::UnitQuaternion::from_euler_angles(0.0, -pitch_deg.to_radians(), 0.0);
+        (state.imu_orientation.w, state.imu_orientation.x, state.imu_orientation.y, state.imu_orientation.z) =
+            (q.w, q.i, q.j, q.k);
+        a.on_lowstate(state, t);
+        for r in ["locomotion", "tracking"] {
+            a.on_runner_targets(r, runner_targets(t), t).unwrap();
+        }
+        a.on_hand_target(hand_target(world.hand), t).unwrap();
+        a.step(t)
+    };
+    // Into the hold (from 2 s), swaying 12 deg: held.
+    while t < start + 2300 * MS {
+        t += TICK;
+        tilted(&mut a, t, 12.0);
+    }
+    assert_eq!(a.state(), "tracking", "{}", a.behavior_state(t).reason);
+    assert!(a.handshaking());
+    // Tipped back a little further each tick: standing at the first tick beyond 15 deg.
+    let mut pitch = 12.0;
+    while a.state() == "tracking" {
+        t += TICK;
+        pitch += 0.5;
+        let out = tilted(&mut a, t, pitch);
+        assert!(pitch < 16.0, "still tracking at {pitch} deg");
+        if a.state() == "stand" {
+            assert!(out.targets.is_some(), "standing targets at once");
+        }
+    }
+    let reason = a.behavior_state(t).reason;
+    assert_eq!(a.state(), "stand", "{reason}");
+    assert!(reason.contains("pulled off balance") && !reason.contains("fault"), "{reason}");
+    assert!(!a.handshaking());
+}
+
 #[test]
 fn a_hand_lost_during_the_approach_stops_and_stands() {
     let (mut a, mut t) = standing();
