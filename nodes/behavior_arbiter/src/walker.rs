@@ -126,9 +126,19 @@ impl ArbiterCore {
         (ms * 1e6) as Nanos
     }
 
-    /// Whether `state` may be entered now: its `enter_near` pose, and a live runner.
+    /// Whether `state` may be entered now: robot state not gone stale (for anything that moves the
+    /// joints: a move or a hold would run its clock blind and report done), its `enter_near` pose,
+    /// and a live runner. Before the first robot state a move waits for it (see `step`).
     pub(crate) fn entry_guard(&self, state: &str, now: Nanos) -> Result<(), String> {
         let spec = &self.graph.states[state];
+        let damping = spec.behavior().ok() == Some(Behavior::Damping);
+        if !damping && self.latest.is_some() && !self.state_fresh(now) {
+            return Err(format!(
+                "`{state}` needs fresh robot state: the newest is {} ms old (at most {} ms)",
+                (now - self.latest_received) / 1_000_000,
+                self.config.state_stale_after / 1_000_000
+            ));
+        }
         if let Some(near) = &spec.enter_near {
             let fresh = self.latest.is_some() && self.state_fresh(now);
             let Some(q) = self.measured_q().filter(|_| fresh) else {

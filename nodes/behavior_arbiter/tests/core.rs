@@ -226,6 +226,33 @@ fn a_move_commanded_before_any_robot_state_starts_when_the_state_arrives() {
     assert_eq!(a.state(), "stand_up");
 }
 
+/// The robot state went stale (the bridge or the sim paused): a move is refused, naming why, rather
+/// than accepted and run on its clock alone to `done`; damping is still accepted; a state arriving
+/// again makes the move acceptable again.
+#[test]
+fn a_move_is_refused_once_the_robot_state_has_gone_stale() {
+    let mut a = arbiter();
+    run(&mut a, 0, 500 * MS);
+    a.on_command(command("stand", 1000 * MS));
+    let out = a.step(1000 * MS);
+    assert!(out.targets.is_none());
+    let (skill, accepted, reason) = out.answer.unwrap();
+    assert_eq!((skill.as_str(), accepted), ("stand", false), "{reason}");
+    assert!(reason.contains("needs fresh robot state") && reason.contains("500 ms old"), "{reason}");
+    assert_eq!(a.state(), "passive");
+    // Three seconds on, still nothing: no `stand_up` clock ran out into `stand`.
+    for k in 51..200 {
+        a.step(k * 20 * MS);
+    }
+    assert_eq!(a.state(), "passive");
+    a.on_command(command("damp", 4000 * MS));
+    assert!(a.step(4000 * MS).answer.unwrap().1, "damping needs no robot state");
+    run(&mut a, 4020 * MS, 4100 * MS);
+    a.on_command(command("stand", 4120 * MS));
+    run(&mut a, 4120 * MS, 4140 * MS);
+    assert_eq!(a.state(), "stand_up", "{}", a.behavior_state(4140 * MS).reason);
+}
+
 // ---- Runner states, blending, safety gating and goals, on the shipped graph ----
 
 use abot_msgs::abot_msgs::msg::JointTargets;
