@@ -391,22 +391,27 @@ pub fn consecutive(n: usize, out: Option<PathBuf>) -> Result<ExitCode> {
     let mut skills = Publisher::<BehaviorCommand>::new(node, topics::BEHAVIOR_COMMAND.name, qos::ros_default())?;
     let mut graph = domain.launch(&config, &dir)?;
     let started = Instant::now();
-    let result = (|| -> Result<Vec<(f64, f64, String, bool)>> {
+    // Per handshake: (asked at, ended at, how it ended, a fall meanwhile; s), and where the robot
+    // stood when it ended (x, y, yaw in the world: m, deg; ground truth, for the CSV).
+    type Done = ((f64, f64, String, bool), [f64; 3]);
+    let result = (|| -> Result<Vec<Done>> {
         crate::eval::start_script(
             &mut graph,
             &mut states,
             &mut skills,
             [skill_at("stand", STAND_AT), skill_at("handshake", SHAKE_AT)],
         )?;
-        // Per handshake: (asked at, ended at, how it ended, a fall meanwhile), s.
         let mut done = Vec::new();
-        let (mut asked, mut now, mut fell) = (SHAKE_AT, 0, false);
+        let (mut asked, mut now, mut fell, mut pose) = (SHAKE_AT, 0, false, [f64::NAN; 3]);
         let mut last_progress = Instant::now();
         let mut last_reason = String::new();
         while done.len() < n {
             for odom in truth.drain() {
                 now = from_ros_time(&odom.header.stamp);
                 fell |= now > SHAKE_AT && abot_metrics::is_fall(&abot_metrics::GroundTruth::from_odometry(&odom));
+                if let Some(p) = abot_robot::pose_of(&odom) {
+                    pose = [p.translation.x, p.translation.y, p.rotation.euler_angles().2.to_degrees()];
+                }
                 last_progress = Instant::now();
             }
             for s in states.drain() {
@@ -414,7 +419,7 @@ pub fn consecutive(n: usize, out: Option<PathBuf>) -> Result<ExitCode> {
                 fell |= s.state.starts_with("recovery") || s.state == "fall";
                 last_reason.clone_from(&s.reason);
                 if t > asked && handshake_over(&s) {
-                    done.push((asked as f64 / 1e9, t as f64 / 1e9, s.reason.clone(), fell));
+                    done.push(((asked as f64 / 1e9, t as f64 / 1e9, s.reason.clone(), fell), pose));
                     progress(done.len(), n, "handshakes in a row");
                     // The next one once the hand is out again.
                     asked = t + ((1.5 + REOFFER_S + 1.0) * 1e9) as Nanos;
@@ -422,16 +427,12 @@ pub fn consecutive(n: usize, out: Option<PathBuf>) -> Result<ExitCode> {
                 }
             }
             if fell {
-                done.push((asked as f64 / 1e9, now as f64 / 1e9, format!("a fall: {last_reason}"), true));
+                done.push(((asked as f64 / 1e9, now as f64 / 1e9, format!("a fall: {last_reason}"), true), pose));
                 break;
             }
             if now > asked + TRIAL {
-                done.push((
-                    asked as f64 / 1e9,
-                    now as f64 / 1e9,
-                    format!("not over after {} s: {last_reason}", TRIAL / SEC),
-                    false,
-                ));
+                let why = format!("not over after {} s: {last_reason}", TRIAL / SEC);
+                done.push(((asked as f64 / 1e9, now as f64 / 1e9, why, false), pose));
                 break;
             }
             if last_progress.elapsed() > Duration::from_secs(30) {
@@ -442,15 +443,15 @@ pub fn consecutive(n: usize, out: Option<PathBuf>) -> Result<ExitCode> {
         Ok(done)
     })();
     crate::eval::stop_graph(&mut graph);
-    let done = result?;
+    let (done, poses): (Vec<_>, Vec<_>) = result?.into_iter().unzip();
     let completed = done.iter().take_while(|(_, _, reason, fell)| !fell && reason.contains("let go")).count();
     let falls = done.iter().filter(|d| d.3).count();
     let durations: Vec<f64> = done.iter().map(|(a, b, _, _)| b - a).collect();
     let Spread { mean, median, p90, .. } = spread(&durations);
     let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("consecutive.csv"))?);
-    writeln!(csv, "handshake,asked_s,ended_s,fell,outcome")?;
-    for (k, (a, b, reason, fell)) in done.iter().enumerate() {
-        writeln!(csv, "{k},{a:.2},{b:.2},{fell},\"{}\"", reason.replace('"', "'"))?;
+    writeln!(csv, "handshake,asked_s,ended_s,fell,x_m,y_m,yaw_deg,outcome")?;
+    for (k, ((a, b, reason, fell), [x, y, yaw])) in done.iter().zip(&poses).enumerate() {
+        writeln!(csv, "{k},{a:.2},{b:.2},{fell},{x:.3},{y:.3},{yaw:.1},\"{}\"", reason.replace('"', "'"))?;
     }
     csv.flush()?;
     println!();

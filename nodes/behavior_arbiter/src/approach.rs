@@ -77,14 +77,14 @@ pub struct Goal {
 }
 
 /// Planar base pose (x, y, yaw) from odometry.
-fn base_pose(odometry: &Odometry) -> (Vector2<f64>, f64) {
+pub(crate) fn base_pose(odometry: &Odometry) -> (Vector2<f64>, f64) {
     let p = &odometry.pose.pose.position;
     let o = &odometry.pose.pose.orientation;
     let (_, _, yaw) = UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)).euler_angles();
     (Vector2::new(p.x, p.y), yaw)
 }
 
-fn rotate(v: Vector2<f64>, angle: f64) -> Vector2<f64> {
+pub(crate) fn rotate(v: Vector2<f64>, angle: f64) -> Vector2<f64> {
     let (s, c) = angle.sin_cos();
     Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y)
 }

@@ -40,6 +40,18 @@ pub struct HandshakeConfig {
     pub hand_fresh_ms: f64,
     /// No hand for this long: lost (approach: stop and stand; reach or hold: return), s.
     pub lost_s: f64,
+    /// A handshake commanded with the hand (in view, or last seen) nearer than `standoff_m` plus
+    /// this: the robot stands too close for its cameras to place the hand (at the standoff the
+    /// front camera sees 2 of the palm's 5 landmarks), so it steps back first, m.
+    pub step_back_margin_m: f64,
+    /// Stepping back: at this speed (m/s), for at most this long (s); then lost as above.
+    pub step_back_speed: f64,
+    pub step_back_s: f64,
+    /// A hand offered within this of the last one reached for (in the odometry frame) is the same
+    /// person's: the approach turns the robot to the heading it had then, within
+    /// `heading_tolerance_deg` (m, deg).
+    pub same_hand_m: f64,
+    pub heading_tolerance_deg: f64,
     /// While the active paw is this close to where the hand was last seen, the hand not being seen
     /// is the paw hiding it from the cameras, not the person withdrawing, m.
     pub occlusion_radius_m: f64,
@@ -80,6 +92,13 @@ impl Default for HandshakeConfig {
             reference_timeout_s: 3.0,
             hand_fresh_ms: 300.0,
             lost_s: 0.5,
+            step_back_margin_m: 0.15,
+            // 0.3 m back at most: the hand 0.72 m ahead, as far from the front camera as the nearest
+            // hand a first approach starts from (1.0 m ahead of the base, less the 0.30 m nose).
+            step_back_speed: 0.15,
+            step_back_s: 2.0,
+            same_hand_m: 0.3,
+            heading_tolerance_deg: 3.0,
             occlusion_radius_m: 0.15,
             support_kp: 8.0,
             stimulus_threshold: 0.5,
@@ -109,6 +128,11 @@ impl HandshakeConfig {
             ("reference_timeout_s", self.reference_timeout_s),
             ("hand_fresh_ms", self.hand_fresh_ms),
             ("lost_s", self.lost_s),
+            ("step_back_margin_m", self.step_back_margin_m),
+            ("step_back_speed", self.step_back_speed),
+            ("step_back_s", self.step_back_s),
+            ("same_hand_m", self.same_hand_m),
+            ("heading_tolerance_deg", self.heading_tolerance_deg),
             ("occlusion_radius_m", self.occlusion_radius_m),
             ("support_kp", self.support_kp),
             ("stimulus_threshold", self.stimulus_threshold),
@@ -177,6 +201,18 @@ pub(crate) struct Handshake {
     started: Nanos,
     /// The paw's side: +1 left, −1 right (from the hand when first seen).
     side: Option<f64>,
+    /// The approach's step back (to see a hand too close for the cameras).
+    step_back: StepBack,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum StepBack {
+    /// Not decided yet: the approach has not ticked.
+    NotYet,
+    /// Walking backwards since then.
+    Since(Nanos),
+    /// Not needed, or over.
+    Done,
 }
 
 /// The newest `/hand/target`, when it arrived, and when and where (base frame) a valid one was
@@ -187,6 +223,19 @@ pub(crate) struct HandFeed {
     received: Nanos,
     seen: Option<Nanos>,
     last_seen_at: Option<nalgebra::Vector3<f64>>,
+    facing: Option<Facing>,
+}
+
+/// Where the last hand reached for was, and the robot's heading when the reach began (odometry
+/// frame): a person offering a hand again at the same place stands where they stood, and is met
+/// facing the same way. Without it every approach leaves the heading to the gait's drift and the
+/// approach law, which only puts the hand ahead: in 50 handshakes in a row the robot walked around
+/// the hand, turning 1-2 deg a handshake, and from about 20 deg off the person no longer took the
+/// paw (`abot eval handshake --consecutive 50`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Facing {
+    hand: Vector2<f64>,
+    yaw: f64,
 }
 
 impl ArbiterCore {
@@ -211,7 +260,8 @@ impl ArbiterCore {
     }
 
     pub(crate) fn start_handshake(&mut self, now: Nanos) {
-        self.handshake = Some(Handshake { phase: Phase::Approach, started: now, side: None });
+        self.handshake =
+            Some(Handshake { phase: Phase::Approach, started: now, side: None, step_back: StepBack::NotYet });
         self.reason = "handshake: approaching the hand".into();
     }
 
@@ -274,6 +324,9 @@ impl ArbiterCore {
         }
         match h.phase {
             Phase::Approach => {
+                if let Some(u) = self.step_back(&h, now) {
+                    return (Some(u), None);
+                }
                 if self.hand_lost(now) {
                     self.end_handshake(stand, now, "handshake: hand lost during the approach, standing".into());
                     return (Some(Twist::default()), None);
@@ -285,9 +338,19 @@ impl ArbiterCore {
                 if let Some(live) = &mut self.handshake {
                     live.side = Some(side);
                 }
-                // The law on the point beside the hand where the paw should end up.
+                // The law on the point beside the hand where the paw should end up; facing the
+                // person as the last time for the same hand.
                 let aim = Vector2::new(hand.x, hand.y - side * c.lateral_offset_m);
-                match approach_command(aim, &c.approach()) {
+                let mut u = approach_command(aim, &c.approach());
+                if let Some(e) = self.heading_error(Some(hand)) {
+                    if u.is_none() && e.abs() > c.heading_tolerance_deg.to_radians() {
+                        u = Some(Twist::default());
+                    }
+                    if let Some(u) = &mut u {
+                        u.angular.z = (c.approach().k_yaw * e).clamp(-c.max_yaw_rate, c.max_yaw_rate);
+                    }
+                }
+                match u {
                     Some(u) => (Some(u), None),
                     None => {
                         self.enter(&spec.stand, now, "handshake: at the hand, standing".into());
@@ -346,6 +409,86 @@ impl ArbiterCore {
         }
     }
 
+    /// The approach's step back: a handshake commanded with the hand (in view, or last seen) within
+    /// the standoff plus `step_back_margin_m` starts by walking backwards, until the hand is in view
+    /// beyond that distance, for `step_back_s` at most: at the standoff the cameras see too little
+    /// of the hand to place it (or nothing: then the handshake ends after the step back, standing).
+    /// None when there is nothing to step back for: the hand farther away, or never seen.
+    fn step_back(&mut self, h: &Handshake, now: Nanos) -> Option<Twist> {
+        let c = self.config.handshake;
+        let far_enough = c.standoff_m + c.step_back_margin_m;
+        let in_view = self.fresh_hand(now).map(|t| t.position.x);
+        let since = match h.step_back {
+            StepBack::Done => return None,
+            StepBack::Since(since) => since,
+            StepBack::NotYet => {
+                let near = in_view.or(self.hand.last_seen_at.map(|p| p.x)).is_some_and(|x| x < far_enough);
+                if !near {
+                    self.set_step_back(StepBack::Done);
+                    return None;
+                }
+                self.reason = "handshake: too close to see the hand well, stepping back".into();
+                self.changed = true;
+                self.set_step_back(StepBack::Since(now));
+                now
+            }
+        };
+        let over = (now - since) as f64 > c.step_back_s * 1e9;
+        match in_view {
+            Some(x) if x >= far_enough || over => {
+                self.set_step_back(StepBack::Done);
+                None
+            }
+            None if over => {
+                let why = format!(
+                    "handshake: stepped back {:.2} m and the hand is still not in view, standing",
+                    c.step_back_speed * c.step_back_s
+                );
+                self.end_handshake(Some(self.graph.interaction.as_ref()?.stand.clone()), now, why);
+                Some(Twist::default())
+            }
+            _ => {
+                // Straight back, turning to the remembered heading on the way.
+                let mut u = Twist::default();
+                u.linear.x = -c.step_back_speed;
+                if let Some(e) = self.heading_error(None) {
+                    u.angular.z = (c.approach().k_yaw * e).clamp(-c.max_yaw_rate, c.max_yaw_rate);
+                }
+                Some(u)
+            }
+        }
+    }
+
+    /// The remembered heading less the robot's (odometry; rad, wrapped), when there is one for this
+    /// hand (`hand` in the base frame; None: the hand last reached for, out of view).
+    fn heading_error(&self, hand: Option<Vector2<f64>>) -> Option<f64> {
+        let (facing, odometry) = (self.hand.facing?, self.odometry.as_ref()?);
+        let (position, yaw) = crate::approach::base_pose(odometry);
+        if let Some(hand) = hand {
+            let at = position + crate::approach::rotate(hand, yaw);
+            if (at - facing.hand).norm() > self.config.handshake.same_hand_m {
+                return None;
+            }
+        }
+        let e = facing.yaw - yaw;
+        Some((e + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI)
+    }
+
+    /// Remembers where the hand reached for is and, for a new hand, the robot's heading now.
+    fn remember_facing(&mut self) {
+        let (Some(odometry), Some(hand)) = (self.odometry.as_ref(), self.hand.last_seen_at) else { return };
+        let (position, yaw) = crate::approach::base_pose(odometry);
+        let at = position + crate::approach::rotate(hand.xy(), yaw);
+        let same = self.hand.facing.filter(|f| (f.hand - at).norm() <= self.config.handshake.same_hand_m);
+        self.hand.facing = Some(Facing { hand: at, yaw: same.map_or(yaw, |f| f.yaw) });
+    }
+
+    fn set_step_back(&mut self, step: StepBack) {
+        if let Some(h) = &mut self.handshake {
+            h.step_back = step;
+        }
+    }
+
     fn set_phase(&mut self, phase: Phase) {
         if let Some(h) = &mut self.handshake {
             h.phase = phase;
@@ -365,6 +508,7 @@ impl ArbiterCore {
             return;
         }
         let name = reference.name.clone();
+        self.remember_facing();
         self.enter(&spec.track, now, format!("handshake: reaching with `{name}`"));
         self.requested_motion = Some(name);
         self.motion_request = Some(reference);

@@ -194,6 +194,104 @@ fn a_robot_pulled_off_balance_in_the_hold_stands_before_its_tilt_guard() {
     assert!(!a.handshaking());
 }
 
+fn odometry(x: f64, y: f64, yaw: f64) -> abot_msgs::nav_msgs::msg::Odometry {
+    let mut o = abot_msgs::nav_msgs::msg::Odometry::default();
+    o.header.frame_id = "odom".into();
+    (o.pose.pose.position.x, o.pose.pose.position.y) = (x, y);
+    let q = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+    (o.pose.pose.orientation.w, o.pose.pose.orientation.x, o.pose.pose.orientation.y, o.pose.pose.orientation.z) =
+        (q.w, q.i, q.j, q.k);
+    o
+}
+
+/// The hand in the base frame of a robot at (x, y, yaw) in the odometry frame, from where it is
+/// in that frame.
+fn seen_from(hand: [f64; 2], z: f64, (x, y, yaw): (f64, f64, f64)) -> [f64; 3] {
+    let (dx, dy) = (hand[0] - x, hand[1] - y);
+    let (s, c) = yaw.sin_cos();
+    [c * dx + s * dy, -s * dx + c * dy, z]
+}
+
+/// The same person offers the hand again where it was: the robot, standing where the last
+/// handshake left it (too close for the cameras), steps back first, turning to the heading it had
+/// at the last reach, and walks up facing that way (not walking around the hand as the approach
+/// law alone would); a hand elsewhere is approached by the law alone.
+#[test]
+fn a_hand_offered_again_is_met_from_a_step_back_facing_the_same_way() {
+    let (mut a, t0) = standing();
+    a.on_odometry(odometry(0.0, 0.0, 0.0));
+    let (mut t, request) = approached(&mut a, t0);
+    a.on_reference(reference_for(&request)).unwrap();
+    let hand = [request.position.x, request.position.y];
+    let world = World { dq: vec![0.0; 12], hand: Some([hand[0], hand[1], request.position.z]) };
+    t += TICK;
+    tick(&mut a, t, &world);
+    assert_eq!(a.state(), "tracking");
+    // Interrupted (any command ends it); standing again.
+    command(&mut a, "stand", t);
+    for _ in 0..100 {
+        t += TICK;
+        tick(&mut a, t, &world);
+    }
+    assert_eq!(a.state(), "stand");
+    // Turned 10 deg since (a gait's drift), the hand where it was: at the standoff, so step back.
+    let drifted = (0.0, 0.0, 10f64.to_radians());
+    a.on_odometry(odometry(drifted.0, drifted.1, drifted.2));
+    command(&mut a, "handshake", t);
+    let mut near = World { dq: vec![0.0; 12], hand: Some(seen_from(hand, request.position.z, drifted)) };
+    t += TICK;
+    let out = tick(&mut a, t, &near);
+    let reason = a.behavior_state(t).reason;
+    assert!(reason.contains("stepping back"), "{reason}");
+    let u = out.goal_velocity.unwrap();
+    assert_eq!(u.linear.x, -HandshakeConfig::default().step_back_speed);
+    assert!((u.angular.z - -10f64.to_radians()).abs() < 1e-6, "turning back to the heading: {}", u.angular.z);
+    // Stepped back 0.3 m off to the side, facing as at the reach: the law alone would turn
+    // towards the hand (by 20 deg); the approach keeps the heading.
+    let back = (hand[0] - 0.85, hand[1] + 0.3, 0.0);
+    a.on_odometry(odometry(back.0, back.1, back.2));
+    near.hand = Some(seen_from(hand, request.position.z, back));
+    t += TICK;
+    let u = tick(&mut a, t, &near).goal_velocity.unwrap();
+    assert!(u.linear.x > 0.0 && u.linear.y < 0.0, "walking up and sideways to the hand: {u:?}");
+    assert!(u.angular.z.abs() < 1e-9, "keeping the heading: {}", u.angular.z);
+    // Another hand (1 m from the first): the law alone, turning towards it.
+    near.hand = Some(seen_from([hand[0], hand[1] - 1.0], request.position.z, back));
+    t += TICK;
+    let u = tick(&mut a, t, &near).goal_velocity.unwrap();
+    assert!(u.angular.z < -0.3, "turning to another hand: {}", u.angular.z);
+}
+
+/// Commanded at the hand with the hand out of view and not coming back: the robot steps back
+/// 0.3 m (2 s at 0.15 m/s), then stands, saying so.
+#[test]
+fn a_hand_not_seen_after_the_step_back_ends_the_handshake_standing() {
+    let (mut a, t0) = standing();
+    let (mut t, _) = approached(&mut a, t0);
+    // The request was made: the hand was last seen at the standoff. Interrupt, then hide it.
+    command(&mut a, "stand", t);
+    let world = World { dq: vec![0.0; 12], hand: None };
+    for _ in 0..50 {
+        t += TICK;
+        tick(&mut a, t, &world);
+    }
+    command(&mut a, "handshake", t);
+    let start = t;
+    let mut backwards = 0;
+    while a.handshaking() || t == start {
+        t += TICK;
+        let out = tick(&mut a, t, &world);
+        if out.goal_velocity.is_some_and(|u| u.linear.x < 0.0) {
+            backwards += 1;
+        }
+        assert!(t - start < 3000 * MS, "{}", a.behavior_state(t).reason);
+    }
+    let reason = a.behavior_state(t).reason;
+    assert_eq!(a.state(), "stand", "{reason}");
+    assert!(reason.contains("stepped back 0.30 m"), "{reason}");
+    assert!((95..=101).contains(&backwards), "{backwards} ticks backwards");
+}
+
 #[test]
 fn a_hand_lost_during_the_approach_stops_and_stands() {
     let (mut a, mut t) = standing();
