@@ -68,9 +68,10 @@ struct Trial {
 }
 
 /// The person of the trials: shakes 2 s once the paw is taken, lets go 1.5 s later; held out again
-/// `reoffer_after_s` after that when given.
-fn person(hand: [f64; 3], reoffer_after_s: Option<f64>) -> serde_json::Value {
-    serde_json::json!({
+/// `reoffer_after_s` after that when given; takes the paw within `grab_radius_m` of the palm when
+/// given (else the sim person's own radius).
+fn person(hand: [f64; 3], reoffer_after_s: Option<f64>, grab_radius_m: Option<f64>) -> serde_json::Value {
+    let mut person = serde_json::json!({
         "hand": hand,
         "shake_amplitude_m": 0.02,
         "shake_hz": 1.5,
@@ -78,7 +79,22 @@ fn person(hand: [f64; 3], reoffer_after_s: Option<f64>) -> serde_json::Value {
         "withdraw_after_shake_s": 1.5,
         "reoffer_after_s": reoffer_after_s,
         "detector": {"rate_hz": 25.0, "pixel_sigma": 2.0, "miss_rate": 0.05, "delay_s": 0.03, "seed": 1},
-    })
+    });
+    if let Some(radius) = grab_radius_m {
+        person["grab_radius_m"] = radius.into();
+    }
+    person
+}
+
+/// The header's words on a grab radius other than the sim person's own, or what is wrong with it.
+fn taken_within(grab_radius_m: Option<f64>) -> Result<String> {
+    match grab_radius_m {
+        None => Ok(String::new()),
+        Some(r) if r.is_finite() && r > 0.0 && r <= 0.5 => {
+            Ok(format!("; the person takes the paw within {r} m of the palm"))
+        }
+        Some(r) => bail!("--grab-radius-m {r}: a radius in (0, 0.5] m"),
+    }
 }
 
 /// Whether an arbiter state ends a handshake: back to `stand` with a handshake's reason, other than
@@ -95,8 +111,8 @@ fn point(p: &PointStamped) -> Vector3<f64> {
 }
 
 /// One handshake on a fresh lockstep graph.
-fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
-    let person = serde_yaml::to_value(person(hand, None))?;
+fn trial(hand: [f64; 3], grab_radius_m: Option<f64>, dir: &Path) -> Result<Trial> {
+    let person = serde_yaml::to_value(person(hand, None, grab_radius_m))?;
     let config = config_with_params(CONFIG, "mujoco_sim", dir.join("config.yaml"), &[("person", person)])?;
     let mut domain = crate::eval::EvalDomain::open()?;
     let node = &mut domain.shell.node;
@@ -251,7 +267,7 @@ fn trial(hand: [f64; 3], dir: &Path) -> Result<Trial> {
     result
 }
 
-pub fn handshake(trials: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitCode> {
+pub fn handshake(trials: usize, seed: u64, grab_radius_m: Option<f64>, out: Option<PathBuf>) -> Result<ExitCode> {
     let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
     // The trials' configs and logs under runs/ (where the launcher finds the project), the results
     // in `out`.
@@ -261,8 +277,11 @@ pub fn handshake(trials: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitC
     std::fs::create_dir_all(&out)?;
     println!(
         "abot eval handshake: {trials} trials (seed {seed}) on {CONFIG}: the hand {:?} m ahead, {:?} m to the side, \
-         {:?} m up, shaken 2 s once the paw is taken, let go 1.5 s later; `handshake` from standing",
-        DISTANCE, SIDE, HEIGHT
+         {:?} m up, shaken 2 s once the paw is taken, let go 1.5 s later; `handshake` from standing{}",
+        DISTANCE,
+        SIDE,
+        HEIGHT,
+        taken_within(grab_radius_m)?
     );
     let mut rng = StdRng::seed_from_u64(seed);
     let mut results = Vec::new();
@@ -276,7 +295,7 @@ pub fn handshake(trials: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitC
         ];
         let dir = work.join(format!("trial-{k:03}"));
         std::fs::create_dir_all(&dir)?;
-        results.push(trial(hand, &dir)?);
+        results.push(trial(hand, grab_radius_m, &dir)?);
     }
     progress(trials, trials, "handshake: done");
     let all = |f: fn(&Trial) -> &Vec<f64>| results.iter().flat_map(|r| f(r).iter().copied()).collect::<Vec<f64>>();
@@ -368,7 +387,7 @@ pub fn handshake(trials: usize, seed: u64, out: Option<PathBuf>) -> Result<ExitC
 
 /// `abot eval handshake --consecutive N`: N handshakes in a row on one graph, the person holding the
 /// hand out again 2 s after each let-go (the report's 50 in a row without a fall is the goal).
-pub fn consecutive(n: usize, out: Option<PathBuf>) -> Result<ExitCode> {
+pub fn consecutive(n: usize, grab_radius_m: Option<f64>, out: Option<PathBuf>) -> Result<ExitCode> {
     const REOFFER_S: f64 = 2.0;
     const HAND: [f64; 3] = [1.3, -0.1, 0.3];
     let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
@@ -379,9 +398,10 @@ pub fn consecutive(n: usize, out: Option<PathBuf>) -> Result<ExitCode> {
     println!(
         "abot eval handshake --consecutive {n}: one lockstep graph ({CONFIG}), the hand at {HAND:?} m, shaken 2 s \
          once the paw is taken, let go 1.5 s later and held out again {REOFFER_S} s after; `handshake` from standing \
-         each time"
+         each time{}",
+        taken_within(grab_radius_m)?
     );
-    let person = serde_yaml::to_value(person(HAND, Some(REOFFER_S)))?;
+    let person = serde_yaml::to_value(person(HAND, Some(REOFFER_S), grab_radius_m))?;
     let config = config_with_params(CONFIG, "mujoco_sim", dir.join("config.yaml"), &[("person", person)])?;
     let mut domain = crate::eval::EvalDomain::open()?;
     let node = &mut domain.shell.node;

@@ -255,6 +255,10 @@ enum EvalCommand {
         consecutive: Option<usize>,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// The person takes the paw once it is this near the palm, m (default: the sim person's
+        /// own, 0.10): small enough, the person never takes it and e_exec is the tracker's alone.
+        #[arg(long)]
+        grab_radius_m: Option<f64>,
         /// Output folder (default runs/eval-handshake-<time>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -400,11 +404,11 @@ fn main() -> ExitCode {
             soak::soak(soak::SoakOptions { minutes, seed, config, out, rss_growth_mb, faults: !no_faults, sample_s })
         }
         Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
-        Verb::Eval { which: EvalCommand::Handshake { consecutive: Some(n), out, .. } } => {
-            eval_handshake::consecutive(n, out)
+        Verb::Eval { which: EvalCommand::Handshake { consecutive: Some(n), grab_radius_m, out, .. } } => {
+            eval_handshake::consecutive(n, grab_radius_m, out)
         }
-        Verb::Eval { which: EvalCommand::Handshake { trials, quick, seed, out, consecutive: None } } => {
-            eval_handshake::handshake(if quick { 3 } else { trials }, seed, out)
+        Verb::Eval { which: EvalCommand::Handshake { trials, quick, seed, grab_radius_m, out, consecutive: None } } => {
+            eval_handshake::handshake(if quick { 3 } else { trials }, seed, grab_radius_m, out)
         }
         Verb::Eval { which: EvalCommand::HeightMap { scene, level, seconds, out } } => {
             eval_lidar::height_map(scene, level, seconds, out)
