@@ -448,10 +448,12 @@ impl ArbiterCore {
                 Some(Twist::default())
             }
             _ => {
-                // Straight back, turning to the remembered heading on the way.
+                // Straight back, turning to the remembered heading on the way (if the hand, in
+                // view or as last seen, is the one remembered).
                 let mut u = Twist::default();
                 u.linear.x = -c.step_back_speed;
-                if let Some(e) = self.heading_error(None) {
+                let hand = self.fresh_hand(now).map(|t| Vector2::new(t.position.x, t.position.y));
+                if let Some(e) = self.heading_error(hand) {
                     u.angular.z = (c.approach().k_yaw * e).clamp(-c.max_yaw_rate, c.max_yaw_rate);
                 }
                 Some(u)
@@ -460,15 +462,21 @@ impl ArbiterCore {
     }
 
     /// The remembered heading less the robot's (odometry; rad, wrapped), when there is one for this
-    /// hand (`hand` in the base frame; None: the hand last reached for, out of view).
+    /// hand (in the base frame); with the hand out of view, when the remembered one is still within
+    /// a step back's reach (the robot has not walked away from it).
     fn heading_error(&self, hand: Option<Vector2<f64>>) -> Option<f64> {
         let (facing, odometry) = (self.hand.facing?, self.odometry.as_ref()?);
+        let c = &self.config.handshake;
         let (position, yaw) = crate::approach::base_pose(odometry);
-        if let Some(hand) = hand {
-            let at = position + crate::approach::rotate(hand, yaw);
-            if (at - facing.hand).norm() > self.config.handshake.same_hand_m {
-                return None;
+        let here = match hand {
+            Some(hand) => (position + crate::approach::rotate(hand, yaw) - facing.hand).norm() <= c.same_hand_m,
+            None => {
+                let reach = c.standoff_m + c.step_back_margin_m + c.step_back_speed * c.step_back_s + c.same_hand_m;
+                (facing.hand - position).norm() <= reach
             }
+        };
+        if !here {
+            return None;
         }
         let e = facing.yaw - yaw;
         Some((e + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI)
