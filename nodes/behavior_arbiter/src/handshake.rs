@@ -347,7 +347,7 @@ impl ArbiterCore {
                         u = Some(Twist::default());
                     }
                     if let Some(u) = &mut u {
-                        u.angular.z = (c.approach().k_yaw * e).clamp(-c.max_yaw_rate, c.max_yaw_rate);
+                        u.angular.z = self.turn_to(e);
                     }
                 }
                 match u {
@@ -417,7 +417,8 @@ impl ArbiterCore {
     fn step_back(&mut self, h: &Handshake, now: Nanos) -> Option<Twist> {
         let c = self.config.handshake;
         let far_enough = c.standoff_m + c.step_back_margin_m;
-        let in_view = self.fresh_hand(now).map(|t| t.position.x);
+        let hand = self.fresh_hand(now).map(|t| Vector2::new(t.position.x, t.position.y));
+        let in_view = hand.map(|h| h.x);
         let since = match h.step_back {
             StepBack::Done => return None,
             StepBack::Since(since) => since,
@@ -452,9 +453,8 @@ impl ArbiterCore {
                 // view or as last seen, is the one remembered).
                 let mut u = Twist::default();
                 u.linear.x = -c.step_back_speed;
-                let hand = self.fresh_hand(now).map(|t| Vector2::new(t.position.x, t.position.y));
                 if let Some(e) = self.heading_error(hand) {
-                    u.angular.z = (c.approach().k_yaw * e).clamp(-c.max_yaw_rate, c.max_yaw_rate);
+                    u.angular.z = self.turn_to(e);
                 }
                 Some(u)
             }
@@ -480,6 +480,12 @@ impl ArbiterCore {
         }
         let e = facing.yaw - yaw;
         Some((e + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI)
+    }
+
+    /// The turn rate towards a heading `e` rad away: the approach law's gain, its limit.
+    fn turn_to(&self, e: f64) -> f64 {
+        let c = &self.config.handshake;
+        (c.approach().k_yaw * e).clamp(-c.max_yaw_rate, c.max_yaw_rate)
     }
 
     /// Remembers where the hand reached for is and, for a new hand, the robot's heading now.
@@ -560,7 +566,7 @@ impl ArbiterCore {
         let c = self.config.handshake;
         let t = (now - shake.start) as f64 / 1e9;
         let stand = Some(spec.stand.clone());
-        if let Some(tilt) = self.imu_orientation().map(|o| abot_robot::tilt_deg(&o)).filter(|t| *t > c.yield_tilt_deg) {
+        if let Some(tilt) = self.tilt().filter(|t| *t > c.yield_tilt_deg) {
             let why =
                 format!("handshake: pulled off balance (tilt {tilt:.1} deg beyond {} deg), standing", c.yield_tilt_deg);
             self.end_handshake(stand, now, why);

@@ -76,7 +76,7 @@ impl ArbiterCore {
             return;
         }
         let Some(resume) = self.graph.resume.clone() else { return };
-        let tilt = self.imu_orientation().map(|o| abot_robot::tilt_deg(&o));
+        let tilt = self.tilt();
         let holding = [BridgeStatus::WATCHDOG_OK, BridgeStatus::WATCHDOG_HOLD].contains(&status.watchdog);
         let upright = tilt.is_some_and(|t| t < RESUME_UPRIGHT_DEG) && self.state_fresh(now);
         if holding && after_stall {

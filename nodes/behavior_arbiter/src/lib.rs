@@ -275,6 +275,11 @@ impl ArbiterCore {
         Some(UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)))
     }
 
+    /// The newest robot state's tilt from upright (deg; NaN for a malformed attitude).
+    fn tilt(&self) -> Option<f64> {
+        self.imu_orientation().map(|o| abot_robot::tilt_deg(&o))
+    }
+
     /// The longest a runner state waits for its runner before it counts as stale.
     pub fn longest_stale(&self) -> Nanos {
         self.graph.states.keys().filter(|s| self.runner_of(s).is_some()).map(|s| self.stale_after(s)).max().unwrap_or(0)

@@ -207,7 +207,7 @@ impl ArbiterCore {
     pub(crate) fn check_faults(&mut self, now: Nanos) {
         let spec = self.graph.states[&self.state].clone();
         let Some(on_fault) = spec.on_fault.clone() else { return };
-        let tilt = self.imu_orientation().map(|o| abot_robot::tilt_deg(&o));
+        let tilt = self.tilt();
         let fault = if let (Some(limit), Some(tilt)) = (spec.max_tilt_deg, tilt) {
             // Written so that a NaN tilt is a fault too.
             (tilt.is_nan() || tilt > limit).then(|| format!("tilt {tilt:.1} deg beyond {limit} deg"))
