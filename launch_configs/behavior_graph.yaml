@@ -47,9 +47,20 @@ states:
     runner_stale_ms: 100.0
     on_fault: recovery
     on_tilt: fall
-    # Only the runner went quiet and the robot is upright: stand (blended from its last output).
-    on_stale: stand
+    # Only the runner went quiet and the robot is upright: step to a stop, then stand.
+    on_stale: brake
     upright_deg: 20.0
+  # The arbiter's own trot (the locomotion gait on its own base estimate, zero command) takes the
+  # robot over mid-stride and steps it to a stop at the envelope's deceleration: blending a trot at
+  # speed straight to the stand pose let it tip over (6 falls in 6 at 0.8 m/s, README).
+  brake:
+    behavior: brake
+    blend_s: 0.02
+    duration_s: 3.0
+    next: stand
+    max_tilt_deg: 30.0
+    on_fault: recovery
+    on_tilt: fall
   tracking:
     behavior: runner
     runner: tracking

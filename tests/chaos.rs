@@ -154,11 +154,11 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
                 assert!(!damped && worst < 25.0, "{line}\n{}", graph.dump());
                 assert!(!states.iter().any(|s| s.starts_with("recovery") || s == "passive"), "{line}");
                 // Killed (or stopped beyond its lease) while walking: its output went stale, so the
-                // arbiter stood the robot. (A short stop in lockstep may not: the arbiter's bounded
+                // arbiter stepped the robot to a stop (`brake`) and stood it. (A short stop in lockstep may not: the arbiter's bounded
                 // wait for the runner slows sim time down, and the runner can be back within the
                 // stale bound.)
                 if walking && fault.ends_the_node() {
-                    assert!(states.iter().any(|s| s == "stand"), "{line}");
+                    assert!(states.iter().skip_while(|s| *s != "brake").any(|s| s == "stand"), "{line}");
                 }
             } else {
                 // The arbiter lost: the bridge damped, and the arbiter that came back finishes the

@@ -431,7 +431,7 @@ fn trace() {
 }
 
 #[test]
-fn a_runner_killed_while_walking_leaves_the_robot_standing() {
+fn a_runner_killed_while_walking_is_stepped_to_a_stop_and_left_standing() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (mut graph, mut obs) = walking();
     let start = obs.sim_time();
@@ -440,15 +440,19 @@ fn a_runner_killed_while_walking_leaves_the_robot_standing() {
     let killed_at = obs.sim_time();
     let stood = |o: &Observer| o.state_since(killed_at, "stand").is_some();
     assert!(obs.wait_until(WALL, stood), "not back to standing after the runner died\n{}", graph.dump());
+    let brake = obs.state_since(killed_at, "brake").expect("no brake before the stand").clone();
     let stand = obs.state_since(killed_at, "stand").unwrap().clone();
     obs.wait_sim_time(obs.sim_time() + 2 * SEC, WALL);
     let after = since(&obs, killed_at);
     let (tilt, last) = (worst_tilt(&after), *after.last().unwrap());
-    let noticed = (abot_runtime::time::from_ros_time(&stand.header.stamp) - killed_at) as f64 / 1e9;
+    let at = |s: &abot_msgs::abot_msgs::msg::BehaviorState| {
+        (abot_runtime::time::from_ros_time(&s.header.stamp) - killed_at) as f64 / 1e9
+    };
+    let (noticed, stopped) = (at(&brake), at(&stand));
     print_transitions(&obs);
     println!(
-        "runner killed while walking at 0.5 m/s: standing {noticed:.2} s later ({}), base at {:.3} m, worst tilt {tilt:.1} deg",
-        stand.reason, last.position.z
+        "runner killed while walking at 0.5 m/s: braking {noticed:.2} s later ({}), standing at {stopped:.2} s ({}), base at {:.3} m, worst tilt {tilt:.1} deg",
+        brake.reason, stand.reason, last.position.z
     );
     let later: Vec<&str> = obs
         .states
@@ -457,9 +461,11 @@ fn a_runner_killed_while_walking_leaves_the_robot_standing() {
         .map(|s| s.state.as_str())
         .collect();
     assert!(!later.iter().any(|s| ["recovery", "recovery_fold", "passive"].contains(s)), "went down: {later:?}");
-    assert!(stand.reason.contains("stale") && stand.reason.contains("upright"), "{}", stand.reason);
+    assert!(brake.reason.contains("stale") && brake.reason.contains("upright"), "{}", brake.reason);
+    assert!(stand.reason.contains("stepped to a stop"), "{}", stand.reason);
     assert!(noticed < 0.5, "took {noticed:.2} s to notice");
     assert!(tilt < 20.0 && last.tilt_deg < 5.0 && last.position.z > 0.30, "not standing: {last:?}");
+    assert!(last.velocity_body.xy().norm() < 0.05, "still moving: {last:?}");
     graph.stop(); // the launcher reports the killed node: not a clean exit, by design
 }
 
@@ -560,7 +566,7 @@ fn play_waits_until_the_robot_has_stopped_rocking_after_a_stand_from_a_fast_walk
 }
 
 /// Tuning aid, not a check: `ABOT_STALE_SWEEP="vx vy wz"` walks from a stand at that velocity and
-/// stops the runner (SIGSTOP) 0.3..1.5 s in, printing the worst tilt of the stand that follows.
+/// stops the runner (SIGSTOP) 0.3..1.5 s in (`ABOT_STALE_DELAYS`: other times), printing the worst tilt of the stand that follows.
 /// `ABOT_STOP_S` is the stop's length (0.5 s), `ABOT_DRIVE_AFTER_S` how long `/cmd_vel` goes on
 /// after it (1 s), `ABOT_STALE_GRAPH` the graph (this file's lockstep one; `launch_configs/sim.yaml`
 /// for the real-time demo, where a stop goes stale as on the robot instead of slowing sim time
@@ -577,8 +583,12 @@ fn stale_sweep() {
     let stop_s: f64 = std::env::var("ABOT_STOP_S").map_or(0.5, |s| s.parse().unwrap());
     let drive_after_s: f64 = std::env::var("ABOT_DRIVE_AFTER_S").map_or(1.0, |s| s.parse().unwrap());
     let mut right = obs.publisher(abot_msgs::topics::SIM_RIGHT);
-    for step in 0..13 {
-        let delay = 0.3 + 0.1 * step as f64;
+    // `ABOT_STALE_DELAYS`: the stops' times into the walk, s (default 0.3, 0.4, …, 1.5).
+    let delays: Vec<f64> = std::env::var("ABOT_STALE_DELAYS").map_or_else(
+        |_| (0..13).map(|step| 0.3 + 0.1 * step as f64).collect(),
+        |d| d.split_whitespace().map(|x| x.parse().unwrap()).collect(),
+    );
+    for delay in delays {
         let fresh = |o: &Observer| {
             o.locomotion
                 .as_ref()
@@ -601,7 +611,7 @@ fn stale_sweep() {
         }
         graph.signal_node("perceptive_locomotion", libc::SIGCONT);
         obs.drive(v[0], v[1], v[2], obs.sim_time() + (drive_after_s * 1e9) as Nanos, WALL);
-        obs.wait_sim_time(obs.sim_time() + SEC, WALL);
+        obs.wait_sim_time(obs.sim_time() + 3 * SEC, WALL);
         let after = since(&obs, stopped);
         let worst = after.iter().max_by(|a, b| a.tilt_deg.total_cmp(&b.tilt_deg)).unwrap();
         // States are stamped on the graph's clock: sim time in lockstep, wall time in real time
@@ -621,6 +631,19 @@ fn stale_sweep() {
             worst.tilt_deg,
             (worst.time - stopped) as f64 / 1e9
         );
+        if std::env::var("ABOT_STALE_TRACE").is_ok() {
+            // Every 50 ms of sim time after the stop: roll and pitch (deg), forward speed (m/s).
+            let mut next = stopped;
+            let mut trace = Vec::new();
+            for g in obs.truth.iter().filter(|g| g.time >= stopped && g.time < stopped + 2 * SEC) {
+                if g.time >= next {
+                    let (roll, pitch, _) = g.orientation.euler_angles();
+                    trace.push(format!("{:.0}/{:.0}/{:.2}", roll.to_degrees(), pitch.to_degrees(), g.velocity_body.x));
+                    next += SEC / 20;
+                }
+            }
+            println!("  roll/pitch/vx every 50 ms: {}", trace.join(" "));
+        }
         if obs.truth.last().unwrap().tilt_deg > 35.0 {
             // Fallen: righted where it lies, as a person would (`abot soak` does the same).
             right.publish(abot_msgs::std_msgs::msg::String { data: "stale_sweep".into() });

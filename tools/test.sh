@@ -26,7 +26,7 @@ cargo fmt --all --check
 cargo clippy --release --workspace --all-targets --locked -- -D warnings
 
 step "The node cores build without the DDS stack (cargo tree of each core, no default features)"
-for core in abot-msgs abot-robot abot-metrics abot-estimator abot-policy motor-bridge behavior-arbiter \
+for core in abot-msgs abot-robot abot-metrics abot-estimator abot-gait abot-policy motor-bridge behavior-arbiter \
   perceptive-locomotion motion-tracker ik-reference hand-fusion abot-motions lidar-memory; do
   tree=$(cargo tree --locked -p "$core" --no-default-features -e normal --prefix none)
   if grep -E '^(rustdds|ros2-client) ' <<<"$tree"; then
@@ -37,7 +37,7 @@ done
 echo "no rustdds or ros2-client in the dependency tree of any core"
 # And the cores without ONNX build so (the ones with it share tract, whose second feature set would
 # cost minutes to build).
-cargo build --release --locked --lib --no-default-features -p motor-bridge -p behavior-arbiter -p abot-metrics -p ik-reference -p hand-fusion -p abot-motions -p lidar-memory
+cargo build --release --locked --lib --no-default-features -p motor-bridge -p behavior-arbiter -p abot-metrics -p ik-reference -p hand-fusion -p abot-motions -p lidar-memory -p abot-gait
 
 step "Build (the graph tests launch target/release/{abot,motor_bridge,behavior_arbiter})"
 cargo build --release --workspace --locked

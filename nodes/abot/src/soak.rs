@@ -38,7 +38,7 @@ pub const FAULTABLE: [&str; 3] = ["behavior_arbiter", "perceptive_locomotion", "
 const ARBITER: &str = "behavior_arbiter";
 
 /// Arbiter states in which the robot must be up on its feet (once settled).
-const UPRIGHT: [&str; 3] = ["stand", "locomotion", "tracking"];
+const UPRIGHT: [&str; 4] = ["stand", "locomotion", "brake", "tracking"];
 /// How long a state (and the bridge's OK) must have lasted before the robot must be upright.
 const SETTLED: Duration = Duration::from_millis(1500);
 /// The arbiter publishes its state at 10 Hz: silent this long, it is not there.

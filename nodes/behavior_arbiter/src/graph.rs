@@ -24,6 +24,10 @@ pub enum Behavior {
     /// Hold pose `low` on the legs of the side the robot tipped towards when the state was
     /// entered and `high` on the others (no gravity feedforward: the robot is falling).
     Sided { low: String, high: String },
+    /// Step a walking robot to a stop with the arbiter's own trot (the locomotion `gait`, zero
+    /// command, on the arbiter's estimate of the base), from the footprint and speed it has; then
+    /// `next`, or after `duration_s` at the latest.
+    Brake,
 }
 
 /// Entry guard: the state may be entered only with every joint within `tolerance_rad` of `pose`.
@@ -164,7 +168,14 @@ impl StateSpec {
                     _ => Err("`sided` needs `low` and `high` poses".into()),
                 }
             }
-            other => Err(format!("unknown behavior `{other}` (damping, move_to, hold, runner, sided)")),
+            "brake" => {
+                no_extra(&["duration_s", "next"])?;
+                if self.duration_s.is_none() || self.next.is_none() {
+                    return Err("`brake` needs `duration_s` and `next`".into());
+                }
+                Ok(Behavior::Brake)
+            }
+            other => Err(format!("unknown behavior `{other}` (damping, move_to, hold, runner, sided, brake)")),
         }
     }
 }
@@ -359,6 +370,13 @@ impl GraphSpec {
                     }
                 }
                 Behavior::Damping => {}
+                Behavior::Brake => {
+                    if spec.max_tilt_deg.is_none() || spec.on_fault.is_none() {
+                        return Err(format!(
+                            "state `{name}`: a brake (a walking robot) needs max_tilt_deg and on_fault"
+                        ));
+                    }
+                }
                 Behavior::Sided { low, high } => {
                     self.pose_exists(&low, name)?;
                     self.pose_exists(&high, name)?;

@@ -15,6 +15,9 @@ impl ArbiterCore {
             self.rejected_inputs += 1;
             return;
         }
+        if let Fed::Estimate(estimate) = self.estimator.feed(&state) {
+            self.estimate = Some(estimate);
+        }
         let g = &state.imu_angular_velocity;
         let rate = (g.x * g.x + g.y * g.y + g.z * g.z).sqrt();
         let fastest = state.motor_state.iter().map(|m| m.dq.abs()).fold(0.0, f64::max);

@@ -17,6 +17,8 @@ mod walker;
 
 use std::collections::BTreeMap;
 
+use abot_estimator::{BaseEstimate, BaseEstimator, EstimatorConfig, Fed};
+use abot_gait::{GaitConfig, GaitInput, GaitMode, TrotGait};
 use abot_msgs::abot_msgs::msg::{
     BehaviorCommand, BehaviorState, BridgeStatus, HandTarget, JointTargets, LowState, MotionReference,
 };
@@ -27,7 +29,7 @@ use abot_msgs::tf2_msgs::msg::TFMessage;
 use abot_msgs::time::{from_ros_time, to_ros_time, Nanos};
 use abot_robot::tf::{Frames, TfBuffer};
 use abot_robot::{NamedTargets, RobotModel};
-use nalgebra::{Quaternion, UnitQuaternion};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 pub use abot_robot::profile::LegPose;
 pub use approach::{ApproachConfig, Goal, GoalFrames};
@@ -64,6 +66,10 @@ pub struct ArbiterConfig {
     pub frames: Frames,
     /// The handshake's approach, hold and completion (the graph's `interaction` runs it).
     pub handshake: HandshakeConfig,
+    /// The trot cycle of a `brake` state, s. Quicker steps than the walk's 0.4 s: stopped at
+    /// 0.8 m/s in the real-time demo, the robot's worst tilt was 17° in 36 stops with 0.3 s, 21.5°
+    /// in 16 with 0.4 s (`stale_sweep` in tests/locomotion.rs).
+    pub brake_period_s: f64,
 }
 
 impl Default for ArbiterConfig {
@@ -75,6 +81,7 @@ impl Default for ArbiterConfig {
             approach: ApproachConfig::default(),
             frames: Frames::default(),
             handshake: HandshakeConfig::default(),
+            brake_period_s: 0.3,
         }
     }
 }
@@ -156,6 +163,11 @@ pub struct ArbiterCore {
     /// The handshake under way, and the hand it goes to.
     handshake: Option<handshake::Handshake>,
     hand: handshake::HandFeed,
+    /// The base estimate from every robot state (for the brake), and the brake's trot while a
+    /// `brake` state runs, with its last tick.
+    estimator: BaseEstimator,
+    estimate: Option<BaseEstimate>,
+    brake: Option<(TrotGait, Nanos)>,
 }
 
 /// A runner's newest targets.
@@ -214,6 +226,7 @@ impl ArbiterCore {
             return Err(ArbiterError::Graph(format!("goal_skill `{}` is not a skill of the graph", config.goal_skill)));
         }
         let initial = graph.initial.clone();
+        let estimator = BaseEstimator::new(model.clone(), EstimatorConfig::default());
         Ok(ArbiterCore {
             graph,
             model,
@@ -256,6 +269,9 @@ impl ArbiterCore {
             cmd_vel_request: false,
             handshake: None,
             hand: Default::default(),
+            estimator,
+            estimate: None,
+            brake: None,
         })
     }
 
@@ -350,6 +366,13 @@ impl ArbiterCore {
             // (a move must not run its clock, or jump, without knowing where the robot is).
             self.start_q = self.measured_q();
             self.entered_at = now;
+        }
+        let spec = self.graph.states[&self.state].clone();
+        if let (Some(next), Some((gait, _))) = (&spec.next, &self.brake) {
+            if spec.behavior == "brake" && gait.mode() == GaitMode::Standing {
+                let next = next.clone();
+                self.enter(&next, now, format!("`{}`: stepped to a stop", self.state));
+            }
         }
         let spec = self.graph.states[&self.state].clone();
         if let (Some(duration_s), Some(next)) = (spec.duration_s, &spec.next) {

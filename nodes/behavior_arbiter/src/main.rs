@@ -100,6 +100,7 @@ impl NodeMain for Arbiter {
             approach: approach_config(p)?,
             frames: p.frames().clone(),
             handshake: p.get("handshake", defaults.handshake)?,
+            brake_period_s: p.get_in_range("brake_period_s", defaults.brake_period_s, 0.2, 1.0)?,
         };
         // The state graph: inline in the launch config, or the path of a YAML file holding it.
         let graph = load_graph(p.require("graph")?)?;

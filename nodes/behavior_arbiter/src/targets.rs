@@ -38,9 +38,30 @@ impl ArbiterCore {
             self.soften_for_hold(&mut own, now);
             return Some(self.blended(own, state, now));
         }
+        if let (Behavior::Brake, Some((gait, last))) = (&behavior, &mut self.brake) {
+            let (estimate, dt) = (self.estimate.as_ref()?, (now - *last) as f64 / 1e9);
+            *last = now;
+            let input =
+                GaitInput { q: &measured, estimate, command: Vector3::zeros(), settle: false, dt, terrain: None };
+            let step = gait.step(&input);
+            let own = JointTargets {
+                header: Header::default(),
+                input_stamp: Default::default(),
+                source: String::new(),
+                joint_names: self.model.joint_names().to_vec(),
+                q: self.inside_limits(&step.q),
+                dq: step.dq,
+                kp: step.kp,
+                kd: step.kd,
+                tau_ff: step.tau_ff,
+            };
+            return Some(self.blended(own, state, now));
+        }
         let (q, dq, kp, kd, support) = match &behavior {
             Behavior::Damping => (measured.clone(), vec![0.0; n], 0.0, gains.damping_kd, 0.0),
             Behavior::Hold { pose } => (self.pose(pose), vec![0.0; n], gains.stand.kp, gains.stand.kd, 1.0),
+            // A brake with nothing to step from (no estimate at its start) holds the stand pose.
+            Behavior::Brake => (self.model.nominal_pose(), vec![0.0; n], gains.stand.kp, gains.stand.kd, 1.0),
             Behavior::Sided { low, high } => (self.sided(low, high), vec![0.0; n], gains.stand.kp, gains.stand.kd, 0.0),
             Behavior::Runner { .. } => unreachable!("handled above"),
             Behavior::MoveTo { pose, duration_s } => {

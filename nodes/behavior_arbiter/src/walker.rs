@@ -20,8 +20,28 @@ impl ArbiterCore {
         self.entered_at = now;
         self.start_q = self.measured_q();
         self.low_side = self.tipping_side();
+        self.brake = None;
+        let mut reason = reason;
+        if matches!(self.graph.states[next].behavior(), Ok(Behavior::Brake)) {
+            match self.catch() {
+                Ok(gait) => self.brake = Some((gait, now)),
+                // Nothing to step from: it holds the stand pose instead (see `targets`).
+                Err(e) => reason = format!("{reason} (brake: {e}; holding the stand pose)"),
+            }
+        }
         self.reason = reason;
         self.changed = true;
+    }
+
+    /// The brake's trot, taking the robot over where it stands and at the speed it has.
+    fn catch(&self) -> Result<TrotGait, String> {
+        let (q, estimate) = self.measured_q().zip(self.estimate.clone()).ok_or("no base estimate yet")?;
+        let envelope = &self.model.profile().command_envelope;
+        let config =
+            GaitConfig { period_s: self.config.brake_period_s, ..GaitConfig::default() }.with_envelope(envelope);
+        let mut gait = TrotGait::new(self.model.clone(), config)?;
+        gait.catch(&q, &estimate)?;
+        Ok(gait)
     }
 
     pub(crate) fn apply(&mut self, command: &BehaviorCommand, now: Nanos) {

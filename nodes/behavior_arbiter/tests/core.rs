@@ -276,6 +276,8 @@ fn standing_state(t: Nanos) -> LowState {
         s.motor_state[j].q = *q;
     }
     s.imu_orientation.w = 1.0;
+    // Standing still, the accelerometer reads gravity's reaction.
+    s.imu_linear_acceleration.z = abot_robot::GRAVITY;
     s
 }
 
@@ -412,7 +414,7 @@ fn walking_arbiter() -> (ArbiterCore, Nanos) {
 }
 
 #[test]
-fn a_stale_runner_with_the_robot_upright_blends_to_standing() {
+fn a_stale_runner_under_an_upright_walking_robot_steps_it_to_a_stop_then_stands() {
     let (mut a, mut t) = walking_arbiter();
     let quiet_from = t;
     while a.state() == "locomotion" {
@@ -420,16 +422,56 @@ fn a_stale_runner_with_the_robot_upright_blends_to_standing() {
         t += 20 * MS;
         assert!(t < quiet_from + 200 * MS, "still forwarding a silent runner");
     }
-    assert_eq!(a.state(), "stand");
+    assert_eq!(a.state(), "brake");
     let reason = a.behavior_state(t).reason;
     assert!(reason.contains("stale") && reason.contains("upright"), "{reason}");
-    let out = tick(&mut a, t, None).unwrap();
-    assert!(out.kp.iter().all(|k| *k > 0.0), "standing holds, it does not damp");
+    // The arbiter's own trot: two legs swing (softer) while two stand, then all four stand.
+    let model = RobotModel::tutu();
+    let mut swinging_ticks = 0;
+    while a.state() == "brake" {
+        let out = tick(&mut a, t, None).unwrap();
+        assert!(out.kp.iter().all(|k| *k > 0.0), "braking steps, it does not damp");
+        let soft: Vec<&str> = model
+            .legs()
+            .iter()
+            .filter(|l| out.kp[l.joints[0]] < out.kp.iter().cloned().fold(0.0, f64::max))
+            .map(|l| l.name)
+            .collect();
+        if !soft.is_empty() {
+            assert!(matches!(soft[..], ["FL", "RR"] | ["FR", "RL"]), "a diagonal pair swings, not {soft:?}");
+            swinging_ticks += 1;
+        }
+        t += 20 * MS;
+        assert!(t < quiet_from + 3500 * MS, "never stood: {}", a.behavior_state(t).reason);
+    }
+    assert!(swinging_ticks >= 5, "it stepped for {swinging_ticks} ticks");
+    assert_eq!(a.state(), "stand");
+    assert!(a.behavior_state(t).reason.contains("stepped to a stop"), "{}", a.behavior_state(t).reason);
     for _ in 0..100 {
         t += 20 * MS;
         tick(&mut a, t, None);
     }
     assert_eq!(a.state(), "stand");
+}
+
+#[test]
+fn a_brake_needs_its_time_limit_its_successor_and_a_tilt_guard() {
+    let model = RobotModel::tutu();
+    let graph = |brake: &str| {
+        let yaml = format!(
+            "initial: passive\nestop_state: passive\nestop_reset_skill: reset\nstates:\n  passive: {{behavior: damping}}\n  stand: {{behavior: hold, pose: nominal}}\n  brake: {brake}\nskills:\n  reset: {{to: passive, from: [passive]}}\n"
+        );
+        let spec: GraphSpec = serde_yaml::from_str(&yaml).unwrap();
+        ArbiterCore::new(model.clone(), spec, ArbiterConfig::default()).map(|_| ()).map_err(|e| e.to_string())
+    };
+    let guard = "max_tilt_deg: 30.0, on_fault: passive";
+    assert!(graph(&format!("{{behavior: brake, duration_s: 3.0, next: stand, {guard}}}")).is_ok());
+    let no_next = graph(&format!("{{behavior: brake, duration_s: 3.0, {guard}}}")).unwrap_err();
+    assert!(no_next.contains("`brake` needs `duration_s` and `next`"), "{no_next}");
+    let no_limit = graph(&format!("{{behavior: brake, next: stand, {guard}}}")).unwrap_err();
+    assert!(no_limit.contains("`brake` needs `duration_s` and `next`"), "{no_limit}");
+    let unguarded = graph("{behavior: brake, duration_s: 3.0, next: stand}").unwrap_err();
+    assert!(unguarded.contains("needs max_tilt_deg and on_fault"), "{unguarded}");
 }
 
 #[test]
@@ -469,7 +511,7 @@ fn a_runner_fed_from_an_old_robot_state_counts_as_stale() {
         a.step(t);
         t += 20 * MS;
     }
-    assert_eq!(a.state(), "stand", "{}", a.behavior_state(t).reason);
+    assert_eq!(a.state(), "brake", "{}", a.behavior_state(t).reason);
     assert!(a.behavior_state(t).reason.contains("stale"));
 }
 

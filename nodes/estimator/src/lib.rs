@@ -7,6 +7,7 @@
 //! Pure: `update(state, dt)` in, estimate out.
 
 use abot_msgs::abot_msgs::msg::LowState;
+use abot_msgs::time::{from_ros_time, Nanos};
 use abot_robot::RobotModel;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
@@ -45,6 +46,7 @@ pub struct BaseEstimate {
 }
 
 /// The estimator; feed it `/motor_bridge/lowstate` (joints in URDF order) every motor tick.
+#[derive(Debug, Clone)]
 pub struct BaseEstimator {
     model: RobotModel,
     config: EstimatorConfig,
@@ -53,6 +55,19 @@ pub struct BaseEstimator {
     velocity: Vector3<f64>,
     covariance: Matrix3<f64>,
     position: Vector3<f64>,
+    /// The stamp of the last state fed (`feed`).
+    last_stamp: Option<Nanos>,
+}
+
+/// What `feed` made of a robot state.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Fed {
+    Estimate(BaseEstimate),
+    /// A non-finite value or an attitude that is no rotation: refused (one NaN would poison the
+    /// filter for good).
+    Refused,
+    /// Stamped at or before the last one fed (a duplicate, or reordered): not integrated twice.
+    Old,
 }
 
 const GRAVITY: Vector3<f64> = Vector3::new(0.0, 0.0, -abot_robot::GRAVITY);
@@ -67,7 +82,29 @@ impl BaseEstimator {
             velocity: Vector3::zeros(),
             covariance: Matrix3::identity(),
             position: Vector3::zeros(),
+            last_stamp: None,
         }
+    }
+
+    /// One filter step with a robot state as it arrives: checked, and timed by its stamp (the
+    /// step after the previous state, at most 50 ms).
+    pub fn feed(&mut self, state: &LowState) -> Fed {
+        let o = &state.imu_orientation;
+        let (w, a) = (&state.imu_angular_velocity, &state.imu_linear_acceleration);
+        let finite = state.motor_state.iter().all(|m| m.q.is_finite() && m.dq.is_finite())
+            && [o.w, o.x, o.y, o.z, w.x, w.y, w.z, a.x, a.y, a.z].iter().all(|v| v.is_finite())
+            && (o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z) > 0.5
+            && state.foot_force.iter().all(|f| f.is_finite());
+        if !finite {
+            return Fed::Refused;
+        }
+        let stamp = from_ros_time(&state.header.stamp);
+        if self.last_stamp.is_some_and(|last| stamp <= last) {
+            return Fed::Old;
+        }
+        let dt = self.last_stamp.map_or(0.0, |last| ((stamp - last) as f64 / 1e9).clamp(0.0, 0.05));
+        self.last_stamp = Some(stamp);
+        Fed::Estimate(self.update(state, dt))
     }
 
     /// Restarts the filter at rest at `position`.

@@ -6,11 +6,12 @@
 //! needs no warm-up (§4.2). While inactive it executes a zero command (it stands).
 
 pub mod command;
-pub mod gait;
 pub mod onnx_backend;
-pub mod terrain;
 
-use abot_estimator::{BaseEstimate, BaseEstimator, EstimatorConfig};
+// The trot and its terrain live in their own crate (the arbiter's brake runs the same trot).
+pub use abot_gait::{gait, terrain};
+
+use abot_estimator::{BaseEstimate, BaseEstimator, EstimatorConfig, Fed};
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LocomotionStatus, LowState};
 use abot_msgs::geometry_msgs::msg::{Transform, TransformStamped, Twist, Vector3 as RosVector3};
 use abot_msgs::nav_msgs::msg::Odometry;
@@ -114,7 +115,6 @@ pub struct LocomotionCore {
     /// Robot states refused as non-finite.
     pub rejected_states: u64,
     estimate: Option<BaseEstimate>,
-    last_state_stamp: Option<Nanos>,
     last_tick: Option<Nanos>,
     executed: (Vector3<f64>, CommandSource),
     /// Backend errors since start, and the newest.
@@ -150,7 +150,6 @@ impl LocomotionCore {
             state_stale_after: 100_000_000,
             rejected_states: 0,
             estimate: None,
-            last_state_stamp: None,
             last_tick: None,
             executed: (Vector3::zeros(), CommandSource::None),
             backend_errors: 0,
@@ -188,23 +187,14 @@ impl LocomotionCore {
     /// Robot state (URDF joint order) received at `now`; the estimator runs on every one, at the
     /// motor rate. Non-finite states are refused: one NaN would poison the filter for good.
     pub fn on_lowstate(&mut self, state: LowState, now: Nanos) {
-        let o = &state.imu_orientation;
-        let (w, a) = (&state.imu_angular_velocity, &state.imu_linear_acceleration);
-        let finite = state.motor_state.iter().all(|m| m.q.is_finite() && m.dq.is_finite())
-            && [o.w, o.x, o.y, o.z, w.x, w.y, w.z, a.x, a.y, a.z].iter().all(|v| v.is_finite())
-            && (o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z) > 0.5
-            && state.foot_force.iter().all(|f| f.is_finite());
-        if !finite {
-            self.rejected_states += 1;
-            return;
+        match self.estimator.feed(&state) {
+            Fed::Estimate(estimate) => self.estimate = Some(estimate),
+            Fed::Refused => {
+                self.rejected_states += 1;
+                return;
+            }
+            Fed::Old => return,
         }
-        let stamp = from_ros_time(&state.header.stamp);
-        let dt = self.last_state_stamp.map_or(0.0, |last| ((stamp - last) as f64 / 1e9).clamp(0.0, 0.05));
-        if self.last_state_stamp.is_some_and(|last| stamp <= last) {
-            return; // a duplicate or reordered sample: the filter must not integrate it twice
-        }
-        self.last_state_stamp = Some(stamp);
-        self.estimate = Some(self.estimator.update(&state, dt));
         self.latest = Some(state);
         self.latest_received = now;
     }

@@ -24,6 +24,9 @@ use abot_robot::{min_jerk, RobotModel};
 use crate::terrain::TerrainView;
 use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 
+/// Below this planar speed (m/s) a caught robot's stance pair is the lower one, not the one ahead.
+pub const CATCH_BY_HEIGHT_BELOW: f64 = 0.1;
+
 /// Gait parameters (launch-config parameters).
 #[derive(Debug, Clone)]
 pub struct GaitConfig {
@@ -389,6 +392,49 @@ impl TrotGait {
         self.ground = [self.reference; 4];
     }
 
+    /// Takes a robot over mid-stride, its feet wherever they are (the arbiter's brake: the runner
+    /// went quiet under a walking robot). The plan starts from the measured footprint and the
+    /// executed velocity at the measured one, so that a zero command slows the robot down at the
+    /// deceleration limit from the speed it has (a stand pose held at once cannot take a trot's
+    /// momentum: 6 falls in 6 at 0.8 m/s). The diagonal pair further ahead of its nominal spot, in
+    /// the direction of travel, carries the body (a swing nearly done lands early), and the pair
+    /// behind swings now: the other way round, a pair trailing at the end of its stance had to
+    /// carry the body for another half-cycle and the robot fell (2 of 13). Below
+    /// `CATCH_BY_HEIGHT_BELOW` m/s, the lower pair stands. Blind: the ground is taken as flat.
+    pub fn catch(&mut self, q: &[f64], estimate: &BaseEstimate) -> Result<(), String> {
+        let to_plan = self.to_base(&estimate.orientation).inverse();
+        let level = abot_robot::level(&estimate.orientation);
+        let v = estimate.linear_velocity_body.xy();
+        let ahead = v.try_normalize(1e-9).filter(|_| v.norm() >= CATCH_BY_HEIGHT_BELOW);
+        let mut feet = [Vector3::zeros(); 4];
+        // Per pair (FL+RR, FR+RL): how far its feet stand ahead (or, slow, how high they are).
+        let mut score = [0.0, 0.0];
+        for (leg, foot) in feet.iter_mut().enumerate() {
+            let measured = self.model.foot_position(q, leg).map_err(|e| e.to_string())?;
+            *foot = to_plan * measured;
+            score[usize::from(self.offsets[leg] != 0.0)] += match ahead {
+                Some(direction) => (foot.xy() - self.nominal[leg].xy()).dot(&direction),
+                None => -(level * measured).z,
+            };
+        }
+        // The pair with the lower score swings now: phase 0 lifts the FL+RR pair, ½ the other.
+        self.phase = if score[0] < score[1] { 0.0 } else { 0.5 };
+        let measured = Vector3::new(v.x, v.y, estimate.angular_velocity.z);
+        let measured = self.config.envelope.as_ref().map_or(measured, |e| e.project(&measured).0);
+        self.mode = GaitMode::Trotting;
+        self.feet = feet;
+        self.liftoff = feet;
+        self.in_swing = [false; 4];
+        self.integral = Vector3::zeros();
+        self.smoothed = measured;
+        self.quiet_for = 0.0;
+        self.last_q = q.to_vec();
+        self.ground_seen = [false; 4];
+        self.ground = [self.reference; 4];
+        self.terrain_mode = TerrainMode::Blind;
+        Ok(())
+    }
+
     /// Stance per leg as planned (model leg order).
     pub fn stance(&self) -> [bool; 4] {
         self.in_swing.map(|s| !s)
@@ -639,6 +685,18 @@ impl TrotGait {
         Vector3::new(p0.x + step.x, p0.y + step.y, -self.height)
     }
 
+    /// base ← plan frame: the feet are planned in a frame the attitude feedback turns towards level.
+    fn to_base(&self, orientation: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+        let c = &self.config;
+        let measured = abot_robot::level(orientation);
+        if self.pitch == 0.0 {
+            UnitQuaternion::identity().slerp(&measured, c.attitude_gain)
+        } else {
+            let desired = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -self.pitch);
+            UnitQuaternion::identity().slerp(&(desired.inverse() * measured), c.attitude_gain) * desired.inverse()
+        }
+    }
+
     fn joint_command(&mut self, input: &GaitInput, foot_velocity: &[Vector3<f64>; 4]) -> JointCommand {
         let c = &self.config;
         let n = self.model.num_joints();
@@ -648,13 +706,7 @@ impl TrotGait {
         // With a terrain pitch, the body's set point is pitched (level ← base, nose up for a
         // positive pitch): the feet are put in the pitched body's frame, and the feedback acts on
         // the error from it.
-        let measured = abot_robot::level(&input.estimate.orientation);
-        let to_base = if self.pitch == 0.0 {
-            UnitQuaternion::identity().slerp(&measured, c.attitude_gain)
-        } else {
-            let desired = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -self.pitch);
-            UnitQuaternion::identity().slerp(&(desired.inverse() * measured), c.attitude_gain) * desired.inverse()
-        };
+        let to_base = self.to_base(&input.estimate.orientation);
         let mut q = self.last_q.clone();
         let mut dq = vec![0.0; n];
         let (mut kp, mut kd) = (vec![c.stance_kp; n], vec![c.stance_kd; n]);
@@ -785,6 +837,60 @@ mod tests {
             assert!(off(&out.q) < 1e-9, "standing {:.3} rad from the stand pose", off(&out.q));
         }
         assert_eq!((gait.mode(), gait.phase()), (GaitMode::Standing, 0.0));
+    }
+
+    /// A walk at 0.8 m/s cut `walked_s` in, caught by a fresh gait: the walker's stance, the
+    /// brake's, and the brake's first targets beside the joints it was caught at.
+    fn catch_walk(walked_s: f64) -> ([bool; 4], TrotGait, JointCommand, Vec<f64>, BaseEstimate) {
+        let model = RobotModel::tutu();
+        let mut walker = TrotGait::new(model.clone(), config()).unwrap();
+        let q = run(&mut walker, Vector3::new(0.8, 0.0, 0.0), walked_s).pop().unwrap().q;
+        let mut brake = TrotGait::new(model, config()).unwrap();
+        let estimate = level_estimate(Vector3::new(0.8, 0.0, 0.0));
+        brake.catch(&q, &estimate).unwrap();
+        let first = brake_step(&mut brake, &q, &estimate);
+        (walker.stance(), brake, first, q, estimate)
+    }
+
+    fn brake_step(brake: &mut TrotGait, q: &[f64], estimate: &BaseEstimate) -> JointCommand {
+        let input = GaitInput { q, estimate, command: Vector3::zeros(), settle: false, dt: 0.02, terrain: None };
+        brake.step(&input)
+    }
+
+    #[test]
+    fn a_robot_caught_early_in_a_swing_keeps_its_stance_pair_and_steps_to_a_stop_at_the_deceleration_limit() {
+        // 1.05 s at a 0.4 s period: a quarter into the FR+RL swing, that pair behind the body.
+        let (walking, mut brake, first, q, estimate) = catch_walk(1.05);
+        assert_eq!(walking.iter().filter(|&&s| s).count(), 2, "mid-stride: {walking:?}");
+        assert_eq!(brake.stance(), walking, "the pair carrying the body goes on carrying it");
+        // The swinging legs start where they are.
+        for (leg, info) in brake.model.legs().iter().enumerate().filter(|(leg, _)| !walking[*leg]) {
+            for &j in &info.joints {
+                assert!((first.q[j] - q[j]).abs() < 0.05, "leg {leg} joint {j}: {:.3} from {:.3}", first.q[j], q[j]);
+            }
+        }
+        // Slowing down from 0.8 m/s takes 0.8 / max_deceleration; then one period in place.
+        let c = config();
+        let slowing = 0.8 / c.max_deceleration;
+        let stood_at = (1..300)
+            .find(|_| {
+                brake_step(&mut brake, &q, &estimate);
+                brake.mode() == GaitMode::Standing
+            })
+            .map(|tick| tick as f64 * 0.02)
+            .expect("the brake never stood");
+        assert!(
+            stood_at >= slowing && stood_at <= slowing + 2.0 * c.period_s + 0.1,
+            "stood {stood_at:.2} s after the catch (slowing down takes {slowing:.2} s)"
+        );
+    }
+
+    #[test]
+    fn a_robot_caught_late_in_a_swing_lands_the_swing_ahead_and_lifts_the_trailing_pair() {
+        // Three quarters into the FR+RL swing: those feet are ahead, the stance pair's behind.
+        let (walking, brake, ..) = catch_walk(1.15);
+        assert_eq!(walking.iter().filter(|&&s| s).count(), 2, "mid-stride: {walking:?}");
+        assert_eq!(brake.stance(), walking.map(|s| !s), "the pair ahead takes the body");
     }
 
     #[test]
