@@ -1,8 +1,9 @@
 # The behavior arbiter's state graph, shared by the sim and robot graphs (report §4.2: "the state
 # machine is used mainly for arbitration, smooth transition, and safety gating").
 # States name a behaviour (damping, move_to a pose over a duration, hold a pose, sided: one pose
-# on the legs of the side the robot tips towards and another on the rest, or forward a runner's
-# /joint_targets/<runner>); `blend_s` blends the previous output into the state's own (min-jerk);
+# on the legs of the side the robot tips towards and another on the rest, forward a runner's
+# /joint_targets/<runner>, or brake: the arbiter's own trot steps a walking robot to a stop, then
+# `next`, within `duration_s`); `blend_s` blends the previous output into the state's own (min-jerk);
 # `enter_near` guards entry on the measured joints, `enter_still` on the robot having stopped moving;
 # `max_tilt_deg` / `runner_stale_ms` send the robot to `on_fault` (a tilt to `on_tilt` where given); `on_stale` (with `upright_deg`) is where a
 # runner state goes when only its runner went quiet while the robot is upright ("safely recovering
@@ -34,7 +35,7 @@ states:
   stand_up: {behavior: move_to, pose: nominal, duration_s: 2.0, next: stand, max_tilt_deg: 45.0, on_fault: damp}
   stand:    {behavior: hold, pose: nominal, blend_s: 0.5}
   lie_down: {behavior: move_to, pose: lying, duration_s: 2.0, next: passive}
-  # `lie_down` while walking or tracking: settle on four feet first (the blend `stand` uses), then down.
+  # `lie_down` while tracking: settle on four feet first (the blend `stand` uses), then down.
   settle:   {behavior: hold, pose: nominal, blend_s: 0.5, duration_s: 1.0, next: lie_down}
   damp:     {behavior: damping}
   estop:    {behavior: damping}
@@ -52,15 +53,17 @@ states:
     upright_deg: 20.0
   # The arbiter's own trot (the locomotion gait on its own base estimate, zero command) takes the
   # robot over mid-stride and steps it to a stop at the envelope's deceleration: blending a trot at
-  # speed straight to the stand pose let it tip over (6 falls in 6 at 0.8 m/s, README).
+  # speed straight to the stand pose let it tip over (6 falls in 6 stale runners at 0.8 m/s, and a
+  # `stand` from a fast walk in `abot soak`). For a stale runner and for `stand` from a walk.
   brake:
     behavior: brake
-    blend_s: 0.02
     duration_s: 3.0
     next: stand
     max_tilt_deg: 30.0
     on_fault: recovery
     on_tilt: fall
+  # `lie_down` while walking: step to a stop, settle on four feet, then down.
+  brake_to_settle: {behavior: brake, duration_s: 3.0, next: settle, max_tilt_deg: 30.0, on_fault: recovery, on_tilt: fall}
   tracking:
     behavior: runner
     runner: tracking
@@ -90,10 +93,10 @@ states:
 # command ends it.
 interaction: {skill: handshake, approach: locomotion, stand: stand, track: tracking}
 skills:
-  stand:       {to: stand_up, from: [passive, damp, lie_down, locomotion, tracking, recovery_fold], routes: {locomotion: stand, tracking: stand}}
+  stand:       {to: stand_up, from: [passive, damp, lie_down, locomotion, tracking, recovery_fold], routes: {locomotion: brake, tracking: stand}}
   walk:        {to: locomotion, from: [stand]}
   play:        {to: tracking, from: [stand], motion: true}   # /behavior/command `motion` names the clip
   handshake:   {to: locomotion, from: [stand, locomotion]}
-  lie_down:    {to: lie_down, from: [stand, stand_up, locomotion, tracking], routes: {locomotion: settle, tracking: settle}}
+  lie_down:    {to: lie_down, from: [stand, stand_up, locomotion, tracking], routes: {locomotion: brake_to_settle, tracking: settle}}
   damp:        {to: damp, from: [any]}
   estop_reset: {to: passive, from: [estop]}

@@ -31,8 +31,9 @@ nodes:
       graph: launch_configs/behavior_graph.yaml
   - name: perceptive_locomotion
     exec: [perceptive_locomotion]
-    # Not required: if the runner dies the arbiter sees its output go stale and stands the robot
-    # (upright) or recovers it (damp, fold); the graph must not go away under a walking robot.
+    # Not required: if the runner dies the arbiter sees its output go stale and steps the robot to
+    # a stop and stands it (upright) or recovers it (damp, fold); the graph must not go away under
+    # a walking robot.
     required: false
     restart: on-failure            # resident again after a restart
     params:

@@ -523,11 +523,12 @@ fn play_waits_until_the_robot_has_stopped_rocking_after_a_stand_from_a_fast_walk
     let (mut graph, mut obs) = walking();
     let t0 = obs.sim_time();
     obs.drive(0.8, 0.0, 0.0, t0 + 4 * SEC, WALL);
-    let stand_at = obs.sim_time();
     obs.command("stand", 0);
-    obs.wait_sim_time(stand_at + SEC, WALL);
+    // `stand` from a walk steps to a stop first (`brake`); `play` comes as the robot stands.
+    assert!(obs.wait_until(WALL, |o| o.states.last().is_some_and(|s| s.state == "stand")), "{}", graph.dump());
+    let stand_at = obs.sim_time();
     obs.play("wave_front_left");
-    obs.wait_sim_time(stand_at + 3 * SEC + SEC / 2, WALL);
+    obs.wait_sim_time(stand_at + 2 * SEC + SEC / 2, WALL);
     obs.play("wave_front_left");
     obs.wait_sim_time(stand_at + 4 * SEC, WALL);
     let time = |s: &LowState| abot_runtime::time::from_ros_time(&s.header.stamp);
@@ -556,11 +557,11 @@ fn play_waits_until_the_robot_has_stopped_rocking_after_a_stand_from_a_fast_walk
             })
             .map(|s| s.reason.clone())
     };
-    let early = answer_at(stand_at + SEC, stand_at + 3 * SEC).unwrap_or_default();
+    let early = answer_at(stand_at, stand_at + 2 * SEC).unwrap_or_default();
     assert!(early.contains("needs the robot still"), "the early `play`: {early:?}\n{}", graph.dump());
-    let late = answer_at(stand_at + 3 * SEC + SEC / 2, stand_at + 4 * SEC).unwrap_or_default();
-    println!("the `play` 1 s after `stand`: {early}\nthe `play` 3.5 s after: {late}");
-    assert!(late.contains("no fresh output") && !late.contains("still"), "the late `play`: {late:?}");
+    let late = answer_at(stand_at + 2 * SEC + SEC / 2, stand_at + 4 * SEC).unwrap_or_default();
+    println!("the `play` as the robot stands: {early}\nthe `play` 2.5 s after: {late}");
+    assert!(late.contains("no fresh output") && !late.contains("still"), "the late `play`: {late:?}\n{}", graph.dump());
     assert!(obs.states.iter().all(|s| s.state != "tracking"));
     assert!(graph.stop(), "{}", graph.dump());
 }

@@ -94,7 +94,8 @@ pub struct StateSpec {
     pub on_tilt: Option<String>,
     /// Where a runner state goes when only its runner's output went stale while the robot is
     /// upright (tilt under `upright_deg`, robot state fresh): e.g. `stand`, blended from the last
-    /// output. A tilt fault, or a stale runner with the robot not upright, still goes to `on_fault`.
+    /// output, or a `brake` that steps a walking robot to a stop first. A tilt fault, or a stale
+    /// runner with the robot not upright, still goes to `on_fault`.
     #[serde(default)]
     pub on_stale: Option<String>,
     #[serde(default)]

@@ -298,11 +298,6 @@ impl ArbiterCore {
         };
         let c = self.config.handshake;
         let stand = Some(spec.stand.clone());
-        if (now - h.started) as f64 > c.timeout_s * 1e9 {
-            let velocity = matches!(h.phase, Phase::Approach).then(Twist::default);
-            self.end_handshake(stand, now, format!("handshake: timed out after {} s, standing", c.timeout_s));
-            return (velocity, None);
-        }
         let expected = match h.phase {
             Phase::Approach => &spec.approach,
             Phase::Settle(_) | Phase::Requested { .. } => &spec.stand,
@@ -321,6 +316,12 @@ impl ArbiterCore {
             self.reason = format!("{reason} ({})", self.reason);
             self.changed = true;
             return (None, None);
+        }
+        // After that check: a fault (a brake) entered this tick is not overridden by a stand.
+        if (now - h.started) as f64 > c.timeout_s * 1e9 {
+            let velocity = matches!(h.phase, Phase::Approach).then(Twist::default);
+            self.end_handshake(stand, now, format!("handshake: timed out after {} s, standing", c.timeout_s));
+            return (velocity, None);
         }
         match h.phase {
             Phase::Approach => {

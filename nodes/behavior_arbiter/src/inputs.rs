@@ -6,17 +6,16 @@ use super::*;
 impl ArbiterCore {
     /// Robot state in URDF joint order (`/motor_bridge/lowstate`), received at `now` on the arbiter's clock.
     pub fn on_lowstate(&mut self, state: LowState, now: Nanos) {
-        let o = &state.imu_orientation;
-        let finite = state.motor_state.iter().all(|m| m.q.is_finite() && m.dq.is_finite())
-            && [o.w, o.x, o.y, o.z].iter().all(|v| v.is_finite())
-            && (o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z) > 0.5;
-        if !finite {
-            // Ignored: the previous state ages and goes stale as if this one never came.
-            self.rejected_inputs += 1;
-            return;
-        }
-        if let Fed::Estimate(estimate) = self.estimator.feed(&state) {
-            self.estimate = Some(estimate);
+        // The estimator's check: every value finite, the attitude a rotation.
+        match self.estimator.feed(&state) {
+            Fed::Estimate(estimate) => self.estimate = Some((estimate, from_ros_time(&state.header.stamp))),
+            Fed::Refused => {
+                // Ignored: the previous state ages and goes stale as if this one never came.
+                self.rejected_inputs += 1;
+                return;
+            }
+            // Not integrated twice; the estimate no longer matches the newest state.
+            Fed::Old => {}
         }
         let g = &state.imu_angular_velocity;
         let rate = (g.x * g.x + g.y * g.y + g.z * g.z).sqrt();

@@ -163,11 +163,12 @@ pub struct ArbiterCore {
     /// The handshake under way, and the hand it goes to.
     handshake: Option<handshake::Handshake>,
     hand: handshake::HandFeed,
-    /// The base estimate from every robot state (for the brake), and the brake's trot while a
-    /// `brake` state runs, with its last tick.
+    /// The base estimate from every robot state (for the brake), with the stamp of the state it
+    /// came from; the brake's trot while a `brake` state runs, with its last tick, or why there is
+    /// none.
     estimator: BaseEstimator,
-    estimate: Option<BaseEstimate>,
-    brake: Option<(TrotGait, Nanos)>,
+    estimate: Option<(BaseEstimate, Nanos)>,
+    brake: Result<(TrotGait, Nanos), String>,
 }
 
 /// A runner's newest targets.
@@ -271,7 +272,7 @@ impl ArbiterCore {
             hand: Default::default(),
             estimator,
             estimate: None,
-            brake: None,
+            brake: Err("not braking".into()),
         })
     }
 
@@ -299,6 +300,12 @@ impl ArbiterCore {
     /// The longest a runner state waits for its runner before it counts as stale.
     pub fn longest_stale(&self) -> Nanos {
         self.graph.states.keys().filter(|s| self.runner_of(s).is_some()).map(|s| self.stale_after(s)).max().unwrap_or(0)
+    }
+
+    /// The base estimate, if it came from the newest robot state (not one refused, or older).
+    fn current_estimate(&self) -> Option<&BaseEstimate> {
+        let newest = from_ros_time(&self.latest.as_ref()?.header.stamp);
+        self.estimate.as_ref().filter(|(_, stamp)| *stamp == newest).map(|(e, _)| e)
     }
 
     fn measured_q(&self) -> Option<Vec<f64>> {
@@ -368,10 +375,14 @@ impl ArbiterCore {
             self.entered_at = now;
         }
         let spec = self.graph.states[&self.state].clone();
-        if let (Some(next), Some((gait, _))) = (&spec.next, &self.brake) {
-            if spec.behavior == "brake" && gait.mode() == GaitMode::Standing {
-                let next = next.clone();
-                self.enter(&next, now, format!("`{}`: stepped to a stop", self.state));
+        if let (Ok(Behavior::Brake), Some(next)) = (spec.behavior(), spec.next.clone()) {
+            // Stood (or never had anything to step from): on to `next`, the stand.
+            let done = match &self.brake {
+                Ok((gait, _)) => (gait.mode() == GaitMode::Standing).then(|| "stepped to a stop".to_string()),
+                Err(e) => Some(format!("no trot ({e}), standing at once")),
+            };
+            if let Some(why) = done {
+                self.enter(&next, now, format!("`{}`: {why}", self.state));
             }
         }
         let spec = self.graph.states[&self.state].clone();

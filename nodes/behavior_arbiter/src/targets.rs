@@ -38,32 +38,21 @@ impl ArbiterCore {
             self.soften_for_hold(&mut own, now);
             return Some(self.blended(own, state, now));
         }
-        if let (Behavior::Brake, Some((gait, last))) = (&behavior, &mut self.brake) {
-            let (estimate, dt) = (self.estimate.as_ref()?, (now - *last) as f64 / 1e9);
-            *last = now;
-            let input =
-                GaitInput { q: &measured, estimate, command: Vector3::zeros(), settle: false, dt, terrain: None };
-            let step = gait.step(&input);
-            let own = JointTargets {
-                header: Header::default(),
-                input_stamp: Default::default(),
-                source: String::new(),
-                joint_names: self.model.joint_names().to_vec(),
-                q: self.inside_limits(&step.q),
-                dq: step.dq,
-                kp: step.kp,
-                kd: step.kd,
-                tau_ff: step.tau_ff,
+        if behavior == Behavior::Brake {
+            return match self.brake_targets(&measured, now) {
+                Ok(own) => Some(self.blended(own, state, now)),
+                Err(e) => {
+                    // None this tick (the bridge holds); `step` stands the robot on the next.
+                    self.brake = Err(e);
+                    None
+                }
             };
-            return Some(self.blended(own, state, now));
         }
         let (q, dq, kp, kd, support) = match &behavior {
             Behavior::Damping => (measured.clone(), vec![0.0; n], 0.0, gains.damping_kd, 0.0),
             Behavior::Hold { pose } => (self.pose(pose), vec![0.0; n], gains.stand.kp, gains.stand.kd, 1.0),
-            // A brake with nothing to step from (no estimate at its start) holds the stand pose.
-            Behavior::Brake => (self.model.nominal_pose(), vec![0.0; n], gains.stand.kp, gains.stand.kd, 1.0),
             Behavior::Sided { low, high } => (self.sided(low, high), vec![0.0; n], gains.stand.kp, gains.stand.kd, 0.0),
-            Behavior::Runner { .. } => unreachable!("handled above"),
+            Behavior::Runner { .. } | Behavior::Brake => unreachable!("handled above"),
             Behavior::MoveTo { pose, duration_s } => {
                 let target = self.pose(pose);
                 let start = self.start_q.clone().unwrap_or_else(|| measured.clone());
@@ -85,18 +74,42 @@ impl ArbiterCore {
         } else {
             vec![0.0; n]
         };
-        let own = JointTargets {
+        let own = self.own_targets(q, dq, vec![kp; n], vec![kd; n], tau_ff);
+        Some(self.blended(own, state, now))
+    }
+
+    /// Targets of the arbiter's own (URDF order), unstamped.
+    fn own_targets(&self, q: Vec<f64>, dq: Vec<f64>, kp: Vec<f64>, kd: Vec<f64>, tau_ff: Vec<f64>) -> JointTargets {
+        JointTargets {
             header: Header::default(),
             input_stamp: Default::default(),
             source: String::new(),
             joint_names: self.model.joint_names().to_vec(),
             q,
             dq,
-            kp: vec![kp; n],
-            kd: vec![kd; n],
+            kp,
+            kd,
             tau_ff,
-        };
-        Some(self.blended(own, state, now))
+        }
+    }
+
+    /// One tick of the brake's trot, through the robot's input check as a runner's targets go. A
+    /// gap of more than two ticks (a stall) takes the robot over again from where it is: the old
+    /// plan is that far behind it.
+    fn brake_targets(&mut self, measured: &[f64], now: Nanos) -> Result<JointTargets, String> {
+        let period = (1e9 / self.model.profile().rates.decision_hz) as Nanos;
+        if self.brake.as_ref().is_ok_and(|(_, last)| now - last > 2 * period) {
+            self.brake = self.catch().map(|gait| (gait, now));
+        }
+        let estimate = self.current_estimate().cloned().ok_or("the base estimate went stale")?;
+        let (gait, last) = self.brake.as_mut().map_err(|e| e.clone())?;
+        let dt = (now - *last) as f64 / 1e9;
+        *last = now;
+        let input =
+            GaitInput { q: measured, estimate: &estimate, command: Vector3::zeros(), settle: false, dt, terrain: None };
+        let step = gait.step(&input);
+        let own = self.own_targets(self.inside_limits(&step.q), step.dq, step.kp, step.kd, step.tau_ff);
+        self.checked_runner_targets(own).map_err(|e| format!("its targets were refused: {e}"))
     }
 
     /// `low` on the legs of the side the robot tipped towards at the state's entry, `high` on

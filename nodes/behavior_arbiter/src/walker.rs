@@ -20,22 +20,20 @@ impl ArbiterCore {
         self.entered_at = now;
         self.start_q = self.measured_q();
         self.low_side = self.tipping_side();
-        self.brake = None;
-        let mut reason = reason;
-        if matches!(self.graph.states[next].behavior(), Ok(Behavior::Brake)) {
-            match self.catch() {
-                Ok(gait) => self.brake = Some((gait, now)),
-                // Nothing to step from: it holds the stand pose instead (see `targets`).
-                Err(e) => reason = format!("{reason} (brake: {e}; holding the stand pose)"),
-            }
-        }
+        // A brake's trot takes the robot over now (without one, `step` goes on to `next` at once).
+        self.brake = match self.graph.states[next].behavior() {
+            Ok(Behavior::Brake) => self.catch().map(|gait| (gait, now)),
+            _ => Err("not braking".into()),
+        };
         self.reason = reason;
         self.changed = true;
     }
 
-    /// The brake's trot, taking the robot over where it stands and at the speed it has.
-    fn catch(&self) -> Result<TrotGait, String> {
-        let (q, estimate) = self.measured_q().zip(self.estimate.clone()).ok_or("no base estimate yet")?;
+    /// The brake's trot, taking the robot over where it stands and at the speed it has. (It uses
+    /// the gait's and the estimator's defaults, not the runner's parameters.)
+    pub(crate) fn catch(&self) -> Result<TrotGait, String> {
+        let estimate = self.current_estimate().cloned().ok_or("no base estimate from the newest robot state")?;
+        let q = self.measured_q().ok_or("no robot state")?;
         let envelope = &self.model.profile().command_envelope;
         let config =
             GaitConfig { period_s: self.config.brake_period_s, ..GaitConfig::default() }.with_envelope(envelope);

@@ -415,14 +415,9 @@ fn walking_arbiter() -> (ArbiterCore, Nanos) {
 
 #[test]
 fn a_stale_runner_under_an_upright_walking_robot_steps_it_to_a_stop_then_stands() {
-    let (mut a, mut t) = walking_arbiter();
-    let quiet_from = t;
-    while a.state() == "locomotion" {
-        tick(&mut a, t, None);
-        t += 20 * MS;
-        assert!(t < quiet_from + 200 * MS, "still forwarding a silent runner");
-    }
-    assert_eq!(a.state(), "brake");
+    let quiet_from = walking_arbiter().1;
+    let (mut a, mut t) = braking_arbiter();
+    assert!(t < quiet_from + 200 * MS, "still forwarded a silent runner until {}", t - quiet_from);
     let reason = a.behavior_state(t).reason;
     assert!(reason.contains("stale") && reason.contains("upright"), "{reason}");
     // The arbiter's own trot: two legs swing (softer) while two stand, then all four stand.
@@ -452,6 +447,46 @@ fn a_stale_runner_under_an_upright_walking_robot_steps_it_to_a_stop_then_stands(
         tick(&mut a, t, None);
     }
     assert_eq!(a.state(), "stand");
+}
+
+/// A walking arbiter whose runner went quiet: braking at the returned time.
+fn braking_arbiter() -> (ArbiterCore, Nanos) {
+    let (mut a, mut t) = walking_arbiter();
+    while a.state() == "locomotion" {
+        tick(&mut a, t, None);
+        t += 20 * MS;
+    }
+    assert_eq!(a.state(), "brake");
+    (a, t)
+}
+
+#[test]
+fn a_robot_tipping_sideways_while_braking_raises_the_low_sides_legs() {
+    let (mut a, t) = braking_arbiter();
+    let q = nalgebra::UnitQuaternion::from_euler_angles(0.6, 0.0, 0.0);
+    let mut s = standing_state(t);
+    (s.imu_orientation.w, s.imu_orientation.x) = (q.w, q.i);
+    a.on_lowstate(s, t);
+    a.step(t);
+    assert_eq!(a.state(), "fall", "{}", a.behavior_state(t).reason);
+    assert!(a.behavior_state(t).reason.contains("tilt"), "{}", a.behavior_state(t).reason);
+}
+
+#[test]
+fn a_brake_with_no_current_base_estimate_stands_at_once_and_says_why() {
+    let (mut a, mut t) = walking_arbiter();
+    // The robot's clock went back (a reset): its states arrive fresh, but the estimator refuses to
+    // integrate what it has already passed, so the estimate is not the newest state's.
+    let old = 3000 * MS;
+    while a.state() == "locomotion" {
+        a.on_lowstate(standing_state(old), t);
+        a.step(t);
+        t += 20 * MS;
+    }
+    assert_eq!(a.state(), "stand");
+    let reason = a.behavior_state(t).reason;
+    assert!(reason.contains("no trot") && reason.contains("base estimate"), "{reason}");
+    assert!(a.step(t).targets.is_some_and(|out| out.kp.iter().all(|k| *k > 0.0)), "standing holds");
 }
 
 #[test]
@@ -580,12 +615,21 @@ fn tipping_over_while_walking_raises_the_low_sides_legs_then_damps_and_a_nan_att
 }
 
 #[test]
-fn stand_while_walking_blends_straight_to_standing() {
-    let (mut a, t) = walking_arbiter();
+fn stand_while_walking_steps_to_a_stop_then_stands_past_stand_up() {
+    let (mut a, mut t) = walking_arbiter();
     a.on_command(command("stand", t));
     tick(&mut a, t, Some((0.0, 40.0)));
-    assert_eq!(a.state(), "stand", "routed past stand_up");
+    assert_eq!(a.state(), "brake", "routed past stand_up, through the brake");
     assert_eq!(a.behavior_state(t).active_runner, "arbiter");
+    let mut seen = vec![a.state().to_string()];
+    for _ in 0..150 {
+        t += 20 * MS;
+        tick(&mut a, t, Some((0.0, 40.0)));
+        if seen.last().map(String::as_str) != Some(a.state()) {
+            seen.push(a.state().to_string());
+        }
+    }
+    assert_eq!(seen, ["brake", "stand"]);
 }
 
 #[test]
@@ -646,7 +690,7 @@ fn a_goal_walks_from_standing_and_any_command_interrupts_it() {
     let out = a.step(t + 20 * MS);
     assert!(a.goal().is_none());
     assert_eq!(out.goal_velocity.map(|u| u.linear.x), Some(0.0));
-    assert_eq!(a.state(), "stand");
+    assert_eq!(a.state(), "brake", "a stand from a walk steps to a stop first");
 }
 
 fn transform(parent: &str, child: &str, at: Nanos, x: f64, y: f64, yaw: f64) -> TFMessage {
@@ -938,11 +982,11 @@ fn a_cmd_vel_takes_over_from_a_goal() {
 }
 
 #[test]
-fn lie_down_while_walking_settles_on_four_feet_first() {
+fn lie_down_while_walking_steps_to_a_stop_and_settles_on_four_feet_first() {
     let (mut a, mut t) = walking_arbiter();
     a.on_command(command("lie_down", t));
     tick(&mut a, t, Some((0.0, 40.0)));
-    assert_eq!(a.state(), "settle");
+    assert_eq!(a.state(), "brake_to_settle");
     let mut seen = vec![a.state().to_string()];
     for _ in 0..200 {
         t += 20 * MS;
@@ -951,7 +995,7 @@ fn lie_down_while_walking_settles_on_four_feet_first() {
             seen.push(a.state().to_string());
         }
     }
-    assert_eq!(seen, ["settle", "lie_down", "passive"]);
+    assert_eq!(seen, ["brake_to_settle", "settle", "lie_down", "passive"]);
 }
 
 #[test]

@@ -612,7 +612,11 @@ impl TrotGait {
                         let (m, dm) = min_jerk((2.0 * s - 1.0).max(0.0));
                         (m, if s > 0.5 { 2.0 * dm } else { 0.0 })
                     };
-                    let lift = c.swing_height + (top - z0.max(z1)).max(0.0);
+                    // The apex is the swing height over the highest of the ground it lifts off
+                    // from, the landing and the ground between: a foot caught already lifted
+                    // (`catch`) rises only the rest of the way.
+                    let ground = self.foot_z(self.ground[leg]).max(z1).max(top);
+                    let lift = (c.swing_height + ground - z0.max(z1)).max(0.0);
                     let xy = start.xy() + (target.xy() - start.xy()) * m;
                     self.feet[leg] = Vector3::new(xy.x, xy.y, z0 + (z1 - z0) * mz + lift * b);
                     let vxy = (target.xy() - start.xy()) * dm / swing_time;
