@@ -188,8 +188,8 @@ pub struct SkillSpec {
     pub to: String,
     /// States the skill is accepted in; `[any]` for all (except the e-stop state).
     pub from: Vec<String>,
-    /// Per starting state, a different target: `{locomotion: stand}` blends straight to standing
-    /// from a walk instead of running the stand-up move.
+    /// Per starting state, a different target: `{tracking: stand}` blends straight to standing
+    /// mid-clip instead of running the stand-up move, `{locomotion: brake}` steps to a stop first.
     #[serde(default)]
     pub routes: BTreeMap<String, String>,
     /// The skill plays a motion: the command's `motion` must name a clip of the library.
