@@ -17,7 +17,9 @@ node_pid() { pgrep -P "$launcher" -f "$1 --params" | head -1; }
 rss() { awk '/VmRSS/{print $2}' "/proc/$(node_pid motor_bridge)/status"; }
 echo "start: bridge RSS $(rss) kB"
 for i in $(seq 1 "$kills"); do
-  kill -9 "$(node_pid perceptive_locomotion)"
+  # The restarted runner may not be up yet on a busy machine: wait for it.
+  for _ in $(seq 20); do runner=$(node_pid perceptive_locomotion) && [ -n "$runner" ] && break; sleep 0.5; done
+  kill -9 "$runner"
   sleep "$wait_s"
   echo "after kill $i: bridge RSS $(rss) kB"
 done

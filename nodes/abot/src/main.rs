@@ -366,6 +366,8 @@ enum BenchCommand {
 }
 
 fn main() -> ExitCode {
+    // The recorder, the launcher and the benchmarks' nodes run for hours too.
+    abot_runtime::malloc::bound_retained_memory();
     let cli = Cli::parse();
     let result = match cli.command {
         Verb::Launch { config, run_dir, record, record_include, keystore } => {

@@ -3,8 +3,9 @@
 //! e-stop and reset, and kills and stops of the nodes the launcher restarts. It watches what a
 //! field test would: falls (the sim's ground truth, grading only), joint limits as the bridge saw
 //! them (`/motor_bridge/lowstate`), the bridge's 200 Hz deadlines, message loss, and every node's RSS and CPU
-//! over time (a CSV and a plot). It fails on a fall outside recovery, on any limit violation, on a
-//! node whose RSS grows beyond a bound, and on a graph that does not come back from a fault.
+//! over time (a CSV and a plot). It fails on a fall outside recovery, on any limit violation (those
+//! while the robot lies down after a fall are the fall's, counted apart), on a node whose RSS grows
+//! beyond a bound, and on a graph that does not come back from a fault.
 //!
 //! What the operator does next is a pure function of the arbiter's state and a seeded generator
 //! ([`next_action`]); the rest is the shell that carries it out and measures.
@@ -400,7 +401,11 @@ struct Soak {
     worst_tilt_deg: f64,
     limits: LimitWorst,
     violations: BTreeMap<&'static str, u64>,
-    /// The first violations: (t, what, joint, value, limit, arbiter state, bridge watchdog, action).
+    /// Violations while the robot was down after a fall (the floor pushing a leg past its limit):
+    /// the fall is what is graded; they are counted apart, not failed on.
+    violations_down: BTreeMap<&'static str, u64>,
+    /// The first violations: (t, what, joint, value, limit, arbiter state, bridge watchdog, action,
+    /// down after a fall).
     violation_log: Vec<String>,
     states_checked: u64,
     /// The action being carried out, for the logs.
@@ -492,7 +497,8 @@ impl Soak {
             self.relayed_seq = Some(s.seq);
             let worst = LimitWorst::of(&self.model, &s);
             for v in worst.violations() {
-                *self.violations.entry(v).or_default() += 1;
+                let counts = if self.in_fall { &mut self.violations_down } else { &mut self.violations };
+                *counts.entry(v).or_default() += 1;
                 if self.violation_log.len() < 200 {
                     let line = self.describe_violation(&s, v);
                     self.violation_log.push(line);
@@ -579,14 +585,15 @@ impl Soak {
             }
         }
         format!(
-            "{:.2},{what},{},{:.4},{:.4},{},{},{}",
+            "{:.2},{what},{},{:.4},{:.4},{},{},{},{}",
             self.t(),
             worst.0,
             worst.1,
             worst.2,
             self.state.as_ref().map_or("-", |st| st.state.as_str()),
             self.watchdog,
-            self.action
+            self.action,
+            self.in_fall
         )
     }
 
@@ -676,9 +683,9 @@ impl Soak {
     /// Carries out one action; `Err(..)` of the inner result is a finding (a refusal, a graph
     /// that did not do what the action asks), the outer error a soak that cannot go on.
     fn act(&mut self, action: &Action) -> Result<std::result::Result<(), String>> {
-        if matches!(action, Action::Estop(_) | Action::Damp | Action::LieDown)
-            || matches!(action, Action::Fault { node: ARBITER, .. })
-        {
+        // A fault of the arbiter is marked when the signal goes out (below), not here: a walk
+        // before it would end the episode before it began.
+        if matches!(action, Action::Estop(_) | Action::Damp | Action::LieDown) {
             self.deliberate = Some(Instant::now());
         }
         Ok(match action {
@@ -812,6 +819,11 @@ impl Soak {
                 let Some(pid) = self.pid_of(node) else { return Ok(Err(format!("{node} is not running"))) };
                 let walking = matches!(during, During::Walk);
                 let command = Vector3::new(0.4, 0.0, 0.2);
+                if *node == ARBITER {
+                    // Losing the arbiter damps the robot where it stands or walks (the bridge's
+                    // watchdog): on the floor is an accepted outcome from here on.
+                    self.deliberate = Some(Instant::now());
+                }
                 match stop_s {
                     None => {
                         // SAFETY: a signal to a process of the graph we started.
@@ -940,6 +952,7 @@ pub fn soak(options: SoakOptions) -> Result<ExitCode> {
         worst_tilt_deg: 0.0,
         limits: LimitWorst::default(),
         violations: BTreeMap::new(),
+        violations_down: BTreeMap::new(),
         violation_log: Vec::new(),
         states_checked: 0,
         action: String::new(),
@@ -1119,14 +1132,19 @@ fn report(
     ));
     let l = &soak.limits;
     let violations: u64 = soak.violations.values().sum();
+    let down: u64 = soak.violations_down.values().sum();
     line(format!(
         "limit violations in {} robot states on /motor_bridge/lowstate: {violations} {:?}; worst: position {:+.3} rad past a limit (slack {POSITION_SLACK_RAD}), velocity {:.2} of its limit, torque {:.2} of its limit",
         soak.states_checked, soak.violations, l.position_excess, l.velocity_ratio, l.torque_ratio
     ));
+    line(format!(
+        "  and {down} {:?} while the robot was down after a fall (the fall is graded, not these)",
+        soak.violations_down
+    ));
     for v in soak.violation_log.iter().take(10) {
         line(format!("  {v}"));
     }
-    let mut csv = String::from("t_s,limit,joint,value,limit_value,arbiter_state,bridge_watchdog,action\n");
+    let mut csv = String::from("t_s,limit,joint,value,limit_value,arbiter_state,bridge_watchdog,action,after_fall\n");
     for v in &soak.violation_log {
         csv.push_str(v);
         csv.push('\n');

@@ -133,8 +133,7 @@ impl ArbiterCore {
         let feed = self.runners.entry(runner.to_string()).or_default();
         match checked {
             Ok(targets) => {
-                feed.targets = Some(targets);
-                feed.received = now;
+                feed.push(targets, now);
                 Ok(())
             }
             Err(e) => {

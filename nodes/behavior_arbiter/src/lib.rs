@@ -15,7 +15,7 @@ pub mod motions;
 mod targets;
 mod walker;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 
 use abot_estimator::{BaseEstimate, BaseEstimator, EstimatorConfig, Fed};
 use abot_gait::{GaitConfig, GaitInput, GaitMode, TrotGait};
@@ -171,13 +171,44 @@ pub struct ArbiterCore {
     brake: Result<(TrotGait, Nanos), String>,
 }
 
-/// A runner's newest targets.
+/// A runner's output as the arbiter forwards it: one frame per tick, in the order they came.
+///
+/// The runner and the arbiter tick at the same rate on their own clocks, nearly in phase: a frame
+/// usually arrives just after an arbiter tick and goes out on the next one, but now and then one
+/// arrives just before. Forwarding the newest would then skip a frame and send the next tick's
+/// again, a double step in the targets followed by a 40 ms hold; in a fast swing that drove a calf
+/// past its velocity limit (`abot soak`, 8 times in 19 k swings). So frames queue and move up one
+/// per tick; at most [`RUNNER_QUEUE`] wait, the oldest dropped beyond that.
 #[derive(Debug, Clone, Default)]
 pub struct RunnerFeed {
+    /// The frame forwarded now, and when it arrived.
     pub targets: Option<JointTargets>,
     pub received: Nanos,
+    /// Checked frames not yet forwarded, oldest first, with their arrival times.
+    queued: VecDeque<(JointTargets, Nanos)>,
     pub rejected: u64,
     pub last_error: String,
+}
+
+/// How many of a runner's frames may wait for a tick: two absorb a frame arriving on either side
+/// of the tick; more would only add latency.
+pub const RUNNER_QUEUE: usize = 2;
+
+impl RunnerFeed {
+    fn push(&mut self, targets: JointTargets, now: Nanos) {
+        self.queued.push_back((targets, now));
+        while self.queued.len() > RUNNER_QUEUE {
+            self.queued.pop_front();
+        }
+    }
+
+    /// A tick: the oldest waiting frame goes out (the last one stays out when none waits).
+    fn advance(&mut self) {
+        if let Some((targets, at)) = self.queued.pop_front() {
+            self.targets = Some(targets);
+            self.received = at;
+        }
+    }
 }
 
 /// A blend into the current state: from a frozen output, or from a runner that keeps running.
@@ -349,6 +380,9 @@ impl ArbiterCore {
 
     /// One decision tick at `now`.
     pub fn step(&mut self, now: Nanos) -> StepOutput {
+        for feed in self.runners.values_mut() {
+            feed.advance();
+        }
         if std::mem::take(&mut self.estop_requested) && !self.estop_latched {
             self.estop_latched = true;
             let estop = self.graph.estop_state.clone();

@@ -414,6 +414,35 @@ fn walking_arbiter() -> (ArbiterCore, Nanos) {
 }
 
 #[test]
+fn runner_frames_go_out_one_per_tick_in_order_when_one_comes_late_and_the_next_early() {
+    let (mut a, mut t) = walking_arbiter();
+    let q0 = RobotModel::tutu().nominal_pose();
+    let mut forwarded = Vec::new();
+    let mut out = |a: &mut ArbiterCore, t: Nanos| {
+        let q = a.step(t).targets.expect("targets while walking").q;
+        forwarded.push(((q[0] - q0[0]) * 100.0).round() as i64);
+    };
+    // Frame 1 before its tick; frame 2 misses tick 2 and comes just after it, frame 3 just before
+    // tick 3; then one a tick again.
+    a.on_lowstate(standing_state(t), t);
+    a.on_runner_targets("locomotion", runner_targets(t, 0.01, 40.0), t).unwrap();
+    out(&mut a, t);
+    t += 20 * MS;
+    a.on_lowstate(standing_state(t), t);
+    out(&mut a, t);
+    a.on_runner_targets("locomotion", runner_targets(t, 0.02, 40.0), t + MS).unwrap();
+    for k in 3..=5 {
+        t += 20 * MS;
+        a.on_lowstate(standing_state(t), t);
+        a.on_runner_targets("locomotion", runner_targets(t, 0.01 * k as f64, 40.0), t - MS).unwrap();
+        out(&mut a, t);
+    }
+    // The late frame costs one repeat; none is skipped (forwarding the newest sent 1 1 3 4 5: a
+    // double step, which in a fast swing drove a calf past its velocity limit).
+    assert_eq!(forwarded, [1, 1, 2, 3, 4]);
+}
+
+#[test]
 fn a_stale_runner_under_an_upright_walking_robot_steps_it_to_a_stop_then_stands() {
     let quiet_from = walking_arbiter().1;
     let (mut a, mut t) = braking_arbiter();

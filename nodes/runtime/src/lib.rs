@@ -8,6 +8,7 @@ pub mod cmd_vel;
 pub mod dds;
 pub mod inputs;
 pub mod logging;
+pub mod malloc;
 pub mod node;
 pub mod node_main;
 pub mod params;

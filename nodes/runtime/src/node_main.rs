@@ -94,6 +94,8 @@ fn dds_alive() -> anyhow::Result<()> {
 
 /// The whole `main` of a node binary.
 pub fn run_node<N: NodeMain>() -> ExitCode {
+    // Before any thread starts: threads pick their malloc arena at their first allocation.
+    crate::malloc::bound_retained_memory();
     match NodeSetup::from_args(N::NAME).map_err(anyhow::Error::from).and_then(run_with::<N>) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -120,6 +122,13 @@ pub fn run_with<N: NodeMain>(mut setup: NodeSetup) -> anyhow::Result<()> {
     let sim = shell.clock.is_sim();
     let sync_wait = if sim { sync_timeout } else { Duration::ZERO };
     let mut index = 0;
+    let mut trimmer = crate::malloc::Trimmer::new(crate::malloc::TRIM_PERIOD);
+    let trim = |trimmer: &mut crate::malloc::Trimmer| {
+        let longest = trimmer.longest;
+        if let Some(took) = trimmer.maybe_trim().filter(|t| *t > longest && *t > Duration::from_millis(1)) {
+            log::info!("malloc_trim took {:.2} ms (longest so far)", took.as_secs_f64() * 1e3);
+        }
+    };
     match node.schedule(sim) {
         Schedule::Rate(hz) => {
             let mut rate = RateLoop::new(shell.clock.clone(), hz).with_spin(spin);
@@ -129,6 +138,7 @@ pub fn run_with<N: NodeMain>(mut setup: NodeSetup) -> anyhow::Result<()> {
                 let now = if sim { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
                 node.tick(&Tick { now, index, sync_wait, rate: Some(&rate) });
                 index += 1;
+                trim(&mut trimmer);
             }
             if rate.overruns() > 0 {
                 log::info!("{} overruns of the {hz} Hz loop", rate.overruns());
@@ -141,6 +151,7 @@ pub fn run_with<N: NodeMain>(mut setup: NodeSetup) -> anyhow::Result<()> {
                 let Some(now) = node.next_event(Duration::from_millis(50)) else { continue };
                 node.tick(&Tick { now, index, sync_wait, rate: None });
                 index += 1;
+                trim(&mut trimmer);
             }
         }
     }
