@@ -367,7 +367,7 @@ enum BenchCommand {
 
 fn main() -> ExitCode {
     // The recorder, the launcher and the benchmarks' nodes run for hours too.
-    abot_runtime::malloc::bound_retained_memory();
+    abot_runtime::malloc::bound_retained_memory(true);
     let cli = Cli::parse();
     let result = match cli.command {
         Verb::Launch { config, run_dir, record, record_include, keystore } => {

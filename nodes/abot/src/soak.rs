@@ -4,8 +4,8 @@
 //! field test would: falls (the sim's ground truth, grading only), joint limits as the bridge saw
 //! them (`/motor_bridge/lowstate`), the bridge's 200 Hz deadlines, message loss, and every node's RSS and CPU
 //! over time (a CSV and a plot). It fails on a fall outside recovery, on any limit violation (those
-//! while the robot lies down after a fall are the fall's, counted apart), on a node whose RSS grows
-//! beyond a bound, and on a graph that does not come back from a fault.
+//! while the robot lies damped after a fall are the fall's, counted apart), on a node whose RSS
+//! grows beyond a bound, and on a graph that does not come back from a fault.
 //!
 //! What the operator does next is a pure function of the arbiter's state and a seeded generator
 //! ([`next_action`]); the rest is the shell that carries it out and measures.
@@ -401,8 +401,10 @@ struct Soak {
     worst_tilt_deg: f64,
     limits: LimitWorst,
     violations: BTreeMap<&'static str, u64>,
-    /// Violations while the robot was down after a fall (the floor pushing a leg past its limit):
-    /// the fall is what is graded; they are counted apart, not failed on.
+    /// Violations while the robot lay down after a fall with its motors damped or passive (the
+    /// floor pushing a leg past its limit, no stiffness to hold it): the fall is what is graded;
+    /// they are counted apart, not failed on. Those of a fall response or a stand-up from the
+    /// floor count as any other.
     violations_down: BTreeMap<&'static str, u64>,
     /// The first violations: (t, what, joint, value, limit, arbiter state, bridge watchdog, action,
     /// down after a fall).
@@ -496,11 +498,14 @@ impl Soak {
             }
             self.relayed_seq = Some(s.seq);
             let worst = LimitWorst::of(&self.model, &s);
+            let damped = self.watchdog >= BridgeStatus::WATCHDOG_DAMPING
+                || self.state.as_ref().is_some_and(|st| matches!(st.state.as_str(), "damp" | "passive"));
+            let down = self.in_fall && damped;
             for v in worst.violations() {
-                let counts = if self.in_fall { &mut self.violations_down } else { &mut self.violations };
+                let counts = if down { &mut self.violations_down } else { &mut self.violations };
                 *counts.entry(v).or_default() += 1;
                 if self.violation_log.len() < 200 {
-                    let line = self.describe_violation(&s, v);
+                    let line = self.describe_violation(&s, v, down);
                     self.violation_log.push(line);
                 }
             }
@@ -563,7 +568,7 @@ impl Soak {
     }
 
     /// Which joint broke which limit, by how much, and what the graph was doing.
-    fn describe_violation(&self, s: &LowState, what: &str) -> String {
+    fn describe_violation(&self, s: &LowState, what: &str, down: bool) -> String {
         let mut worst = (String::new(), f64::NAN, f64::NAN, f64::NEG_INFINITY);
         for (j, m) in s.motor_state.iter().enumerate().take(self.model.num_joints()) {
             let l = self.model.limits(j);
@@ -593,7 +598,7 @@ impl Soak {
             self.state.as_ref().map_or("-", |st| st.state.as_str()),
             self.watchdog,
             self.action,
-            self.in_fall
+            down
         )
     }
 
@@ -1138,13 +1143,14 @@ fn report(
         soak.states_checked, soak.violations, l.position_excess, l.velocity_ratio, l.torque_ratio
     ));
     line(format!(
-        "  and {down} {:?} while the robot was down after a fall (the fall is graded, not these)",
+        "  and {down} {:?} while the robot lay damped after a fall (the fall is graded, not these)",
         soak.violations_down
     ));
-    for v in soak.violation_log.iter().take(10) {
+    for v in soak.violation_log.iter().filter(|v| v.ends_with(",false")).take(10) {
         line(format!("  {v}"));
     }
-    let mut csv = String::from("t_s,limit,joint,value,limit_value,arbiter_state,bridge_watchdog,action,after_fall\n");
+    let mut csv =
+        String::from("t_s,limit,joint,value,limit_value,arbiter_state,bridge_watchdog,action,damped_after_fall\n");
     for v in &soak.violation_log {
         csv.push_str(v);
         csv.push('\n');

@@ -134,8 +134,11 @@ pub struct ArbiterCore {
     answer: Option<(String, bool, String)>,
     reason: String,
     changed: bool,
-    /// The newest valid output of each runner (URDF order) and when it arrived.
+    /// Each runner's valid output (URDF order) as it is forwarded, and when it arrived.
     runners: BTreeMap<String, RunnerFeed>,
+    /// Runner frames go out one per tick in the order they came (real time), or the newest
+    /// (lockstep, where the shell waits for the frame of this tick's state).
+    in_order: bool,
     /// What was sent last, the start of any blend.
     last_output: Option<JointTargets>,
     blend: Option<Blend>,
@@ -178,7 +181,9 @@ pub struct ArbiterCore {
 /// arrives just before. Forwarding the newest would then skip a frame and send the next tick's
 /// again, a double step in the targets followed by a 40 ms hold; in a fast swing that drove a calf
 /// past its velocity limit (`abot soak`, 8 times in 19 k swings). So frames queue and move up one
-/// per tick; at most [`RUNNER_QUEUE`] wait, the oldest dropped beyond that.
+/// per tick; at most [`RUNNER_QUEUE`] wait, the oldest dropped beyond that. In lockstep the shell
+/// has waited for the frame computed from this tick's robot state: the newest goes out
+/// ([`ArbiterCore::forward_in_order`] off), as before.
 #[derive(Debug, Clone, Default)]
 pub struct RunnerFeed {
     /// The frame forwarded now, and when it arrived.
@@ -202,9 +207,11 @@ impl RunnerFeed {
         }
     }
 
-    /// A tick: the oldest waiting frame goes out (the last one stays out when none waits).
-    fn advance(&mut self) {
-        if let Some((targets, at)) = self.queued.pop_front() {
+    /// A tick: the oldest waiting frame goes out, or the newest (`in_order` off), the others
+    /// dropped; the last one stays out when none waits.
+    fn advance(&mut self, in_order: bool) {
+        let next = if in_order { self.queued.pop_front() } else { self.queued.drain(..).next_back() };
+        if let Some((targets, at)) = next {
             self.targets = Some(targets);
             self.received = at;
         }
@@ -284,6 +291,7 @@ impl ArbiterCore {
             reason: "start".into(),
             changed: true,
             runners: BTreeMap::new(),
+            in_order: true,
             last_output: None,
             blend: None,
             odometry: None,
@@ -379,9 +387,16 @@ impl ArbiterCore {
     }
 
     /// One decision tick at `now`.
+    /// How runner frames are forwarded: one per tick in the order they came (`true`, the default:
+    /// real time), or the newest each tick (lockstep, whose shell waits for the frame computed
+    /// from the tick's robot state).
+    pub fn forward_in_order(&mut self, in_order: bool) {
+        self.in_order = in_order;
+    }
+
     pub fn step(&mut self, now: Nanos) -> StepOutput {
         for feed in self.runners.values_mut() {
-            feed.advance();
+            feed.advance(self.in_order);
         }
         if std::mem::take(&mut self.estop_requested) && !self.estop_latched {
             self.estop_latched = true;

@@ -253,8 +253,10 @@ impl Arbiter {
     }
 
     /// Lockstep: decide on the state of this very instant, and on the active runner's output
-    /// computed from it (bounded waits); otherwise on the newest of each.
+    /// computed from it (bounded waits); otherwise on the newest state and the runners' frames in
+    /// the order they came, one per tick.
     fn take_inputs(&mut self, now: Nanos, wait: std::time::Duration) {
+        self.core.forward_in_order(wait.is_zero());
         let (core, newest_state) = (&mut self.core, &mut self.newest_state);
         self.lowstate.feed_until(
             now,

@@ -443,6 +443,20 @@ fn runner_frames_go_out_one_per_tick_in_order_when_one_comes_late_and_the_next_e
 }
 
 #[test]
+fn in_lockstep_the_frame_of_this_ticks_state_goes_out() {
+    let (mut a, t) = walking_arbiter();
+    a.forward_in_order(false);
+    let t = t + 20 * MS;
+    a.on_lowstate(standing_state(t), t);
+    // The previous tick's frame came late; the shell then waited for this tick's.
+    a.on_runner_targets("locomotion", runner_targets(t - 20 * MS, 0.01, 40.0), t).unwrap();
+    a.on_runner_targets("locomotion", runner_targets(t, 0.02, 40.0), t).unwrap();
+    let q = a.step(t).targets.unwrap().q;
+    let q0 = RobotModel::tutu().nominal_pose();
+    assert!((q[0] - q0[0] - 0.02).abs() < 1e-9, "{}", q[0] - q0[0]);
+}
+
+#[test]
 fn a_stale_runner_under_an_upright_walking_robot_steps_it_to_a_stop_then_stands() {
     let quiet_from = walking_arbiter().1;
     let (mut a, mut t) = braking_arbiter();

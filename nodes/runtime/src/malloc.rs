@@ -13,8 +13,10 @@
 //!
 //! Set before the node starts its threads (an arena is chosen per thread at its first
 //! allocation). The environment wins: `MALLOC_ARENA_MAX`, `MALLOC_MMAP_THRESHOLD_` or
-//! `MALLOC_TRIM_THRESHOLD_` set there are left as they are, and `ABOT_MALLOC_DEFAULTS=1` keeps
-//! glibc's defaults altogether (to compare).
+//! `MALLOC_TRIM_THRESHOLD_` set there are left as they are, so is everything where
+//! `GLIBC_TUNABLES` names `glibc.malloc`, and `ABOT_MALLOC_DEFAULTS=1` keeps glibc's defaults
+//! altogether (to compare). A node whose tick thread runs at real-time priority keeps an arena per
+//! thread: sharing one with DDS's ordinary threads would make its ticks wait on their locks.
 
 /// Arenas shared by all of a node's threads.
 pub const ARENA_MAX: i32 = 2;
@@ -23,17 +25,24 @@ pub const ARENA_MAX: i32 = 2;
 /// large frees, so that later ones stay in the heap).
 pub const THRESHOLD_BYTES: i32 = 128 * 1024;
 
-/// Applies the settings, each unless the environment sets it; returns the ones applied.
-pub fn bound_retained_memory() -> Vec<&'static str> {
+/// Whether the environment leaves malloc's settings to us.
+fn ours() -> bool {
+    std::env::var_os("ABOT_MALLOC_DEFAULTS").is_none()
+        && !std::env::var("GLIBC_TUNABLES").is_ok_and(|t| t.contains("glibc.malloc"))
+}
+
+/// Applies the settings (the arena limit only if `share_arenas`), each unless the environment
+/// sets it; returns the ones applied.
+pub fn bound_retained_memory(share_arenas: bool) -> Vec<&'static str> {
     let mut applied = Vec::new();
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    if std::env::var_os("ABOT_MALLOC_DEFAULTS").is_none() {
+    if ours() {
         let settings = [
             ("MALLOC_ARENA_MAX", libc::M_ARENA_MAX, ARENA_MAX),
             ("MALLOC_MMAP_THRESHOLD_", libc::M_MMAP_THRESHOLD, THRESHOLD_BYTES),
             ("MALLOC_TRIM_THRESHOLD_", libc::M_TRIM_THRESHOLD, THRESHOLD_BYTES),
         ];
-        for (env, param, value) in settings {
+        for (env, param, value) in settings.into_iter().filter(|s| share_arenas || s.1 != libc::M_ARENA_MAX) {
             // SAFETY: mallopt only sets a malloc parameter; it returns 0 on a refused value.
             if std::env::var_os(env).is_none() && unsafe { libc::mallopt(param, value) } == 1 {
                 applied.push(env);
@@ -59,10 +68,10 @@ pub struct Trimmer {
 pub const TRIM_PERIOD: std::time::Duration = std::time::Duration::from_secs(5);
 
 impl Trimmer {
-    /// Off where `ABOT_MALLOC_DEFAULTS` is set, or off glibc.
-    pub fn new(period: std::time::Duration) -> Self {
-        let on =
-            cfg!(all(target_os = "linux", target_env = "gnu")) && std::env::var_os("ABOT_MALLOC_DEFAULTS").is_none();
+    /// Off where the environment sets malloc's defaults, off glibc, and where the process's
+    /// memory is locked (`mlockall`: the kernel keeps locked pages whatever malloc gives back).
+    pub fn new(period: std::time::Duration, memory_locked: bool) -> Self {
+        let on = cfg!(all(target_os = "linux", target_env = "gnu")) && ours() && !memory_locked;
         Trimmer { period, next: std::time::Instant::now() + period, on, longest: std::time::Duration::ZERO }
     }
 
@@ -89,10 +98,21 @@ mod tests {
     #[test]
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     fn the_settings_are_accepted_unless_the_environment_has_them() {
-        let applied = super::bound_retained_memory();
-        for env in ["MALLOC_ARENA_MAX", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_"] {
-            let expected = std::env::var_os(env).is_none() && std::env::var_os("ABOT_MALLOC_DEFAULTS").is_none();
-            assert_eq!(applied.contains(&env), expected, "{env}: {applied:?}");
+        for share_arenas in [false, true] {
+            let applied = super::bound_retained_memory(share_arenas);
+            for env in ["MALLOC_ARENA_MAX", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_"] {
+                let wanted = share_arenas || env != "MALLOC_ARENA_MAX";
+                let expected = wanted && std::env::var_os(env).is_none() && super::ours();
+                assert_eq!(applied.contains(&env), expected, "{env}: {applied:?}");
+            }
         }
+    }
+
+    #[test]
+    fn a_node_with_locked_memory_does_not_trim() {
+        let mut locked = super::Trimmer::new(std::time::Duration::ZERO, true);
+        assert_eq!(locked.maybe_trim(), None);
+        let mut free = super::Trimmer::new(std::time::Duration::ZERO, false);
+        assert_eq!(free.maybe_trim().is_some(), cfg!(target_env = "gnu") && super::ours());
     }
 }

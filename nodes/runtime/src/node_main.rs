@@ -94,9 +94,12 @@ fn dds_alive() -> anyhow::Result<()> {
 
 /// The whole `main` of a node binary.
 pub fn run_node<N: NodeMain>() -> ExitCode {
-    // Before any thread starts: threads pick their malloc arena at their first allocation.
-    crate::malloc::bound_retained_memory();
-    match NodeSetup::from_args(N::NAME).map_err(anyhow::Error::from).and_then(run_with::<N>) {
+    let setup = NodeSetup::from_args(N::NAME).map_err(anyhow::Error::from);
+    if let Ok(setup) = &setup {
+        // Before any thread starts: threads pick their malloc arena at their first allocation.
+        crate::malloc::bound_retained_memory(setup.realtime.as_ref().is_none_or(|rt| rt.priority.is_none()));
+    }
+    match setup.and_then(run_with::<N>) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             log::error!("{e:#}");
@@ -122,7 +125,8 @@ pub fn run_with<N: NodeMain>(mut setup: NodeSetup) -> anyhow::Result<()> {
     let sim = shell.clock.is_sim();
     let sync_wait = if sim { sync_timeout } else { Duration::ZERO };
     let mut index = 0;
-    let mut trimmer = crate::malloc::Trimmer::new(crate::malloc::TRIM_PERIOD);
+    let locked = setup.realtime.as_ref().is_some_and(|rt| rt.lock_memory);
+    let mut trimmer = crate::malloc::Trimmer::new(crate::malloc::TRIM_PERIOD, locked);
     let trim = |trimmer: &mut crate::malloc::Trimmer| {
         let longest = trimmer.longest;
         if let Some(took) = trimmer.maybe_trim().filter(|t| *t > longest && *t > Duration::from_millis(1)) {
