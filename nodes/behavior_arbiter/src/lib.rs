@@ -386,7 +386,6 @@ impl ArbiterCore {
         })
     }
 
-    /// One decision tick at `now`.
     /// How runner frames are forwarded: one per tick in the order they came (`true`, the default:
     /// real time), or the newest each tick (lockstep, whose shell waits for the frame computed
     /// from the tick's robot state).
@@ -394,6 +393,7 @@ impl ArbiterCore {
         self.in_order = in_order;
     }
 
+    /// One decision tick at `now`.
     pub fn step(&mut self, now: Nanos) -> StepOutput {
         for feed in self.runners.values_mut() {
             feed.advance(self.in_order);
