@@ -91,11 +91,12 @@ fn boots_lying_stands_within_3_s_and_holds_for_10_s() {
     obs.wait_until(Duration::from_secs(2), |o| o.status.is_some());
     let status = obs.status.clone().expect("bridge status");
     println!(
-        "bridge: {} commands, {} rejected, {} position clamps, {} torque clamps, {} velocity trips",
+        "bridge: {} commands, {} rejected, {} position clamps, {} torque clamps, {} rate clamps, {} velocity trips",
         status.commands_received,
         status.commands_rejected,
         status.position_clamps,
         status.torque_clamps,
+        status.rate_clamps,
         status.velocity_guard_trips
     );
     assert_eq!((status.commands_rejected, status.position_clamps, status.torque_clamps), (0, 0, 0));

@@ -18,6 +18,7 @@ uint64 commands_rejected
 uint64 position_clamps
 uint64 torque_clamps
 uint64 velocity_guard_trips
+uint64 rate_clamps        # joint-ticks whose target was slowed to the joint's velocity limit (target_rate_factor)
 uint64 lowstate_misses
 float64 estop_latency_ms   # newest e-stop: from its sending (writer's source timestamp) to the first damping command sent; NaN before any
 InputStats[] inputs        # every subscription of the node: received, rejected, writers, QoS mismatches

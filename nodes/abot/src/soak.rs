@@ -1166,9 +1166,10 @@ fn report(
         soak.worst_jitter_max_us
     ));
     line(format!(
-        "bridge clamps (commands it limited): position {}, torque {}, velocity guard trips {}; commands rejected {}",
+        "bridge clamps (commands it limited): position {}, torque {}, rate {}, velocity guard trips {}; commands rejected {}",
         last.position_clamps - first.position_clamps,
         last.torque_clamps - first.torque_clamps,
+        last.rate_clamps - first.rate_clamps,
         last.velocity_guard_trips - first.velocity_guard_trips,
         last.commands_rejected - first.commands_rejected
     ));

@@ -5,6 +5,8 @@
 //! - joints are matched by **name** between the command, the URDF order and the robot's order;
 //! - targets are clamped inside the joint limits with a margin, and moved so the PD torque estimate
 //!   `kp(q* − q) + kd(dq* − dq) + τ_ff` stays inside the URDF effort limit;
+//! - a position target moves no faster than a fraction of the joint's velocity limit (a runner's
+//!   50 Hz steps become ramps at the motor rate) and a velocity target is cut to it;
 //! - a joint faster than its velocity limit gets no stiffness that tick (damping only);
 //! - a command with NaN/Inf, unknown or missing joints, ragged arrays or negative/excessive gains is
 //!   rejected and counted, and changes nothing: the last good command goes on under the watchdogs
@@ -66,6 +68,15 @@ pub struct BridgeConfig {
     pub position_margin: f64,
     /// A joint faster than this fraction of its URDF velocity limit loses its stiffness.
     pub velocity_guard_factor: f64,
+    /// Position targets move at most at this fraction of the URDF velocity limit, and velocity
+    /// targets are cut to it. A 50 Hz runner holds each target for a decision period, so its plan
+    /// reaches a swing leg as steps, and a PD answers a step with a velocity spike: steps of
+    /// 0.3-0.5 rad late in a swing drove a calf to 1.02-1.12 times its limit in the soak. Ramped,
+    /// the joint follows a target whose speed is bounded.
+    pub target_rate_factor: f64,
+    /// How much rate a tick may save up: one motor tick, so that a position target never jumps
+    /// (a late tick moves it no further than an on-time one).
+    pub rate_window: Nanos,
     /// Damping gain of the damping mode, Nm·s/rad.
     pub damping_kd: f64,
     /// Command age after which the last targets are held.
@@ -85,6 +96,8 @@ impl BridgeConfig {
             robot_joint_order: model.motor_order().to_vec(),
             position_margin: 0.02,
             velocity_guard_factor: 1.0,
+            target_rate_factor: 0.8,
+            rate_window: (1e9 / model.profile().rates.motor_hz).round() as Nanos,
             damping_kd: gains.damping_kd,
             hold_after: 50_000_000,
             damp_after: 200_000_000,
@@ -108,7 +121,18 @@ pub struct Counters {
     pub position_clamps: u64,
     pub torque_clamps: u64,
     pub velocity_guard_trips: u64,
+    /// Joint-ticks whose position target was slowed or velocity target cut to the rate limit.
+    pub rate_clamps: u64,
     pub lowstate_misses: u64,
+}
+
+/// One joint's position target under the rate limit: what was sent last tick (`None` after a
+/// tick without stiffness: the next target starts from the measured position) and how far it
+/// may move now (refilled at the rate by the time since the last tick, holding one window).
+#[derive(Debug, Clone, Copy, Default)]
+struct RateLimit {
+    sent: Option<f64>,
+    allowance: f64,
 }
 
 /// Joint targets in URDF order.
@@ -152,6 +176,9 @@ pub struct BridgeCore {
     reason: String,
     /// The newest low-level command from another controller: when, and its writer.
     other_controller: Option<(Nanos, String)>,
+    /// Per URDF joint, the rate limit's state.
+    rate: Vec<RateLimit>,
+    last_tick: Option<Nanos>,
 }
 
 impl BridgeCore {
@@ -186,6 +213,8 @@ impl BridgeCore {
             counters: Counters::default(),
             reason: "no command yet".into(),
             other_controller: None,
+            rate: vec![RateLimit::default(); n],
+            last_tick: None,
         })
     }
 
@@ -272,7 +301,9 @@ impl BridgeCore {
                 }
             }
         }
-        let (watchdog, motors) = self.decide(now);
+        let since_last = self.last_tick.map_or(0, |t| (now - t).max(0));
+        self.last_tick = Some(now);
+        let (watchdog, motors) = self.decide(now, since_last);
         let lowcmd = LowCmd {
             header: abot_msgs::std_msgs::msg::Header { stamp: to_ros_time(now), frame_id: String::new() },
             seq: self.last_seq,
@@ -281,6 +312,10 @@ impl BridgeCore {
         };
         let other = self.other_controller.as_ref().filter(|(at, _)| now - at < OTHER_CONTROLLER_QUIET);
         let silent = other.is_some();
+        if silent || !matches!(watchdog, Watchdog::Ok | Watchdog::Hold) {
+            // Nothing of ours drives the motors: the next targets start from the measured state.
+            self.rate.fill(RateLimit::default());
+        }
         let watchdog = if let Some((_, writer)) = other {
             self.reason = format!(
                 "another controller is publishing low-level commands (writer {writer}): not driving the motors until it has been quiet for {} ms",
@@ -293,7 +328,7 @@ impl BridgeCore {
         TickOutput { lowcmd, lowstate_urdf, watchdog, silent }
     }
 
-    fn decide(&mut self, now: Nanos) -> (Watchdog, Vec<MotorCmd>) {
+    fn decide(&mut self, now: Nanos, since_last: Nanos) -> (Watchdog, Vec<MotorCmd>) {
         let passive = || vec![MotorCmd::default(); 12];
         let Some(state) = self.state.clone() else {
             self.reason = "no robot state yet".into();
@@ -327,7 +362,7 @@ impl BridgeCore {
             self.reason = "ok".into();
             Watchdog::Ok
         };
-        (watchdog, self.apply_limits(&targets, &state))
+        (watchdog, self.apply_limits(&targets, &state, since_last))
     }
 
     fn damping(&self, state: &LowState) -> Vec<MotorCmd> {
@@ -338,11 +373,12 @@ impl BridgeCore {
             .collect()
     }
 
-    /// The final clamps, per joint, against the measured state.
-    fn apply_limits(&mut self, t: &Targets, state: &LowState) -> Vec<MotorCmd> {
+    /// The final clamps, per joint, against the measured state; `since_last` is the time since
+    /// the previous tick (the rate limit's refill).
+    fn apply_limits(&mut self, t: &Targets, state: &LowState, since_last: Nanos) -> Vec<MotorCmd> {
         (0..self.joint_names.len())
             .map(|j| {
-                let lim = &self.limits[j];
+                let lim = self.limits[j];
                 let (q, dq) = (state.motor_state[j].q, state.motor_state[j].dq);
                 let mut cmd = MotorCmd { q: t.q[j], dq: t.dq[j], kp: t.kp[j], kd: t.kd[j], tau_ff: t.tau_ff[j] };
                 if cmd.kp == 0.0 {
@@ -355,8 +391,10 @@ impl BridgeCore {
                     cmd.q = cmd.q.clamp(lower, upper);
                     self.counters.position_clamps += 1;
                 }
+                self.limit_rate(j, &mut cmd, q, since_last);
                 if dq.abs() > lim.velocity * self.config.velocity_guard_factor {
                     self.counters.velocity_guard_trips += 1;
+                    self.rate[j] = RateLimit::default();
                     return MotorCmd { q, dq: 0.0, kp: 0.0, kd: self.config.damping_kd.max(cmd.kd), tau_ff: 0.0 };
                 }
                 let tau = cmd.kp * (cmd.q - q) + cmd.kd * (cmd.dq - dq) + cmd.tau_ff;
@@ -374,6 +412,34 @@ impl BridgeCore {
                 cmd
             })
             .collect()
+    }
+
+    /// Joint `j`'s targets under the rate limit: the position target moves from the one sent
+    /// last tick (the measured position after a tick without stiffness) by at most what the
+    /// bucket holds, and the velocity target is cut to the rate. The torque clamp acts after, on
+    /// what is sent, and does not move the rate limit's reference.
+    fn limit_rate(&mut self, j: usize, cmd: &mut MotorCmd, measured: f64, since_last: Nanos) {
+        let rate = self.config.target_rate_factor * self.limits[j].velocity;
+        let full = rate * self.config.rate_window as f64 * 1e-9;
+        let r = &mut self.rate[j];
+        if cmd.kp == 0.0 {
+            *r = RateLimit::default();
+            return;
+        }
+        let (reference, allowance) = match r.sent {
+            Some(sent) => (sent, (r.allowance + rate * since_last as f64 * 1e-9).min(full)),
+            None => (measured, full),
+        };
+        let wanted = cmd.q - reference;
+        let moved = wanted.clamp(-allowance, allowance);
+        let mut clamped = moved != wanted;
+        cmd.q = reference + moved;
+        *r = RateLimit { sent: Some(cmd.q), allowance: allowance - moved.abs() };
+        if cmd.dq.abs() > rate {
+            cmd.dq = cmd.dq.clamp(-rate, rate);
+            clamped = true;
+        }
+        self.counters.rate_clamps += u64::from(clamped);
     }
 
     /// A robot state (the robot's motor order) in URDF joint order, as `/motor_bridge/lowstate` carries it.

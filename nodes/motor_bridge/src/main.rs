@@ -83,6 +83,7 @@ impl NodeMain for Bridge {
         config.position_margin = p.get_in_range("position_margin", config.position_margin, 0.0, 0.5)?;
         config.velocity_guard_factor =
             p.get_in_range("velocity_guard_factor", config.velocity_guard_factor, 0.1, 2.0)?;
+        config.target_rate_factor = p.get_in_range("target_rate_factor", config.target_rate_factor, 0.1, 2.0)?;
         config.hold_after = p.millis("hold_after_ms", 50.0, 1.0, 1000.0)?.as_nanos() as Nanos;
         config.damp_after = p.millis("damp_after_ms", 200.0, 1.0, 5000.0)?.as_nanos() as Nanos;
         config.lowstate_debounce_ticks = p.get_in_range("lowstate_debounce_ticks", 10.0, 1.0, 1000.0)? as u32;
@@ -509,6 +510,7 @@ fn status(core: &BridgeCore, watchdog: Watchdog, now: Nanos, rate: Option<&RateL
         position_clamps: c.position_clamps,
         torque_clamps: c.torque_clamps,
         velocity_guard_trips: c.velocity_guard_trips,
+        rate_clamps: c.rate_clamps,
         lowstate_misses: c.lowstate_misses,
         ..Default::default()
     }

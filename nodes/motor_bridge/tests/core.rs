@@ -40,8 +40,8 @@ fn slot(name: &str) -> usize {
 fn commands_are_mapped_by_name_into_the_robots_order() {
     let (model, mut core) = bridge();
     let mut q = model.nominal_pose();
-    q[model.joint_index("RL_thigh_joint").unwrap()] = 1.1;
-    // Give the command in reversed name order: only names may matter.
+    q[model.joint_index("RL_thigh_joint").unwrap()] = 0.9; // within one tick of the rate limit
+                                                           // Give the command in reversed name order: only names may matter.
     let mut c = command(&model, &q, 30.0);
     c.joint_names.reverse();
     c.q.reverse();
@@ -50,7 +50,7 @@ fn commands_are_mapped_by_name_into_the_robots_order() {
     assert_eq!(out.watchdog, Watchdog::Ok);
     assert_eq!(out.lowcmd.mode, LowCmd::MODE_SERVO);
     assert_eq!(out.lowcmd.seq, 7, "answers the state it was computed with");
-    assert_eq!(out.lowcmd.motor_cmd[slot("RL_thigh_joint")].q, 1.1);
+    assert_eq!(out.lowcmd.motor_cmd[slot("RL_thigh_joint")].q, 0.9);
     assert_eq!(out.lowcmd.motor_cmd[slot("FR_calf_joint")].q, -1.5);
     // And the relayed state is in URDF order.
     let relay = out.lowstate_urdf.unwrap();
@@ -65,10 +65,76 @@ fn targets_beyond_limits_are_clamped_inside_the_margin() {
     let calf = model.joint_index("FL_calf_joint").unwrap();
     q[calf] = -3.5; // below the calf limit
     core.on_command(&command(&model, &q, 5.0), 0).unwrap();
-    let out = core.tick(TICK, Some(&state(&model, 1)));
-    let sent = out.lowcmd.motor_cmd[slot("FL_calf_joint")].q;
-    assert!((sent - (model.limits(calf).lower + 0.02)).abs() < 1e-12, "{sent}");
-    assert_eq!(core.counters().position_clamps, 1);
+    let s = state(&model, 1);
+    // Two radians away: the target gets there at the rate limit, and never past the margin.
+    let mut sent = Vec::new();
+    for k in 1..=30 {
+        sent.push(core.tick(k * TICK, Some(&s)).lowcmd.motor_cmd[slot("FL_calf_joint")].q);
+    }
+    let inside = model.limits(calf).lower + 0.02;
+    assert!(sent.iter().all(|&q| q >= inside - 1e-12), "{sent:?}");
+    assert!((sent.last().unwrap() - inside).abs() < 1e-12, "{sent:?}");
+    assert_eq!(core.counters().position_clamps, 30);
+}
+
+#[test]
+fn a_target_step_becomes_a_ramp_at_a_fraction_of_the_joints_velocity_limit() {
+    let (model, mut core) = bridge();
+    let calf = model.joint_index("RL_calf_joint").unwrap();
+    let start = model.nominal_pose();
+    let per_tick = 0.8 * model.limits(calf).velocity * 0.005; // target_rate_factor 0.8: 63 mrad
+    let s = state(&model, 1);
+    core.on_command(&command(&model, &start, 30.0), 0).unwrap();
+    for k in 1..=4 {
+        core.tick(k * TICK, Some(&s));
+    }
+    assert_eq!(core.counters().rate_clamps, 0, "a target at the measured pose is sent as it is");
+    // A runner's 50 Hz step of 0.3 rad (bending the knee further; the calf's range is below -0.84).
+    let mut q = start.clone();
+    q[calf] -= 0.3;
+    core.on_command(&command(&model, &q, 30.0), 20 * MS).unwrap();
+    let sent: Vec<f64> =
+        (5..12).map(|k| core.tick(k * TICK, Some(&s)).lowcmd.motor_cmd[slot("RL_calf_joint")].q).collect();
+    assert!((start[calf] - sent[0] - per_tick).abs() < 1e-9, "{sent:?}");
+    for w in sent.windows(2) {
+        assert!(w[0] - w[1] <= per_tick + 1e-9 && w[1] <= w[0], "{sent:?}");
+    }
+    assert!((sent[4] - q[calf]).abs() < 1e-12, "there within the decision period: {sent:?}");
+    assert_eq!(core.counters().rate_clamps, 4);
+    // A late tick moves the target no further than an on-time one.
+    q[calf] += 0.3;
+    core.on_command(&command(&model, &q, 30.0), 60 * MS).unwrap();
+    let late = core.tick(75 * MS, Some(&s)).lowcmd.motor_cmd[slot("RL_calf_joint")].q;
+    assert!((late - (sent[6] + per_tick)).abs() < 1e-9, "{late}");
+    // Other joints, whose targets did not move, went out as sent.
+    let out = core.tick(80 * MS, Some(&s));
+    assert_eq!(out.lowcmd.motor_cmd[slot("FR_calf_joint")].q, -1.5);
+}
+
+#[test]
+fn a_velocity_target_beyond_the_rate_is_cut_and_damping_restarts_the_ramp_from_the_measured_pose() {
+    let (model, mut core) = bridge();
+    let thigh = model.joint_index("FL_thigh_joint").unwrap();
+    let mut c = command(&model, &model.nominal_pose(), 30.0);
+    c.dq[thigh] = 100.0;
+    core.on_command(&c, 0).unwrap();
+    let mut s = state(&model, 1);
+    let out = core.tick(TICK, Some(&s));
+    let rate = 0.8 * model.limits(thigh).velocity;
+    assert!((out.lowcmd.motor_cmd[slot("FL_thigh_joint")].dq - rate).abs() < 1e-12);
+    assert_eq!(core.counters().rate_clamps, 1);
+    // E-stop, reset, and a command 1 rad away from where the leg now is: the target starts at
+    // the measured position, not at the last target sent before the damping.
+    core.on_estop(true);
+    assert_eq!(core.tick(2 * TICK, Some(&s)).watchdog, Watchdog::Damping);
+    core.on_estop_reset();
+    s.motor_state[slot("FL_thigh_joint")].q = 0.3;
+    let mut q = model.nominal_pose();
+    q[thigh] = 1.3;
+    core.on_command(&command(&model, &q, 30.0), 3 * TICK).unwrap();
+    let out = core.tick(3 * TICK, Some(&s));
+    let sent = out.lowcmd.motor_cmd[slot("FL_thigh_joint")].q;
+    assert!((sent - (0.3 + rate * 0.005)).abs() < 1e-9, "{sent}");
 }
 
 #[test]
@@ -78,7 +144,8 @@ fn pd_torque_estimate_is_kept_inside_the_effort_limit() {
     let thigh = model.joint_index("FR_thigh_joint").unwrap();
     q[thigh] += 1.0; // 1 rad error at kp 100 = 100 Nm > 23.7 Nm
     core.on_command(&command(&model, &q, 100.0), 0).unwrap();
-    let out = core.tick(TICK, Some(&state(&model, 1)));
+    // The target ramps away from the measured pose; within a few ticks the torque would pass it.
+    let out = (1..=5).map(|k| core.tick(k * TICK, Some(&state(&model, 1)))).last().unwrap();
     let m = &out.lowcmd.motor_cmd[slot("FR_thigh_joint")];
     let torque = m.kp * (m.q - 0.8) + m.tau_ff;
     assert!((torque - 23.7).abs() < 1e-9, "torque {torque}");
