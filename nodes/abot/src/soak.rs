@@ -401,14 +401,16 @@ struct Soak {
     worst_tilt_deg: f64,
     limits: LimitWorst,
     violations: BTreeMap<&'static str, u64>,
-    /// Violations while the robot lay down after a fall with its motors damped or passive (the
-    /// floor pushing a leg past its limit, no stiffness to hold it): the fall is what is graded;
-    /// they are counted apart, not failed on. Those of a fall response or a stand-up from the
-    /// floor count as any other.
+    /// Violations while the motors were limp (damped or passive) after a fall or a fault the soak
+    /// caused (e-stop, damp, lie_down, the arbiter killed or stopped): the floor pushing a leg
+    /// past its limit with no stiffness to hold it. The fall, or the fault's response, is what is
+    /// graded; they are counted apart, not failed on. Those of a fall response, a fold or a
+    /// stand-up count as any other.
     violations_down: BTreeMap<&'static str, u64>,
-    /// The first violations: (t, what, joint, value, limit, arbiter state, bridge watchdog, action,
-    /// down after a fall).
-    violation_log: Vec<String>,
+    /// The first violations, each with whether it was counted apart (above), as a CSV line:
+    /// (t, what, joint, value, limit, arbiter state, bridge watchdog, action, limp after a fall or
+    /// the soak's fault).
+    violation_log: Vec<(bool, String)>,
     states_checked: u64,
     /// The action being carried out, for the logs.
     action: String,
@@ -500,13 +502,13 @@ impl Soak {
             let worst = LimitWorst::of(&self.model, &s);
             let damped = self.watchdog >= BridgeStatus::WATCHDOG_DAMPING
                 || self.state.as_ref().is_some_and(|st| matches!(st.state.as_str(), "damp" | "passive"));
-            let down = self.in_fall && damped;
+            let down = damped && (self.in_fall || self.deliberate.is_some());
             for v in worst.violations() {
                 let counts = if down { &mut self.violations_down } else { &mut self.violations };
                 *counts.entry(v).or_default() += 1;
                 if self.violation_log.len() < 200 {
                     let line = self.describe_violation(&s, v, down);
-                    self.violation_log.push(line);
+                    self.violation_log.push((down, line));
                 }
             }
             self.limits = self.limits.max(worst);
@@ -1143,15 +1145,16 @@ fn report(
         soak.states_checked, soak.violations, l.position_excess, l.velocity_ratio, l.torque_ratio
     ));
     line(format!(
-        "  and {down} {:?} while the robot lay damped after a fall (the fall is graded, not these)",
+        "  and {down} {:?} with the motors limp after a fall or a fault the soak caused (graded by the fall and the fault's response, not these)",
         soak.violations_down
     ));
-    for v in soak.violation_log.iter().filter(|v| v.ends_with(",false")).take(10) {
+    for (_, v) in soak.violation_log.iter().filter(|(down, _)| !down).take(10) {
         line(format!("  {v}"));
     }
-    let mut csv =
-        String::from("t_s,limit,joint,value,limit_value,arbiter_state,bridge_watchdog,action,damped_after_fall\n");
-    for v in &soak.violation_log {
+    let mut csv = String::from(
+        "t_s,limit,joint,value,limit_value,arbiter_state,bridge_watchdog,action,limp_after_fall_or_fault\n",
+    );
+    for (_, v) in &soak.violation_log {
         csv.push_str(v);
         csv.push('\n');
     }

@@ -60,8 +60,14 @@ pub struct Trimmer {
     period: std::time::Duration,
     next: std::time::Instant,
     on: bool,
-    /// The longest trim so far.
-    pub longest: std::time::Duration,
+    longest: std::time::Duration,
+}
+
+/// One trim: how long it took, and whether no trim before took as long.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trim {
+    pub took: std::time::Duration,
+    pub longest: bool,
 }
 
 /// How often a node's loop trims.
@@ -75,8 +81,8 @@ impl Trimmer {
         Trimmer { period, next: std::time::Instant::now() + period, on, longest: std::time::Duration::ZERO }
     }
 
-    /// Trims if a period has passed since the last trim; returns how long it took.
-    pub fn maybe_trim(&mut self) -> Option<std::time::Duration> {
+    /// Trims if a period has passed since the last trim.
+    pub fn maybe_trim(&mut self) -> Option<Trim> {
         let now = std::time::Instant::now();
         if !self.on || now < self.next {
             return None;
@@ -88,8 +94,9 @@ impl Trimmer {
             libc::malloc_trim(0);
         }
         let took = now.elapsed();
+        let longest = took > self.longest;
         self.longest = self.longest.max(took);
-        Some(took)
+        Some(Trim { took, longest })
     }
 }
 

@@ -128,9 +128,8 @@ pub fn run_with<N: NodeMain>(mut setup: NodeSetup) -> anyhow::Result<()> {
     let locked = setup.realtime.as_ref().is_some_and(|rt| rt.lock_memory);
     let mut trimmer = crate::malloc::Trimmer::new(crate::malloc::TRIM_PERIOD, locked);
     let trim = |trimmer: &mut crate::malloc::Trimmer| {
-        let longest = trimmer.longest;
-        if let Some(took) = trimmer.maybe_trim().filter(|t| *t > longest && *t > Duration::from_millis(1)) {
-            log::info!("malloc_trim took {:.2} ms (longest so far)", took.as_secs_f64() * 1e3);
+        if let Some(t) = trimmer.maybe_trim().filter(|t| t.longest && t.took > Duration::from_millis(1)) {
+            log::info!("malloc_trim took {:.2} ms (longest so far)", t.took.as_secs_f64() * 1e3);
         }
     };
     match node.schedule(sim) {
