@@ -26,9 +26,8 @@ poses:
   # Standing: a configuration choice for a Go2-class leg (the report gives none), about 0.33 m of
   # base height on flat ground (urdf/README.md).
   nominal: {hip: 0.0, thigh: 0.8, calf: -1.5}
-  # Folded, the pose the robot boots in and lies down to. The calf stays 0.12 rad inside its limit:
-  # folded to -2.70 (0.02 inside), a calf held the body 0.05 rad past the limit (`abot soak`).
-  lying: {hip: 0.0, thigh: 1.2, calf: -2.6}
+  # Folded, the pose the robot boots in and lies down to (calf against its limit).
+  lying: {hip: 0.0, thigh: 1.2, calf: -2.7}
 
 # PD gains (Nm/rad, Nm s/rad).
 gains:
