@@ -40,8 +40,9 @@ fn slot(name: &str) -> usize {
 fn commands_are_mapped_by_name_into_the_robots_order() {
     let (model, mut core) = bridge();
     let mut q = model.nominal_pose();
-    q[model.joint_index("RL_thigh_joint").unwrap()] = 0.9; // within one tick of the rate limit
-                                                           // Give the command in reversed name order: only names may matter.
+    // 0.1 rad from the measured pose: within one tick of the rate limit, so it goes out as given.
+    q[model.joint_index("RL_thigh_joint").unwrap()] = 0.9;
+    // Give the command in reversed name order: only names may matter.
     let mut c = command(&model, &q, 30.0);
     c.joint_names.reverse();
     c.q.reverse();
