@@ -29,6 +29,11 @@ poses:
   # A falling robot's legs on the side it falls towards, raised above the body: as it rolls past
   # its side they meet the ground first and roll it back onto its belly.
   prop: {hip: 0.0, thigh: 3.0, calf: -1.0}
+  # The fold of a recovery: `lying`, with the calf 0.22 rad inside its stop instead of at it. The
+  # fold drives the legs under a collapsed body, and pressed by it a calf folding to the stop read up
+  # to 0.085 rad past its limit (`abot soak`); here the PD takes that load before the stop does.
+  # The sim boots, and `lie_down` ends, in `lying` (a robot at rest on its calf stops).
+  fold: {hip: 0.0, thigh: 1.2, calf: -2.5}
 states:
   passive:  {behavior: damping}
   # A robot on its side must not be pushed up: stand-up gives up beyond 45 deg of tilt.
@@ -85,7 +90,7 @@ states:
   fall:              {behavior: sided, low: prop, high: nominal, duration_s: 2.0, next: recovery}
   # Recovery after a fault: damp (the safe way down), fold the legs, then wait for `stand`.
   recovery:          {behavior: damping, duration_s: 0.5, next: recovery_fold}
-  recovery_fold:     {behavior: move_to, pose: lying, duration_s: 2.0, next: passive, feedforward: false}
+  recovery_fold:     {behavior: move_to, pose: fold, duration_s: 2.0, next: passive, feedforward: false}
 # The handshake (report §3.3.2; `handshake` parameters of the arbiter): `skill` walks up to the hand
 # in `approach` (the approach law on /hand/target), stands in `stand`, asks ik_reference for the
 # reach and plays it in `track`, the active thigh and calf soft during the hold, and stands again

@@ -15,6 +15,7 @@ use std::time::Duration;
 
 use abot_integration::graph::{stand_again, start_standing, GraphRun, Observer};
 use abot_msgs::abot_msgs::msg::LowCmd;
+use abot_robot::RobotModel;
 use abot_runtime::time::{from_ros_time, Nanos};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -60,6 +61,33 @@ fn latest_state_since(obs: &Observer, t: Nanos) -> Vec<String> {
     seen
 }
 
+/// The farthest any joint went past its URDF limit (rad; negative: inside) in the robot states of
+/// /lowstate (the URDF's joint order) while the arbiter folded the robot (`recovery_fold`) since
+/// `t`: the fold is driven, not limp, so it must keep every joint inside its range.
+fn worst_fold_overtravel(obs: &Observer, model: &RobotModel, t: Nanos) -> f64 {
+    let states: Vec<_> = obs.states.iter().filter(|s| from_ros_time(&s.header.stamp) >= t).collect();
+    let folding: Vec<(Nanos, Nanos)> = states
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.state == "recovery_fold")
+        .map(|(k, s)| {
+            let end = states.get(k + 1).map_or(Nanos::MAX, |n| from_ros_time(&n.header.stamp));
+            (from_ros_time(&s.header.stamp), end)
+        })
+        .collect();
+    let mut worst = f64::NEG_INFINITY;
+    for state in &obs.lowstates {
+        let stamp = from_ros_time(&state.header.stamp);
+        if folding.iter().any(|&(from, to)| stamp >= from && stamp < to) {
+            for (j, m) in state.motor_state.iter().enumerate().take(model.num_joints()) {
+                let l = model.limits(j);
+                worst = worst.max(l.lower - m.q).max(m.q - l.upper);
+            }
+        }
+    }
+    worst
+}
+
 /// Walks on /cmd_vel until the arbiter forwards the runner and the robot has moved.
 fn walk(graph: &mut GraphRun, obs: &mut Observer, seconds: f64) {
     // A runner that was restarted must have its /cmd_vel reader matched to our writer first (in
@@ -87,6 +115,7 @@ fn walk(graph: &mut GraphRun, obs: &mut Observer, seconds: f64) {
 fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
     let rounds: u64 = std::env::var("ABOT_CHAOS_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
     let mut rng = StdRng::seed_from_u64(7);
+    let model = RobotModel::tutu();
     let (mut graph, mut obs) = start_standing(CONFIG);
     // Per node (runner, arbiter): the faults after which the launcher must restart it.
     let mut ended = [0usize; 2];
@@ -144,8 +173,9 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
             let worst = abot_metrics::worst_tilt(&after);
             let damped = obs.lowcmds.iter().any(|c| c.seq > before && is_damping(c));
             let states = latest_state_since(&obs, at);
+            let overtravel = worst_fold_overtravel(&obs, &model, at);
             let line = format!(
-                "round {round}: {fault:?} {node} while {}: states {states:?}, worst tilt {worst:.1} deg, damped {damped}",
+                "round {round}: {fault:?} {node} while {}: states {states:?}, worst tilt {worst:.1} deg, damped {damped}, fold overtravel {overtravel:+.3} rad",
                 if walking { "walking" } else { "standing" }
             );
             println!("{line}");
@@ -164,6 +194,9 @@ fn killed_and_stopped_nodes_leave_the_robot_safe_and_take_up_their_place() {
                 // The arbiter lost: the bridge damped, and the arbiter that came back finishes the
                 // recovery (the graph's `resume`: fold, passive) instead of starting passive.
                 assert!(damped && states.iter().any(|s| s.starts_with("recovery")), "{line}");
+                // The fold is driven: it keeps the joints in their range (the soak's slack for
+                // MuJoCo's soft limits).
+                assert!(overtravel <= abot_metrics::POSITION_SLACK_RAD, "{line}");
             }
             outcomes.push(line);
         }

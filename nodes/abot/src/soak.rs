@@ -30,6 +30,8 @@ use nalgebra::Vector3;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
+use abot_metrics::POSITION_SLACK_RAD;
+
 use crate::bench::{cpu_seconds, graph_processes, launch_quietly};
 use crate::eval::repo_root;
 
@@ -44,9 +46,6 @@ const UPRIGHT: [&str; 4] = ["stand", "locomotion", "brake", "tracking"];
 const SETTLED: Duration = Duration::from_millis(1500);
 /// The arbiter publishes its state at 10 Hz: silent this long, it is not there.
 const ARBITER_SILENT: Duration = Duration::from_secs(1);
-/// Joint positions may pass a URDF limit by this much before it counts (MuJoCo's joint limits are
-/// soft constraints: a hard landing presses a joint a little beyond its range).
-pub const POSITION_SLACK_RAD: f64 = 0.05;
 /// Longest a fault may keep the graph from a settled state before the soak fails.
 const RECOVERY_TIMEOUT: Duration = Duration::from_secs(45);
 /// Tipped over this long, the robot is taken as stranded (stand-up refuses beyond 45 deg): the soak
@@ -296,6 +295,33 @@ impl LimitWorst {
     }
 }
 
+/// Joints pressed past their range (beyond [`POSITION_SLACK_RAD`]) while the motors were limp after
+/// a fall or a fault, until each is back inside: the behaviour that takes such a leg over (the
+/// recovery's fold, a stand-up) starts from where the floor left it, and the first samples of its
+/// bringing the joint back are the limp phase's overtravel, not its own (in a 45-minute soak, a
+/// calf 0.085 rad past its stop for the fold's first 45 ms). Once a joint is back within the slack,
+/// anything past it again counts as any violation.
+#[derive(Debug, Default, Clone)]
+pub struct PressedWhileLimp(Vec<bool>);
+
+impl PressedWhileLimp {
+    /// Takes one robot state (URDF joint order); returns whether its position violation, if any,
+    /// is carried over from the limp phase (every joint beyond the slack was pressed there while
+    /// limp and has not been back inside since).
+    pub fn carried_over(&mut self, model: &RobotModel, state: &LowState, limp: bool) -> bool {
+        let n = model.num_joints();
+        self.0.resize(n, false);
+        let mut carried = true;
+        for (j, m) in state.motor_state.iter().enumerate().take(n) {
+            let l = model.limits(j);
+            let beyond = (l.lower - m.q).max(m.q - l.upper) > POSITION_SLACK_RAD;
+            self.0[j] = beyond && (limp || self.0[j]);
+            carried &= !beyond || self.0[j];
+        }
+        carried
+    }
+}
+
 /// One resource sample of one process.
 #[derive(Debug, Clone)]
 pub struct Usage {
@@ -405,8 +431,10 @@ struct Soak {
     /// caused (e-stop, damp, lie_down, the arbiter killed or stopped): the floor pushing a leg
     /// past its limit with no stiffness to hold it. The fall, or the fault's response, is what is
     /// graded; they are counted apart, not failed on. Those of a fall response, a fold or a
-    /// stand-up count as any other.
+    /// stand-up count as any other, except a joint's position still past its range from the limp
+    /// phase until it is back inside ([`PressedWhileLimp`]).
     violations_down: BTreeMap<&'static str, u64>,
+    pressed_while_limp: PressedWhileLimp,
     /// The first violations, each with whether it was counted apart (above), as a CSV line:
     /// (t, what, joint, value, limit, arbiter state, bridge watchdog, action, limp after a fall or
     /// the soak's fault).
@@ -503,7 +531,9 @@ impl Soak {
             let damped = self.watchdog >= BridgeStatus::WATCHDOG_DAMPING
                 || self.state.as_ref().is_some_and(|st| matches!(st.state.as_str(), "damp" | "passive"));
             let down = damped && (self.in_fall || self.deliberate.is_some());
+            let carried_over = self.pressed_while_limp.carried_over(&self.model, &s, down);
             for v in worst.violations() {
+                let down = down || (v == "position" && carried_over);
                 let counts = if down { &mut self.violations_down } else { &mut self.violations };
                 *counts.entry(v).or_default() += 1;
                 if self.violation_log.len() < 200 {
@@ -960,6 +990,7 @@ pub fn soak(options: SoakOptions) -> Result<ExitCode> {
         limits: LimitWorst::default(),
         violations: BTreeMap::new(),
         violations_down: BTreeMap::new(),
+        pressed_while_limp: PressedWhileLimp::default(),
         violation_log: Vec::new(),
         states_checked: 0,
         action: String::new(),
@@ -1318,6 +1349,35 @@ mod tests {
         state.motor_state[calf].dq = f64::NAN;
         state.motor_state[calf].tau_est = 0.0;
         assert_eq!(LimitWorst::of(&model, &state).violations(), ["non-finite"]);
+    }
+
+    #[test]
+    fn a_joint_pressed_past_its_range_while_limp_is_excused_until_it_is_back_inside() {
+        let model = RobotModel::tutu();
+        let mut state = LowState::default();
+        for (m, q) in state.motor_state.iter_mut().zip(model.nominal_pose()) {
+            m.q = q;
+        }
+        let calf = model.joint_index("RL_calf_joint").unwrap();
+        let thigh = model.joint_index("FR_thigh_joint").unwrap();
+        let (lower, thigh_upper) = (model.limits(calf).lower, model.limits(thigh).upper);
+        let mut pressed = PressedWhileLimp::default();
+        // Driven and past its range: not excused.
+        state.motor_state[calf].q = lower - 2.0 * POSITION_SLACK_RAD;
+        assert!(!pressed.carried_over(&model, &state, false));
+        // Pressed there while limp, then taken over by a driven fold: excused while it is brought back.
+        assert!(pressed.carried_over(&model, &state, true));
+        state.motor_state[calf].q = lower - 1.5 * POSITION_SLACK_RAD;
+        assert!(pressed.carried_over(&model, &state, false));
+        // Another joint driven past its range meanwhile is the fold's own.
+        state.motor_state[thigh].q = thigh_upper + 2.0 * POSITION_SLACK_RAD;
+        assert!(!pressed.carried_over(&model, &state, false));
+        state.motor_state[thigh].q = thigh_upper;
+        // Back inside once: past it again counts.
+        state.motor_state[calf].q = lower;
+        assert!(pressed.carried_over(&model, &state, false));
+        state.motor_state[calf].q = lower - 2.0 * POSITION_SLACK_RAD;
+        assert!(!pressed.carried_over(&model, &state, false));
     }
 
     #[test]

@@ -50,6 +50,10 @@ impl GroundTruth {
 pub const FALL_TILT_DEG: f64 = 45.0;
 pub const FALL_HEIGHT_M: f64 = 0.15;
 
+/// Joint positions may pass a URDF limit by this much before it counts as a violation (MuJoCo's
+/// joint limits are soft constraints: a hard landing presses a joint a little beyond its range).
+pub const POSITION_SLACK_RAD: f64 = 0.05;
+
 /// Tipped over or down on the ground.
 pub fn is_fall(s: &GroundTruth) -> bool {
     is_fall_on(s, 0.0)
