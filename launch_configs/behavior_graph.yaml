@@ -30,8 +30,8 @@ poses:
   # its side they meet the ground first and roll it back onto its belly.
   prop: {hip: 0.0, thigh: 3.0, calf: -1.0}
   # The fold of a recovery: `lying`, with the calf 0.22 rad inside its stop instead of at it. The
-  # fold drives the legs under a collapsed body, and pressed by it a calf folding to the stop read up
-  # to 0.085 rad past its limit (`abot soak`); here the PD takes that load before the stop does.
+  # fold drives the legs under a collapsed body (in a 45-minute `abot soak` a calf read up to
+  # 0.085 rad past its limit in a fold to `lying`); here the PD takes that load before the stop does.
   # The sim boots, and `lie_down` ends, in `lying` (a robot at rest on its calf stops).
   fold: {hip: 0.0, thigh: 1.2, calf: -2.5}
 states:

@@ -80,8 +80,7 @@ fn worst_fold_overtravel(obs: &Observer, model: &RobotModel, t: Nanos) -> f64 {
         let stamp = from_ros_time(&state.header.stamp);
         if folding.iter().any(|&(from, to)| stamp >= from && stamp < to) {
             for (j, m) in state.motor_state.iter().enumerate().take(model.num_joints()) {
-                let l = model.limits(j);
-                worst = worst.max(l.lower - m.q).max(m.q - l.upper);
+                worst = worst.max(model.limits(j).position_excess(m.q));
             }
         }
     }

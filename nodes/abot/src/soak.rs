@@ -259,7 +259,7 @@ impl LimitWorst {
         let mut worst = LimitWorst::default();
         for (j, m) in state.motor_state.iter().enumerate().take(model.num_joints()) {
             let l = model.limits(j);
-            worst.position_excess = worst.position_excess.max(l.lower - m.q).max(m.q - l.upper);
+            worst.position_excess = worst.position_excess.max(l.position_excess(m.q));
             worst.velocity_ratio = worst.velocity_ratio.max(m.dq.abs() / l.velocity);
             worst.torque_ratio = worst.torque_ratio.max(m.tau_est.abs() / l.effort);
             worst.non_finite |= !(m.q.is_finite() && m.dq.is_finite() && m.tau_est.is_finite());
@@ -298,9 +298,8 @@ impl LimitWorst {
 /// Joints pressed past their range (beyond [`POSITION_SLACK_RAD`]) while the motors were limp after
 /// a fall or a fault, until each is back inside: the behaviour that takes such a leg over (the
 /// recovery's fold, a stand-up) starts from where the floor left it, and the first samples of its
-/// bringing the joint back are the limp phase's overtravel, not its own (in a 45-minute soak, a
-/// calf 0.085 rad past its stop for the fold's first 45 ms). Once a joint is back within the slack,
-/// anything past it again counts as any violation.
+/// bringing the joint back are the limp phase's overtravel, not its own. Once a joint is back
+/// within the slack, anything past it again counts as any violation.
 #[derive(Debug, Default, Clone)]
 pub struct PressedWhileLimp(Vec<bool>);
 
@@ -313,8 +312,7 @@ impl PressedWhileLimp {
         self.0.resize(n, false);
         let mut carried = true;
         for (j, m) in state.motor_state.iter().enumerate().take(n) {
-            let l = model.limits(j);
-            let beyond = (l.lower - m.q).max(m.q - l.upper) > POSITION_SLACK_RAD;
+            let beyond = model.limits(j).position_excess(m.q) > POSITION_SLACK_RAD;
             self.0[j] = beyond && (limp || self.0[j]);
             carried &= !beyond || self.0[j];
         }
@@ -605,10 +603,7 @@ impl Soak {
         for (j, m) in s.motor_state.iter().enumerate().take(self.model.num_joints()) {
             let l = self.model.limits(j);
             let (value, limit, excess) = match what {
-                "position" => {
-                    let beyond = (l.lower - m.q).max(m.q - l.upper);
-                    (m.q, if m.q < l.lower { l.lower } else { l.upper }, beyond)
-                }
+                "position" => (m.q, if m.q < l.lower { l.lower } else { l.upper }, l.position_excess(m.q)),
                 "velocity" => (m.dq, l.velocity, m.dq.abs() / l.velocity),
                 "torque" => (m.tau_est, l.effort, m.tau_est.abs() / l.effort),
                 _ => (

@@ -99,6 +99,14 @@ pub struct JointLimits {
     pub velocity: f64,
 }
 
+impl JointLimits {
+    /// How far `q` lies past the position range (rad; negative: inside, by the distance to the
+    /// nearer limit).
+    pub fn position_excess(&self, q: f64) -> f64 {
+        (self.lower - q).max(q - self.upper)
+    }
+}
+
 #[derive(Debug, Clone)]
 enum JointKind {
     Revolute { axis: Vector3<f64>, actuated_index: usize },
