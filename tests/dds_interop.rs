@@ -154,3 +154,121 @@ fn a_node_joining_late_gets_a_latched_topics_current_value_only() {
     estop.publish(Bool { data: true });
     assert_eq!(late_join("while_held"), [true], "a held e-stop was not seen by a late joiner");
 }
+
+/// What a reader joining a long-running reliable writer costs the writer and its other readers.
+#[derive(Debug)]
+struct JoinCost {
+    /// Publishes refused (the reliable send window full) from the join on.
+    refused: u64,
+    /// The longest publish call from the join on, ms.
+    worst_publish_ms: f64,
+    /// The longest silence at the reader that was there all along, from the join on, ms.
+    worst_gap_ms: f64,
+    /// Samples the reader there all along missed, from the join on.
+    lost: u64,
+}
+
+/// A writer of the bridge's relay topic (reliable, volatile, keep last 10) with one reader that is
+/// there all along publishes `history` samples as fast as it can, then goes on at the motor rate
+/// (200 Hz), for `settle` and then while a reader in a new participant joins, as a restarted node's
+/// does; measured until the newcomer has had samples for a second. (RustDDS frees the samples its
+/// readers have acknowledged every 6 s, holding the lock that writes take: a settle shorter than
+/// that can meet the flood's cleaning, which stalls writes by tens of ms after 100,000 samples.)
+fn reader_joins_after(history: u32, settle: Duration) -> JoinCost {
+    use abot_msgs::topics::LOWSTATE;
+    let lease = DomainLease::acquire().unwrap();
+    let context = loopback_context(lease.domain);
+    let mut node = create_node(&context, "/", "relay_writer").unwrap();
+    let mut writer = Publisher::<LowState>::on(&mut node, LOWSTATE).unwrap();
+    let early_context = loopback_context(lease.domain);
+    let mut early_node = create_node(&early_context, "/", "early_reader").unwrap();
+    let mut early = Subscription::<LowState>::on(&mut early_node, LOWSTATE, 10).unwrap();
+    let mut sample = LowState::sample(3);
+    sample.seq = 0;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut newest = loop {
+        assert!(Instant::now() < deadline, "the first reader never matched");
+        sample.seq += 1;
+        writer.publish(sample.clone());
+        if let Some(s) = early.next_within(Duration::from_millis(50)) {
+            break s.seq;
+        }
+    };
+    // The history, as fast as the window allows, every sample acknowledged by the first reader.
+    while sample.seq < history {
+        sample.seq += 1;
+        while !writer.publish(sample.clone()) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        while let Some(s) = early.try_take() {
+            newest = s.seq;
+        }
+    }
+    while newest < history {
+        newest = early.next_within(Duration::from_secs(5)).expect("the history never arrived").seq;
+    }
+    let period = Duration::from_millis(5);
+    let (settled, mut next) = (Instant::now() + settle, Instant::now());
+    while Instant::now() < settled {
+        sample.seq += 1;
+        writer.publish(sample.clone());
+        while let Some(s) = early.try_take() {
+            newest = s.seq;
+        }
+        next += period;
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+    }
+    let joined = std::thread::spawn(move || {
+        let context = loopback_context(lease.domain);
+        let mut node = create_node(&context, "/", "late_reader").unwrap();
+        let mut late = Subscription::<LowState>::on(&mut node, LOWSTATE, 10).unwrap();
+        late.next_within(Duration::from_secs(20)).expect("the late reader never got a sample");
+        std::thread::sleep(Duration::from_secs(1));
+        late.drain().len()
+    });
+    let mut cost = JoinCost { refused: 0, worst_publish_ms: 0.0, worst_gap_ms: 0.0, lost: 0 };
+    let mut heard = Instant::now();
+    while !joined.is_finished() {
+        sample.seq += 1;
+        let start = Instant::now();
+        if !writer.publish(sample.clone()) {
+            cost.refused += 1;
+        }
+        let took = start.elapsed().as_secs_f64() * 1e3;
+        cost.worst_publish_ms = cost.worst_publish_ms.max(took);
+        while let Some(s) = early.try_take() {
+            cost.lost += u64::from(s.seq.saturating_sub(newest + 1));
+            newest = s.seq;
+            cost.worst_gap_ms = cost.worst_gap_ms.max(heard.elapsed().as_secs_f64() * 1e3);
+            heard = Instant::now();
+        }
+        next += period;
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+    }
+    assert!(joined.join().unwrap() > 0, "the late reader got nothing after its first sample");
+    cost
+}
+
+/// A restarted node's reader must not hold up the bridge's relay: RustDDS counted every sample a
+/// writer had ever sent against its send window until the newcomer's first acknowledgement (its
+/// reply to a heartbeat, up to 100 ms later), and built the newcomer a set of every earlier
+/// sequence number in its event loop, a cost that grew with the writer's age (in the 60-minute
+/// soak the bridge's motor loop stalled up to 124 ms each time a node came back). Our patch
+/// tools/patches/rustdds-0.15.1-volatile-joiner-owes-nothing.patch.
+#[test]
+fn a_reader_joining_a_long_running_writer_does_not_hold_it_up() {
+    let cost = reader_joins_after(100_000, Duration::from_secs(1));
+    println!("a reader joins after 100000 samples: {cost:?}");
+    assert_eq!(cost.refused, 0, "publishes were refused while a reader joined: {cost:?}");
+    assert_eq!(cost.lost, 0, "the reader there all along lost samples: {cost:?}");
+}
+
+/// The join's cost against the writer's age, printed (a benchmark: `cargo test --release -p
+/// abot-integration --test dds_interop -- --ignored --nocapture join_cost`).
+#[test]
+#[ignore]
+fn join_cost_against_writer_age() {
+    for history in [1_000, 100_000, 400_000, 720_000] {
+        println!("after {history:>7} samples: {:?}", reader_joins_after(history, Duration::from_millis(6500)));
+    }
+}
