@@ -173,7 +173,7 @@ struct JoinCost {
 /// (200 Hz), for `settle` and then while a reader in a new participant joins, as a restarted node's
 /// does; measured until the newcomer has had samples for a second. (RustDDS frees the samples its
 /// readers have acknowledged every 6 s, holding the lock that writes take: a settle shorter than
-/// that can meet the flood's cleaning, which stalls writes by tens of ms after 100,000 samples.)
+/// that can meet the flood's cleaning, which stalled writes for 59–93 ms after 400,000 samples.)
 fn reader_joins_after(history: u32, settle: Duration) -> JoinCost {
     use abot_msgs::topics::LOWSTATE;
     let lease = DomainLease::acquire().unwrap();

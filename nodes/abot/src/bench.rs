@@ -292,7 +292,9 @@ pub fn relay(seconds: f64) -> Result<ExitCode> {
     let mut shell = bench_shell("bench_relay", lease.domain)?;
     let mut robot = Subscription::on(&mut shell.node, topics::TUTU_LOWSTATE, 512)?;
     let mut relayed = Subscription::<LowState>::on(&mut shell.node, topics::LOWSTATE, 512)?;
+    let mut bridge = Subscription::on(&mut shell.node, topics::BRIDGE_STATUS, 16)?;
     relayed.next_within(Duration::from_secs(60)).context("the bridge never relayed a robot state")?;
+    let mut status = None;
     let (mut from_robot, mut at_controllers) = (HashMap::new(), HashMap::new());
     let start = std::time::Instant::now();
     while start.elapsed().as_secs_f64() < seconds {
@@ -302,6 +304,7 @@ pub fn relay(seconds: f64) -> Result<ExitCode> {
         for s in relayed.drain() {
             at_controllers.entry(s.seq).or_insert_with(monotonic_ns);
         }
+        status = bridge.drain().pop().or(status);
         std::thread::sleep(Duration::from_micros(200));
     }
     // SAFETY: SIGINT to the launcher we started.
@@ -326,6 +329,12 @@ pub fn relay(seconds: f64) -> Result<ExitCode> {
         ages.p99 as f64 / 1e6,
         ages.max as f64 / 1e6
     );
+    if let Some(b) = status {
+        println!(
+            "  the bridge's 200 Hz loop (its last status, over its last 2000 ticks): jitter p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} overruns in {} ticks",
+            b.jitter_p50_us, b.jitter_p99_us, b.jitter_max_us, b.overruns, b.ticks
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -51,6 +51,8 @@ struct Bridge {
     decision_period: Nanos,
     /// Lockstep: the robot state this tick answers.
     pending: Option<LowState>,
+    /// Wall clock: the newest robot state that arrived (and was relayed) between ticks.
+    arrived: Option<LowState>,
     /// Lockstep: whether the arbiter answers (waiting for an absent arbiter would only slow the
     /// sim down).
     arbiter_present: bool,
@@ -148,6 +150,7 @@ impl NodeMain for Bridge {
             motor_hz,
             decision_period,
             pending: None,
+            arrived: None,
             arbiter_present: false,
             robot: Some(c.robot),
         })
@@ -164,7 +167,7 @@ impl NodeMain for Bridge {
     /// Lockstep: the next robot state. The sim does not move on without our answer, so a state
     /// cannot be late: waiting longer only means the sim is starting or has stopped.
     fn next_event(&mut self, timeout: Duration) -> Option<Nanos> {
-        let state = self.io.robot.next_within(timeout)?;
+        let state = self.io.robot.next_within(timeout, StateTime::Robot)?;
         let now = from_ros_time(&state.header.stamp);
         self.pending = Some(state);
         Some(now)
@@ -183,6 +186,8 @@ impl NodeMain for Bridge {
         }
         let (core, io) = (&mut self.core, &mut self.io);
         let mut newest = take_inputs(core, io, now, &mut self.publishing.estop_sent);
+        // Whether this tick relays the state it acts on (not yet relayed on arrival).
+        let mut relay = true;
         let state = match self.pending.take() {
             Some(state) => {
                 self.arbiter_present |= newest.is_some();
@@ -191,18 +196,40 @@ impl NodeMain for Bridge {
             }
             None => {
                 // Every robot state reaches the controllers: the robot's clock is not this loop's,
-                // so two may arrive within one tick. The older ones are relayed as they are, in
-                // order; the newest is the one this tick acts on (and relays).
+                // so two may arrive within one tick. Those that came while the loop waited were
+                // relayed then (`between_ticks`); of those that came since, the older ones are
+                // relayed as they are, in order, and the newest is the one this tick acts on
+                // (and relays).
                 let mut states = self.io.robot.drain();
-                let latest = states.pop();
-                for earlier in &states {
-                    self.io.relay.publish(self.core.to_urdf_order(earlier));
+                let arrived = self.arrived.take();
+                match states.pop() {
+                    Some(latest) => {
+                        for earlier in &states {
+                            self.io.relay.publish(self.core.to_urdf_order(earlier));
+                        }
+                        Some(latest)
+                    }
+                    None => {
+                        relay = arrived.is_none();
+                        arrived
+                    }
                 }
-                latest
             }
         };
         let out = self.core.tick(now, state.as_ref());
-        self.publishing.publish(&self.core, &mut self.io, out, now, tick.rate);
+        self.publishing.publish(&self.core, &mut self.io, out, relay, now, tick.rate);
+    }
+
+    /// Wall clock: a robot state is relayed to the controllers as it arrives, not at the next
+    /// tick, so that its age there is DDS's latency and not the phase between the robot's clock
+    /// and this loop's; the tick acts on the newest.
+    fn between_ticks(&mut self, budget: Duration) {
+        let deadline = std::time::Instant::now() + budget;
+        while let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) {
+            let Some(state) = self.io.robot.next_within(left, StateTime::Arrival) else { return };
+            self.io.relay.publish(self.core.to_urdf_order(&state));
+            self.arrived = Some(state);
+        }
     }
 
     fn stopped(&mut self, ticks: u64) {
@@ -304,7 +331,16 @@ impl Publishing {
         }
     }
 
-    fn publish(&mut self, core: &BridgeCore, io: &mut Io, out: TickOutput, now: Nanos, stats: Option<&RateLoop>) {
+    /// Sends the tick's output; `relay`: whether the tick's robot state is still to be relayed.
+    fn publish(
+        &mut self,
+        core: &BridgeCore,
+        io: &mut Io,
+        out: TickOutput,
+        relay: bool,
+        now: Nanos,
+        stats: Option<&RateLoop>,
+    ) {
         let damping = out.watchdog == Watchdog::Damping;
         if !out.silent {
             io.robot.publish(&out.lowcmd);
@@ -320,7 +356,9 @@ impl Publishing {
             self.last_watchdog = out.watchdog;
         }
         if let Some(state) = &out.lowstate_urdf {
-            io.relay.publish(state.clone());
+            if relay {
+                io.relay.publish(state.clone());
+            }
             // /joint_states for visualizers, at its declared rate.
             if self.ticks.is_multiple_of(self.joint_states_every) {
                 io.joint_states.publish(JointState {
@@ -342,6 +380,15 @@ impl Publishing {
         }
         self.ticks += 1;
     }
+}
+
+/// The time a Go2 state is given (the Tutu's states carry their own stamp).
+#[derive(Clone, Copy)]
+enum StateTime {
+    /// Its `tick` (ms): lockstep, where the sim is the clock.
+    Robot,
+    /// Its arrival: the wall clock, where `tick` is the robot's own clock, not ours.
+    Arrival,
 }
 
 /// The robot's side of the bridge: its state in, its commands out, and its command topic as the
@@ -383,9 +430,8 @@ impl RobotLink {
         })
     }
 
-    /// Lockstep: the next robot state within `timeout`. The sim is the clock: a Go2 state's time is
-    /// its `tick` (ms).
-    fn next_within(&mut self, timeout: Duration) -> Option<LowState> {
+    /// The next robot state within `timeout`; a Go2 state is stamped by `time`.
+    fn next_within(&mut self, timeout: Duration, time: StateTime) -> Option<LowState> {
         match self {
             RobotLink::Tutu { state, .. } => {
                 let s = state.next_within(timeout)?;
@@ -396,7 +442,10 @@ impl RobotLink {
                 let deadline = std::time::Instant::now() + timeout;
                 loop {
                     let raw = state.next_within(deadline.checked_duration_since(std::time::Instant::now())?)?;
-                    let stamp = to_ros_time(raw.tick as Nanos * 1_000_000);
+                    let stamp = match time {
+                        StateTime::Robot => to_ros_time(raw.tick as Nanos * 1_000_000),
+                        StateTime::Arrival => to_ros_time(wall_ns()),
+                    };
                     if let Some(s) = admit(state, protocol.state(&raw, stamp)) {
                         return Some(s);
                     }

@@ -73,6 +73,11 @@ pub trait NodeMain: Sized {
     /// One tick: take the inputs, step the core, publish.
     fn tick(&mut self, tick: &Tick);
 
+    /// With `Schedule::Rate` on the wall clock, between ticks: waits for the inputs that must not
+    /// wait for the next tick and handles them (the bridge relays each robot state as it
+    /// arrives), returning within `budget`. Nothing by default.
+    fn between_ticks(&mut self, _budget: Duration) {}
+
     /// True when the node has done its job and should stop (as if asked to).
     fn done(&self) -> bool {
         false
@@ -91,6 +96,10 @@ fn dds_alive() -> anyhow::Result<()> {
         None => Ok(()),
     }
 }
+
+/// [`NodeMain::between_ticks`] returns at least this long before the loop wakes for its deadline,
+/// so that a late wake-up of its wait delays no tick.
+const BETWEEN_TICKS_MARGIN: Duration = Duration::from_millis(1);
 
 /// The whole `main` of a node binary.
 pub fn run_node<N: NodeMain>() -> ExitCode {
@@ -137,6 +146,9 @@ pub fn run_with<N: NodeMain>(mut setup: NodeSetup) -> anyhow::Result<()> {
             let mut rate = RateLoop::new(shell.clock.clone(), hz).with_spin(spin);
             while !shell.should_stop() && !node.done() {
                 dds_alive()?;
+                if let Some(budget) = rate.until_wake().and_then(|left| left.checked_sub(BETWEEN_TICKS_MARGIN)) {
+                    node.between_ticks(budget);
+                }
                 let Some(tick) = rate.wait() else { continue };
                 let now = if sim { tick.deadline } else { shell.clock.now().unwrap_or(tick.deadline) };
                 node.tick(&Tick { now, index, sync_wait, rate: Some(&rate) });

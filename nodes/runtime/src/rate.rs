@@ -228,6 +228,16 @@ impl RateLoop {
     pub fn skipped(&self) -> u64 {
         self.schedule.as_ref().map_or(0, |s| s.skipped())
     }
+
+    /// On the wall clock, how long until [`RateLoop::wait`] would wake for the next deadline (its
+    /// spin included); `None` on sim time or before the first tick.
+    pub fn until_wake(&self) -> Option<Duration> {
+        if self.clock.is_sim() {
+            return None;
+        }
+        let wake = self.schedule.as_ref()?.next_deadline() - self.spin;
+        Some(Duration::from_nanos((wake - monotonic_ns()).max(0) as u64))
+    }
 }
 
 #[cfg(test)]
@@ -279,6 +289,18 @@ mod tests {
         }
         let j = stats.jitter(10);
         assert_eq!((j.max, j.count, j.p50), (2, 3, 1));
+    }
+
+    #[test]
+    fn the_time_until_the_next_wake_is_known_on_the_wall_clock_only() {
+        let mut wall = RateLoop::new(Clock::wall(), 200.0).with_spin(Duration::from_micros(200));
+        assert_eq!(wall.until_wake(), None, "before the first tick");
+        wall.wait().unwrap();
+        let left = wall.until_wake().unwrap();
+        // The next deadline is one 5 ms period after the one just taken, the wake 200 µs before it.
+        assert!(left <= Duration::from_micros(4800), "{left:?}");
+        let sim = RateLoop::new(Clock::sim(), 200.0);
+        assert_eq!(sim.until_wake(), None);
     }
 
     #[test]
