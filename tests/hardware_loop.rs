@@ -131,6 +131,42 @@ fn killed_arbiter_leads_to_hold_then_damping_within_200_ms_not_a_fall() {
     assert_came_down_safely(&obs, killed_at);
 }
 
+/// In real time the robot's states come on the robot's clock, not the bridge's: each one must
+/// reach the controllers, once and in order, whatever the phase between the two (the bridge relays
+/// a state as it arrives, between its ticks, and a tick relays only what it has not).
+#[test]
+fn in_real_time_every_robot_state_reaches_the_controllers_once_and_in_order() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut graph, mut obs) = standing_on("launch_configs/sim.yaml");
+    let mut robot = obs.subscription_keeping(abot_msgs::topics::TUTU_LOWSTATE, 5000);
+    obs.poll();
+    obs.lowstates.clear();
+    let mut from_robot = Vec::new();
+    let until = std::time::Instant::now() + Duration::from_secs(5);
+    while std::time::Instant::now() < until {
+        from_robot.extend(robot.drain().iter().map(|s| s.seq));
+        obs.poll();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    obs.poll();
+    graph.stop();
+    let relayed: Vec<u32> = obs.lowstates.iter().map(|s| s.seq).collect();
+    assert!(relayed.windows(2).all(|w| w[1] > w[0]), "a state relayed twice or out of order: {relayed:?}");
+    // The states this observer heard from the robot after the relay's first and before its last.
+    let (first, last) = (relayed[0], *relayed.last().unwrap());
+    let heard: Vec<u32> = from_robot.into_iter().filter(|&s| s > first && s < last).collect();
+    let missing: Vec<u32> = heard.iter().copied().filter(|s| relayed.binary_search(s).is_err()).collect();
+    println!(
+        "{} robot states heard, {} relayed, {} of those heard not relayed",
+        heard.len(),
+        relayed.len(),
+        missing.len()
+    );
+    assert!(heard.len() > 800, "heard only {} robot states in 5 s", heard.len());
+    assert!(missing.is_empty(), "robot states never relayed: {missing:?}");
+}
+
 #[test]
 fn estop_damps_within_a_tick_and_latches_until_reset() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());

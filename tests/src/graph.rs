@@ -294,6 +294,17 @@ impl Observer {
         Publisher::on(&mut self._node, topic).unwrap()
     }
 
+    /// A subscription of this observer's participant on `topic`, with the declared QoS but keeping
+    /// `depth` samples between polls.
+    pub fn subscription_keeping<M: abot_msgs::RosMessage>(
+        &mut self,
+        topic: abot_msgs::topic::Topic<M>,
+        depth: usize,
+    ) -> Subscription<M> {
+        let qos = qos::preset(topic.qos).history(History::KeepLast { depth });
+        Subscription::new(&mut self._node, topic.name, qos).unwrap()
+    }
+
     /// A subscription of this observer's participant on `topic`, with the declared QoS.
     pub fn subscription<M: abot_msgs::RosMessage>(&mut self, topic: abot_msgs::topic::Topic<M>) -> Subscription<M> {
         Subscription::new(&mut self._node, topic.name, qos::preset(topic.qos)).unwrap()
