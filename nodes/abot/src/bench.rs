@@ -304,7 +304,7 @@ pub fn relay(seconds: f64) -> Result<ExitCode> {
         for s in relayed.drain() {
             at_controllers.entry(s.seq).or_insert_with(monotonic_ns);
         }
-        status = bridge.drain().pop().or(status);
+        status = bridge.take_latest().or(status);
         std::thread::sleep(Duration::from_micros(200));
     }
     // SAFETY: SIGINT to the launcher we started.

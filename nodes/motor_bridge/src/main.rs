@@ -391,6 +391,16 @@ enum StateTime {
     Arrival,
 }
 
+impl StateTime {
+    /// The stamp of a Go2 state whose `tick` is `tick_ms`.
+    fn stamp(self, tick_ms: u32) -> abot_msgs::builtin_interfaces::msg::Time {
+        match self {
+            StateTime::Robot => to_ros_time(tick_ms as Nanos * 1_000_000),
+            StateTime::Arrival => to_ros_time(wall_ns()),
+        }
+    }
+}
+
 /// The robot's side of the bridge: its state in, its commands out, and its command topic as the
 /// robot hears it (another controller's commands show there).
 enum RobotLink {
@@ -442,11 +452,7 @@ impl RobotLink {
                 let deadline = std::time::Instant::now() + timeout;
                 loop {
                     let raw = state.next_within(deadline.checked_duration_since(std::time::Instant::now())?)?;
-                    let stamp = match time {
-                        StateTime::Robot => to_ros_time(raw.tick as Nanos * 1_000_000),
-                        StateTime::Arrival => to_ros_time(wall_ns()),
-                    };
-                    if let Some(s) = admit(state, protocol.state(&raw, stamp)) {
+                    if let Some(s) = admit(state, protocol.state(&raw, time.stamp(raw.tick))) {
                         return Some(s);
                     }
                 }
@@ -468,7 +474,7 @@ impl RobotLink {
             RobotLink::Go2 { protocol, state, .. } => state
                 .drain()
                 .into_iter()
-                .filter_map(|raw| admit(state, protocol.state(&raw, to_ros_time(wall_ns()))))
+                .filter_map(|raw| admit(state, protocol.state(&raw, StateTime::Arrival.stamp(raw.tick))))
                 .collect(),
         }
     }
