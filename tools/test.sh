@@ -42,6 +42,9 @@ cargo build --release --locked --lib --no-default-features -p motor-bridge -p be
 step "Build (the graph tests launch target/release/{abot,motor_bridge,behavior_arbiter})"
 cargo build --release --workspace --locked
 
+step "Python bindings of the node cores (abot_py, for training and its parity test)"
+tools/build-bindings.sh
+
 step "Rust tests"
 cargo test --release --workspace --locked
 

@@ -26,6 +26,8 @@ use serde_yaml::Value;
 
 pub(crate) const SEC: Nanos = 1_000_000_000;
 pub(crate) const BASE_CONFIG: &str = "launch_configs/sim_walk.yaml";
+/// The shipped locomotion student (policies/train), what `--backend onnx` runs by default.
+pub(crate) const LOCOMOTION_STUDENT: &str = "policies/locomotion_student/policy.onnx";
 /// Scripted by stamp, so every run starts walking at the same sim instant.
 const STAND_AT: Nanos = SEC;
 pub(crate) const WALK_AT: Nanos = 4 * SEC;
@@ -359,6 +361,9 @@ pub struct EvalOptions {
     pub sequence_minutes: f64,
     /// Shoves per fault response (seeds 1..=N).
     pub fault_seeds: u64,
+    /// The runner's backend (`gait`, or `onnx` with `policy`).
+    pub backend: String,
+    pub policy: Option<PathBuf>,
 }
 
 pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
@@ -371,10 +376,29 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
     let out = options.out.unwrap_or_else(|| work.clone());
     std::fs::create_dir_all(&out)?;
     let abs_out = std::fs::canonicalize(&out)?;
-    println!(
-        "abot eval locomotion: lockstep sim, graph {BASE_CONFIG} (gait backend), results in {}",
-        abs_out.display()
-    );
+    let backend = options.backend.as_str();
+    let base = match (backend, &options.policy) {
+        ("gait", None) => BASE_CONFIG.to_string(),
+        ("onnx", policy) => {
+            let policy = policy.clone().unwrap_or_else(|| PathBuf::from(LOCOMOTION_STUDENT));
+            let policy = std::fs::canonicalize(&policy).with_context(|| format!("--policy {}", policy.display()))?;
+            let mut config = LaunchConfig::load(BASE_CONFIG)?;
+            config.set(
+                "perceptive_locomotion",
+                &[("backend", Value::from("onnx")), ("policy", Value::from(policy.to_string_lossy().as_ref()))],
+            )?;
+            config.write(configs.join("base.yaml"))?.to_string_lossy().into_owned()
+        }
+        ("gait", Some(_)) => bail!("--policy is for `--backend onnx`"),
+        (other, _) => bail!("--backend `{other}`: one of gait, onnx"),
+    };
+    let runner = match &options.policy {
+        Some(p) => format!("{backend} backend, {}", p.display()),
+        None if backend == "onnx" => format!("onnx backend, {LOCOMOTION_STUDENT}"),
+        None => format!("{backend} backend"),
+    };
+    println!("abot eval locomotion: lockstep sim, graph {BASE_CONFIG} ({runner}), results in {}", abs_out.display());
+    let base = base.as_str();
 
     let part = options.part.as_str();
     if !["all", "envelope", "tables", "faults"].contains(&part) {
@@ -385,7 +409,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
     if part == "all" || part == "faults" {
         let seeds: Vec<u64> = if options.quick { vec![1, 2] } else { (1..=options.fault_seeds).collect() };
         let responses = crate::eval_faults::responses();
-        let trials = crate::eval_faults::compare(&responses, &seeds, &configs, &work)?;
+        let trials = crate::eval_faults::compare(base, &responses, &seeds, &configs, &work)?;
         held &= crate::eval_faults::report(&responses, &trials, &abs_out)?;
     }
     if part == "faults" {
@@ -393,13 +417,13 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
     }
     // --- Command envelope: a grid over it, and random command sequences ---
     if part == "all" || part == "envelope" {
-        let cells = crate::eval_envelope::grid(options.quick, &configs, &work)?;
+        let cells = crate::eval_envelope::grid(base, options.quick, &configs, &work)?;
         let (seeds, length) = if options.quick {
             (vec![1], 30 * SEC)
         } else {
             ((1..=options.sequences).collect(), (options.sequence_minutes * 60e9) as Nanos)
         };
-        let sequences = crate::eval_envelope::sequences(&seeds, length, &configs, &work)?;
+        let sequences = crate::eval_envelope::sequences(base, &seeds, length, &configs, &work)?;
         held &= crate::eval_envelope::report(&cells, &sequences, &abs_out)?;
     }
     if part != "all" && part != "tables" {
@@ -428,7 +452,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
             PUSH_AT as f64 / 1e9
         ))?;
         let config = config_with_params(
-            BASE_CONFIG,
+            base,
             "mujoco_sim",
             configs.join(format!("{name}.yaml")),
             &[
@@ -489,7 +513,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
     for (k, (label, command, distance, speed, report)) in profiles.iter().enumerate() {
         progress(k, profiles.len(), &format!("tracking: {label}"));
         let name = format!("tracking_{k}");
-        let config = config_with_params(BASE_CONFIG, "mujoco_sim", configs.join(format!("{name}.yaml")), &[])?;
+        let config = config_with_params(base, "mujoco_sim", configs.join(format!("{name}.yaml")), &[])?;
         let end = SETTLED_AT + ((distance / speed + 3.0) * 1e9) as Nanos;
         let run = run_scenario(&config, &work.join(&name), *command, end)?;
         velocity_rows.extend(run.samples.iter().map(|s| (label.to_string(), s.time, *command, s.velocity_body)));
@@ -520,7 +544,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
     let recovery = mean(results.iter().filter_map(|(_, r)| r.recovery_s));
     let recovered = results.iter().filter(|(_, r)| r.recovery_s.is_some()).count();
     println!();
-    println!("  {:<22} {:>22} {:>30}", "", "ours (gait backend)", "report (Barlow + explicit)");
+    println!("  {:<22} {:>22} {:>30}", "", format!("ours ({backend} backend)"), "report (Barlow + explicit)");
     println!("  {:<22} {:>22.3} {:>30}", "velocity error (m/s)", velocity_error, "0.14");
     println!("  {:<22} {:>22.1} {:>30}", "fall rate (%)", fall_rate, "0");
     println!("  {:<22} {:>22.2} {:>30}", "recovery time (s)", recovery, "0.82");

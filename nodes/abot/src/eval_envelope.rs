@@ -16,9 +16,7 @@ use nalgebra::Vector3;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
-use crate::eval::{
-    config_with_params, mean, progress, repo_root, run_schedule, Run, BASE_CONFIG, SEC, SETTLED_AT, WALK_AT,
-};
+use crate::eval::{config_with_params, mean, progress, repo_root, run_schedule, Run, SEC, SETTLED_AT, WALK_AT};
 
 /// Tilt a walk must stay under (well below the arbiter's 30° guard).
 pub const TILT_BOUND_DEG: f64 = 15.0;
@@ -92,7 +90,7 @@ pub struct Cell {
 }
 
 /// The grid; each cell a lockstep run of its own.
-pub fn grid(quick: bool, configs: &Path, work: &Path) -> Result<Vec<Cell>> {
+pub fn grid(base: &str, quick: bool, configs: &Path, work: &Path) -> Result<Vec<Cell>> {
     let envelope = envelope()?;
     let mut cells = Vec::new();
     for (label, d) in DIRECTIONS {
@@ -108,7 +106,7 @@ pub fn grid(quick: bool, configs: &Path, work: &Path) -> Result<Vec<Cell>> {
     for (k, (label, command)) in cells.iter().enumerate() {
         progress(k, cells.len(), &format!("envelope: {label}"));
         let name = format!("envelope_{k}");
-        let config = config_with_params(BASE_CONFIG, "mujoco_sim", configs.join(format!("{name}.yaml")), &[])?;
+        let config = config_with_params(base, "mujoco_sim", configs.join(format!("{name}.yaml")), &[])?;
         let end = WALK_AT + CELL_DRIVE;
         let command = *command;
         let run = run_schedule(&config, &work.join(&name), &move |_| Some(command), end)?;
@@ -174,14 +172,14 @@ pub struct Sequence {
 }
 
 /// Drives seeded random sequences of `length` each, one lockstep graph per seed.
-pub fn sequences(seeds: &[u64], length: Nanos, configs: &Path, work: &Path) -> Result<Vec<Sequence>> {
+pub fn sequences(base: &str, seeds: &[u64], length: Nanos, configs: &Path, work: &Path) -> Result<Vec<Sequence>> {
     let envelope = envelope()?;
     let mut out = Vec::new();
     for (k, &seed) in seeds.iter().enumerate() {
         progress(k, seeds.len(), &format!("random sequence: seed {seed}, {:.0} s", length as f64 / 1e9));
         let segments = random_sequence(&envelope, seed, WALK_AT, length);
         let name = format!("sequence_{seed}");
-        let config = config_with_params(BASE_CONFIG, "mujoco_sim", configs.join(format!("{name}.yaml")), &[])?;
+        let config = config_with_params(base, "mujoco_sim", configs.join(format!("{name}.yaml")), &[])?;
         let schedule = {
             let segments = segments.clone();
             move |t: Nanos| segments.iter().find(|s| s.from <= t && t < s.to).and_then(|s| s.command)

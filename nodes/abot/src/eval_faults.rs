@@ -14,7 +14,7 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use serde_yaml::Value;
 
-use crate::eval::{config_with_params, progress, repo_root, run_schedule_until, Run, BASE_CONFIG, SEC, WALK_AT};
+use crate::eval::{config_with_params, progress, repo_root, run_schedule_until, Run, SEC, WALK_AT};
 
 const GRAPH: &str = "launch_configs/behavior_graph.yaml";
 /// The walk the shove meets: forward at half a metre per second.
@@ -128,7 +128,13 @@ fn graph_variant(response: &Response, configs: &Path) -> Result<PathBuf> {
 }
 
 /// Runs every seed against every response.
-pub fn compare(responses: &[Response], seeds: &[u64], configs: &Path, work: &Path) -> Result<Vec<(usize, Trial)>> {
+pub fn compare(
+    base: &str,
+    responses: &[Response],
+    seeds: &[u64],
+    configs: &Path,
+    work: &Path,
+) -> Result<Vec<(usize, Trial)>> {
     let total = responses.len() * seeds.len();
     let mut out = Vec::new();
     for (r, response) in responses.iter().enumerate() {
@@ -143,12 +149,8 @@ pub fn compare(responses: &[Response], seeds: &[u64], configs: &Path, work: &Pat
                 shove.force_n,
                 shove.duration_s
             ))?;
-            let sim = config_with_params(
-                BASE_CONFIG,
-                "mujoco_sim",
-                configs.join(format!("{name}_sim.yaml")),
-                &[("pushes", push)],
-            )?;
+            let sim =
+                config_with_params(base, "mujoco_sim", configs.join(format!("{name}_sim.yaml")), &[("pushes", push)])?;
             let config = config_with_params(
                 sim.to_str().context("config path")?,
                 "behavior_arbiter",

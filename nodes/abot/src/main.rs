@@ -222,6 +222,12 @@ enum EvalCommand {
         /// Fault responses: how many seeded shoves each (seeds 1..=N).
         #[arg(long, default_value_t = 16)]
         fault_seeds: u64,
+        /// The locomotion runner's backend: `gait` (the trot) or `onnx` (a learned policy).
+        #[arg(long, default_value = "gait")]
+        backend: String,
+        /// The `onnx` backend's policy (default: the shipped student, policies/locomotion_student).
+        #[arg(long)]
+        policy: Option<PathBuf>,
         /// Output folder (default runs/eval-locomotion-<time>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -400,8 +406,18 @@ fn main() -> ExitCode {
         Verb::Bench { which: BenchCommand::Tracker { iterations } } => bench::tracker(iterations),
         Verb::Bench { which: BenchCommand::Lidar { scans } } => bench_lidar::lidar(scans),
         Verb::Eval {
-            which: EvalCommand::Locomotion { quick, out, part, sequences, sequence_minutes, fault_seeds },
-        } => eval::locomotion(eval::EvalOptions { quick, out, part, sequences, sequence_minutes, fault_seeds }),
+            which:
+                EvalCommand::Locomotion { quick, out, part, sequences, sequence_minutes, fault_seeds, backend, policy },
+        } => eval::locomotion(eval::EvalOptions {
+            quick,
+            out,
+            part,
+            sequences,
+            sequence_minutes,
+            fault_seeds,
+            backend,
+            policy,
+        }),
         Verb::Soak { minutes, seed, config, rss_growth_mb, no_faults, sample_s, out } => {
             soak::soak(soak::SoakOptions { minutes, seed, config, out, rss_growth_mb, faults: !no_faults, sample_s })
         }

@@ -18,6 +18,8 @@
 //!
 //! No I/O here: the binary feeds it messages and the time.
 
+#[cfg(feature = "node")]
+pub mod params;
 pub mod unitree_go;
 
 use abot_msgs::abot_msgs::msg::{BridgeStatus, JointTargets, LowCmd, LowState, MotorCmd};

@@ -26,7 +26,7 @@ use abot_runtime::rate::{summarize, RateLoop};
 use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
 use anyhow::Result;
 use motor_bridge::unitree_go::Go2Protocol;
-use motor_bridge::{BridgeConfig, BridgeCore, TickOutput, Watchdog};
+use motor_bridge::{BridgeCore, TickOutput, Watchdog};
 
 struct Io {
     robot: RobotLink,
@@ -80,15 +80,7 @@ impl NodeMain for Bridge {
 
     fn configure(p: &mut Parameters) -> Result<Config> {
         let model = p.robot()?;
-        // Motor order, damping and gain limits: the robot's profile.
-        let mut config = BridgeConfig::for_robot(&model);
-        config.position_margin = p.get_in_range("position_margin", config.position_margin, 0.0, 0.5)?;
-        config.velocity_guard_factor =
-            p.get_in_range("velocity_guard_factor", config.velocity_guard_factor, 0.1, 2.0)?;
-        config.target_rate_factor = p.get_in_range("target_rate_factor", config.target_rate_factor, 0.1, 2.0)?;
-        config.hold_after = p.millis("hold_after_ms", 50.0, 1.0, 1000.0)?.as_nanos() as Nanos;
-        config.damp_after = p.millis("damp_after_ms", 200.0, 1.0, 5000.0)?.as_nanos() as Nanos;
-        config.lowstate_debounce_ticks = p.get_in_range("lowstate_debounce_ticks", 10.0, 1.0, 1000.0)? as u32;
+        let config = motor_bridge::params::config(p, &model)?;
         let backend: String = p.get("backend", "tutu".to_string())?;
         let go2 = match backend.as_str() {
             "tutu" => None,

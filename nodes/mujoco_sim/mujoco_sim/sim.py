@@ -165,16 +165,16 @@ class Sim:
         """Deterministic power-on state: legs folded, dropped from just above the floor, motors off,
         left to settle passively; then the clock is set to 0."""
         d = self.data
-        self._place_folded()
+        self.place(BOOT_POSE)
         self._set_passive()
         for _ in range(round(SETTLE_S / TIMESTEP_S)):
             mujoco.mj_step(self.model, d)
         d.time = 0.0
         mujoco.mj_forward(self.model, d)
 
-    def _place_folded(self) -> None:
-        """Legs in the boot pose, the base level and at rest, lowered onto the ground where it is
-        (x, y and heading kept)."""
+    def place(self, pose: str) -> None:
+        """Legs in the profile's `pose`, the base level and at rest, lowered onto the ground where
+        it is (x, y and heading kept). The boot, a righting, and training's resets use it."""
         d = self.data
         w, x, y, z = d.qpos[3:7]
         # Where the body's x axis points, projected on the ground (any tilt, lying on its back too).
@@ -182,7 +182,7 @@ class Sim:
         d.qpos[3:7] = [np.cos(heading / 2.0), 0.0, 0.0, np.sin(heading / 2.0)]
         d.qvel[0:6] = 0.0
         d.qvel[self.dadr] = 0.0
-        d.qpos[self.qadr] = self._boot_q
+        d.qpos[self.qadr] = PROFILE.pose(pose, self.cfg.robot_joint_order)
         d.qpos[2] = 0.0
         mujoco.mj_kinematics(self.model, d)
         # Lift so the lowest bounding sphere of any robot geom just clears the ground (the robot's
@@ -196,7 +196,7 @@ class Sim:
         """A helping hand: the robot, tipped over, is set back on its belly where it lies, legs
         folded as at boot (what a person does for a real robot that cannot stand up by itself).
         Only ``abot soak`` asks for it (/sim/right); the clock and the motors' commands go on."""
-        self._place_folded()
+        self.place(BOOT_POSE)
         mujoco.mj_forward(self.model, self.data)
 
     def _ground_height(self) -> float:

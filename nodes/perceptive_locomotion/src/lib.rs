@@ -7,6 +7,8 @@
 
 pub mod command;
 pub mod onnx_backend;
+#[cfg(feature = "node")]
+pub mod params;
 
 // The trot and its terrain live in their own crate (the arbiter's brake runs the same trot).
 pub use abot_gait::{gait, terrain};
@@ -56,6 +58,10 @@ pub trait LocomotionBackend: Send {
     /// The arbiter starts forwarding this runner (from `stand`): start from standing there. By
     /// default the state is kept (a learned policy's history has followed the robot all along).
     fn take_over(&mut self) {}
+    /// The input the last step fed a learned backend's network; None for a model-based one.
+    fn observation(&self) -> Option<Vec<f32>> {
+        None
+    }
 }
 
 impl LocomotionBackend for TrotGait {
@@ -160,6 +166,17 @@ impl LocomotionCore {
             height_map_max_age: 500_000_000,
             height_maps_rejected: 0,
         }
+    }
+
+    /// The robot this runner drives.
+    pub fn model(&self) -> &RobotModel {
+        &self.model
+    }
+
+    /// The observation the backend's last step fed its network (a learned backend's input, for
+    /// training and checks), or None.
+    pub fn observation(&self) -> Option<Vec<f32>> {
+        self.backend.observation()
     }
 
     /// A height map of the LiDAR memory (in the odometry frame this runner publishes); a

@@ -72,6 +72,7 @@ impl OnnxLocomotion {
         let mut frame = Vec::with_capacity(self.observation.frame_dim());
         for term in &self.observation.terms {
             let raw: Vec<f64> = match term.name.as_str() {
+                "base_linear_velocity" => estimate.linear_velocity_body.iter().copied().collect(),
                 "base_angular_velocity" => estimate.angular_velocity.iter().copied().collect(),
                 "projected_gravity" => gravity.iter().copied().collect(),
                 "velocity_command" => command.iter().copied().collect(),
@@ -99,6 +100,10 @@ impl LocomotionBackend for OnnxLocomotion {
 
     fn mode(&self) -> &'static str {
         "policy"
+    }
+
+    fn observation(&self) -> Option<Vec<f32>> {
+        Some(self.history.stacked())
     }
 
     fn step(

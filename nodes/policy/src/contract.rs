@@ -151,8 +151,11 @@ impl JointMapping {
     }
 }
 
-/// Observation terms a locomotion policy may use, with their sizes.
-pub const LOCOMOTION_TERMS: [(&str, usize); 6] = [
+/// Observation terms a locomotion policy may use, with their sizes. `base_linear_velocity` is the
+/// runtime estimator's (body frame): the explicit velocity estimate of §3.2.1, from the
+/// model-based estimator instead of a learned head.
+pub const LOCOMOTION_TERMS: [(&str, usize); 7] = [
+    ("base_linear_velocity", 3),
     ("base_angular_velocity", 3),
     ("projected_gravity", 3),
     ("velocity_command", 3),

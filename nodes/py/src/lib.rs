@@ -1,0 +1,179 @@
+//! `abot_py`: the node cores as a Python module, so that training computes observations, actions
+//! and its teacher's labels with the code the graph runs (issue: one observation and action code
+//! for training and deployment).
+//!
+//! Each core is configured from a launch config's node entry by the node's own parameter reading,
+//! and every message crosses in the graph's wire format (a DDS payload: CDR with its header), so a
+//! field's layout or a joint's order cannot differ between the two sides. The Python side packs
+//! and unpacks them with `abot_msgs_py`, the sim node's messages.
+
+use std::path::Path;
+
+use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LowState};
+use abot_msgs::geometry_msgs::msg::{Twist, Vector3};
+use abot_msgs::time::Nanos;
+use abot_msgs::{decode, encode, RosMessage};
+use abot_robot::tf::Frames;
+use abot_runtime::Parameters;
+use motor_bridge::BridgeCore;
+use perceptive_locomotion::LocomotionCore;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyBytes;
+use serde_yaml::Value;
+
+fn error(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// The parameters of node `node` in the launch config at `launch`, with `overrides` (a JSON
+/// object) laid over them, as the launcher hands them to the node.
+fn parameters(launch: &str, node: &str, overrides: Option<&str>) -> PyResult<Parameters> {
+    let text = std::fs::read_to_string(Path::new(launch)).map_err(|e| error(format!("{launch}: {e}")))?;
+    let config: Value = serde_yaml::from_str(&text).map_err(|e| error(format!("{launch}: {e}")))?;
+    let entry = config
+        .get("nodes")
+        .and_then(Value::as_sequence)
+        .and_then(|nodes| nodes.iter().find(|n| n.get("name").and_then(Value::as_str) == Some(node)))
+        .ok_or_else(|| error(format!("{launch}: no node `{node}`")))?;
+    let mut params = match entry.get("params") {
+        Some(Value::Mapping(map)) => map.clone(),
+        None | Some(Value::Null) => serde_yaml::Mapping::new(),
+        Some(other) => return Err(error(format!("{launch}: node `{node}`: `params` is not a mapping: {other:?}"))),
+    };
+    if let Some(json) = overrides {
+        let extra: serde_json::Map<String, serde_json::Value> =
+            serde_json::from_str(json).map_err(|e| error(format!("overrides: {e}")))?;
+        for (key, value) in extra {
+            let value = serde_yaml::to_value(value).map_err(error)?;
+            params.insert(Value::String(key), value);
+        }
+    }
+    let frames: Frames = match config.get("frames") {
+        Some(f) => serde_yaml::from_value(f.clone()).map_err(|e| error(format!("{launch}: frames: {e}")))?,
+        None => Frames::default(),
+    };
+    Ok(Parameters::new(node, &Value::Mapping(params)).map_err(error)?.with_frames(frames))
+}
+
+fn decoded<M: RosMessage>(payload: &[u8]) -> PyResult<M> {
+    decode::<M>(payload).map_err(error)
+}
+
+fn encoded<'py, M: RosMessage>(py: Python<'py>, message: &M) -> PyResult<Bound<'py, PyBytes>> {
+    Ok(PyBytes::new(py, &encode(message).map_err(error)?))
+}
+
+/// The motor bridge's core (`motor_bridge`): arbiter commands in, the robot's `LowCmd` out, robot
+/// state relayed in URDF order.
+#[pyclass(unsendable)]
+struct Bridge {
+    core: BridgeCore,
+}
+
+#[pymethods]
+impl Bridge {
+    #[new]
+    #[pyo3(signature = (launch, node = "motor_bridge", overrides = None))]
+    fn new(launch: &str, node: &str, overrides: Option<&str>) -> PyResult<Self> {
+        let mut p = parameters(launch, node, overrides)?;
+        let model = p.robot().map_err(error)?;
+        let config = motor_bridge::params::config(&mut p, &model).map_err(error)?;
+        Ok(Bridge { core: BridgeCore::new(&model, config).map_err(error)? })
+    }
+
+    /// A `JointTargets` payload from the arbiter at `now_ns`; a refused one raises with the reason.
+    fn command(&mut self, targets: &[u8], now_ns: Nanos) -> PyResult<()> {
+        self.core.on_command(&decoded::<JointTargets>(targets)?, now_ns).map_err(error)
+    }
+
+    /// One motor tick at `now_ns` with the robot's `LowState` payload that arrived since the last
+    /// (None: none did): the `LowCmd` payload for the robot, and the state in URDF order (None
+    /// without a new one), what the bridge publishes on `/motor_bridge/lowstate`.
+    #[pyo3(signature = (now_ns, state = None))]
+    fn tick<'py>(
+        &mut self,
+        py: Python<'py>,
+        now_ns: Nanos,
+        state: Option<&[u8]>,
+    ) -> PyResult<(Bound<'py, PyBytes>, Option<Bound<'py, PyBytes>>)> {
+        let state = state.map(decoded::<LowState>).transpose()?;
+        let out = self.core.tick(now_ns, state.as_ref());
+        let relay = out.lowstate_urdf.as_ref().map(|s| encoded(py, s)).transpose()?;
+        Ok((encoded(py, &out.lowcmd)?, relay))
+    }
+
+    /// Joint names in URDF order.
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.core.joint_names().to_vec()
+    }
+}
+
+/// The locomotion runner's core (`perceptive_locomotion`): robot state, velocity commands and the
+/// arbiter's state in, joint targets out, with the backend its parameters choose.
+#[pyclass(unsendable)]
+struct Runner {
+    core: LocomotionCore,
+    rate_hz: f64,
+}
+
+#[pymethods]
+impl Runner {
+    #[new]
+    #[pyo3(signature = (launch, node = "perceptive_locomotion", overrides = None))]
+    fn new(launch: &str, node: &str, overrides: Option<&str>) -> PyResult<Self> {
+        let mut p = parameters(launch, node, overrides)?;
+        let (core, rate_hz) = perceptive_locomotion::params::core(&mut p).map_err(error)?;
+        Ok(Runner { core, rate_hz })
+    }
+
+    /// A relayed robot state (`/motor_bridge/lowstate` payload) received at `now_ns`.
+    fn lowstate(&mut self, state: &[u8], now_ns: Nanos) -> PyResult<()> {
+        self.core.on_lowstate(decoded::<LowState>(state)?, now_ns);
+        Ok(())
+    }
+
+    /// `/cmd_vel` (v_x, v_y, yaw rate) at `now_ns`; a refused one raises with the reason.
+    fn cmd_vel(&mut self, vx: f64, vy: f64, yaw_rate: f64, now_ns: Nanos) -> PyResult<()> {
+        let twist =
+            Twist { linear: Vector3 { x: vx, y: vy, z: 0.0 }, angular: Vector3 { x: 0.0, y: 0.0, z: yaw_rate } };
+        self.core.on_cmd_vel(&twist, now_ns).map_err(error)
+    }
+
+    /// The arbiter's state (`/behavior/state` payload).
+    fn behavior(&mut self, state: &[u8]) -> PyResult<()> {
+        self.core.on_behavior_state(&decoded::<BehaviorState>(state)?);
+        Ok(())
+    }
+
+    /// One runner tick at `now_ns`: the `JointTargets` payload, or None (no fresh state, or the
+    /// backend failed: see `last_error`).
+    fn step<'py>(&mut self, py: Python<'py>, now_ns: Nanos) -> PyResult<Option<Bound<'py, PyBytes>>> {
+        self.core.step(now_ns).map(|out| encoded(py, &out.targets)).transpose()
+    }
+
+    /// What a learned backend's last step fed its network (None for the `gait` backend).
+    fn observation(&self) -> Option<Vec<f32>> {
+        self.core.observation()
+    }
+
+    /// The newest backend error, empty if none.
+    #[getter]
+    fn last_error(&self) -> String {
+        self.core.last_backend_error.clone()
+    }
+
+    /// The runner's rate (the robot profile's decision rate), Hz.
+    #[getter]
+    fn rate_hz(&self) -> f64 {
+        self.rate_hz
+    }
+}
+
+#[pymodule]
+fn abot_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Bridge>()?;
+    m.add_class::<Runner>()?;
+    Ok(())
+}

@@ -1,0 +1,251 @@
+"""Training rollouts of the locomotion student: the sim node's physics, and the graph's own cores.
+
+One rollout is the demo graph's control path without DDS: ``Sim`` (the sim node's core) at the
+motor rate, the motor bridge's core (its clamps, ramp and joint reordering), and two locomotion
+runner cores fed the same robot states, commands and arbiter state: the teacher (the ``gait``
+backend) and the student (the ``onnx`` backend on the student's current network). Both cores come
+from ``abot_py`` (nodes/py), configured from the launch config by the nodes' own parameter
+reading, so the student's observation here is, byte for byte, what the node computes on the robot
+(tests/python/test_bindings.py checks it against a recorded graph run).
+
+What reaches the bridge is the teacher's targets or the student's (DAgger's mixture, ``beta``);
+what is recorded is the student's observation and the teacher's action, as the student's action
+would have to be to give the teacher's joint torques under the student's PD (``label_action``).
+Nothing of the simulator's ground truth reaches a core; it only ends a rollout (a fall) and
+measures it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path[:0] = [str(REPO / "nodes" / "mujoco_sim"), str(REPO / "msgs" / "python")]
+
+import abot_py  # noqa: E402  (the bindings: tools/build-bindings.sh)
+import mujoco  # noqa: E402
+from mujoco_sim.model import ModelConfig  # noqa: E402
+from mujoco_sim.sim import PROFILE, TICK_S, Sim, SimConfig  # noqa: E402
+from mujoco_sim.terrain import com_offset_step, friction_step, payload_step  # noqa: E402
+
+import abot_msgs_py as msgs  # noqa: E402
+
+LowCmd = msgs.get("abot_msgs/LowCmd")
+LowState = msgs.get("abot_msgs/LowState")
+JointTargets = msgs.get("abot_msgs/JointTargets")
+BehaviorState = msgs.get("abot_msgs/BehaviorState")
+
+LAUNCH = "launch_configs/sim.yaml"
+TICKS_PER_DECISION = round(PROFILE.motor_hz / PROFILE.decision_hz)
+TICK_NS = round(TICK_S * 1e9)
+# The velocity region the runner accepts (the robot profile's; the runner itself reads it in Rust).
+ENVELOPE = yaml.safe_load(PROFILE.path.read_text())["command_envelope"]
+# A fall, as the evaluations grade it (abot_metrics::is_fall): tilt over 45° or the base low.
+# DAgger's mixture holds one driver for this many decision ticks (0.5 s).
+MIX_DECISIONS = 25
+FALL_TILT_RAD = math.radians(45.0)
+FALL_HEIGHT_M = 0.15
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """Domain randomisation ranges, drawn once per rollout (report §3.2.1's list, in part)."""
+
+    # Near the evaluation's shifts (abot eval locomotion, Table 5: payload 0-4 kg, CoM ±5 cm); above
+    # 3 kg the teacher itself fell in combined walks (3 of 12 rollouts at 4.5 kg).
+    friction: tuple[float, float] = (0.6, 1.25)
+    payload_kg: tuple[float, float] = (0.0, 3.0)
+    # Per axis (x, y, z) of the base frame.
+    com_offset_m: tuple[float, float, float] = (0.03, 0.05, 0.01)
+    motor_strength: tuple[float, float] = (0.9, 1.1)
+    # Extra command latency in motor ticks (0 .. this).
+    latency_ticks: int = 1
+    # Shoves on the base: one every push_every_s (uniform), of up to push_n for push_s.
+    push_every_s: tuple[float, float] = (3.0, 6.0)
+    push_n: float = 60.0
+    push_s: float = 0.15
+
+    @staticmethod
+    def none() -> Randomization:
+        return Randomization((1.0, 1.0), (0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 1.0), 0, (1e9, 1e9), 0.0, 0.0)
+
+
+@dataclass
+class Episode:
+    obs: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+    fell: bool = False
+    seconds: float = 0.0
+    # Per decision tick while a command was executed: commanded and true planar velocity (body).
+    commanded: list[np.ndarray] = field(default_factory=list)
+    measured: list[np.ndarray] = field(default_factory=list)
+    student_ticks: int = 0
+    decision_ticks: int = 0
+
+
+def sample_commands(
+    rng: np.random.Generator, seconds: float, start_s: float
+) -> list[tuple[float, np.ndarray]]:
+    """Piecewise-constant (v_x, v_y, ω_z) requests from `start_s`: stands, straight walks and
+    combined ones (the runner projects them into the robot's envelope, as on the robot)."""
+    env = ENVELOPE
+    t, out = start_s, []
+    while t < seconds:
+        kind = rng.random()
+        if kind < 0.25:
+            c = np.zeros(3)
+        elif kind < 0.6:
+            c = np.array([rng.uniform(-env["max_backward"], env["max_forward"]), 0.0, 0.0])
+        else:
+            c = np.array(
+                [
+                    rng.uniform(-env["max_backward"], env["max_forward"]),
+                    rng.uniform(-env["max_lateral"], env["max_lateral"]),
+                    rng.uniform(-env["max_yaw_rate"], env["max_yaw_rate"]),
+                ]
+            )
+        out.append((t, c))
+        t += rng.uniform(2.0, 5.0)
+    return out
+
+
+def label_action(
+    targets, q: np.ndarray, dq: np.ndarray, contract: dict, policy_index: np.ndarray
+) -> np.ndarray:
+    """The teacher's command as a student action: the position target whose PD under the student's
+    gains gives the teacher's torque at this state, τ = kp_t (q_t − q) + kd_t (dq_t − dq) + τ_ff =
+    kp_s (q* − q) − kd_s dq, then a = (q* − q0) / α in the policy's joint order."""
+    qt, dqt = np.asarray(targets.q), np.asarray(targets.dq)
+    kpt, kdt, ff = np.asarray(targets.kp), np.asarray(targets.kd), np.asarray(targets.tau_ff)
+    tau = kpt * (qt - q) + kdt * (dqt - dq) + ff
+    kps, kds = np.asarray(contract["kp"]), np.asarray(contract["kd"])
+    q_star = q[policy_index] + (tau[policy_index] + kds * dq[policy_index]) / kps
+    return ((q_star - np.asarray(contract["default_pose"])) / contract["action_scale"]).astype(np.float32)
+
+
+def behavior_state(time_in_state: float) -> bytes:
+    return BehaviorState(
+        state="walk", active_runner="locomotion", time_in_state=time_in_state, blend_s=0.0
+    ).serialize()
+
+
+def _model(r: Randomization, rng: np.random.Generator) -> ModelConfig:
+    """The sim's model with this rollout's payload, CoM shift and friction (the sim node's own
+    model steps, as `abot eval locomotion` sets them)."""
+    com = rng.uniform(-1.0, 1.0, 3) * np.asarray(r.com_offset_m)
+    steps = (
+        payload_step(float(rng.uniform(*r.payload_kg))),
+        com_offset_step(tuple(float(c) for c in com)),
+        friction_step(float(rng.uniform(*r.friction))),
+    )
+    return ModelConfig(extra_steps=steps)
+
+
+def _weaken(lowcmd: bytes, strength: np.ndarray):
+    """The robot's command as motors of this strength (per motor slot) execute it: the torque
+    kp (q* − q) + kd (dq* − dq) + τ_ff scaled, by scaling its gains and feed-forward."""
+    cmd = LowCmd.deserialize(lowcmd)
+    for m, k in zip(cmd.motor_cmd, strength, strict=True):
+        m.kp, m.kd, m.tau_ff = m.kp * k, m.kd * k, m.tau_ff * k
+    return cmd
+
+
+def rollout(
+    policy: Path,
+    contract: dict,
+    seed: int,
+    seconds: float,
+    beta: float,
+    randomization: Randomization = Randomization(),
+    commands: list[tuple[float, np.ndarray]] | None = None,
+) -> Episode:
+    """One rollout from standing: for each stretch of
+    `MIX_DECISIONS` decision ticks, the teacher's targets reach the
+    bridge with probability `beta`, the student's (`policy`) otherwise (not tick by tick: the two
+    PDs differ, and switching every tick shakes the robot). Commands from `commands`, else drawn
+    from `seed`."""
+    rng = np.random.default_rng(seed)
+    sim = Sim(SimConfig(model=_model(randomization, rng)))
+    sim.place("nominal")
+    mujoco.mj_forward(sim.model, sim.data)
+    bridge = abot_py.Bridge(LAUNCH)
+    teacher = abot_py.Runner(LAUNCH)
+    student = abot_py.Runner(LAUNCH, overrides=json.dumps({"backend": "onnx", "policy": str(policy)}))
+    urdf_names = bridge.joint_names
+    policy_index = np.array([urdf_names.index(n) for n in contract["joint_names"]])
+    activate_s, commands_s = 0.5, 1.5
+    plan = commands if commands is not None else sample_commands(rng, seconds, commands_s)
+    latency = int(rng.integers(0, randomization.latency_ticks + 1))
+    strength = rng.uniform(*randomization.motor_strength, 12)
+    next_push = rng.uniform(*randomization.push_every_s)
+    push_end = -1.0
+    base = sim.model.body("base").id
+    pending: list[tuple[int, bytes]] = []
+    ep = Episode()
+    state = sim.lowstate()
+    relay = None
+    command = np.zeros(3)
+    use_student = False
+    for tick in range(round(seconds / TICK_S)):
+        now = tick * TICK_NS
+        t = tick * TICK_S
+        lowcmd, fresh = bridge.tick(now, state.serialize())
+        relay = fresh or relay
+        if fresh is not None:
+            teacher.lowstate(fresh, now)
+            student.lowstate(fresh, now)
+        if tick % TICKS_PER_DECISION == 0:
+            if t >= activate_s:
+                for runner in (teacher, student):
+                    runner.behavior(behavior_state(t - activate_s))
+            while plan and plan[0][0] <= t:
+                command = plan.pop(0)[1]
+            if t >= commands_s:
+                for runner in (teacher, student):
+                    runner.cmd_vel(*command, now)
+            taught, learned = teacher.step(now), student.step(now)
+            if taught is None or learned is None:
+                raise RuntimeError(
+                    f"a runner produced no targets at {t:.3f} s: {teacher.last_error or student.last_error}"
+                )
+            if tick % (TICKS_PER_DECISION * MIX_DECISIONS) == 0:
+                use_student = t >= activate_s and rng.random() >= beta
+            pending.append((tick + latency, learned if use_student else taught))
+            if t >= activate_s:
+                s = LowState.deserialize(relay)
+                q = np.array([m.q for m in s.motor_state])
+                dq = np.array([m.dq for m in s.motor_state])
+                ep.obs.append(np.asarray(student.observation(), dtype=np.float32))
+                ep.actions.append(
+                    label_action(JointTargets.deserialize(taught), q, dq, contract, policy_index)
+                )
+                ep.decision_ticks += 1
+                ep.student_ticks += use_student
+                if t >= commands_s:
+                    truth = sim.ground_truth()
+                    ep.commanded.append(command.copy())
+                    ep.measured.append(np.array([*truth.lin_vel_body[:2], truth.ang_vel_body[2]]))
+        while pending and pending[0][0] <= tick:
+            bridge.command(pending.pop(0)[1], now)
+        if t >= next_push:
+            angle = rng.uniform(0.0, 2.0 * math.pi)
+            force = rng.uniform(0.3, 1.0) * randomization.push_n
+            sim.data.xfrc_applied[base, :2] = force * np.array([math.cos(angle), math.sin(angle)])
+            push_end = t + randomization.push_s
+            next_push = t + rng.uniform(*randomization.push_every_s)
+        elif t >= push_end:
+            sim.data.xfrc_applied[base, :3] = 0.0
+        state = sim.step_tick(_weaken(lowcmd, strength))
+        truth = sim.ground_truth()
+        if truth.tilt_rad() > FALL_TILT_RAD or truth.pos[2] < FALL_HEIGHT_M:
+            ep.fell = True
+            break
+    ep.seconds = sim.time_s
+    return ep

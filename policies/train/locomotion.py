@@ -1,0 +1,274 @@
+"""Distils the locomotion student from the `gait` backend by DAgger, on the CPU.
+
+    .venv/bin/python -m policies.train.locomotion                 # retrain policies/locomotion_student
+    .venv/bin/python -m policies.train.locomotion --resume        # go on from the last finished round
+    .venv/bin/python -m policies.train.locomotion --smoke --out /tmp/s   # seconds, tiny data
+
+Round 0 is behaviour cloning: the teacher drives (β = 1) and the student's observation is recorded
+with the teacher's action. Each later round the student drives at each decision tick with
+probability 1 − β (β halves each round), the teacher labels what the student visits, the data are
+aggregated and the network is trained on all of it. Rollouts run in parallel worker processes (one
+per core by default), each a seeded, domain-randomised episode of env.rollout. After every round:
+a checkpoint (resumable), the student's own closed-loop check (β = 0, no randomisation), a line of
+metrics.csv and the curves (curves.png). The result is exported with its contract and provenance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import multiprocessing
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import env, student
+
+DEFAULT_OUT = env.REPO / "policies" / "locomotion_student"
+
+
+@dataclass(frozen=True)
+class Plan:
+    rounds: int = 10
+    episodes: int = 48  # per round
+    seconds: float = 20.0  # per episode
+    steps: int = 3000  # gradient steps per round
+    batch: int = 2048
+    learning_rate: float = 1e-3
+    eval_episodes: int = 6
+    beta_decay: float = 0.5
+
+    @staticmethod
+    def smoke() -> Plan:
+        return Plan(rounds=2, episodes=2, seconds=3.0, steps=60, batch=256, eval_episodes=1)
+
+    def beta(self, r: int) -> float:
+        return 1.0 if r == 0 else self.beta_decay**r
+
+
+def _episode(job: tuple) -> dict:
+    policy, contract, seed, seconds, beta, randomize = job
+    r = env.Randomization() if randomize else env.Randomization.none()
+    ep = env.rollout(Path(policy), contract, seed, seconds, beta, r)
+    err = np.abs(np.array(ep.commanded) - np.array(ep.measured)) if ep.commanded else np.zeros((0, 3))
+    return {
+        "obs": np.array(ep.obs, np.float32).reshape(-1, student.OBS),
+        "actions": np.array(ep.actions, np.float32).reshape(-1, student.ACTIONS),
+        "fell": ep.fell,
+        "seconds": ep.seconds,
+        "velocity_error": err.mean(0).tolist() if len(err) else [0.0, 0.0, 0.0],
+    }
+
+
+def collect(
+    pool, policy: Path, contract: dict, seeds: list[int], seconds: float, beta: float, randomize: bool
+):
+    jobs = [(str(policy), contract, s, seconds, beta, randomize) for s in seeds]
+    out = []
+    for i, result in enumerate(pool.imap(_episode, jobs)):
+        out.append(result)
+        falls = sum(r["fell"] for r in out)
+        bar = "#" * (20 * (i + 1) // len(jobs))
+        print(f"\r  rollouts [{bar:<20}] {i + 1}/{len(jobs)}  falls {falls}", end="", flush=True)
+    print()
+    return out
+
+
+def train(
+    params: dict, x: np.ndarray, y: np.ndarray, plan: Plan, rng: np.random.Generator
+) -> tuple[dict, float]:
+    """`plan.steps` Adam steps of MSE on (x, y) from `params`; returns the new params and the loss
+    of the last 10 % of the steps."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    trainable = {k: jnp.asarray(v) for k, v in params.items() if k[0] in "wb"}
+    mean, std = jnp.asarray(params["mean"]), jnp.asarray(params["std"])
+    n_layers = student.layers(params)
+
+    def predict(p, obs):
+        h = (obs - mean) / std
+        for i in range(n_layers):
+            h = h @ p[f"w{i}"] + p[f"b{i}"]
+            if i < n_layers - 1:
+                h = jax.nn.elu(h)
+        return h
+
+    def loss(p, obs, act):
+        return jnp.mean((predict(p, obs) - act) ** 2)
+
+    opt = optax.adam(optax.cosine_decay_schedule(plan.learning_rate, plan.steps, alpha=0.1))
+    state = opt.init(trainable)
+
+    @jax.jit
+    def update(p, s, obs, act):
+        value, grads = jax.value_and_grad(loss)(p, obs, act)
+        updates, s = opt.update(grads, s, p)
+        return optax.apply_updates(p, updates), s, value
+
+    losses = []
+    for _ in range(plan.steps):
+        idx = rng.integers(0, len(x), plan.batch)
+        trainable, state, value = update(trainable, state, x[idx], y[idx])
+        losses.append(float(value))
+    out = dict(params)
+    out.update({k: np.asarray(v, np.float32) for k, v in trainable.items()})
+    tail = max(1, len(losses) // 10)
+    return out, float(np.mean(losses[-tail:]))
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    r = [row["round"] for row in rows]
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.2))
+    ax[0].semilogy(r, [row["loss"] for row in rows], "o-")
+    ax[0].set_title("training loss (MSE, action units²)")
+    ax[1].plot(r, [row["eval_fall_rate"] for row in rows], "o-", label="student alone")
+    ax[1].plot(r, [row["collect_fall_rate"] for row in rows], "s--", label="DAgger mixture")
+    ax[1].set_title("falls per rollout")
+    ax[1].legend()
+    ax[2].plot(r, [row["eval_vx_error"] for row in rows], "o-", label="v_x")
+    ax[2].plot(r, [row["eval_vy_error"] for row in rows], "s-", label="v_y")
+    ax[2].set_title("student: |command − velocity| (m/s)")
+    ax[2].legend()
+    for a in ax:
+        a.set_xlabel("DAgger round")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="policy folder (policy.onnx, train/)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--rounds", type=int, help="DAgger rounds (default: the plan's)")
+    ap.add_argument("--episodes", type=int, help="rollouts per round")
+    ap.add_argument("--resume", action="store_true", help="go on from the last finished round")
+    ap.add_argument(
+        "--smoke", action="store_true", help="a few seconds on tiny data (the training smoke test)"
+    )
+    args = ap.parse_args(argv)
+    plan = Plan.smoke() if args.smoke else Plan()
+    if args.rounds is not None or args.episodes is not None:
+        plan = Plan(
+            **(asdict(plan) | {k: v for k, v in (("rounds", args.rounds), ("episodes", args.episodes)) if v})
+        )
+    work = args.out / "train"
+    work.mkdir(parents=True, exist_ok=True)
+    checkpoint = work / "checkpoint.npz"
+    rng = np.random.default_rng(args.seed)
+    rows: list[dict] = []
+    first = 0
+    params = student.init(rng)
+    elapsed = 0.0
+    if args.resume and checkpoint.exists():
+        ck = np.load(checkpoint, allow_pickle=False)
+        params = {k[2:]: ck[k] for k in ck.files if k.startswith("p_")}
+        first = int(ck["round"]) + 1
+        elapsed = float(ck["elapsed_s"])
+        rng = np.random.default_rng([args.seed, first])
+        rows = json.loads((work / "metrics.json").read_text())
+        print(f"resuming after round {first - 1} ({elapsed / 60:.1f} min so far)")
+    contract = student.contract()
+    started = time.monotonic() - elapsed
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(args.workers) as pool:
+        for r in range(first, plan.rounds):
+            beta = plan.beta(r)
+            print(
+                f"round {r + 1}/{plan.rounds}: β = {beta:.3f}, "
+                f"{plan.episodes} rollouts of {plan.seconds:.0f} s"
+            )
+            policy = work / f"round-{r}.onnx"
+            student.export(params, policy)
+            seeds = [args.seed * 1_000_003 + r * 10_000 + i for i in range(plan.episodes)]
+            results = collect(pool, policy, contract, seeds, plan.seconds, beta, True)
+            x = np.concatenate([e["obs"] for e in results])
+            y = np.concatenate([e["actions"] for e in results])
+            np.savez_compressed(work / f"data-{r}.npz", obs=x, actions=y)
+            data = [np.load(work / f"data-{k}.npz") for k in range(r + 1)]
+            xs = np.concatenate([d["obs"] for d in data])
+            ys = np.concatenate([d["actions"] for d in data])
+            if r == 0:
+                params["mean"] = xs.mean(0).astype(np.float32)
+                params["std"] = np.maximum(xs.std(0), 1e-2).astype(np.float32)
+            params, loss = train(params, xs, ys, plan, rng)
+            student.export(params, work / "latest.onnx")
+            evals = collect(
+                pool,
+                work / "latest.onnx",
+                contract,
+                [900_000 + i for i in range(plan.eval_episodes)],
+                plan.seconds,
+                0.0,
+                False,
+            )
+            verr = np.mean([e["velocity_error"] for e in evals], axis=0)
+            row = {
+                "round": r + 1,
+                "beta": beta,
+                "samples": int(len(xs)),
+                "loss": loss,
+                "collect_fall_rate": float(np.mean([e["fell"] for e in results])),
+                "eval_fall_rate": float(np.mean([e["fell"] for e in evals])),
+                "eval_vx_error": float(verr[0]),
+                "eval_vy_error": float(verr[1]),
+                "eval_yaw_error": float(verr[2]),
+                "wall_min": (time.monotonic() - started) / 60.0,
+            }
+            rows.append(row)
+            print(
+                "  "
+                + "  ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items())
+            )
+            elapsed = time.monotonic() - started
+            np.savez(
+                checkpoint,
+                round=r,
+                elapsed_s=elapsed,
+                **{f"p_{k}": v for k, v in params.items()},
+            )
+            (work / "metrics.json").write_text(json.dumps(rows, indent=1))
+            with open(work / "metrics.csv", "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(rows[0]))
+                w.writeheader()
+                w.writerows(rows)
+            plot(rows, work / "curves.png")
+    provenance = {
+        "teacher": "gait backend (launch_configs/sim.yaml)",
+        "method": "DAgger",
+        "seed": args.seed,
+        "plan": asdict(plan),
+        "samples": rows[-1]["samples"] if rows else 0,
+        "wall_min": round((time.monotonic() - started) / 60.0, 1),
+        "cpu": _cpu(),
+    }
+    student.export(params, args.out / "policy.onnx", provenance)
+    print(f"wrote {args.out / 'policy.onnx'} ({provenance['wall_min']} min)")
+    return 0
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return f"{line.split(':', 1)[1].strip()} x{os.cpu_count()}"
+    except OSError:
+        pass
+    return "unknown"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
