@@ -469,6 +469,54 @@ fn a_runner_killed_while_walking_is_stepped_to_a_stop_and_left_standing() {
     graph.stop(); // the launcher reports the killed node: not a clean exit, by design
 }
 
+/// The shipped learned student (policies/locomotion_student, trained by policies/train) drives the
+/// walking graph through the `onnx` backend, chosen at launch with `--set`: it loads under its
+/// contract, stands in after the arbiter's `walk`, walks at the commanded speed and stops and
+/// starts again on `stand` and `walk` without a fall.
+#[test]
+fn the_learned_locomotion_student_walks_the_graph_and_stops_and_starts_on_command() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let args = [
+        "--set",
+        "perceptive_locomotion.backend=onnx",
+        "--set",
+        "perceptive_locomotion.policy=policies/locomotion_student/policy.onnx",
+    ];
+    let graph = GraphRun::start_with(&abot_integration::graph::abot_binary(), CONFIG, &args);
+    let obs = Observer::new(graph.lease.domain);
+    let (graph, obs) = abot_integration::graph::stand_up(graph, obs);
+    let (mut graph, mut obs) = abot_integration::graph::walk_on(graph, obs);
+    let status = obs.locomotion.clone().expect("locomotion status");
+    assert_eq!(status.backend, "onnx", "{status:?}");
+    let start = obs.sim_time();
+    obs.drive(0.5, 0.0, 0.0, start + 8 * SEC, WALL);
+    let window = since(&obs, start + 3 * SEC);
+    let vx = mean(window.iter().map(|t| t.velocity_body.x));
+    let vy = mean(window.iter().map(|t| t.velocity_body.y));
+    for _ in 0..2 {
+        obs.command("stand", 0);
+        obs.drive(0.0, 0.0, 0.0, obs.sim_time() + 2 * SEC, WALL);
+        obs.command("walk", 0);
+        obs.drive(0.3, 0.0, 0.0, obs.sim_time() + 3 * SEC, WALL);
+    }
+    let tilt = worst_tilt(&since(&obs, start));
+    let walks = obs.states.windows(2).filter(|w| w[0].state != "locomotion" && w[1].state == "locomotion").count();
+    println!("learned student: 0.5 m/s commanded, ({vx:.3}, {vy:.3}) m/s achieved over 5 s; worst tilt {tilt:.1} deg; {walks} walks");
+    print_transitions(&obs);
+    assert!(!obs.truth.iter().any(abot_metrics::is_fall), "the student fell");
+    assert!(walks >= 3, "the arbiter did not hand over to the student 3 times");
+    assert!(
+        (vx - 0.5).abs() < LEARNED_SPEED_TOLERANCE && vy.abs() < LEARNED_SPEED_TOLERANCE,
+        "walked ({vx:.3}, {vy:.3})"
+    );
+    assert!(tilt < 20.0, "tilted {tilt:.1} deg");
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
+/// How far the student's mean speed may lie from the command here (m/s): its velocity error on
+/// Table 5 is printed by `abot eval locomotion --backend onnx` (README, Learned policies).
+const LEARNED_SPEED_TOLERANCE: f64 = 0.15;
+
 #[test]
 fn abot_eval_locomotion_quick_prints_ours_beside_the_report() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());

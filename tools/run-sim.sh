@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job: installs what it needs, builds the workspace and launches the graph against the
-# MuJoCo sim (launch_configs/sim.yaml, realtime). Ctrl-C stops it. Extra arguments go to
-# `abot launch` (e.g. --run-dir DIR).
+# MuJoCo sim (launch_configs/sim.yaml, realtime). Ctrl-C stops it. `--learned` first runs the
+# locomotion runner on the shipped learned student (policies/locomotion_student) instead of the
+# trot. Other arguments go to `abot launch` (e.g. --run-dir DIR, --set NODE.PARAM=VALUE).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup-python.sh
@@ -11,4 +12,10 @@ if ! pkg-config --exists openssl 2>/dev/null; then
 fi
 tools/patch-crates.sh
 cargo build --release --locked
-exec target/release/abot launch launch_configs/sim.yaml "$@"
+learned=()
+if [ "${1:-}" = "--learned" ]; then
+  shift
+  learned=(--set perceptive_locomotion.backend=onnx
+    --set perceptive_locomotion.policy=policies/locomotion_student/policy.onnx)
+fi
+exec target/release/abot launch launch_configs/sim.yaml "${learned[@]}" "$@"

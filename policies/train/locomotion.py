@@ -20,6 +20,7 @@ import csv
 import json
 import multiprocessing
 import os
+import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -40,7 +41,7 @@ class Plan:
     steps: int = 3000  # gradient steps per round
     batch: int = 2048
     learning_rate: float = 1e-3
-    eval_episodes: int = 6
+    eval_episodes: int = 12
     beta_decay: float = 0.5
 
     @staticmethod
@@ -54,7 +55,8 @@ class Plan:
 def _episode(job: tuple) -> dict:
     policy, contract, seed, seconds, beta, randomize = job
     r = env.Randomization() if randomize else env.Randomization.none()
-    ep = env.rollout(Path(policy), contract, seed, seconds, beta, r)
+    # Collection with the teacher stepping in; the student's check without.
+    ep = env.rollout(Path(policy), contract, seed, seconds, beta, r, intervene=randomize)
     err = np.abs(np.array(ep.commanded) - np.array(ep.measured)) if ep.commanded else np.zeros((0, 3))
     return {
         "obs": np.array(ep.obs, np.float32).reshape(-1, student.OBS),
@@ -119,8 +121,7 @@ def train(
         losses.append(float(value))
     out = dict(params)
     out.update({k: np.asarray(v, np.float32) for k, v in trainable.items()})
-    tail = max(1, len(losses) // 10)
-    return out, float(np.mean(losses[-tail:]))
+    return out, losses
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -204,7 +205,8 @@ def main(argv: list[str] | None = None) -> int:
             if r == 0:
                 params["mean"] = xs.mean(0).astype(np.float32)
                 params["std"] = np.maximum(xs.std(0), 1e-2).astype(np.float32)
-            params, loss = train(params, xs, ys, plan, rng)
+            params, losses = train(params, xs, ys, plan, rng)
+            loss = float(np.mean(losses[-max(1, len(losses) // 10) :]))
             student.export(params, work / "latest.onnx")
             evals = collect(
                 pool,
@@ -256,7 +258,12 @@ def main(argv: list[str] | None = None) -> int:
         "cpu": _cpu(),
     }
     student.export(params, args.out / "policy.onnx", provenance)
-    print(f"wrote {args.out / 'policy.onnx'} ({provenance['wall_min']} min)")
+    for name in ("curves.png", "metrics.csv"):
+        if (work / name).exists():
+            shutil.copyfile(work / name, args.out / name)
+    (args.out / "training.json").write_text(json.dumps(provenance | {"rounds": rows}, indent=1) + "\n")
+    print(f"wrote {args.out / 'policy.onnx'} ({provenance['wall_min']} min); through the graph:")
+    print(f"  target/release/abot eval locomotion --backend onnx --policy {args.out / 'policy.onnx'}")
     return 0
 
 

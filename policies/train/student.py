@@ -20,6 +20,7 @@ sys.path.insert(0, str(REPO / "policies"))
 
 from make_policies import (  # noqa: E402
     CONTRACT_FORMAT,
+    CONTRACT_KEY,
     Graph,
     io_fields,
     make_model,
@@ -29,6 +30,8 @@ from abot_msgs_py.profile import RobotProfile  # noqa: E402
 
 PROFILE = RobotProfile.load()
 JOINTS = list(PROFILE.motor_order)  # the policy's order: Unitree's, matched by name at run time
+# ONNX metadata key of the training provenance (JSON).
+TRAINING_KEY = "abot.training"
 HISTORY = 10  # §3.2.1: a 10-step proprioceptive buffer
 HIDDEN = (256, 256)
 # The terms of one frame, with their scales (the test policy's, without `last_action`: the
@@ -47,7 +50,7 @@ OBS = FRAME * HISTORY
 ACTIONS = len(JOINTS)
 
 
-def contract(provenance: dict | None = None) -> dict:
+def contract() -> dict:
     """The student's policy contract (policies/README.md): the stand gains of the profile, its
     nominal pose, α = 0.25 (§3.1.3)."""
     c = {
@@ -61,8 +64,6 @@ def contract(provenance: dict | None = None) -> dict:
         "kd": [PROFILE.stand_kd] * ACTIONS,
         "observation": {"history": HISTORY, "order": "oldest_first", "terms": TERMS},
     } | io_fields({"obs": OBS}, {"action": ACTIONS})
-    if provenance:
-        c["training"] = provenance
     return c
 
 
@@ -107,12 +108,25 @@ def export(params: dict, path: Path, provenance: dict | None = None) -> None:
         if not last:
             x = g.op("Elu", [x], alpha=1.0)
     doc = "ABot-C0 locomotion student, distilled from the gait backend (policies/train)."
-    model = make_model(g, "locomotion_student", {"obs": OBS}, {"action": ACTIONS}, contract(provenance), doc)
+    model = make_model(g, "locomotion_student", {"obs": OBS}, {"action": ACTIONS}, contract(), doc)
+    if provenance:
+        # Beside the contract, not in it (the runtime refuses a contract with fields it does not know).
+        onnx.helper.set_model_props(
+            model, {CONTRACT_KEY: json.dumps(contract()), TRAINING_KEY: json.dumps(provenance)}
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     onnx.save(model, str(path))
 
 
+def _props(path: Path) -> dict:
+    return {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+
+
 def load_contract(path: Path) -> dict:
-    model = onnx.load(str(path))
-    props = {p.key: p.value for p in model.metadata_props}
-    return json.loads(props["abot.policy_contract"])
+    return json.loads(_props(path)[CONTRACT_KEY])
+
+
+def load_training(path: Path) -> dict | None:
+    """How the model was trained (seed, plan, data, wall time), if it says."""
+    text = _props(path).get(TRAINING_KEY)
+    return json.loads(text) if text else None

@@ -140,6 +140,28 @@ impl LaunchConfig {
         Ok(config)
     }
 
+    /// Applies `NODE.PARAM=VALUE` (VALUE parsed as YAML: `0.5`, `onnx`, `[1, 2]`) to node NODE's
+    /// parameters; a node the graph does not have is an error (the node checks the parameter).
+    pub fn set_param(&mut self, assignment: &str) -> Result<()> {
+        let (target, value) = assignment.split_once('=').context("expected NODE.PARAM=VALUE")?;
+        let (node, param) = target.split_once('.').context("expected NODE.PARAM=VALUE")?;
+        let value: serde_yaml::Value = serde_yaml::from_str(value).context("VALUE is not YAML")?;
+        let names: Vec<&str> = self.nodes.iter().map(|n| n.name.as_str()).collect();
+        let known = names.join(", ");
+        let entry = self
+            .nodes
+            .iter_mut()
+            .find(|n| n.name == node)
+            .with_context(|| format!("the graph has no node `{node}` (it has {known})"))?;
+        if entry.params.is_null() {
+            entry.params = serde_yaml::Value::Mapping(Default::default());
+        }
+        let params =
+            entry.params.as_mapping_mut().with_context(|| format!("node `{node}`: `params` is not a mapping"))?;
+        params.insert(serde_yaml::Value::from(param), value);
+        Ok(())
+    }
+
     fn validate(&self) -> Result<()> {
         self.frames.validate().map_err(anyhow::Error::msg)?;
         if self.nodes.is_empty() {
@@ -257,13 +279,18 @@ pub struct LaunchOptions {
     pub record_include: Option<String>,
     /// DDS Security with this keystore.
     pub keystore: Option<PathBuf>,
+    /// `NODE.PARAM=VALUE` overrides of the config's node parameters (VALUE read as YAML).
+    pub set: Vec<String>,
 }
 
 pub fn run(
     config_path: &Path,
-    LaunchOptions { run_dir, force_record, record_include, keystore }: LaunchOptions,
+    LaunchOptions { run_dir, force_record, record_include, keystore, set }: LaunchOptions,
 ) -> Result<ExitCode> {
     let mut config = LaunchConfig::load(config_path)?;
+    for assignment in &set {
+        config.set_param(assignment).with_context(|| format!("--set {assignment}"))?;
+    }
     if let Some(keystore) = keystore {
         config.dds.security = Some(abot_runtime::dds::DdsSecurity { keystore, enclave: None });
     }
@@ -525,6 +552,21 @@ mod tests {
         let config: LaunchConfig = serde_yaml::from_str(&text)?;
         config.validate()?;
         Ok(config)
+    }
+
+    #[test]
+    fn set_overrides_a_node_parameter_with_a_yaml_value_and_names_a_missing_node() {
+        let mut c = config(", params: {backend: gait}").unwrap();
+        c.set_param("a.backend=onnx").unwrap();
+        c.set_param("a.speeds=[0.5, 1]").unwrap();
+        assert_eq!(c.nodes[0].params["backend"], serde_yaml::Value::from("onnx"));
+        assert_eq!(c.nodes[0].params["speeds"][1], serde_yaml::Value::from(1));
+        let err = format!("{:#}", c.set_param("b.backend=onnx").unwrap_err());
+        assert!(err.contains("no node `b`") && err.contains("it has a"), "{err}");
+        assert!(c.set_param("a.backend").is_err() && c.set_param("backend=onnx").is_err());
+        let mut bare = config("").unwrap();
+        bare.set_param("a.x=1").unwrap();
+        assert_eq!(bare.nodes[0].params["x"], serde_yaml::Value::from(1));
     }
 
     #[test]

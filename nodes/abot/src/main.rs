@@ -49,6 +49,10 @@ enum Verb {
         /// `dds.security.keystore` would.
         #[arg(long)]
         keystore: Option<PathBuf>,
+        /// Override a node parameter: `--set perceptive_locomotion.backend=onnx` (repeatable;
+        /// the value is YAML).
+        #[arg(long, value_name = "NODE.PARAM=VALUE")]
+        set: Vec<String>,
     },
     /// A node that republishes every abot_msgs/LowState from one topic on another.
     Echo {
@@ -376,8 +380,8 @@ fn main() -> ExitCode {
     abot_runtime::malloc::bound_retained_memory(true);
     let cli = Cli::parse();
     let result = match cli.command {
-        Verb::Launch { config, run_dir, record, record_include, keystore } => {
-            launch::run(&config, launch::LaunchOptions { run_dir, force_record: record, record_include, keystore })
+        Verb::Launch { config, run_dir, record, record_include, keystore, set } => {
+            launch::run(&config, launch::LaunchOptions { run_dir, force_record: record, record_include, keystore, set })
         }
         Verb::Echo { params } => ping::echo_main(params),
         Verb::Ping { params } => ping::ping_main(params),

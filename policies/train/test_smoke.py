@@ -1,0 +1,52 @@
+"""The training smoke test (needs the training setup, tools/setup-training.sh; not run in CI):
+
+    .venv/bin/python -m pytest -q policies/train
+
+A few seconds on tiny data: the teacher's rollout gives observations and labels, the loss falls,
+and the exported student loads under its contract in the runtime (tract, through the bindings) and
+produces targets for every joint.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import env, locomotion, student
+
+
+def test_a_few_steps_of_training_lower_the_loss_and_the_export_runs_in_the_runtime(tmp_path: Path):
+    rng = np.random.default_rng(0)
+    params = student.init(rng)
+    first = tmp_path / "init.onnx"
+    student.export(params, first)
+    contract = student.load_contract(first)
+    ep = env.rollout(first, contract, seed=1, seconds=3.0, beta=1.0, randomization=env.Randomization.none())
+    x, y = np.array(ep.obs), np.array(ep.actions)
+    assert x.shape == (len(ep.obs), student.OBS) and y.shape == (len(x), student.ACTIONS) and len(x) > 100
+    params["mean"], params["std"] = x.mean(0), np.maximum(x.std(0), 1e-2)
+    plan = locomotion.Plan(steps=200, batch=128, learning_rate=1e-3)
+    params, losses = locomotion.train(params, x, y, plan, rng)
+    assert np.mean(losses[-20:]) < 0.5 * np.mean(losses[:20]), "the loss did not fall"
+    exported = tmp_path / "student.onnx"
+    student.export(params, exported, {"smoke": True})
+    # The runtime's numbers are the network's (float32 in tract beside numpy's).
+    overrides = json.dumps({"backend": "onnx", "policy": str(exported)})
+    runner = env.abot_py.Runner(env.LAUNCH, overrides=overrides)
+    assert student.load_training(exported) == {"smoke": True}
+    sim = env.Sim(env.SimConfig())
+    bridge = env.abot_py.Bridge(env.LAUNCH)
+    _, relay = bridge.tick(0, sim.lowstate().serialize())
+    runner.lowstate(relay, 0)
+    targets = runner.step(0)
+    assert targets is not None, runner.last_error
+    assert len(env.JointTargets.deserialize(targets).q) == student.ACTIONS
+    obs = np.asarray(runner.observation(), np.float32)
+    action = student.forward(params, obs[None])[0]
+    q = np.asarray(env.JointTargets.deserialize(targets).q)
+    names = bridge.joint_names
+    policy_q = np.array([q[names.index(n)] for n in contract["joint_names"]])
+    want = np.asarray(contract["default_pose"]) + contract["action_scale"] * action
+    assert np.allclose(policy_q, want, atol=1e-5)
