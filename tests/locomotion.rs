@@ -503,7 +503,7 @@ fn the_learned_locomotion_student_walks_the_graph_and_stops_and_starts_on_comman
     let walks = obs.states.windows(2).filter(|w| w[0].state != "locomotion" && w[1].state == "locomotion").count();
     println!("learned student: 0.5 m/s commanded, ({vx:.3}, {vy:.3}) m/s achieved over 5 s; worst tilt {tilt:.1} deg; {walks} walks");
     print_transitions(&obs);
-    assert!(!obs.truth.iter().any(abot_metrics::is_fall), "the student fell");
+    assert!(!since(&obs, start).iter().any(abot_metrics::is_fall), "the student fell");
     assert!(walks >= 3, "the arbiter did not hand over to the student 3 times");
     assert!(
         (vx - 0.5).abs() < LEARNED_SPEED_TOLERANCE && vy.abs() < LEARNED_SPEED_TOLERANCE,

@@ -15,7 +15,6 @@ cargo build --release --locked
 learned=()
 if [ "${1:-}" = "--learned" ]; then
   shift
-  learned=(--set perceptive_locomotion.backend=onnx
-    --set perceptive_locomotion.policy=policies/locomotion_student/policy.onnx)
+  learned=(--set perceptive_locomotion.backend=onnx) # its default policy: the student
 fi
 exec target/release/abot launch launch_configs/sim.yaml "${learned[@]}" "$@"

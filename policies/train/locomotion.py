@@ -6,11 +6,12 @@
 
 Round 0 is behaviour cloning: the teacher drives (β = 1) and the student's observation is recorded
 with the teacher's action. Each later round the student drives at each decision tick with
-probability 1 − β (β halves each round), the teacher labels what the student visits, the data are
-aggregated and the network is trained on all of it. Rollouts run in parallel worker processes (one
-per core by default), each a seeded, domain-randomised episode of env.rollout. After every round:
-a checkpoint (resumable), the student's own closed-loop check (β = 0, no randomisation), a line of
-metrics.csv and the curves (curves.png). The result is exported with its contract and provenance.
+probability 1 − β (β halves each round, down to 1/8), the teacher labels what the student visits,
+the data are aggregated and the network is trained on all of it. Rollouts run in parallel worker
+processes (one per core by default), each a seeded, domain-randomised episode of env.rollout.
+After every round: a checkpoint (resumable), the student's own closed-loop check (β = 0, no
+randomisation), a line of metrics.csv and the curves (curves.png). The student that did best on
+that check is exported with its contract and provenance.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ DEFAULT_OUT = env.REPO / "policies" / "locomotion_student"
 
 @dataclass(frozen=True)
 class Plan:
-    rounds: int = 10
+    rounds: int = 8
     episodes: int = 48  # per round
     seconds: float = 20.0  # per episode
     steps: int = 3000  # gradient steps per round
@@ -43,13 +44,16 @@ class Plan:
     learning_rate: float = 1e-3
     eval_episodes: int = 12
     beta_decay: float = 0.5
+    # β stops halving here: below it the student drove nearly all the time, the rollouts fell in
+    # 42-45 of 48 and the student alone fell in 11 of 12 from then on (measured: README).
+    beta_floor: float = 0.125
 
     @staticmethod
     def smoke() -> Plan:
         return Plan(rounds=2, episodes=2, seconds=3.0, steps=60, batch=256, eval_episodes=1)
 
     def beta(self, r: int) -> float:
-        return 1.0 if r == 0 else self.beta_decay**r
+        return 1.0 if r == 0 else max(self.beta_floor, self.beta_decay**r)
 
 
 def _episode(job: tuple) -> dict:
@@ -173,10 +177,14 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict] = []
     first = 0
     params = student.init(rng)
+    best: tuple[tuple[float, float], int, dict] | None = None
     elapsed = 0.0
     if args.resume and checkpoint.exists():
         ck = np.load(checkpoint, allow_pickle=False)
         params = {k[2:]: ck[k] for k in ck.files if k.startswith("p_")}
+        if "best_round" in ck.files:
+            kept = {k[2:]: ck[k] for k in ck.files if k.startswith("b_")}
+            best = ((float(ck["best_falls"]), float(ck["best_error"])), int(ck["best_round"]), kept)
         first = int(ck["round"]) + 1
         elapsed = float(ck["elapsed_s"])
         rng = np.random.default_rng([args.seed, first])
@@ -230,6 +238,12 @@ def main(argv: list[str] | None = None) -> int:
                 "eval_yaw_error": float(verr[2]),
                 "wall_min": (time.monotonic() - started) / 60.0,
             }
+            # The student kept is the best on its own check: fewest falls, then the least velocity
+            # error (the check's seeds are not training seeds).
+            score = (row["eval_fall_rate"], row["eval_vx_error"] + row["eval_vy_error"])
+            if best is None or score < best[0]:
+                best = (score, r + 1, dict(params))
+            row["best_round"] = best[1]
             rows.append(row)
             print(
                 "  "
@@ -240,7 +254,11 @@ def main(argv: list[str] | None = None) -> int:
                 checkpoint,
                 round=r,
                 elapsed_s=elapsed,
+                best_round=best[1],
+                best_falls=best[0][0],
+                best_error=best[0][1],
                 **{f"p_{k}": v for k, v in params.items()},
+                **{f"b_{k}": v for k, v in best[2].items()},
             )
             (work / "metrics.json").write_text(json.dumps(rows, indent=1))
             with open(work / "metrics.csv", "w", newline="") as f:
@@ -254,10 +272,11 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "plan": asdict(plan),
         "samples": rows[-1]["samples"] if rows else 0,
+        "kept_round": best[1] if best else None,
         "wall_min": round((time.monotonic() - started) / 60.0, 1),
         "cpu": _cpu(),
     }
-    student.export(params, args.out / "policy.onnx", provenance)
+    student.export(best[2] if best else params, args.out / "policy.onnx", provenance)
     for name in ("curves.png", "metrics.csv"):
         if (work / name).exists():
             shutil.copyfile(work / name, args.out / name)

@@ -16,8 +16,9 @@ pub fn core(p: &mut Parameters) -> Result<(LocomotionCore, f64)> {
     let model = p.robot()?;
     let rate_hz = model.profile().rates.decision_hz;
     let backend_name: String = p.get("backend", "gait".to_string())?;
-    // The learned policy of the `onnx` backend, its contract in the model's metadata.
-    let policy: String = p.get("policy", "policies/locomotion_test/policy.onnx".to_string())?;
+    // The learned policy of the `onnx` backend, its contract in the model's metadata: by default
+    // the student trained in the project (policies/locomotion_student).
+    let policy: String = p.get("policy", "policies/locomotion_student/policy.onnx".to_string())?;
     // Its engine: `tract` (pure Rust) or `onnxruntime` (the library loaded at run time).
     let engine: String = p.get("engine", "tract".to_string())?;
     let onnxruntime_library: Option<String> = p.get("onnxruntime_library", None)?;
