@@ -13,6 +13,9 @@ if ! ldconfig -p | grep -q 'libEGL.so.1'; then
   apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri libgles2 >/dev/null
 fi
 tools/setup-python.sh
+# pyo3 (nodes/py) builds against the venv's interpreter in every cargo step below, so no step
+# rebuilds it for another.
+export PYO3_PYTHON="$PWD/.venv/bin/python"
 # DDS Security (RustDDS's `security` feature, `abot keystore`) links the system's OpenSSL.
 if ! pkg-config --exists openssl 2>/dev/null; then
   apt-get update -qq && apt-get install -y -qq pkg-config libssl-dev >/dev/null
