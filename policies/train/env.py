@@ -89,8 +89,6 @@ class Episode:
     # Per decision tick while a command was executed: commanded and true planar velocity (body).
     commanded: list[np.ndarray] = field(default_factory=list)
     measured: list[np.ndarray] = field(default_factory=list)
-    student_ticks: int = 0
-    decision_ticks: int = 0
 
 
 def sample_commands(
@@ -234,8 +232,6 @@ def rollout(
                 ep.actions.append(
                     label_action(JointTargets.deserialize(taught), q, dq, contract, policy_index)
                 )
-                ep.decision_ticks += 1
-                ep.student_ticks += use_student
                 if t >= commands_s:
                     truth = sim.ground_truth()
                     ep.commanded.append(command.copy())

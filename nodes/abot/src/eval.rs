@@ -26,8 +26,6 @@ use serde_yaml::Value;
 
 pub(crate) const SEC: Nanos = 1_000_000_000;
 pub(crate) const BASE_CONFIG: &str = "launch_configs/sim_walk.yaml";
-/// The shipped locomotion student (policies/train), what `--backend onnx` runs by default.
-pub(crate) const LOCOMOTION_STUDENT: &str = "policies/locomotion_student/policy.onnx";
 /// Scripted by stamp, so every run starts walking at the same sim instant.
 const STAND_AT: Nanos = SEC;
 pub(crate) const WALK_AT: Nanos = 4 * SEC;
@@ -380,13 +378,14 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
     let base = match (backend, &options.policy) {
         ("gait", None) => BASE_CONFIG.to_string(),
         ("onnx", policy) => {
-            let policy = policy.clone().unwrap_or_else(|| PathBuf::from(LOCOMOTION_STUDENT));
-            let policy = std::fs::canonicalize(&policy).with_context(|| format!("--policy {}", policy.display()))?;
+            // Without --policy the runner's own default (the shipped student).
+            let mut params = vec![("backend", Value::from("onnx"))];
+            if let Some(policy) = policy {
+                let path = std::fs::canonicalize(policy).with_context(|| format!("--policy {}", policy.display()))?;
+                params.push(("policy", Value::from(path.to_string_lossy().as_ref())));
+            }
             let mut config = LaunchConfig::load(BASE_CONFIG)?;
-            config.set(
-                "perceptive_locomotion",
-                &[("backend", Value::from("onnx")), ("policy", Value::from(policy.to_string_lossy().as_ref()))],
-            )?;
+            config.set("perceptive_locomotion", &params)?;
             config.write(configs.join("base.yaml"))?.to_string_lossy().into_owned()
         }
         ("gait", Some(_)) => bail!("--policy is for `--backend onnx`"),
@@ -394,7 +393,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
     };
     let runner = match &options.policy {
         Some(p) => format!("{backend} backend, {}", p.display()),
-        None if backend == "onnx" => format!("onnx backend, {LOCOMOTION_STUDENT}"),
+        None if backend == "onnx" => "onnx backend, its default policy".to_string(),
         None => format!("{backend} backend"),
     };
     println!("abot eval locomotion: lockstep sim, graph {BASE_CONFIG} ({runner}), results in {}", abs_out.display());
