@@ -245,23 +245,17 @@ def test_unknown_mode_turns_motors_off_and_is_counted():
 def test_a_malformed_lowcmd_is_skipped_not_fatal():
     from mujoco_sim.node import SimNode
 
-    good = type("Sample", (), {"sample_info": type("Info", (), {"valid_data": True})()})()
+    good = msgs.encode(servo_cmd(7, np.zeros(12), STAND_KP, STAND_KD))
 
-    class FlakyReader:
-        """Raises for one malformed sample between good ones, like the strict decoder does."""
+    class Received:
+        """What the node's rclpy subscription hands over: payloads, undecoded."""
 
-        def __init__(self):
-            self.script = [[good], ValueError("truncated"), [good], []]
-
-        def take(self, N):  # noqa: N803 (cyclonedds' spelling)
-            item = self.script.pop(0)
-            if isinstance(item, Exception):
-                raise item
-            return item
+        def take(self):
+            return [good, good[:40], good]
 
     node = object.__new__(SimNode)
-    node.r_cmd, node.malformed_cmds, node.go2 = FlakyReader(), 0, False
-    assert node._take_cmds() == [good, good]
+    node.r_cmd, node.cmd_type, node.malformed_cmds, node.go2 = Received(), LowCmd, 0, False
+    assert [c.seq for c in node._take_cmds()] == [7, 7]
     assert node.malformed_cmds == 1
 
 

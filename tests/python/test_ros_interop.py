@@ -526,29 +526,43 @@ NODE_ENDPOINTS = {
         {"/motor_bridge/lowstate", "/behavior/state", "/motion_tracker/request"},
     ),
     "ik_reference": ({"/behavior/reference", "/ik_reference/status"}, {"/ik_reference/request"}),
+    # The sim is an rclpy node too (nodes/mujoco_sim/mujoco_sim/ros.py).
+    "mujoco_sim": ({"/clock", "/sim/ground_truth", "/tutu/lowstate"}, {"/tutu/lowcmd", "/sim/right"}),
 }
 
 
-def test_rclpy_lists_every_rust_node_of_the_demo_with_its_endpoints(demo):
+def test_rclpy_lists_every_node_of_the_demo_the_sim_included_with_its_endpoints(demo):
     """A ROS 2 user's graph introspection (rclpy's, what `ros2 node list` / `ros2 node info` use):
-    every Rust node of the demo is announced on ros_discovery_info with its publishers and
-    subscriptions. The sim (Python cyclonedds, not rclpy) is not a ROS node here."""
+    every node of the demo, the Rust nodes and the rclpy sim, is announced on ros_discovery_info
+    with its publishers and subscriptions."""
     graph, ours, ros = demo
 
     def names() -> set[str]:
         return {n for n, _ in ros.node.get_node_names_and_namespaces()}
 
-    listed = ours.wait_for(
-        lambda o: NODE_ENDPOINTS.keys() <= (found := names()) and found,
-        30,
-        "every Rust node in rclpy's node listing",
-        lambda: f"rclpy lists {sorted(names())}; it sees topics {ros.node.get_topic_names_and_types()}",
-    )
-    for node, (publishes, subscribes) in NODE_ENDPOINTS.items():
+    def endpoints(node: str) -> tuple[set[str], set[str]]:
         pubs = {t for t, _ in ros.node.get_publisher_names_and_types_by_node(node, "/")}
         subs = {t for t, _ in ros.node.get_subscriber_names_and_types_by_node(node, "/")}
-        assert publishes <= pubs, f"{node} publishes {sorted(pubs)}"
-        assert subscribes <= subs, f"{node} subscribes {sorted(subs)}"
+        return pubs, subs
+
+    def complete() -> bool:
+        if not NODE_ENDPOINTS.keys() <= names():
+            return False
+        for node, (publishes, subscribes) in NODE_ENDPOINTS.items():
+            pubs, subs = endpoints(node)
+            if not (publishes <= pubs and subscribes <= subs):
+                return False
+        return True
+
+    # Discovery is eventually consistent: a node is listed from its ros_discovery_info, each
+    # endpoint once its own announcement has been matched too.
+    ours.wait_for(
+        lambda o: complete(),
+        30,
+        "every node in rclpy's node listing with its endpoints",
+        lambda: f"rclpy lists {sorted(names())}: " + "; ".join(f"{n} {endpoints(n)}" for n in NODE_ENDPOINTS),
+    )
+    listed = names()
     print(f"\nrclpy lists {sorted(listed)}")
 
 
@@ -602,10 +616,10 @@ GET_BATCH = 8
 
 
 def test_ros2_param_lists_and_gets_each_node_parameters_and_set_is_refused(demo):
-    """`ros2 param list/get/set` against every Rust node of the demo (rclpy's service clients, the
-    calls `ros2 param` makes): each lists its declared parameters and `use_sim_time`, every given
-    one of the launch config reads back as given, and a set is refused with the reason (our nodes
-    read their parameters once, at start)."""
+    """`ros2 param list/get/set` against every node of the demo, the sim included (rclpy's service
+    clients, the calls `ros2 param` makes): each lists its declared parameters and `use_sim_time`,
+    every given one of the launch config reads back as given, and a set is refused with the reason
+    (our nodes read their parameters once, at start)."""
     graph, ours, ros = demo
     spec = yaml.safe_load((ROOT / DEMO).read_text())
     given = {n["name"]: n.get("params") or {} for n in spec["nodes"] if n["name"] in NODE_ENDPOINTS}

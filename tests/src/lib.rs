@@ -21,12 +21,14 @@ pub fn python() -> PathBuf {
 }
 
 /// A command running one of the project's Python scripts with the message module on the path and
-/// cyclonedds pinned to loopback.
+/// both DDS stacks of the Python side (rclpy's Fast DDS, cyclonedds) pinned to loopback.
 pub fn python_script(script: &str) -> Command {
     let mut command = Command::new(python());
     command
         .arg(root().join(script))
         .env("PYTHONPATH", root().join("msgs/python"))
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .env("FASTDDS_DEFAULT_PROFILES_FILE", root().join("launch_configs/fastdds-loopback.xml"))
         .env("CYCLONEDDS_URI", format!("file://{}", root().join("launch_configs/cyclonedds-loopback.xml").display()))
         .env("PYTHONUNBUFFERED", "1");
     command

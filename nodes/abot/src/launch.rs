@@ -496,9 +496,12 @@ fn start_node(
     command.args(&node.exec[1..]).arg("--params").arg(&params_path).current_dir(root);
     command.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
     if config.dds.is_loopback_only() {
-        // The Python side (cyclonedds) is pinned to loopback by its own config file.
-        let xml = root.join("launch_configs/cyclonedds-loopback.xml");
-        command.env("CYCLONEDDS_URI", format!("file://{}", xml.display()));
+        // The Python side is pinned to loopback by its DDS stacks' own config files: the sim
+        // (rclpy, Fast DDS) by ROS 2's discovery range and a profile, cyclonedds by its URI.
+        let configs = root.join("launch_configs");
+        command.env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST");
+        command.env("FASTDDS_DEFAULT_PROFILES_FILE", configs.join("fastdds-loopback.xml"));
+        command.env("CYCLONEDDS_URI", format!("file://{}", configs.join("cyclonedds-loopback.xml").display()));
     }
     command.env("PYTHONUNBUFFERED", "1");
     // SAFETY: only async-signal-safe calls between fork and exec.

@@ -1,5 +1,6 @@
-"""DDS shell around ``Sim``: publishes /clock, /sim/ground_truth and /tutu/lowstate each tick,
-subscribes /tutu/lowcmd, and paces ticks by lockstep (the sim is the clock master) or wall clock.
+"""ROS 2 shell around ``Sim`` (an rclpy node, ``ros.py``): publishes /clock, /sim/ground_truth and
+/tutu/lowstate each tick, subscribes /tutu/lowcmd, and paces ticks by lockstep (the sim is the
+clock master) or wall clock.
 
 Per tick the order is /clock, then /sim/ground_truth, then /tutu/lowstate, all stamped with the
 tick's sim time, so a node that reacts to LowState already knows the time it belongs to.
@@ -13,16 +14,11 @@ import os
 import time
 
 import numpy as np
-from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
-from cyclonedds.domain import DomainParticipant
-from cyclonedds.pub import DataWriter
-from cyclonedds.sub import DataReader
-from cyclonedds.topic import Topic
-from cyclonedds.util import duration
 
+import abot_msgs_py as msgs
 from abot_msgs_py import shm, topics
 
-from . import unitree_go
+from . import ros, unitree_go
 from .grading import write_json
 from .params import NodeParams
 from .sim import PROFILE, TICK_S, Sim
@@ -48,16 +44,6 @@ PointStamped = SIM_HAND.msg_type()
 
 Clock = CLOCK.msg_type()
 Odometry = GROUND_TRUTH.msg_type()
-
-
-def _require_loopback_config() -> None:
-    """`dds.networks: loopback` must mean loopback: refuse a CYCLONEDDS_URI that is not the
-    project's loopback profile (the package sets it when unset)."""
-    from . import _LOOPBACK
-
-    uri = os.environ.get("CYCLONEDDS_URI", "")
-    if uri != _LOOPBACK.as_uri():
-        raise RuntimeError(f"CYCLONEDDS_URI={uri!r} is not {_LOOPBACK.as_uri()}: refusing to leave loopback")
 
 
 class ScanPublisher:
@@ -108,35 +94,28 @@ class SimNode:
         self.malformed_cmds = 0
         self.refused_cmds = 0  # as a Go2: bad CRC, head, level or motor mode
         self.go2 = params.backend == "go2"
-        _require_loopback_config()
+        ros.require_loopback()
         domain = int(os.environ.get("ROS_DOMAIN_ID") or 0)
-        self.dp = DomainParticipant(domain)
-        self.w_clock = self._writer(CLOCK)
-        self.w_truth = self._writer(GROUND_TRUTH)
-        self.w_state = self._writer(GO2_LOWSTATE if self.go2 else LOWSTATE)
+        self.ros = ros.RosNode(params.name, params.namespace, domain, params.use_sim_time)
+        self.ros.declare(params.given)
+        self.w_clock = self.ros.writer(CLOCK)
+        self.w_truth = self.ros.writer(GROUND_TRUTH)
+        self.w_state = self.ros.writer(GO2_LOWSTATE if self.go2 else LOWSTATE)
         self.scans = (
             ScanPublisher(shm.LIDAR_SCAN.service(domain), sim.lidar) if sim.lidar is not None else None
         )
         if sim.truth is not None:
-            self.w_terrain = self._writer(SIM_TERRAIN)
+            self.w_terrain = self.ros.writer(SIM_TERRAIN)
             self.w_terrain.write(self._terrain())
         if sim.hand is not None:
-            self.w_landmarks = self._writer(HAND_LANDMARKS)
-            self.w_hand = self._writer(SIM_HAND)
+            self.w_landmarks = self.ros.writer(HAND_LANDMARKS)
+            self.w_hand = self.ros.writer(SIM_HAND)
             self.detect_every = round((1.0 / params.person.detector.rate_hz) / TICK_S)
         cmd_topic = GO2_LOWCMD if self.go2 else LOWCMD
-        self.r_cmd = DataReader(self.dp, self._topic(cmd_topic), qos=cmd_topic.dds_qos())
-        self.r_right = DataReader(self.dp, self._topic(SIM_RIGHT), qos=SIM_RIGHT.dds_qos())
+        self.cmd_type = cmd_topic.msg_type()
+        self.r_cmd = self.ros.reader(cmd_topic)
+        self.r_right = self.ros.reader(SIM_RIGHT)
         self.righted = 0
-        self.waitset = WaitSet(self.dp)
-        cond = ReadCondition(self.r_cmd, SampleState.NotRead | ViewState.Any | InstanceState.Any)
-        self.waitset.attach(cond)
-
-    def _topic(self, topic: topics.Topic) -> Topic:
-        return Topic(self.dp, topic.dds_name, topic.msg_type())
-
-    def _writer(self, topic: topics.Topic) -> DataWriter:
-        return DataWriter(self.dp, self._topic(topic), qos=topic.dds_qos())
 
     # --- I/O --------------------------------------------------------------------------------------
 
@@ -200,36 +179,33 @@ class SimNode:
         return odo
 
     def _take_cmds(self) -> list:
-        """Every waiting LowCmd. A malformed sample is logged, counted and skipped, one at a time,
-        so it neither stops the node nor takes the good samples behind it down with it."""
+        """Every LowCmd received so far. A malformed sample is logged, counted and skipped, one at
+        a time, so it neither stops the node nor takes the good samples behind it down with it."""
         cmds = []
-        while True:
+        for data in self.r_cmd.take():
             try:
-                batch = self.r_cmd.take(N=1)
+                sample = msgs.decode(self.cmd_type, data)
             except ValueError as exc:
                 self.malformed_cmds += 1
                 log.warning("rejected a malformed LowCmd (%d so far): %s", self.malformed_cmds, exc)
                 continue
-            if not batch:
-                return cmds
-            for sample in batch:
-                if not sample.sample_info.valid_data:
-                    continue
-                cmd = unitree_go.command(sample) if self.go2 else sample
-                if isinstance(cmd, str):
-                    self.refused_cmds += 1
-                    if self.refused_cmds == 1 or self.refused_cmds % 100 == 0:
-                        log.warning("refused a Go2 LowCmd (%d so far): %s", self.refused_cmds, cmd)
-                    continue
-                cmds.append(cmd)
+            cmd = unitree_go.command(sample) if self.go2 else sample
+            if isinstance(cmd, str):
+                self.refused_cmds += 1
+                if self.refused_cmds == 1 or self.refused_cmds % 100 == 0:
+                    log.warning("refused a Go2 LowCmd (%d so far): %s", self.refused_cmds, cmd)
+                continue
+            cmds.append(cmd)
+        return cmds
 
     def _step(self, cmd):
         """One tick; first, if asked on /sim/right, the robot is set back on its belly."""
-        try:
-            asked = [x for x in self.r_right.take(N=8) if x.sample_info.valid_data]
-        except ValueError as exc:
-            log.warning("rejected a malformed /sim/right: %s", exc)
-            asked = []
+        asked = []
+        for data in self.r_right.take():
+            try:
+                asked.append(msgs.decode(SIM_RIGHT.msg_type(), data))
+            except ValueError as exc:
+                log.warning("rejected a malformed /sim/right: %s", exc)
         if asked:
             self.righted += 1
             log.info("righting the robot (%d so far): %s", self.righted, asked[-1].data[:200])
@@ -254,7 +230,7 @@ class SimNode:
             if left <= 0:
                 return None
             # A short cap on the wait only bounds how late a stop signal is noticed.
-            self.waitset.wait(duration(seconds=min(left, 0.2)))
+            self.ros.spin(min(left, 0.2))
         return None
 
     def _wait_for_peer(self) -> None:
@@ -262,10 +238,7 @@ class SimNode:
         first LowState is not sent into the void (volatile QoS keeps nothing for late joiners)."""
         deadline = time.monotonic() + self.p.wait_for_peer_s
         while not self.stop and time.monotonic() < deadline:
-            if (
-                self.r_cmd.get_subscription_matched_status().current_count > 0
-                and self.w_state.get_publication_matched_status().current_count > 0
-            ):
+            if self.r_cmd.writers() > 0 and self.w_state.readers() > 0:
                 time.sleep(0.1)  # let the peer's side of the match settle too
                 return
             time.sleep(0.01)
@@ -310,6 +283,7 @@ class SimNode:
                 # More than a tick behind: count it and re-anchor rather than burst to catch up.
                 self.overruns += 1
                 next_t = time.monotonic()
+            self.ros.spin(0.0)
             cmds = self._take_cmds()
             self.publish(self._step(cmds[-1] if cmds else None))
 
@@ -333,7 +307,10 @@ class SimNode:
     def run(self) -> None:
         t0, tick0 = time.monotonic(), self.sim.tick
         self._grading(final=False)
-        (self.run_lockstep if self.p.mode == "lockstep" else self.run_realtime)()
+        try:
+            (self.run_lockstep if self.p.mode == "lockstep" else self.run_realtime)()
+        finally:
+            self.ros.close()
         self._grading(final=True)
         wall = time.monotonic() - t0
         ticks = self.sim.tick - tick0

@@ -36,6 +36,8 @@ class NodeParams:
     namespace: str = ""
     use_sim_time: bool = True
     networks: str = "loopback"
+    given: dict = field(default_factory=dict, compare=False, repr=False)
+    """The launch config's ``params`` as written: what the node declares as its ROS parameters."""
     mode: str = "lockstep"
     backend: str = "tutu"
     lockstep_timeout_s: float = 1.0
@@ -141,7 +143,7 @@ def parse(doc: Any) -> NodeParams:
     if "lidar" in values:
         values["lidar"] = _lidar(values["lidar"])
     top = {k: doc[k] for k in ("name", "namespace", "use_sim_time") if k in doc}
-    p = NodeParams(**top, networks=networks, **values)
+    p = NodeParams(**top, networks=networks, given=dict(params), **values)
     _check_values(p)
     return p
 
