@@ -1,6 +1,7 @@
 """Foreign clients of a running graph, as a ROS 2 user's tools are: real ROS 2 rclpy (Fast DDS) for
-the standard types, a cyclonedds participant for ours (`abot_msgs`, which rclpy cannot load without
-a colcon build). Both are pinned to loopback on the test's own domain.
+the standard types, a cyclonedds participant for ours (`abot_msgs`: rclpy could load them now that
+setup generates them for the sim, but a second foreign DDS implementation on the wire tests more).
+Both are pinned to loopback on the test's own domain.
 
 `Graph` launches a launch config with `target/release/abot launch` and collects its log lines.
 """
