@@ -44,6 +44,10 @@ TERMS = [
     {"name": "velocity_command", "dim": 3, "scale": [2.0, 2.0, 0.25]},
     {"name": "joint_position", "dim": 12, "scale": [1.0] * 12},
     {"name": "joint_velocity", "dim": 12, "scale": [0.05] * 12},
+    # The teacher's state its actions depend on and the robot's do not show (policies/README.md):
+    # which step of its trot it is in, and its integral velocity term (at most 0.3).
+    {"name": "gait_clock", "dim": 2, "scale": [1.0, 1.0]},
+    {"name": "gait_integral", "dim": 3, "scale": [3.0, 3.0, 3.0]},
 ]
 FRAME = sum(t["dim"] for t in TERMS)
 OBS = FRAME * HISTORY

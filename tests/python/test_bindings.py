@@ -8,7 +8,8 @@ node's `/joint_targets/locomotion` must equal the bindings' targets exactly, fie
 the `onnx` backend these are the policy's output on the observation it built (a random-weight test
 policy whose contract also feeds back its last action), so an observation that differed in any
 term, order, scale or history frame would show; with the `gait` backend they are the teacher's
-labels. Needs the bindings: tools/build-bindings.sh (tools/test.sh runs it).
+labels; with the trained student, the trot stepped beside it for its teacher's state as well. Needs
+the bindings: tools/build-bindings.sh (tools/test.sh runs it).
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ except ImportError as exc:  # a setup step missing, not a reason to skip
 from train import env  # noqa: E402
 
 TEST_POLICY = "policies/locomotion_test/policy.onnx"  # random weights: a contract fixture
+# The trained student: its observation also holds the state of a trot stepped beside it.
+STUDENT = "policies/locomotion_student/policy.onnx"
 SECONDS = 4.0
 
 
@@ -70,9 +73,13 @@ def _command(t: float) -> tuple[float, float, float]:
     return (0.0, 0.0, 0.0)
 
 
-@pytest.mark.parametrize("backend", ["onnx", "gait"])
-def test_the_bindings_compute_the_nodes_targets_exactly(backend, ros_domain, tmp_path):
-    params = {"backend": backend} | ({"policy": TEST_POLICY} if backend == "onnx" else {})
+@pytest.mark.parametrize(
+    ("backend", "policy"),
+    [("onnx", TEST_POLICY), ("onnx", STUDENT), ("gait", None)],
+    ids=["test-policy", "student", "gait"],
+)
+def test_the_bindings_compute_the_nodes_targets_exactly(backend, policy, ros_domain, tmp_path):
+    params = {"backend": backend} | ({"policy": policy} if policy else {})
     config = _launch_config(tmp_path, params)
     dp = DomainParticipant(ros_domain)
 

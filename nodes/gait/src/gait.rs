@@ -444,6 +444,11 @@ impl TrotGait {
         self.phase
     }
 
+    /// The integral velocity term (v_x, v_y, yaw rate) the trot adds to its command.
+    pub fn integral(&self) -> Vector3<f64> {
+        self.integral
+    }
+
     fn swing_fraction(&self) -> f64 {
         1.0 - self.config.duty
     }

@@ -1,8 +1,11 @@
 //! The `onnx` backend: a learned locomotion policy run through the policy contract (report §3.2.1's
 //! robust baseline interface: named proprioceptive terms, a 10-frame history, q* = q0 + scale·a).
 //! The observation is built from named terms in the order and with the scales the contract
-//! gives; joints are matched to the robot by name.
+//! gives; joints are matched to the robot by name. A policy whose contract asks for `gait_clock`
+//! or `gait_integral` gets the state of a model-based trot stepped beside it on the same inputs
+//! (its teacher's phase and integral term).
 
+use std::f64::consts::TAU;
 use std::path::Path;
 
 use abot_estimator::BaseEstimate;
@@ -12,7 +15,11 @@ use abot_policy::{action_to_targets, Engine, FrameHistory, JointMapping, OnnxMod
 use abot_robot::RobotModel;
 use nalgebra::Vector3;
 
-use crate::{JointCommand, LocomotionBackend};
+use crate::{GaitMode, JointCommand, LocomotionBackend, TrotGait};
+
+/// The contract terms of the trot's state: its phase and its integral velocity term.
+pub const GAIT_CLOCK: &str = "gait_clock";
+pub const GAIT_INTEGRAL: &str = "gait_integral";
 
 pub struct OnnxLocomotion {
     model: OnnxModel,
@@ -22,16 +29,26 @@ pub struct OnnxLocomotion {
     /// The previous action, in the policy's joint order.
     last_action: Vec<f32>,
     n: usize,
+    /// The trot whose state `gait_clock` and `gait_integral` are, when the contract has them.
+    clock: Option<TrotGait>,
 }
 
 impl OnnxLocomotion {
     /// Loads a locomotion policy, refusing one whose contract does not fit `robot` or `rate_hz`.
     pub fn load(path: &Path, robot: &RobotModel, rate_hz: f64) -> Result<Self, String> {
-        Self::load_with(path, robot, rate_hz, &Engine::Tract)
+        Self::load_with(path, robot, rate_hz, &Engine::Tract, None)
     }
 
-    /// [`Self::load`] on `engine`.
-    pub fn load_with(path: &Path, robot: &RobotModel, rate_hz: f64, engine: &Engine) -> Result<Self, String> {
+    /// [`Self::load`] on `engine`; `clock` is the trot for a contract with `gait_clock` or
+    /// `gait_integral` (the runner's own gait configuration), which such a policy cannot run
+    /// without.
+    pub fn load_with(
+        path: &Path,
+        robot: &RobotModel,
+        rate_hz: f64,
+        engine: &Engine,
+        clock: Option<TrotGait>,
+    ) -> Result<Self, String> {
         let model = OnnxModel::load_with(path, engine).map_err(|e| e.to_string())?;
         let contract = &model.contract;
         let mapping = contract.validate(robot).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -50,6 +67,17 @@ impl OnnxLocomotion {
             ));
         }
         let observation = contract.observation.clone().expect("validated: locomotion has an observation");
+        let trot_terms = observation.terms.iter().any(|t| t.name == GAIT_CLOCK || t.name == GAIT_INTEGRAL);
+        let clock = match (trot_terms, clock) {
+            (true, None) => {
+                return Err(format!(
+                "{}: the policy observes the trot's state (`{GAIT_CLOCK}`, `{GAIT_INTEGRAL}`) and no trot was given",
+                path.display()
+            ))
+            }
+            (true, clock) => clock,
+            (false, _) => None,
+        };
         let n = robot.num_joints();
         Ok(OnnxLocomotion {
             history: FrameHistory::new(observation.history, observation.frame_dim()),
@@ -58,6 +86,7 @@ impl OnnxLocomotion {
             last_action: vec![0.0; n],
             n,
             model,
+            clock,
         })
     }
 
@@ -79,6 +108,18 @@ impl OnnxLocomotion {
                 "joint_position" => q.iter().zip(&c.default_pose).map(|(q, q0)| q - q0).collect(),
                 "joint_velocity" => dq.clone(),
                 "last_action" => self.last_action.iter().map(|a| f64::from(*a)).collect(),
+                GAIT_CLOCK => match self.clock.as_ref().expect("validated at load: a clock is there") {
+                    gait if gait.mode() == GaitMode::Standing => vec![0.0, 0.0],
+                    gait => vec![(TAU * gait.phase()).sin(), (TAU * gait.phase()).cos()],
+                },
+                GAIT_INTEGRAL => self
+                    .clock
+                    .as_ref()
+                    .expect("validated at load: a clock is there")
+                    .integral()
+                    .iter()
+                    .copied()
+                    .collect(),
                 other => unreachable!("validated term `{other}`"),
             };
             let scale = term.scale.as_ref().expect("validated: locomotion terms have scales");
@@ -106,16 +147,28 @@ impl LocomotionBackend for OnnxLocomotion {
         Some(self.history.stacked())
     }
 
+    /// The network's history follows the robot all along; the clock's trot starts from standing
+    /// as its teacher does.
+    fn take_over(&mut self) {
+        if let Some(clock) = &mut self.clock {
+            LocomotionBackend::take_over(clock);
+        }
+    }
+
     fn step(
         &mut self,
         state: &LowState,
         estimate: &BaseEstimate,
         command: Vector3<f64>,
-        _active: bool,
-        _dt: f64,
-        // A blind policy: the test policy takes no height map.
-        _terrain: Option<&crate::TerrainView>,
+        active: bool,
+        dt: f64,
+        // A blind policy: the network takes no height map (the clock's trot sees what its
+        // teacher would).
+        terrain: Option<&crate::TerrainView>,
     ) -> Result<JointCommand, String> {
+        if let Some(clock) = &mut self.clock {
+            LocomotionBackend::step(clock, state, estimate, command, active, dt, terrain)?;
+        }
         let frame = self.frame(state, estimate, command);
         self.history.push(frame);
         let obs = self.history.stacked();

@@ -41,8 +41,10 @@ pub fn core(p: &mut Parameters) -> Result<(LocomotionCore, f64)> {
             let engine = abot_policy::Engine::parse(&engine, onnxruntime_library.as_deref().map(Path::new))
                 .map_err(|e| anyhow::anyhow!("parameter `engine`: {e}"))?;
             log::info!("locomotion policy on {}", engine.name());
+            let clock = TrotGait::new(model.clone(), gait).map_err(anyhow::Error::msg)?;
             Box::new(
-                OnnxLocomotion::load_with(Path::new(&policy), &model, rate_hz, &engine).map_err(anyhow::Error::msg)?,
+                OnnxLocomotion::load_with(Path::new(&policy), &model, rate_hz, &engine, Some(clock))
+                    .map_err(anyhow::Error::msg)?,
             )
         }
         other => bail!("parameter `backend`: unknown backend `{other}` (gait, onnx)"),

@@ -1,14 +1,16 @@
 //! The `onnx` backend on the shipped test policy (random weights, policies/locomotion_test): the
-//! observation layout term by term, the 10-frame history, and action → targets by joint name.
+//! observation layout term by term, the 10-frame history, and action → targets by joint name; and
+//! on the trained student, the teacher's clock.
 
+use std::f64::consts::TAU;
 use std::path::{Path, PathBuf};
 
 use abot_estimator::BaseEstimate;
 use abot_msgs::abot_msgs::msg::LowState;
-use abot_policy::OnnxModel;
+use abot_policy::{Engine, OnnxModel};
 use abot_robot::RobotModel;
 use nalgebra::{UnitQuaternion, Vector3};
-use perceptive_locomotion::{LocomotionBackend, OnnxLocomotion};
+use perceptive_locomotion::{GaitConfig, GaitMode, LocomotionBackend, OnnxLocomotion, TrotGait};
 
 fn policy(file: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/locomotion_test").join(file)
@@ -95,4 +97,62 @@ fn a_policy_that_does_not_fit_refuses_to_start_naming_the_field() {
     assert!(error.contains("field `joint_names`") && error.contains("FR_knee_joint"), "{error}");
     let error = OnnxLocomotion::load(&policy("policy.onnx"), &robot, 200.0).err().unwrap();
     assert!(error.contains("field `rate_hz`"), "{error}");
+}
+
+/// The trained student (policies/locomotion_student) observes its teacher's clock.
+fn student() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies/locomotion_student/policy.onnx")
+}
+
+#[test]
+fn a_policy_that_observes_the_gait_clock_is_refused_without_a_trot() {
+    let error = OnnxLocomotion::load(&student(), &RobotModel::tutu(), 50.0).err().unwrap();
+    assert!(error.contains("`gait_clock`") && error.contains("no trot was given"), "{error}");
+}
+
+#[test]
+fn the_trot_terms_are_the_state_of_a_trot_stepped_on_the_same_inputs() {
+    let robot = RobotModel::tutu();
+    let config = GaitConfig::default().with_envelope(&robot.profile().command_envelope);
+    let trot = || TrotGait::new(robot.clone(), config.clone()).unwrap();
+    let mut backend = OnnxLocomotion::load_with(&student(), &robot, 50.0, &Engine::Tract, Some(trot())).unwrap();
+    let mut teacher = trot();
+    let model = OnnxModel::load(&student()).unwrap();
+    let terms = &model.contract.observation.as_ref().unwrap().terms;
+    let offset = |name: &str| terms.iter().take_while(|t| t.name != name).map(|t| t.dim).sum::<usize>();
+    let scale = |name: &str| terms.iter().find(|t| t.name == name).unwrap().scale.clone().unwrap();
+    let (clock_at, integral_at, integral_scale) =
+        (offset("gait_clock"), offset("gait_integral"), scale("gait_integral"));
+    let (s, estimate) = state();
+    let frame = backend.frame(&s, &estimate, Vector3::zeros()).len();
+    let (mut phases, mut integrals) = (Vec::new(), Vec::new());
+    for tick in 0..40 {
+        let command = if tick < 30 { Vector3::new(0.5, 0.0, 0.3) } else { Vector3::zeros() };
+        backend.step(&s, &estimate, command, true, 0.02, None).unwrap();
+        LocomotionBackend::step(&mut teacher, &s, &estimate, command, true, 0.02, None).unwrap();
+        let obs = backend.stacked_history();
+        let newest = &obs[obs.len() - frame..];
+        let clock = match teacher.mode() {
+            GaitMode::Standing => [0.0, 0.0],
+            _ => [(TAU * teacher.phase()).sin(), (TAU * teacher.phase()).cos()],
+        };
+        for (k, want) in clock.iter().enumerate() {
+            assert!(
+                close(newest[clock_at + k], *want),
+                "tick {tick}: gait_clock[{k}] {} vs {want}",
+                newest[clock_at + k]
+            );
+        }
+        for k in 0..3 {
+            let want = teacher.integral()[k] * integral_scale[k];
+            let got = newest[integral_at + k];
+            assert!(close(got, want), "tick {tick}: gait_integral[{k}] {got} vs {want}");
+        }
+        phases.push(teacher.phase());
+        integrals.push(teacher.integral().norm());
+    }
+    // The trot did step (its phase went round at 0.02 s a tick) and its integral wound up on a
+    // robot that does not move.
+    assert!(phases.iter().any(|p| *p > 0.25) && phases.iter().any(|p| *p > 0.75), "{phases:?}");
+    assert!(integrals.iter().any(|i| *i > 0.1), "{integrals:?}");
 }

@@ -153,8 +153,12 @@ impl JointMapping {
 
 /// Observation terms a locomotion policy may use, with their sizes. `base_linear_velocity` is the
 /// runtime estimator's (body frame): the explicit velocity estimate of §3.2.1, from the
-/// model-based estimator instead of a learned head.
-pub const LOCOMOTION_TERMS: [(&str, usize); 7] = [
+/// model-based estimator instead of a learned head. `gait_clock` and `gait_integral` are the
+/// state of the model-based trot stepped beside the policy on the same inputs: its phase (sin,
+/// cos of 2π·phase; zeros while it stands) and its integral velocity term, the teacher's state
+/// that its actions depend on and the robot's do not show, for a student of the `gait` backend
+/// (not inputs of the report's policies).
+pub const LOCOMOTION_TERMS: [(&str, usize); 9] = [
     ("base_linear_velocity", 3),
     ("base_angular_velocity", 3),
     ("projected_gravity", 3),
@@ -162,6 +166,8 @@ pub const LOCOMOTION_TERMS: [(&str, usize); 7] = [
     ("joint_position", 12),
     ("joint_velocity", 12),
     ("last_action", 12),
+    ("gait_clock", 2),
+    ("gait_integral", 3),
 ];
 
 impl PolicyContract {
