@@ -56,6 +56,9 @@ impl GraphRun {
     pub fn start_with(abot: &std::path::Path, config: &str, args: &[&str]) -> GraphRun {
         let lease = DomainLease::acquire().unwrap();
         let run_dir = std::env::temp_dir().join(format!("abot-graph-{}-{}", std::process::id(), lease.domain));
+        // Only an earlier process with our (reused) pid can have left this folder: the domain is
+        // ours while the lease lasts. The recorder refuses to write into an existing bag.
+        let _ = std::fs::remove_dir_all(&run_dir);
         let mut child = Command::new(abot)
             .args(["launch", config, "--run-dir"])
             .arg(&run_dir)
