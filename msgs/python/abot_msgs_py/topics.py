@@ -45,11 +45,27 @@ _KEY = re.compile(r"[a-z][a-z0-9_]*")
 _ROS_NAME = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
 _TYPE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*/[A-Za-z_][A-Za-z0-9_]*")
 # Module attributes a key must not shadow once upper-cased.
-_RESERVED = {"ALL", "PRESETS", "TOPICS_FILE"}
+_RESERVED = {"ALL", "PRESETS", "PRESET_POLICIES", "TOPICS_FILE"}
 
 
 def _reliable() -> Policy.Reliability.Reliable:
     return Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100))
+
+
+# Per preset: (reliable, transient local, keep-last depth); both DDS stacks' QoS are made from it.
+PRESET_POLICIES = {
+    "default": (True, False, 10),
+    "sensor": (False, False, 1),
+    "command": (True, False, 1),
+    "latched": (True, True, 1),
+}
+
+
+def preset_policies(preset: str) -> tuple[bool, bool, int]:
+    """``(reliable, transient_local, depth)`` of a preset."""
+    if preset not in PRESET_POLICIES:
+        raise ValueError(f"unknown QoS preset {preset!r} (known: {', '.join(PRESETS)})")
+    return PRESET_POLICIES[preset]
 
 
 def dds_qos(preset: str) -> Qos:
@@ -61,15 +77,12 @@ def dds_qos(preset: str) -> Qos:
     - ``latched``: reliable, transient local, keep last 1 (a late reader gets the current value).
 
     Reliable writers block at most 100 ms for send-window space (cyclonedds' own default)."""
-    if preset == "default":
-        return Qos(_reliable(), Policy.Durability.Volatile, Policy.History.KeepLast(10))
-    if preset == "sensor":
-        return Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile, Policy.History.KeepLast(1))
-    if preset == "command":
-        return Qos(_reliable(), Policy.Durability.Volatile, Policy.History.KeepLast(1))
-    if preset == "latched":
-        return Qos(_reliable(), Policy.Durability.TransientLocal, Policy.History.KeepLast(1))
-    raise ValueError(f"unknown QoS preset {preset!r} (known: {', '.join(PRESETS)})")
+    reliable, transient_local, depth = preset_policies(preset)
+    return Qos(
+        _reliable() if reliable else Policy.Reliability.BestEffort,
+        Policy.Durability.TransientLocal if transient_local else Policy.Durability.Volatile,
+        Policy.History.KeepLast(depth),
+    )
 
 
 @dataclass(frozen=True)

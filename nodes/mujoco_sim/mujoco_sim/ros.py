@@ -44,19 +44,14 @@ def require_loopback() -> None:
 
 
 def qos(preset: str) -> QoSProfile:
-    """The rclpy profile of a ``msgs/topics.yaml`` preset (``topics.dds_qos`` has the same four)."""
-    reliable, volatile = ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE
-    kind = {
-        "default": (reliable, volatile, 10),
-        "sensor": (ReliabilityPolicy.BEST_EFFORT, volatile, 1),
-        "command": (reliable, volatile, 1),
-        "latched": (reliable, DurabilityPolicy.TRANSIENT_LOCAL, 1),
-    }
-    if preset not in kind:
-        raise ValueError(f"unknown QoS preset {preset!r} (known: {', '.join(topics.PRESETS)})")
-    reliability, durability, depth = kind[preset]
+    """The rclpy profile of a ``msgs/topics.yaml`` preset (``topics.preset_policies``, which
+    ``topics.dds_qos`` reads too)."""
+    reliable, transient_local, depth = topics.preset_policies(preset)
     return QoSProfile(
-        reliability=reliability, durability=durability, history=HistoryPolicy.KEEP_LAST, depth=depth
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE,
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
     )
 
 
