@@ -18,6 +18,7 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -133,13 +134,25 @@ LIDAR_RATE_HZ = int(PROFILE.lidar.rate_hz)
 
 
 class Graph:
-    """Accumulates nodes and float32 initializers; every value gets a unique name."""
+    """Accumulates nodes and float32 initializers; every value gets a unique name.
 
-    def __init__(self, seed: int):
+    A weight is drawn from the seeded generator, or, with `weights` (name -> array), taken from a
+    trained network (policies/train): the same builder then writes the trained graph. `params`
+    holds every weight by name as the graph used it."""
+
+    def __init__(self, seed: int, weights: dict[str, np.ndarray] | None = None):
         self.rng = np.random.default_rng(seed)
+        self.weights = weights
+        self.params: dict[str, np.ndarray] = {}
         self.nodes: list[onnx.NodeProto] = []
         self.initializers: list[onnx.TensorProto] = []
         self.count = 0
+
+    def param(self, name: str, draw) -> np.ndarray:
+        """The weight `name`: the trained one, else `draw()` (which draws from the generator)."""
+        value = np.asarray(draw() if self.weights is None else self.weights[name], np.float32)
+        self.params[name] = value
+        return value
 
     def fresh(self, prefix: str) -> str:
         self.count += 1
@@ -157,8 +170,10 @@ class Graph:
 
     def linear(self, x: str, fan_in: int, fan_out: int, gain: float, prefix: str, out: str | None = None):
         """x @ W + b with W ~ N(0, gain^2 / fan_in), b ~ N(0, 0.02^2)."""
-        w = self.rng.standard_normal((fan_in, fan_out)) * (gain / math.sqrt(fan_in))
-        b = self.rng.standard_normal(fan_out) * 0.02
+        w = self.param(
+            f"{prefix}_w", lambda: self.rng.standard_normal((fan_in, fan_out)) * (gain / math.sqrt(fan_in))
+        )
+        b = self.param(f"{prefix}_b", lambda: self.rng.standard_normal(fan_out) * 0.02)
         y = self.op("MatMul", [x, self.const(w, f"{prefix}_w")])
         return self.op("Add", [y, self.const(b, f"{prefix}_b")], out=out)
 
@@ -187,8 +202,8 @@ class Graph:
         var = self.op("ReduceMean", [self.op("Mul", [centred, centred])], axes=[-1], keepdims=1)
         std = self.op("Sqrt", [self.op("Add", [var, self.scalar(1e-5)])])
         normed = self.op("Div", [centred, std])
-        gamma = 1.0 + 0.1 * self.rng.standard_normal(dim)
-        beta = 0.02 * self.rng.standard_normal(dim)
+        gamma = self.param(f"{prefix}_gamma", lambda: 1.0 + 0.1 * self.rng.standard_normal(dim))
+        beta = self.param(f"{prefix}_beta", lambda: 0.02 * self.rng.standard_normal(dim))
         scaled = self.op("Mul", [normed, self.const(gamma, f"{prefix}_gamma")])
         return self.op("Add", [scaled, self.const(beta, f"{prefix}_beta")])
 
@@ -293,7 +308,9 @@ def locomotion_model(joint_names: list[str]) -> onnx.ModelProto:
     return make_model(g, "locomotion_test", inputs, outputs, contract, doc)
 
 
-def tracking_fields() -> dict:
+def tracking_fields(window_mean: list[float] | None = None, window_std: list[float] | None = None) -> dict:
+    """The contract's `tracking` block; the window statistics are the placeholders unless given
+    (a trained model's, fitted to its data)."""
     return {
         "tracking": {
             "ode_steps": ODE_STEPS,
@@ -304,37 +321,58 @@ def tracking_fields() -> dict:
             "latent_dim": LATENT_DIM,
             "proprio_terms": PROPRIO_TERMS,
             "reference_terms": REFERENCE_TERMS,
-            "window_mean": WINDOW_MEAN,
-            "window_std": WINDOW_STD,
+            "window_mean": list(WINDOW_MEAN if window_mean is None else window_mean),
+            "window_std": list(WINDOW_STD if window_std is None else window_std),
         }
     }
 
 
-def tracking_model(g: Graph, kind: str, inputs, outputs, doc: str) -> onnx.ModelProto:
-    contract = common_contract(kind, JOINT_NAMES) | io_fields(inputs, outputs) | tracking_fields()
-    return make_model(
-        g, kind, inputs, outputs, contract, f"ABot-C0 tracking TEST model: RANDOM weights. {doc}"
+@dataclass(frozen=True)
+class Trained:
+    """What makes a tracking builder write a trained graph: the weights by name, the window
+    statistics of its contract, and a line of provenance for the doc string."""
+
+    weights: dict[str, np.ndarray]
+    window_mean: list[float]
+    window_std: list[float]
+    doc: str
+
+
+def tracking_graph(kind: str, trained: Trained | None) -> Graph:
+    return Graph(SEEDS[kind], None if trained is None else trained.weights)
+
+
+def tracking_model(
+    g: Graph, kind: str, inputs, outputs, doc: str, trained: Trained | None = None
+) -> onnx.ModelProto:
+    fields = tracking_fields(*((trained.window_mean, trained.window_std) if trained else ()))
+    contract = common_contract(kind, JOINT_NAMES) | io_fields(inputs, outputs) | fields
+    what = (
+        f"ABot-C0 tracking model, {trained.doc}."
+        if trained
+        else "ABot-C0 tracking TEST model: RANDOM weights."
     )
+    return make_model(g, kind, inputs, outputs, contract, f"{what} {doc}")
 
 
-def vae_encoder_model() -> onnx.ModelProto:
+def vae_encoder_model(trained: Trained | None = None) -> onnx.ModelProto:
     """Two-layer MLP 480 -> 256 -> 128 (Elu) with separate linear heads for mu and logvar (32 each)."""
-    g = Graph(SEEDS["vae_encoder"])
+    g = tracking_graph("vae_encoder", trained)
     h = g.op("Elu", [g.linear("window", WINDOW_DIM, 256, 1.0, "vae0")], alpha=1.0)
     h = g.op("Elu", [g.linear(h, 256, 128, 1.0, "vae1")], alpha=1.0)
     g.linear(h, 128, LATENT_DIM, 0.7, "vae_mu", out="mu")
     g.linear(h, 128, LATENT_DIM, 0.3, "vae_logvar", out="logvar")
     doc = "Reference-window VAE encoder (posterior mean and log-variance)."
-    return tracking_model(
-        g, "tracking_vae_encoder", {"window": WINDOW_DIM}, {"mu": LATENT_DIM, "logvar": LATENT_DIM}, doc
-    )
+    outputs = {"mu": LATENT_DIM, "logvar": LATENT_DIM}
+    return tracking_model(g, "tracking_vae_encoder", {"window": WINDOW_DIM}, outputs, doc, trained)
 
 
-def flow_encoder_model() -> onnx.ModelProto:
+def flow_encoder_model(trained: Trained | None = None, layers: int = N_LAYERS) -> onnx.ModelProto:
     """13 tokens (10 history + proprio + reference + latent), linear embeddings to d_model = 64 plus a
     learned positional embedding, 4 pre-layernorm Transformer encoder layers (4 heads, GELU-tanh MLP
-    of width 128), final layer norm, mean-pool over tokens, linear to the 128-d context."""
-    g = Graph(SEEDS["flow_encoder"])
+    of width 128), final layer norm, mean-pool over tokens, linear to the 128-d context. (`layers`:
+    the trained student's depth may differ.)"""
+    g = tracking_graph("flow_encoder", trained)
     n_hist = TRACKING_HISTORY * PROPRIO_DIM
     history = g.reshape(g.slice("obs", 0, n_hist), [TRACKING_HISTORY, PROPRIO_DIM])
     # The ten history tokens share one embedding (the positional embedding tells them apart).
@@ -345,8 +383,9 @@ def flow_encoder_model() -> onnx.ModelProto:
         start += dim
     assert start == FLOW_OBS
     x = g.op("Concat", tokens, axis=0)  # [13, 64]
-    x = g.op("Add", [x, g.const(0.1 * g.rng.standard_normal((N_TOKENS, D_MODEL)), "pos_embed")])
-    for layer in range(N_LAYERS):
+    pos = g.param("pos_embed", lambda: 0.1 * g.rng.standard_normal((N_TOKENS, D_MODEL)))
+    x = g.op("Add", [x, g.const(pos, "pos_embed")])
+    for layer in range(layers):
         p = f"layer{layer}"
         x = g.op("Add", [x, attention(g, g.layer_norm(x, D_MODEL, f"{p}_ln1"), f"{p}_attn")])
         h = g.gelu_tanh(g.linear(g.layer_norm(x, D_MODEL, f"{p}_ln2"), D_MODEL, D_MLP, 1.0, f"{p}_mlp0"))
@@ -355,12 +394,14 @@ def flow_encoder_model() -> onnx.ModelProto:
     pooled = g.op("ReduceMean", [x], axes=[0], keepdims=1)  # [1, 64]
     g.linear(pooled, D_MODEL, CONTEXT_DIM, 1.0, "context", out="context")
     doc = "Flow-policy observation encoder (Transformer over proprioceptive history, reference, latent)."
-    return tracking_model(g, "tracking_flow_encoder", {"obs": FLOW_OBS}, {"context": CONTEXT_DIM}, doc)
+    return tracking_model(
+        g, "tracking_flow_encoder", {"obs": FLOW_OBS}, {"context": CONTEXT_DIM}, doc, trained
+    )
 
 
-def flow_velocity_model() -> onnx.ModelProto:
+def flow_velocity_model(trained: Trained | None = None) -> onnx.ModelProto:
     """Three-layer MLP (149 -> 256 -> 256 -> 12, Elu) on concat(context, action, [t, sin kt, cos kt])."""
-    g = Graph(SEEDS["flow_velocity"])
+    g = tracking_graph("flow_velocity", trained)
     kt = g.op("Mul", ["t", g.const([TIME_FREQUENCIES], "time_freq")])  # [1, 4]
     t_embed = g.op("Concat", ["t", g.op("Sin", [kt]), g.op("Cos", [kt])], axis=1)  # [1, 9]
     x = g.op("Concat", ["context", "action", t_embed], axis=1)
@@ -368,18 +409,17 @@ def flow_velocity_model() -> onnx.ModelProto:
     g.mlp(x, [width, 256, 256, 12], "vel", out="velocity", out_gain=0.5)
     inputs = {"context": CONTEXT_DIM, "action": 12, "t": 1}
     doc = "Flow-matching velocity field v(a_t, t, context)."
-    return tracking_model(g, "tracking_flow_velocity", inputs, {"velocity": 12}, doc)
+    return tracking_model(g, "tracking_flow_velocity", inputs, {"velocity": 12}, doc, trained)
 
 
-def residual_model() -> onnx.ModelProto:
+def residual_model(trained: Trained | None = None) -> onnx.ModelProto:
     """MLP (81 -> 128 -> 128 -> 12, Elu) on concat(obs69, flow_action)."""
-    g = Graph(SEEDS["residual"])
+    g = tracking_graph("residual", trained)
     x = g.op("Concat", ["obs", "flow_action"], axis=1)
     g.mlp(x, [RESIDUAL_OBS + 12, 128, 128, 12], "res", out="delta", out_gain=0.4)
     doc = "Residual policy: correction delta on top of the flow action."
-    return tracking_model(
-        g, "tracking_residual", {"obs": RESIDUAL_OBS, "flow_action": 12}, {"delta": 12}, doc
-    )
+    inputs = {"obs": RESIDUAL_OBS, "flow_action": 12}
+    return tracking_model(g, "tracking_residual", inputs, {"delta": 12}, doc, trained)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -81,6 +81,9 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--locomotion", action="store_true", help="time the locomotion policy instead")
+    parser.add_argument(
+        "--tracking", type=Path, default=HERE / "tracking_student", help="the flow policy's folder (four graphs)"
+    )
     args = parser.parse_args()
     if args.iterations < 1:
         parser.error("--iterations must be at least 1")
@@ -89,7 +92,7 @@ def main() -> None:
     if args.locomotion:
         fn, mode = locomotion_fn(HERE / "locomotion_test" / "policy.onnx", rng), "locomotion"
     else:
-        fn, mode = tracking_tick_fn(HERE / "tracking_random", rng), "tracking_tick"
+        fn, mode = tracking_tick_fn(args.tracking, rng), "tracking_tick"
     for _ in range(args.warmup):
         fn()
     samples = np.empty(args.iterations)

@@ -471,8 +471,8 @@ fn a_runner_killed_while_walking_is_stepped_to_a_stop_and_left_standing() {
 
 /// The shipped learned student (policies/locomotion_student, trained by policies/train) drives the
 /// walking graph through the `onnx` backend, chosen at launch with `--set`: it loads under its
-/// contract, stands in after the arbiter's `walk`, walks at the commanded speed and stops and
-/// starts again on `stand` and `walk` without a fall.
+/// contract, stands in after the arbiter's `walk`, walks at the commanded speed, and switches
+/// between standing and walking 21 times (issue 12's bar) on `stand` and `walk` without a fall.
 #[test]
 fn the_learned_locomotion_student_walks_the_graph_and_stops_and_starts_on_command() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -493,18 +493,23 @@ fn the_learned_locomotion_student_walks_the_graph_and_stops_and_starts_on_comman
     let window = since(&obs, start + 3 * SEC);
     let vx = mean(window.iter().map(|t| t.velocity_body.x));
     let vy = mean(window.iter().map(|t| t.velocity_body.y));
-    for _ in 0..2 {
+    for _ in 0..10 {
         obs.command("stand", 0);
-        obs.drive(0.0, 0.0, 0.0, obs.sim_time() + 2 * SEC, WALL);
+        obs.drive(0.0, 0.0, 0.0, obs.sim_time() + 3 * SEC / 2, WALL);
         obs.command("walk", 0);
-        obs.drive(0.3, 0.0, 0.0, obs.sim_time() + 3 * SEC, WALL);
+        obs.drive(0.3, 0.0, 0.0, obs.sim_time() + 2 * SEC, WALL);
     }
     let tilt = worst_tilt(&since(&obs, start));
-    let walks = obs.states.windows(2).filter(|w| w[0].state != "locomotion" && w[1].state == "locomotion").count();
-    println!("learned student: 0.5 m/s commanded, ({vx:.3}, {vy:.3}) m/s achieved over 5 s; worst tilt {tilt:.1} deg; {walks} walks");
+    let entered = |to: &str| obs.states.windows(2).filter(|w| w[0].state != to && w[1].state == to).count();
+    let (walks, stands) = (entered("locomotion"), entered("stand"));
+    println!(
+        "learned student: 0.5 m/s commanded, ({vx:.3}, {vy:.3}) m/s achieved over 5 s; worst tilt {tilt:.1} deg; \
+         {walks} walks, {stands} stands"
+    );
     print_transitions(&obs);
     assert!(!since(&obs, start).iter().any(abot_metrics::is_fall), "the student fell");
-    assert!(walks >= 3, "the arbiter did not hand over to the student 3 times");
+    // The first stand (from lying) and walk, then ten stops and ten walks: 21 switches after the stand-up.
+    assert!(walks >= 11 && stands >= 11, "{walks} walks and {stands} stands: not 21 switches");
     assert!(
         (vx - 0.5).abs() < LEARNED_SPEED_TOLERANCE && vy.abs() < LEARNED_SPEED_TOLERANCE,
         "walked ({vx:.3}, {vy:.3})"

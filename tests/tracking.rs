@@ -83,6 +83,33 @@ fn the_reference_backend_plays_bow_and_shake_hand_without_a_fall() {
     assert!(graph.stop(), "{}", graph.dump());
 }
 
+/// The shipped flow-matching student (policies/tracking_student, trained by policies/train) tracks
+/// through the graph, chosen at launch with `--set`: it loads under its contract, takes over on
+/// `play`, plays two clips without a fall and hands the robot back standing. Its Table 2 figures
+/// are printed by `abot eval tracking --backend flow` (README, Learned policies).
+#[test]
+fn the_learned_flow_tracker_plays_bow_and_shake_hand_without_a_fall() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let args = ["--set", "motion_tracker.backend=flow"];
+    let graph = GraphRun::start_with(&abot_integration::graph::abot_binary(), CONFIG, &args);
+    let obs = abot_integration::graph::Observer::new(graph.lease.domain);
+    let (mut graph, mut obs) = abot_integration::graph::stand_up(graph, obs);
+    for clip in ["bow", "shake_hand"] {
+        let (mpjpe, tilt) = play(&mut graph, &mut obs, clip);
+        println!(
+            "`{clip}` (flow backend, trained student): MPJPE {mpjpe:.1} mm over the bodies, worst tilt {tilt:.1} deg"
+        );
+        assert!(obs.tracking.iter().any(|s| s.motion == clip && s.active), "the tracker never played `{clip}`");
+        assert!(tilt < 25.0, "`{clip}` tipped to {tilt:.1} deg");
+        assert!(mpjpe < LEARNED_MPJPE_MM, "`{clip}` MPJPE {mpjpe:.1} mm");
+        assert!(obs.truth.last().unwrap().position.z > 0.25, "not standing after `{clip}`");
+    }
+    assert!(graph.stop(), "{}", graph.dump());
+}
+
+/// The student's bound here (mm): its per-clip figures are `abot eval tracking --backend flow`'s.
+const LEARNED_MPJPE_MM: f64 = 60.0;
+
 #[test]
 fn an_unknown_clip_is_rejected_and_nothing_moves() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());

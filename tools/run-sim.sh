@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The main job: installs what it needs, builds the workspace and launches the graph against the
-# MuJoCo sim (launch_configs/sim.yaml, realtime). Ctrl-C stops it. `--learned` first runs the
-# locomotion runner on the shipped learned student (policies/locomotion_student) instead of the
-# trot. Other arguments go to `abot launch` (e.g. --run-dir DIR, --set NODE.PARAM=VALUE).
+# MuJoCo sim (launch_configs/sim.yaml, realtime). Ctrl-C stops it. `--learned` runs the learned
+# policies trained in the project instead of the model-based backends: the locomotion runner on
+# its student (policies/locomotion_student) instead of the trot, the motion tracker on the
+# flow-matching student (policies/tracking_student) instead of PD on the reference. Other arguments go to `abot launch` (e.g. --run-dir DIR, --set NODE.PARAM=VALUE).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup-python.sh
@@ -15,6 +16,7 @@ cargo build --release --locked
 learned=()
 if [ "${1:-}" = "--learned" ]; then
   shift
-  learned=(--set perceptive_locomotion.backend=onnx) # its default policy: the student
+  # Each backend's default policy is the trained student.
+  learned=(--set perceptive_locomotion.backend=onnx --set motion_tracker.backend=flow)
 fi
 exec target/release/abot launch launch_configs/sim.yaml "${learned[@]}" "$@"

@@ -17,11 +17,8 @@ that check is exported with its contract and provenance.
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import multiprocessing
 import os
-import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -29,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import env, student
+from . import env, rounds, student
 
 DEFAULT_OUT = env.REPO / "policies" / "locomotion_student"
 
@@ -172,24 +169,16 @@ def main(argv: list[str] | None = None) -> int:
         )
     work = args.out / "train"
     work.mkdir(parents=True, exist_ok=True)
-    checkpoint = work / "checkpoint.npz"
     rng = np.random.default_rng(args.seed)
     rows: list[dict] = []
     first = 0
     params = student.init(rng)
-    best: tuple[tuple[float, float], int, dict] | None = None
+    best: rounds.Best | None = None
     elapsed = 0.0
-    if args.resume and checkpoint.exists():
-        ck = np.load(checkpoint, allow_pickle=False)
-        params = {k[2:]: ck[k] for k in ck.files if k.startswith("p_")}
-        if "best_round" in ck.files:
-            kept = {k[2:]: ck[k] for k in ck.files if k.startswith("b_")}
-            best = ((float(ck["best_falls"]), float(ck["best_error"])), int(ck["best_round"]), kept)
-        first = int(ck["round"]) + 1
-        elapsed = float(ck["elapsed_s"])
+    if args.resume and (work / "checkpoint.npz").exists():
+        params, _, best, first, elapsed, rows = rounds.resume(work)
         rng = np.random.default_rng([args.seed, first])
-        rows = json.loads((work / "metrics.json").read_text())
-        print(f"resuming after round {first - 1} ({elapsed / 60:.1f} min so far)")
+        print(f"resuming after round {first} ({elapsed / 60:.1f} min so far)")
     contract = student.contract()
     started = time.monotonic() - elapsed
     ctx = multiprocessing.get_context("spawn")
@@ -206,10 +195,7 @@ def main(argv: list[str] | None = None) -> int:
             results = collect(pool, policy, contract, seeds, plan.seconds, beta, True)
             x = np.concatenate([e["obs"] for e in results])
             y = np.concatenate([e["actions"] for e in results])
-            np.savez_compressed(work / f"data-{r}.npz", obs=x, actions=y)
-            data = [np.load(work / f"data-{k}.npz") for k in range(r + 1)]
-            xs = np.concatenate([d["obs"] for d in data])
-            ys = np.concatenate([d["actions"] for d in data])
+            xs, ys = rounds.aggregate(work, r, x, y)
             if r == 0:
                 params["mean"] = xs.mean(0).astype(np.float32)
                 params["std"] = np.maximum(xs.std(0), 1e-2).astype(np.float32)
@@ -241,31 +227,7 @@ def main(argv: list[str] | None = None) -> int:
             # The student kept is the best on its own check: fewest falls, then the least velocity
             # error (the check's seeds are not training seeds).
             score = (row["eval_fall_rate"], row["eval_vx_error"] + row["eval_vy_error"])
-            if best is None or score < best[0]:
-                best = (score, r + 1, dict(params))
-            row["best_round"] = best[1]
-            rows.append(row)
-            print(
-                "  "
-                + "  ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items())
-            )
-            elapsed = time.monotonic() - started
-            np.savez(
-                checkpoint,
-                round=r,
-                elapsed_s=elapsed,
-                best_round=best[1],
-                best_falls=best[0][0],
-                best_error=best[0][1],
-                **{f"p_{k}": v for k, v in params.items()},
-                **{f"b_{k}": v for k, v in best[2].items()},
-            )
-            (work / "metrics.json").write_text(json.dumps(rows, indent=1))
-            with open(work / "metrics.csv", "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(rows[0]))
-                w.writeheader()
-                w.writerows(rows)
-            plot(rows, work / "curves.png")
+            best = rounds.end_round(work, rows, row, score, best, params, started, plot)
     provenance = {
         "teacher": "gait backend (launch_configs/sim.yaml)",
         "method": "DAgger",
@@ -274,26 +236,13 @@ def main(argv: list[str] | None = None) -> int:
         "samples": rows[-1]["samples"] if rows else 0,
         "kept_round": best[1] if best else None,
         "wall_min": round((time.monotonic() - started) / 60.0, 1),
-        "cpu": _cpu(),
+        "cpu": rounds.cpu(),
     }
     student.export(best[2] if best else params, args.out / "policy.onnx", provenance)
-    for name in ("curves.png", "metrics.csv"):
-        if (work / name).exists():
-            shutil.copyfile(work / name, args.out / name)
-    (args.out / "training.json").write_text(json.dumps(provenance | {"rounds": rows}, indent=1) + "\n")
+    rounds.finish(args.out, work, provenance, rows)
     print(f"wrote {args.out / 'policy.onnx'} ({provenance['wall_min']} min); through the graph:")
     print(f"  target/release/abot eval locomotion --backend onnx --policy {args.out / 'policy.onnx'}")
     return 0
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return f"{line.split(':', 1)[1].strip()} x{os.cpu_count()}"
-    except OSError:
-        pass
-    return "unknown"
 
 
 if __name__ == "__main__":

@@ -50,3 +50,24 @@ def test_a_few_steps_of_training_lower_the_loss_and_the_export_runs_in_the_runti
     policy_q = np.array([q[names.index(n)] for n in contract["joint_names"]])
     want = np.asarray(contract["default_pose"]) + contract["action_scale"] * action
     assert np.allclose(policy_q, want, atol=1e-5)
+
+
+def test_the_tracker_trains_end_to_end_on_tiny_data_and_its_export_runs_in_the_runtime(tmp_path: Path):
+    """Two rounds on two library clips and two generated ones (tracking.py --smoke): the data
+    engine keeps clips, the losses are finite, and the four exported graphs drive the `flow`
+    backend of the runtime's tracker core to targets for every joint."""
+    from . import flow, tracking, tracking_env
+
+    assert tracking.main(["--smoke", "--out", str(tmp_path), "--workers", "1"]) == 0
+    rows = json.loads((tmp_path / "train" / "metrics.json").read_text())
+    assert len(rows) == 2 and all(np.isfinite(r["loss_flow"]) for r in rows)
+    assert flow.load_training(tmp_path)["generated"]["kept"] >= 1
+    overrides = json.dumps({"backend": "flow", "policy": str(tmp_path)})
+    tracker = env.abot_py.Tracker(tracking_env.LAUNCH, overrides=overrides)
+    sim = env.Sim(env.SimConfig())
+    bridge = env.abot_py.Bridge(tracking_env.LAUNCH)
+    _, relay = bridge.tick(0, sim.lowstate().serialize())
+    tracker.lowstate(relay, 0)
+    targets = tracker.step(0)
+    assert targets is not None, tracker.last_error
+    assert np.isfinite(env.JointTargets.deserialize(targets).q).all()

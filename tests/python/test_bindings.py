@@ -1,5 +1,5 @@
 """Training computes what the graph computes: `abot_py` (nodes/py, the node cores for training)
-against the running `perceptive_locomotion` node.
+against the running `perceptive_locomotion` and `motion_tracker` nodes.
 
 The test drives the sim through the bindings (bridge and a `gait` runner), and feeds every robot
 state the bridge relays, the arbiter's state, `/cmd_vel` and `/clock` both to a runner core of
@@ -47,10 +47,12 @@ STUDENT = "policies/locomotion_student/policy.onnx"
 SECONDS = 4.0
 
 
-def _launch_config(tmp: Path, params: dict) -> Path:
-    """The walking graph's runner alone, on sim time."""
-    base = yaml.safe_load((ROOT / env.LAUNCH).read_text())
-    runner = next(n for n in base["nodes"] if n["name"] == "perceptive_locomotion")
+def _launch_config(
+    tmp: Path, params: dict, launch: str = env.LAUNCH, node: str = "perceptive_locomotion"
+) -> Path:
+    """Node `node` of launch config `launch` (the walking graph's runner) alone, on sim time."""
+    base = yaml.safe_load((ROOT / launch).read_text())
+    runner = next(n for n in base["nodes"] if n["name"] == node)
     runner["params"] = runner.get("params", {}) | params
     spec = {
         "graph": "parity",
@@ -167,3 +169,96 @@ def test_the_bindings_compute_the_nodes_targets_exactly(backend, policy, ros_dom
         assert compared == round(SECONDS * env.PROFILE.decision_hz)
         truth = sim.ground_truth()
         assert truth.pos[0] > 0.2, "the driven robot should have walked: the comparison covered a walk"
+
+
+def _matched(reader, writer, graph) -> None:
+    """Waits until the node has matched the test's writer and reader."""
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline:
+        if reader.get_matched_publications() and writer.get_matched_subscriptions():
+            time.sleep(0.5)
+            return
+        time.sleep(0.05)
+    pytest.fail(f"the node never matched the test's endpoints; log: {graph.lines[-20:]}")
+
+
+def _tick_output(w_clock, reader, now: int, graph, what: str):
+    """Sends /clock for `now` (best effort: again until the tick is seen) and returns the node's
+    sample stamped `now`."""
+    Clock = msgs.get("rosgraph_msgs/Clock")
+    stamp = msgs.get("builtin_interfaces/Time")(sec=now // 1_000_000_000, nanosec=now % 1_000_000_000)
+    for _ in range(10):
+        w_clock.write(Clock(clock=stamp))
+        until = time.monotonic() + 0.3
+        while time.monotonic() < until:
+            for sample in reader.take(N=10):
+                if sample.header.stamp == stamp:
+                    return sample
+            time.sleep(0.0005)
+    pytest.fail(f"no {what} from the node for t = {now / 1e9:.3f} s; log: {graph.lines[-20:]}")
+
+
+def test_the_trackers_bindings_compute_the_nodes_flow_targets_exactly(ros_domain, tmp_path):
+    """The `motion_tracker` node on the trained flow student (seeded noise) beside the bindings'
+    tracker core with the same parameters, fed the same robot states, arbiter states, the same
+    clip request and clock; the `reference` backend of the bindings drives. Every tick's
+    `/joint_targets/tracking` must equal the bindings' exactly: the student's inputs in training
+    (window, history, proprio, reference, last action, the ODE's noise) are the node's."""
+    from train import tracking_env
+
+    params = {"backend": "flow", "policy": "policies/tracking_student", "seed": 3}
+    config = _launch_config(tmp_path, params, tracking_env.LAUNCH, "motion_tracker")
+    dp = DomainParticipant(ros_domain)
+
+    def writer(topic):
+        return DataWriter(dp, Topic(dp, topic.dds_name, topic.msg_type()), qos=topic.dds_qos())
+
+    w_state, w_behavior, w_request, w_clock = (
+        writer(t) for t in (topics.LOWSTATE, topics.BEHAVIOR_STATE, topics.MOTION_REQUEST, topics.CLOCK)
+    )
+    out = topics.JOINT_TARGETS_TRACKING
+    r_targets = DataReader(dp, Topic(dp, out.dds_name, out.msg_type()), qos=out.dds_qos())
+    JointTargets, LowState = msgs.get("abot_msgs/JointTargets"), msgs.get("abot_msgs/LowState")
+    BehaviorState, MotionReference = (
+        msgs.get("abot_msgs/BehaviorState"),
+        msgs.get("abot_msgs/MotionReference"),
+    )
+
+    sim = env.Sim(env.SimConfig())
+    sim.place("nominal")
+    env.mujoco.mj_forward(sim.model, sim.data)
+    bridge = abot_py.Bridge(tracking_env.LAUNCH)
+    driver = abot_py.Tracker(tracking_env.LAUNCH)
+    subject = abot_py.Tracker(tracking_env.LAUNCH, overrides=json.dumps(params))
+    seconds, compared = 3.0, 0
+    with Graph(config, ros_domain) as graph:
+        _matched(r_targets, w_state, graph)
+        state = sim.lowstate()
+        for tick in range(round(seconds / env.TICK_S)):
+            now, t = tick * env.TICK_NS, tick * env.TICK_S
+            lowcmd, relay = bridge.tick(now, state.serialize())
+            for tracker in (driver, subject):
+                tracker.lowstate(relay, now)
+            w_state.write(LowState.deserialize(relay))
+            if tick % env.TICKS_PER_DECISION == 0:
+                behavior = tracking_env.behavior_state(t >= 0.5, max(0.0, t - 0.5))
+                for tracker in (driver, subject):
+                    tracker.behavior(behavior)
+                w_behavior.write(BehaviorState.deserialize(behavior))
+                if abs(t - 1.0) < 1e-9:
+                    for tracker in (driver, subject):
+                        tracker.play("bow", now)
+                    w_request.write(MotionReference(name="bow"))
+                drive, want = driver.step(now), subject.step(now)
+                assert drive is not None and want is not None, driver.last_error or subject.last_error
+                bridge.command(drive, now)
+                want = JointTargets.deserialize(want)
+                time.sleep(0.004)  # inputs first, then the tick's clock
+                got = _tick_output(w_clock, r_targets, now, graph, "tracking targets")
+                assert got == want, (
+                    f"t = {t:.3f} s: the node's targets differ\n node: {got}\n bindings: {want}"
+                )
+                compared += 1
+            state = sim.step_tick(env.LowCmd.deserialize(lowcmd))
+    assert compared == round(seconds * env.PROFILE.decision_hz)
+    assert subject.flow_inputs() is not None

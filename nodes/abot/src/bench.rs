@@ -471,7 +471,7 @@ pub fn record(seconds: f64) -> Result<ExitCode> {
 /// `abot bench tracker`: one motion-tracker tick with the flow backend (observation, VAE, encoder,
 /// 5 Euler steps of the velocity head, residual, targets) in Rust/tract, beside the same models run
 /// per tick by Python onnxruntime in the same run.
-pub fn tracker(iterations: usize) -> Result<ExitCode> {
+pub fn tracker(iterations: usize, policy: &Path) -> Result<ExitCode> {
     use abot_msgs::abot_msgs::msg::{LowState, MotionReference};
     use abot_policy::Engine;
     use abot_robot::RobotModel;
@@ -485,9 +485,8 @@ pub fn tracker(iterations: usize) -> Result<ExitCode> {
     let mut rows = Vec::new();
     for engine in [Engine::Tract, Engine::Onnxruntime { library }] {
         let motions = motion_tracker::Library::load(&root.join("motions"), &model)?;
-        let policy = FlowPolicy::load_with(&root.join("policies/tracking_random"), &model, 0, &engine)
-            .map_err(anyhow::Error::msg)?;
-        let flow = Backend::Flow(Box::new(FlowState::new(policy)));
+        let loaded = FlowPolicy::load_with(&root.join(policy), &model, 0, &engine).map_err(anyhow::Error::msg)?;
+        let flow = Backend::Flow(Box::new(FlowState::new(loaded)));
         let mut core = TrackerCore::new(model.clone(), motions, flow, 50.0);
         let mut state = LowState::default();
         for (j, q) in model.nominal_pose().iter().enumerate() {
@@ -512,14 +511,18 @@ pub fn tracker(iterations: usize) -> Result<ExitCode> {
     }
     let python = Command::new(root.join(".venv/bin/python"))
         .arg(root.join("policies/ort_tick_bench.py"))
-        .args(["--iterations", &iterations.to_string()])
+        .args(["--iterations", &iterations.to_string(), "--tracking"])
+        .arg(root.join(policy))
         .output()
         .context("running policies/ort_tick_bench.py")?;
     let report: serde_json::Value = serde_json::from_slice(&python.stdout)
         .with_context(|| format!("ort_tick_bench.py: {}", String::from_utf8_lossy(&python.stderr)))?;
     let ort_median = report["median_us"].as_f64().unwrap_or(f64::NAN);
     let ort_p99 = report["p99_us"].as_f64().unwrap_or(f64::NAN);
-    println!("motion tracker tick, flow backend (obs + VAE + encoder + 5 velocity-head steps + residual), {iterations} ticks:");
+    println!(
+        "motion tracker tick, flow backend (obs + VAE + encoder + 5 velocity-head steps + residual), {}, {iterations} ticks:",
+        policy.display()
+    );
     println!("  {:<42} {:>10} {:>10} {:>18}", "", "median", "p99", "median / Python");
     for (label, median, p99) in &rows {
         println!("  {label:<42} {median:>7.0} us {p99:>7.0} us {:>17.2}x", median / ort_median);

@@ -610,16 +610,21 @@ struct ClipResult {
 }
 
 /// Plays `clip` on a fresh lockstep graph and grades it.
-fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result<ClipResult> {
+fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, options: &TrackingOptions) -> Result<ClipResult> {
     use abot_msgs::abot_msgs::msg::{LowState, TrackingStatus};
     use motion_tracker::metrics::{align, body_error, termination};
 
-    let config = config_with_params(
-        TRACK_CONFIG,
-        "motion_tracker",
-        run_dir.join("config.yaml"),
-        &[("backend", Value::from(backend))],
-    )?;
+    let text = |p: &Path| Value::from(p.to_string_lossy().into_owned());
+    let motions = text(&options.motions);
+    let mut params = vec![("backend", Value::from(options.backend.as_str())), ("motions", motions.clone())];
+    if let Some(policy) = &options.policy {
+        params.push(("policy", text(policy)));
+    }
+    // The arbiter checks `play` against the same library.
+    let config = LaunchConfig::load(TRACK_CONFIG)?
+        .set("motion_tracker", &params)?
+        .set("behavior_arbiter", &[("motions", motions)])?
+        .write(run_dir.join("config.yaml"))?;
     let mut domain = EvalDomain::open()?;
     let node = &mut domain.shell.node;
     let record = qos::ros_default().history(ros2_client::qos::History::KeepLast { depth: 5000 });
@@ -705,17 +710,27 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, backend: &str) -> Result
     result
 }
 
-pub fn tracking(backend: String, out: Option<PathBuf>) -> Result<ExitCode> {
+/// What `abot eval tracking` runs: the backend, its policy, the motion library.
+pub struct TrackingOptions {
+    pub backend: String,
+    pub policy: Option<PathBuf>,
+    /// The library's folder (`motions/`, or a generated set: policies/train/data_engine.py).
+    pub motions: PathBuf,
+}
+
+pub fn tracking(options: TrackingOptions, out: Option<PathBuf>) -> Result<ExitCode> {
     let robot = abot_robot::RobotModel::tutu();
-    let library = motion_tracker::Library::load(&repo_root().join("motions"), &robot)?;
+    let library = motion_tracker::Library::load(&repo_root().join(&options.motions), &robot)?;
+    let backend = &options.backend;
     let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
     let work = repo_root().join(format!("runs/eval-tracking-{stamp}"));
     std::fs::create_dir_all(&work)?;
     let out = out.unwrap_or_else(|| work.clone());
     std::fs::create_dir_all(&out)?;
     println!(
-        "abot eval tracking: {} clips of motions/, one lockstep rollout each ({TRACK_CONFIG}, `{backend}` backend)",
-        library.clips.len()
+        "abot eval tracking: {} clips of {}, one lockstep rollout each ({TRACK_CONFIG}, `{backend}` backend)",
+        library.clips.len(),
+        options.motions.display()
     );
     let mut results = Vec::new();
     let total = library.clips.len();
@@ -723,7 +738,7 @@ pub fn tracking(backend: String, out: Option<PathBuf>) -> Result<ExitCode> {
         progress(k, total, &format!("tracking: {}", clip.name));
         let dir = work.join(&clip.name);
         std::fs::create_dir_all(&dir)?;
-        results.push(rollout(clip, &dir, &backend)?);
+        results.push(rollout(clip, &dir, &options)?);
     }
     progress(total, total, "tracking: done");
     println!();
@@ -733,7 +748,12 @@ pub fn tracking(backend: String, out: Option<PathBuf>) -> Result<ExitCode> {
     }
     let mpjpe = mean(results.iter().map(|r| r.mpjpe_mm).filter(|v| v.is_finite()));
     let success = 100.0 * results.iter().filter(|r| r.completed).count() as f64 / results.len().max(1) as f64;
-    let label = format!("Ours: `{backend}` backend, starter library ({} clips)", results.len());
+    let set = if options.motions == Path::new("motions") {
+        "starter library".to_string()
+    } else {
+        format!("set {}", options.motions.display())
+    };
+    let label = format!("Ours: `{backend}` backend, {set} ({} clips)", results.len());
     println!();
     println!("Tracking (report Table 2, §5.2.1; MPJPE over Cartesian body positions, §5.1.1):");
     println!("  {:<52} {:>14} {:>18}", "method", "MPJPE (mm)", "success rate");
@@ -747,7 +767,9 @@ pub fn tracking(backend: String, out: Option<PathBuf>) -> Result<ExitCode> {
     }
     println!(
         "  (`reference` is PD on the reference joint angles with gravity feedforward, not a learned policy; \
-         the report's rows are learned policies on 1,000 motions)"
+         `flow` is the flow-matching student distilled from it by DAgger (the shipped one on the library and \
+         the generated clips of seed 1: policies/tracking_student/README.md), so a generated set of another \
+         seed is unseen by it; the report's rows are learned policies on 1,000 motions)"
     );
     let summary: Vec<String> =
         results.iter().map(|r| format!("{},{:.3},{},{}", r.name, r.mpjpe_mm, r.completed, r.why)).collect();

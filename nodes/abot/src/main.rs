@@ -324,6 +324,13 @@ enum EvalCommand {
         /// The tracker backend: `reference` (PD on the reference) or `flow` (the ONNX policy).
         #[arg(long, default_value = "reference")]
         backend: String,
+        /// The `flow` backend's policy folder (default: the tracker's, the trained student).
+        #[arg(long)]
+        policy: Option<PathBuf>,
+        /// The motion library to play: `motions` (the curated library) or a generated set
+        /// (`policies/train/data_engine.py`).
+        #[arg(long, default_value = "motions")]
+        motions: PathBuf,
         /// Output folder (default runs/eval-tracking-<time>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -366,6 +373,9 @@ enum BenchCommand {
     Tracker {
         #[arg(long, default_value_t = 1000)]
         iterations: usize,
+        /// The flow policy's folder (default: the tracker's, the trained student).
+        #[arg(long, default_value = motion_tracker::params::DEFAULT_FLOW_POLICY)]
+        policy: PathBuf,
     },
     /// The LiDAR memory per 86k-point scan beside a naive memory; a scan over iceoryx2 beside
     /// PointCloud2 over DDS.
@@ -407,7 +417,7 @@ fn main() -> ExitCode {
         Verb::Bench { which: BenchCommand::Lockstep { seconds } } => bench::lockstep(seconds),
         Verb::Bench { which: BenchCommand::Relay { seconds } } => bench::relay(seconds),
         Verb::Bench { which: BenchCommand::Record { seconds } } => bench::record(seconds),
-        Verb::Bench { which: BenchCommand::Tracker { iterations } } => bench::tracker(iterations),
+        Verb::Bench { which: BenchCommand::Tracker { iterations, policy } } => bench::tracker(iterations, &policy),
         Verb::Bench { which: BenchCommand::Lidar { scans } } => bench_lidar::lidar(scans),
         Verb::Eval {
             which:
@@ -425,7 +435,9 @@ fn main() -> ExitCode {
         Verb::Soak { minutes, seed, config, rss_growth_mb, no_faults, sample_s, out } => {
             soak::soak(soak::SoakOptions { minutes, seed, config, out, rss_growth_mb, faults: !no_faults, sample_s })
         }
-        Verb::Eval { which: EvalCommand::Tracking { backend, out } } => eval::tracking(backend, out),
+        Verb::Eval { which: EvalCommand::Tracking { backend, policy, motions, out } } => {
+            eval::tracking(eval::TrackingOptions { backend, policy, motions }, out)
+        }
         Verb::Eval { which: EvalCommand::Handshake { consecutive: Some(n), grab_radius_m, out, .. } } => {
             eval_handshake::consecutive(n, grab_radius_m, out)
         }

@@ -4,6 +4,8 @@
 pub mod flow;
 pub mod metrics;
 pub mod observation;
+#[cfg(feature = "node")]
+pub mod params;
 pub mod tracker;
 
-pub use abot_motions::{authoring, library, Clip, Frame, Library, LibraryError};
+pub use abot_motions::{authoring, library, procedural, Clip, Frame, Library, LibraryError};

@@ -1,17 +1,13 @@
 //! motion_tracker node: the I/O shell around `TrackerCore`, ticking at the decision rate (§4.2:
 //! 50 Hz). On sim time each tick waits (bounded) for the robot state of that instant.
 
-use std::path::Path;
-
 use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LowState, MotionReference, TrackingStatus};
 use abot_msgs::time::from_ros_time;
 use abot_msgs::topics;
 use abot_runtime::node_main::{NodeMain, Schedule, Tick};
 use abot_runtime::{run_node, DdsNode, Parameters, Publisher, Subscription};
-use anyhow::{bail, Result};
-use motion_tracker::flow::FlowPolicy;
-use motion_tracker::tracker::{Backend, FlowState, TrackerCore};
-use motion_tracker::Library;
+use anyhow::Result;
+use motion_tracker::tracker::TrackerCore;
 
 struct Tracker {
     core: TrackerCore,
@@ -22,46 +18,12 @@ struct Tracker {
     status: Publisher<TrackingStatus>,
 }
 
-/// The policies' engine: parameters `engine` (`tract`, the default, or `onnxruntime`) and
-/// `onnxruntime_library` (default: `ORT_DYLIB_PATH`, else the venv's onnxruntime wheel).
-fn engine(p: &mut Parameters) -> Result<abot_policy::Engine> {
-    let name: String = p.get("engine", "tract".to_string())?;
-    let library: Option<String> = p.get("onnxruntime_library", None)?;
-    abot_policy::Engine::parse(&name, library.as_deref().map(Path::new))
-        .map_err(|e| anyhow::anyhow!("parameter `engine`: {e}"))
-}
-
 impl NodeMain for Tracker {
     const NAME: &'static str = "motion_tracker";
     type Config = TrackerCore;
 
     fn configure(p: &mut Parameters) -> Result<TrackerCore> {
-        let model = p.robot()?;
-        let library = Library::load(Path::new(&p.get("motions", "motions".to_string())?), &model)?;
-        let rate_hz = model.profile().rates.decision_hz;
-        // The `flow` backend's policy folder and noise seed, declared whatever the backend.
-        let folder: String = p.get("policy", "policies/tracking_random".to_string())?;
-        let seed: u64 = p.get("seed", 0)?;
-        let engine = engine(p)?;
-        let backend = match p.get("backend", "reference".to_string())?.as_str() {
-            "reference" => {
-                Backend::Reference { kp: model.profile().gains.stand.kp, kd: model.profile().gains.stand.kd }
-            }
-            "flow" => {
-                let policy =
-                    FlowPolicy::load_with(Path::new(&folder), &model, seed, &engine).map_err(anyhow::Error::msg)?;
-                log::info!("flow policy on {}", engine.name());
-                if (policy.contract.rate_hz - rate_hz).abs() > 1e-9 {
-                    bail!(
-                        "policy contract: field `rate_hz`: {} Hz, the tracker runs at {rate_hz} Hz",
-                        policy.contract.rate_hz
-                    );
-                }
-                Backend::Flow(Box::new(FlowState::new(policy)))
-            }
-            other => bail!("parameter `backend`: unknown backend `{other}` (reference, flow)"),
-        };
-        Ok(TrackerCore::new(model, library, backend, rate_hz))
+        motion_tracker::params::core(p)
     }
 
     fn connect(core: TrackerCore, node: &mut DdsNode) -> Result<Self> {

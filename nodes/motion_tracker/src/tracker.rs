@@ -36,12 +36,26 @@ pub struct FlowState {
     history: VecDeque<Vec<f32>>,
     /// The previous a_total, policy order.
     last_action: Vec<f64>,
+    /// What the last tick fed the networks.
+    last_inputs: Option<FlowInputs>,
+}
+
+/// The flow policy's inputs of one tick, as the graphs take them (policy joint order).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlowInputs {
+    /// The normalized lookahead window (20 × 24).
+    pub window: Vec<f32>,
+    /// The 10 past 45-d proprioceptive blocks, oldest first.
+    pub history: Vec<f32>,
+    /// The current 45-d block and the 24-d reference command.
+    pub proprio: Vec<f32>,
+    pub reference: Vec<f32>,
 }
 
 impl FlowState {
     pub fn new(policy: FlowPolicy) -> Self {
         let n = policy.contract.joint_names.len();
-        FlowState { policy, history: VecDeque::with_capacity(HISTORY), last_action: vec![0.0; n] }
+        FlowState { policy, history: VecDeque::with_capacity(HISTORY), last_action: vec![0.0; n], last_inputs: None }
     }
 }
 
@@ -238,6 +252,15 @@ impl TrackerCore {
         })
     }
 
+    /// What the flow backend's last tick fed its networks (None for the reference backend or
+    /// before the first tick): the student's observation for training.
+    pub fn flow_inputs(&self) -> Option<&FlowInputs> {
+        match &self.backend {
+            Backend::Flow(flow) => flow.last_inputs.as_ref(),
+            Backend::Reference { .. } => None,
+        }
+    }
+
     pub fn backend_name(&self) -> &'static str {
         match self.backend {
             Backend::Reference { .. } => "reference",
@@ -305,7 +328,8 @@ fn flow_targets(
     let noise = flow.policy.noise();
     let tick = flow.policy.tick(&window, &history, &proprio, &reference, &noise)?;
     flow.history.pop_front();
-    flow.history.push_back(proprio);
+    flow.history.push_back(proprio.clone());
+    flow.last_inputs = Some(FlowInputs { window, history, proprio, reference });
     flow.last_action = tick.a_total.clone();
     let targets = abot_policy::action_to_targets(
         &c.default_pose,

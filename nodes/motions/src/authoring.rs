@@ -26,10 +26,15 @@ pub struct Key {
 
 #[derive(Debug, Clone)]
 pub struct ClipSpec {
-    pub name: &'static str,
-    pub text: &'static str,
-    pub tags: &'static [&'static str],
+    pub name: String,
+    /// The language annotation (what a `text` command is matched against).
+    pub text: String,
+    pub tags: Vec<String>,
     pub keys: Vec<Key>,
+}
+
+fn spec(name: &str, text: &str, tags: &[&str], keys: Vec<Key>) -> ClipSpec {
+    ClipSpec { name: name.into(), text: text.into(), tags: tags.iter().map(|t| t.to_string()).collect(), keys }
 }
 
 /// Smallest distance the CoM must keep inside the support polygon, m.
@@ -97,18 +102,18 @@ pub fn build(spec: &ClipSpec, robot: &RobotModel, fps: f64) -> Result<Vec<Frame>
     Ok(out)
 }
 
-fn key(t: f64, shift: [f64; 3], rpy: [f64; 3]) -> Key {
+pub(crate) fn key(t: f64, shift: [f64; 3], rpy: [f64; 3]) -> Key {
     Key { t, base: BasePose { shift, rpy }, feet: [None; 4] }
 }
 
-fn with_foot(mut k: Key, leg: usize, offset: [f64; 3]) -> Key {
+pub(crate) fn with_foot(mut k: Key, leg: usize, offset: [f64; 3]) -> Key {
     k.feet[leg] = Some(offset);
     k
 }
 
-const STAND: [f64; 3] = [0.0; 3];
-const FL: usize = 0;
-const FR: usize = 1;
+pub(crate) const STAND: [f64; 3] = [0.0; 3];
+pub(crate) const FL: usize = 0;
+pub(crate) const FR: usize = 1;
 
 /// A front leg lifted and waved (or held out for a handshake), weight shifted onto the other three.
 fn front_leg_clip(leg: usize, shake: bool) -> Vec<Key> {
@@ -139,80 +144,80 @@ fn front_leg_clip(leg: usize, shake: bool) -> Vec<Key> {
 pub fn starter_library() -> Vec<ClipSpec> {
     let sit_pose = ([-0.05, 0.0, -0.07], [0.0, -0.32, 0.0]);
     vec![
-        ClipSpec {
-            name: "sit",
-            text: "sits down on its haunches, front legs straight, stays a moment, and stands back up",
-            tags: &["posture", "slow"],
-            keys: vec![
+        spec(
+            "sit",
+            "sits down on its haunches, front legs straight, stays a moment, and stands back up",
+            &["posture", "slow"],
+            vec![
                 key(0.0, STAND, STAND),
                 key(2.0, sit_pose.0, sit_pose.1),
                 key(3.5, sit_pose.0, sit_pose.1),
                 key(5.5, STAND, STAND),
             ],
-        },
-        ClipSpec {
-            name: "nod",
-            text: "nods twice",
-            tags: &["greeting", "expressive"],
-            keys: vec![
+        ),
+        spec(
+            "nod",
+            "nods twice",
+            &["greeting", "expressive"],
+            vec![
                 key(0.0, STAND, STAND),
                 key(0.5, [0.0, 0.0, -0.01], [0.0, 0.15, 0.0]),
                 key(1.0, STAND, [0.0, -0.05, 0.0]),
                 key(1.5, [0.0, 0.0, -0.01], [0.0, 0.15, 0.0]),
                 key(2.2, STAND, STAND),
             ],
-        },
-        ClipSpec {
-            name: "lie_down",
-            text: "lowers its body close to the ground and rests, then gets up",
-            tags: &["posture", "slow"],
-            keys: vec![
+        ),
+        spec(
+            "lie_down",
+            "lowers its body close to the ground and rests, then gets up",
+            &["posture", "slow"],
+            vec![
                 key(0.0, STAND, STAND),
                 key(2.0, [0.0, 0.0, -0.12], STAND),
                 key(3.0, [0.0, 0.0, -0.12], STAND),
                 key(5.0, STAND, STAND),
             ],
-        },
-        ClipSpec {
-            name: "bow",
-            text: "bows: chest down and forward, then back up",
-            tags: &["greeting", "expressive"],
-            keys: vec![
+        ),
+        spec(
+            "bow",
+            "bows: chest down and forward, then back up",
+            &["greeting", "expressive"],
+            vec![
                 key(0.0, STAND, STAND),
                 key(1.2, [-0.02, 0.0, -0.04], [0.0, 0.3, 0.0]),
                 key(2.0, [-0.02, 0.0, -0.04], [0.0, 0.3, 0.0]),
                 key(3.2, STAND, STAND),
             ],
-        },
-        ClipSpec {
-            name: "stretch",
-            text: "stretches: pushes its chest down and back like a play bow, then shifts forward",
-            tags: &["expressive", "slow"],
-            keys: vec![
+        ),
+        spec(
+            "stretch",
+            "stretches: pushes its chest down and back like a play bow, then shifts forward",
+            &["expressive", "slow"],
+            vec![
                 key(0.0, STAND, STAND),
                 key(1.5, [-0.06, 0.0, -0.06], [0.0, 0.32, 0.0]),
                 key(2.5, [-0.06, 0.0, -0.06], [0.0, 0.32, 0.0]),
                 key(3.5, [0.04, 0.0, -0.02], [0.0, -0.1, 0.0]),
                 key(4.5, STAND, STAND),
             ],
-        },
-        ClipSpec {
-            name: "look_around",
-            text: "looks left, right and up with its body, feet fixed",
-            tags: &["expressive", "body_pose"],
-            keys: vec![
+        ),
+        spec(
+            "look_around",
+            "looks left, right and up with its body, feet fixed",
+            &["expressive", "body_pose"],
+            vec![
                 key(0.0, STAND, STAND),
                 key(1.0, STAND, [0.0, 0.0, 0.3]),
                 key(2.2, STAND, [0.0, 0.0, -0.3]),
                 key(3.2, STAND, [0.0, -0.2, 0.0]),
                 key(4.2, STAND, STAND),
             ],
-        },
-        ClipSpec {
-            name: "sway",
-            text: "sways its body side to side",
-            tags: &["expressive", "rhythmic"],
-            keys: vec![
+        ),
+        spec(
+            "sway",
+            "sways its body side to side",
+            &["expressive", "rhythmic"],
+            vec![
                 key(0.0, STAND, STAND),
                 key(0.8, [0.0, 0.04, 0.0], [0.12, 0.0, 0.0]),
                 key(1.6, [0.0, -0.04, 0.0], [-0.12, 0.0, 0.0]),
@@ -220,30 +225,30 @@ pub fn starter_library() -> Vec<ClipSpec> {
                 key(3.2, [0.0, -0.04, 0.0], [-0.12, 0.0, 0.0]),
                 key(4.0, STAND, STAND),
             ],
-        },
-        ClipSpec {
-            name: "wave_front_left",
-            text: "lifts its front-left paw and waves",
-            tags: &["greeting", "three_legs"],
-            keys: front_leg_clip(FL, false),
-        },
-        ClipSpec {
-            name: "wave_front_right",
-            text: "lifts its front-right paw and waves",
-            tags: &["greeting", "three_legs"],
-            keys: front_leg_clip(FR, false),
-        },
-        ClipSpec {
-            name: "shake_hand",
-            text: "holds out its front-right paw for a handshake, shakes, and puts it back",
-            tags: &["interaction", "three_legs"],
-            keys: front_leg_clip(FR, true),
-        },
-        ClipSpec {
-            name: "push_up",
-            text: "does three push-ups with its front legs",
-            tags: &["exercise", "rhythmic"],
-            keys: vec![
+        ),
+        spec(
+            "wave_front_left",
+            "lifts its front-left paw and waves",
+            &["greeting", "three_legs"],
+            front_leg_clip(FL, false),
+        ),
+        spec(
+            "wave_front_right",
+            "lifts its front-right paw and waves",
+            &["greeting", "three_legs"],
+            front_leg_clip(FR, false),
+        ),
+        spec(
+            "shake_hand",
+            "holds out its front-right paw for a handshake, shakes, and puts it back",
+            &["interaction", "three_legs"],
+            front_leg_clip(FR, true),
+        ),
+        spec(
+            "push_up",
+            "does three push-ups with its front legs",
+            &["exercise", "rhythmic"],
+            vec![
                 key(0.0, STAND, STAND),
                 key(0.8, [0.0, 0.0, -0.05], [0.0, 0.15, 0.0]),
                 key(1.5, STAND, STAND),
@@ -252,21 +257,16 @@ pub fn starter_library() -> Vec<ClipSpec> {
                 key(3.8, [0.0, 0.0, -0.05], [0.0, 0.15, 0.0]),
                 key(4.5, STAND, STAND),
             ],
-        },
-        ClipSpec {
-            name: "tail_wag",
-            text: "wags its rear like a happy dog",
-            tags: &["expressive", "rhythmic"],
-            keys: {
-                let mut keys = vec![key(0.0, STAND, STAND)];
-                for i in 0..6 {
-                    let side = if i % 2 == 0 { 1.0 } else { -1.0 };
-                    keys.push(key(0.6 + 0.35 * i as f64, [0.0, 0.02 * side, 0.0], [0.0, 0.0, 0.12 * side]));
-                }
-                keys.push(key(0.6 + 0.35 * 6.0, STAND, STAND));
-                keys
-            },
-        },
+        ),
+        spec("tail_wag", "wags its rear like a happy dog", &["expressive", "rhythmic"], {
+            let mut keys = vec![key(0.0, STAND, STAND)];
+            for i in 0..6 {
+                let side = if i % 2 == 0 { 1.0 } else { -1.0 };
+                keys.push(key(0.6 + 0.35 * i as f64, [0.0, 0.02 * side, 0.0], [0.0, 0.0, 0.12 * side]));
+            }
+            keys.push(key(0.6 + 0.35 * 6.0, STAND, STAND));
+            keys
+        }),
     ]
 }
 
@@ -314,12 +314,12 @@ mod tests {
     fn an_infeasible_pose_is_refused_naming_the_clip_and_time() {
         let robot = RobotModel::tutu();
         // The front-left paw lifted without shifting the weight first.
-        let spec = ClipSpec {
-            name: "bad_wave",
-            text: "",
-            tags: &[],
-            keys: vec![key(0.0, STAND, STAND), with_foot(key(1.0, STAND, STAND), FL, [0.0, 0.0, 0.1])],
-        };
+        let spec = spec(
+            "bad_wave",
+            "",
+            &[],
+            vec![key(0.0, STAND, STAND), with_foot(key(1.0, STAND, STAND), FL, [0.0, 0.0, 0.1])],
+        );
         let error = build(&spec, &robot, 50.0).unwrap_err();
         assert!(error.contains("`bad_wave`") && error.contains("support of 3 planted feet"), "{error}");
     }

@@ -5,5 +5,6 @@
 
 pub mod authoring;
 pub mod library;
+pub mod procedural;
 
 pub use library::{Clip, Frame, Library, LibraryError};

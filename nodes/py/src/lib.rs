@@ -9,12 +9,13 @@
 
 use std::path::Path;
 
-use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LowState};
+use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LowState, MotionReference};
 use abot_msgs::geometry_msgs::msg::{Twist, Vector3};
 use abot_msgs::time::Nanos;
 use abot_msgs::{decode, encode, RosMessage};
 use abot_robot::tf::Frames;
 use abot_runtime::Parameters;
+use motion_tracker::tracker::TrackerCore;
 use motor_bridge::BridgeCore;
 use perceptive_locomotion::LocomotionCore;
 use pyo3::exceptions::PyValueError;
@@ -171,9 +172,77 @@ impl Runner {
     }
 }
 
+/// The motion tracker's core (`motion_tracker`): robot state, the arbiter's state and clip
+/// requests in, joint targets out, with the backend its parameters choose.
+#[pyclass(unsendable)]
+struct Tracker {
+    core: TrackerCore,
+}
+
+/// The flow backend's inputs of one tick: (window, history, proprio, reference).
+type FlowInputs = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
+
+#[pymethods]
+impl Tracker {
+    #[new]
+    #[pyo3(signature = (launch, node = "motion_tracker", overrides = None))]
+    fn new(launch: &str, node: &str, overrides: Option<&str>) -> PyResult<Self> {
+        let mut p = parameters(launch, node, overrides)?;
+        Ok(Tracker { core: motion_tracker::params::core(&mut p).map_err(error)? })
+    }
+
+    /// A relayed robot state (`/motor_bridge/lowstate` payload) received at `now_ns`.
+    fn lowstate(&mut self, state: &[u8], now_ns: Nanos) -> PyResult<()> {
+        self.core.on_lowstate(decoded::<LowState>(state)?, now_ns);
+        Ok(())
+    }
+
+    /// The arbiter's state (`/behavior/state` payload).
+    fn behavior(&mut self, state: &[u8]) -> PyResult<()> {
+        self.core.on_behavior_state(&decoded::<BehaviorState>(state)?);
+        Ok(())
+    }
+
+    /// Plays the library clip `name` from `now_ns`; an unknown one raises with the reason.
+    fn play(&mut self, name: &str, now_ns: Nanos) -> PyResult<()> {
+        let request = MotionReference { name: name.to_string(), ..Default::default() };
+        self.core.on_request(request, now_ns).map_err(error)
+    }
+
+    /// One tick at `now_ns`: the `JointTargets` payload, or None (no fresh state, or the backend
+    /// failed: see `last_error`).
+    fn step<'py>(&mut self, py: Python<'py>, now_ns: Nanos) -> PyResult<Option<Bound<'py, PyBytes>>> {
+        self.core.step(now_ns).map(|t| encoded(py, &t)).transpose()
+    }
+
+    /// What the flow backend's last step fed its networks: (window, history, proprio, reference);
+    /// None for the `reference` backend.
+    fn flow_inputs(&self) -> Option<FlowInputs> {
+        self.core.flow_inputs().map(|i| (i.window.clone(), i.history.clone(), i.proprio.clone(), i.reference.clone()))
+    }
+
+    /// The last tick's `TrackingStatus` payload (clip, frame, progress, done).
+    fn status<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        encoded(py, self.core.status())
+    }
+
+    /// The library's clip names and durations, s.
+    #[getter]
+    fn clips(&self) -> Vec<(String, f64)> {
+        self.core.library().clips.values().map(|c| (c.name.clone(), c.duration())).collect()
+    }
+
+    /// The newest error, empty if none.
+    #[getter]
+    fn last_error(&self) -> String {
+        self.core.last_error.clone()
+    }
+}
+
 #[pymodule]
 fn abot_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Bridge>()?;
     m.add_class::<Runner>()?;
+    m.add_class::<Tracker>()?;
     Ok(())
 }
