@@ -82,7 +82,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--locomotion", action="store_true", help="time the locomotion policy instead")
     parser.add_argument(
-        "--tracking", type=Path, default=HERE / "tracking_student", help="the flow policy's folder (four graphs)"
+        "--tracking", type=Path, default=HERE / "tracking_student", help="the flow policy's folder"
     )
     args = parser.parse_args()
     if args.iterations < 1:

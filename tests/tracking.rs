@@ -94,6 +94,8 @@ fn the_learned_flow_tracker_plays_bow_and_shake_hand_without_a_fall() {
     let graph = GraphRun::start_with(&abot_integration::graph::abot_binary(), CONFIG, &args);
     let obs = abot_integration::graph::Observer::new(graph.lease.domain);
     let (mut graph, mut obs) = abot_integration::graph::stand_up(graph, obs);
+    let log = graph.dump();
+    assert!(log.contains("flow policy policies/tracking_student on tract"), "not the trained student:\n{log}");
     for clip in ["bow", "shake_hand"] {
         let (mpjpe, tilt) = play(&mut graph, &mut obs, clip);
         println!(
@@ -108,7 +110,7 @@ fn the_learned_flow_tracker_plays_bow_and_shake_hand_without_a_fall() {
 }
 
 /// The student's bound here (mm): its per-clip figures are `abot eval tracking --backend flow`'s.
-const LEARNED_MPJPE_MM: f64 = 60.0;
+const LEARNED_MPJPE_MM: f64 = 30.0;
 
 #[test]
 fn an_unknown_clip_is_rejected_and_nothing_moves() {

@@ -142,7 +142,7 @@ def behavior_state(time_in_state: float) -> bytes:
     ).serialize()
 
 
-def _model(r: Randomization, rng: np.random.Generator) -> ModelConfig:
+def randomized_model(r: Randomization, rng: np.random.Generator) -> ModelConfig:
     """The sim's model with this rollout's payload, CoM shift and friction (the sim node's own
     model steps, as `abot eval locomotion` sets them)."""
     com = rng.uniform(-1.0, 1.0, 3) * np.asarray(r.com_offset_m)
@@ -154,7 +154,7 @@ def _model(r: Randomization, rng: np.random.Generator) -> ModelConfig:
     return ModelConfig(extra_steps=steps)
 
 
-def _weaken(lowcmd: bytes, strength: np.ndarray):
+def weaken(lowcmd: bytes, strength: np.ndarray):
     """The robot's command as motors of this strength (per motor slot) execute it: the torque
     kp (q* − q) + kd (dq* − dq) + τ_ff scaled, by scaling its gains and feed-forward."""
     cmd = LowCmd.deserialize(lowcmd)
@@ -179,7 +179,7 @@ def rollout(
     PDs differ, and switching every tick shakes the robot). Commands from `commands`, else drawn
     from `seed`."""
     rng = np.random.default_rng(seed)
-    sim = Sim(SimConfig(model=_model(randomization, rng)))
+    sim = Sim(SimConfig(model=randomized_model(randomization, rng)))
     sim.place("nominal")
     mujoco.mj_forward(sim.model, sim.data)
     bridge = abot_py.Bridge(LAUNCH)
@@ -246,7 +246,7 @@ def rollout(
             next_push = t + rng.uniform(*randomization.push_every_s)
         elif t >= push_end:
             sim.data.xfrc_applied[base, :3] = 0.0
-        state = sim.step_tick(_weaken(lowcmd, strength))
+        state = sim.step_tick(weaken(lowcmd, strength))
         truth = sim.ground_truth()
         if intervene and truth.tilt_rad() > INTERVENE_TILT_RAD:
             teacher_until = t + INTERVENE_S

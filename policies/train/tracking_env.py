@@ -89,7 +89,7 @@ def rollout(
     engine's validation)."""
     rng = np.random.default_rng(seed)
     r = randomization
-    model = env._model(
+    model = env.randomized_model(
         env.Randomization(r.friction, r.payload_kg, r.com_offset_m, r.motor_strength, r.latency_ticks), rng
     )
     sim = env.Sim(env.SimConfig(model=model))
@@ -155,7 +155,7 @@ def rollout(
                 )
         while pending and pending[0][0] <= tick:
             bridge.command(pending.pop(0)[1], now)
-        state = sim.step_tick(env._weaken(lowcmd, strength))
+        state = sim.step_tick(env.weaken(lowcmd, strength))
         truth = sim.ground_truth()
         if intervene and truth.tilt_rad() > env.INTERVENE_TILT_RAD:
             teacher_until = t + env.INTERVENE_S

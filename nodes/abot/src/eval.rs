@@ -716,6 +716,8 @@ pub struct TrackingOptions {
     pub policy: Option<PathBuf>,
     /// The library's folder (`motions/`, or a generated set: policies/train/data_engine.py).
     pub motions: PathBuf,
+    /// Only the first this many clips (by name).
+    pub limit: Option<usize>,
 }
 
 pub fn tracking(options: TrackingOptions, out: Option<PathBuf>) -> Result<ExitCode> {
@@ -727,14 +729,16 @@ pub fn tracking(options: TrackingOptions, out: Option<PathBuf>) -> Result<ExitCo
     std::fs::create_dir_all(&work)?;
     let out = out.unwrap_or_else(|| work.clone());
     std::fs::create_dir_all(&out)?;
+    let clips: Vec<_> = library.clips.values().take(options.limit.unwrap_or(usize::MAX)).collect();
     println!(
-        "abot eval tracking: {} clips of {}, one lockstep rollout each ({TRACK_CONFIG}, `{backend}` backend)",
+        "abot eval tracking: {} of the {} clips of {}, one lockstep rollout each ({TRACK_CONFIG}, `{backend}` backend)",
+        clips.len(),
         library.clips.len(),
         options.motions.display()
     );
     let mut results = Vec::new();
-    let total = library.clips.len();
-    for (k, clip) in library.clips.values().enumerate() {
+    let total = clips.len();
+    for (k, clip) in clips.into_iter().enumerate() {
         progress(k, total, &format!("tracking: {}", clip.name));
         let dir = work.join(&clip.name);
         std::fs::create_dir_all(&dir)?;

@@ -331,6 +331,9 @@ enum EvalCommand {
         /// (`policies/train/data_engine.py`).
         #[arg(long, default_value = "motions")]
         motions: PathBuf,
+        /// Only the first N clips of the library (by name).
+        #[arg(long)]
+        limit: Option<usize>,
         /// Output folder (default runs/eval-tracking-<time>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -435,8 +438,8 @@ fn main() -> ExitCode {
         Verb::Soak { minutes, seed, config, rss_growth_mb, no_faults, sample_s, out } => {
             soak::soak(soak::SoakOptions { minutes, seed, config, out, rss_growth_mb, faults: !no_faults, sample_s })
         }
-        Verb::Eval { which: EvalCommand::Tracking { backend, policy, motions, out } } => {
-            eval::tracking(eval::TrackingOptions { backend, policy, motions }, out)
+        Verb::Eval { which: EvalCommand::Tracking { backend, policy, motions, limit, out } } => {
+            eval::tracking(eval::TrackingOptions { backend, policy, motions, limit }, out)
         }
         Verb::Eval { which: EvalCommand::Handshake { consecutive: Some(n), grab_radius_m, out, .. } } => {
             eval_handshake::consecutive(n, grab_radius_m, out)

@@ -36,9 +36,13 @@ impl Writer {
         Ok(Writer { robot, fps, joint_order, urdf_index })
     }
 
-    /// The clip's file and index entry, checked by the library's own rules.
-    fn clip(&self, spec: &ClipSpec, source: Source) -> Result<(String, IndexEntry), String> {
-        let frames = build(spec, &self.robot, self.fps)?;
+    /// The clip's file and index entry, checked by the library's own rules; a refusal says which
+    /// check refused it, and why.
+    fn clip(&self, spec: &ClipSpec, source: Source) -> Result<(String, IndexEntry), (&'static str, String)> {
+        let frames = build(spec, &self.robot, self.fps).map_err(|e| {
+            // (`build`'s own words for the static-feasibility check.)
+            (if e.contains("support of") { "the CoM leaves the support" } else { "the leg IK (reach, limits)" }, e)
+        })?;
         let file = ClipFile {
             loop_mode: "Clamp".into(),
             frame_duration: 1.0 / self.fps,
@@ -57,8 +61,9 @@ impl Writer {
             tags: spec.tags.clone(),
             duration_s: (frames.len() - 1) as f64 / self.fps,
         };
-        let text = serde_json::to_string(&file).map_err(|e| e.to_string())? + "\n";
-        parse_clip(&entry, &text, &self.joint_order, &self.robot).map_err(|e| e.to_string())?;
+        let text = serde_json::to_string(&file).map_err(|e| ("writing", e.to_string()))? + "\n";
+        parse_clip(&entry, &text, &self.joint_order, &self.robot)
+            .map_err(|e| ("the library's checks", e.to_string()))?;
         Ok((text, entry))
     }
 
@@ -95,7 +100,10 @@ fn main() -> Result<()> {
         }
     }
     let Some(count) = generate else {
-        let clips = starter_library().iter().map(|spec| writer.clip(spec, Source::Ik)).collect::<Result<Vec<_>, _>>();
+        let clips = starter_library()
+            .iter()
+            .map(|spec| writer.clip(spec, Source::Ik).map_err(|(_, e)| e))
+            .collect::<Result<Vec<_>, _>>();
         let header = "# The motion library's index, written by `cargo run --release -p motion-tracker --bin make_motions`.\n\
                       # Every clip: keyframes + whole-body IK (source `ik`), 50 fps, joints in `joint_order` by name.\n";
         return writer.write(
@@ -112,16 +120,7 @@ fn main() -> Result<()> {
         index += 1;
         match writer.clip(&spec, Source::Procedural) {
             Ok(clip) => kept.push(clip),
-            Err(e) => {
-                let why = if e.contains("support") {
-                    "the CoM leaves the support"
-                } else if e.contains("reach") || e.contains("IK") || e.contains("ik") {
-                    "a foot out of reach"
-                } else {
-                    "the library's checks (limits, ground)"
-                };
-                *refused.entry(why).or_default() += 1;
-            }
+            Err((why, _)) => *refused.entry(why).or_default() += 1,
         }
     }
     println!("{index} candidates of seed {seed}: {} kept; refused: {refused:?}", kept.len());
