@@ -601,9 +601,12 @@ fn play_waits_until_the_robot_has_stopped_rocking_after_a_stand_from_a_fast_walk
             w.iter().map(|s| fastest(s)).fold(0.0, f64::max)
         );
     }
+    // The newest answer in the window: the arbiter's state repeats the last answer's reason until
+    // the next, so the first states of the late window may still carry the early one.
     let answer_at = |from: Nanos, to: Nanos| {
         obs.states
             .iter()
+            .rev()
             .find(|s| {
                 (from..to).contains(&abot_runtime::time::from_ros_time(&s.header.stamp))
                     && s.reason.contains("`tracking`")
