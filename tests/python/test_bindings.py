@@ -93,9 +93,7 @@ def test_the_bindings_compute_the_nodes_targets_exactly(backend, policy, ros_dom
     )
     out = topics.JOINT_TARGETS_LOCOMOTION
     r_targets = DataReader(dp, Topic(dp, out.dds_name, out.msg_type()), qos=out.dds_qos())
-    JointTargets, Twist, Clock = (
-        msgs.get(n) for n in ("abot_msgs/JointTargets", "geometry_msgs/Twist", "rosgraph_msgs/Clock")
-    )
+    JointTargets, Twist = (msgs.get(n) for n in ("abot_msgs/JointTargets", "geometry_msgs/Twist"))
     LowState, BehaviorState = msgs.get("abot_msgs/LowState"), msgs.get("abot_msgs/BehaviorState")
 
     sim = env.Sim(env.SimConfig())
@@ -105,15 +103,7 @@ def test_the_bindings_compute_the_nodes_targets_exactly(backend, policy, ros_dom
     driver = abot_py.Runner(env.LAUNCH)
     subject = abot_py.Runner(env.LAUNCH, overrides=json.dumps(params))
     with Graph(config, ros_domain) as graph:
-        # The node is up when it has matched our writers and reader.
-        deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline:
-            if r_targets.get_matched_publications() and w_state.get_matched_subscriptions():
-                break
-            time.sleep(0.05)
-        else:
-            pytest.fail(f"the runner node never matched the test's endpoints; log: {graph.lines[-20:]}")
-        time.sleep(0.5)
+        _matched(r_targets, w_state, graph)
         state, compared = sim.lowstate(), 0
         for tick in range(round(SECONDS / env.TICK_S)):
             now, t = tick * env.TICK_NS, tick * env.TICK_S
@@ -143,23 +133,7 @@ def test_the_bindings_compute_the_nodes_targets_exactly(backend, policy, ros_dom
                 want = JointTargets.deserialize(want)
                 # Inputs first, then the tick's clock: the node acts on exactly these.
                 time.sleep(0.004)
-                stamp = msgs.get("builtin_interfaces/Time")(
-                    sec=now // 1_000_000_000, nanosec=now % 1_000_000_000
-                )
-                got = None
-                for _ in range(10):  # /clock is best effort: sent again until the tick is seen
-                    w_clock.write(Clock(clock=stamp))
-                    until = time.monotonic() + 0.3
-                    while got is None and time.monotonic() < until:
-                        for sample in r_targets.take(N=10):
-                            if sample.header.stamp == stamp:
-                                got = sample
-                        time.sleep(0.0005)
-                    if got is not None:
-                        break
-                assert got is not None, (
-                    f"no targets from the node for t = {t:.3f} s; log: {graph.lines[-20:]}"
-                )
+                got = _tick_output(w_clock, r_targets, now, graph, "targets")
                 assert got == want, (
                     f"t = {t:.3f} s: the node's targets differ from the bindings'\n"
                     f" node: {got}\n bindings: {want}"

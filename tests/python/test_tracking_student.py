@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import onnx
-import onnxruntime as ort
 
 from graph_clients import ROOT
 
@@ -29,28 +28,17 @@ def _contract(path: Path) -> dict:
 
 
 def _tick(folder: Path, obs: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One tick on onnxruntime as the runtime composes it (nodes/motion_tracker/src/flow.rs), from
-    a raw observation row: the window normalised with the contract's statistics."""
-    s = {
-        k: ort.InferenceSession(str(folder / f), providers=["CPUExecutionProvider"])
-        for k, f in flow.FILES.items()
-    }
+    """One tick on onnxruntime as the runtime composes it (make_policies.flow_tick, the fixture's
+    reference tick), from a raw observation row: the window normalised with the contract's
+    statistics."""
+    sessions = {k: flow.mp.session(onnx.load(str(folder / f))) for k, f in flow.FILES.items()}
     t = _contract(folder / flow.FILES["flow_encoder"])["tracking"]
-    window, history, proprio, reference = flow.split(obs)
+    window, history, proprio, reference = (x[0] for x in flow.split(obs))
     lookahead = t["lookahead"]
     window = (window - np.tile(t["window_mean"], lookahead)) / np.tile(t["window_std"], lookahead)
-    mu = s["vae_encoder"].run(["mu"], {"window": window.astype(np.float32)})[0]
-    encoder_obs = np.concatenate([history.reshape(1, -1), proprio, reference, mu], 1).astype(np.float32)
-    context = s["flow_encoder"].run(["context"], {"obs": encoder_obs})[0]
-    a = noise
-    for i in range(t["ode_steps"]):
-        time = np.array([[1.0 - i / t["ode_steps"]]], np.float32)
-        v = s["flow_velocity"].run(["velocity"], {"context": context, "action": a, "t": time})[0]
-        a = a - v / t["ode_steps"]
-    inputs = {"obs": np.concatenate([proprio, reference], 1), "flow_action": a}
-    delta = s["residual"].run(["delta"], inputs)[0]
-    clip = t["residual_clip"]
-    return a, a + t["residual_scale"] * np.clip(delta, -clip, clip)
+    window = window.astype(np.float32)
+    out = flow.mp.flow_tick(sessions, window, history.reshape(-1), proprio, reference, noise[0])
+    return out["a_flow"][None], out["a_total"][None]
 
 
 def test_the_trainers_network_is_the_exported_graph_normalisation_folded_in(tmp_path: Path):
