@@ -35,7 +35,7 @@ WORST_ERROR_RAD = 0.1
 
 def _validate(job: tuple[str, str]) -> dict:
     folder, clip = job
-    ep = tracking_env.rollout(None, None, clip, 0, 1.0, tracking_env.Randomization.none(), False, folder)
+    ep = tracking_env.rollout(None, None, clip, 0, 1.0, env.Randomization.none(), False, folder)
     err = np.asarray(ep.joint_error) if ep.joint_error else np.array([np.inf])
     why = ""
     if ep.fell:

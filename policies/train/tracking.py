@@ -97,7 +97,7 @@ class Plan:
 
 def _episode(job: tuple) -> dict:
     policy, contract, (motions, clip), seed, beta, randomize = job
-    r = tracking_env.Randomization() if randomize else tracking_env.Randomization.none()
+    r = tracking_env.RANDOMIZATION if randomize else env.Randomization.none()
     ep = tracking_env.rollout(Path(policy), contract, clip, seed, beta, r, randomize, motions)
     return {
         "clip": clip,

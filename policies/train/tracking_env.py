@@ -35,19 +35,18 @@ AFTER_S = 0.6
 MIX_DECISIONS = 10
 
 
-@dataclass(frozen=True)
-class Randomization:
-    """Ranges drawn once per rollout; `abot eval tracking` runs the nominal robot."""
-
-    friction: tuple[float, float] = (0.7, 1.2)
-    payload_kg: tuple[float, float] = (0.0, 1.5)
-    com_offset_m: tuple[float, float, float] = (0.015, 0.015, 0.005)
-    motor_strength: tuple[float, float] = (0.95, 1.05)
-    latency_ticks: int = 1
-
-    @staticmethod
-    def none() -> Randomization:
-        return Randomization((1.0, 1.0), (0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 1.0), 0)
+# Domain randomisation drawn once per rollout: env's ranges, milder and without shoves (`abot eval
+# tracking` runs the nominal robot; `env.Randomization.none()` for that).
+RANDOMIZATION = env.Randomization(
+    friction=(0.7, 1.2),
+    payload_kg=(0.0, 1.5),
+    com_offset_m=(0.015, 0.015, 0.005),
+    motor_strength=(0.95, 1.05),
+    latency_ticks=1,
+    push_every_s=(1e9, 1e9),
+    push_n=0.0,
+    push_s=0.0,
+)
 
 
 @dataclass
@@ -79,7 +78,7 @@ def rollout(
     clip: str,
     seed: int,
     beta: float,
-    randomization: Randomization = Randomization(),
+    randomization: env.Randomization = RANDOMIZATION,
     intervene: bool = True,
     motions: str = "motions",
 ) -> Episode:
@@ -89,9 +88,7 @@ def rollout(
     engine's validation)."""
     rng = np.random.default_rng(seed)
     r = randomization
-    model = env.randomized_model(
-        env.Randomization(r.friction, r.payload_kg, r.com_offset_m, r.motor_strength, r.latency_ticks), rng
-    )
+    model = env.randomized_model(r, rng)
     sim = env.Sim(env.SimConfig(model=model))
     sim.place("nominal")
     mujoco.mj_forward(sim.model, sim.data)
