@@ -481,6 +481,9 @@ fn the_learned_locomotion_student_walks_the_graph_and_stops_and_starts_on_comman
         "perceptive_locomotion.backend=onnx",
         "--set",
         "perceptive_locomotion.policy=policies/locomotion_student/policy.onnx",
+        // The bridge it was trained behind (policies/train/student.py, BRIDGE).
+        "--set",
+        "motor_bridge.target_rate_factor=1.2",
     ];
     let graph = GraphRun::start_with(&abot_integration::graph::abot_binary(), CONFIG, &args);
     let obs = Observer::new(graph.lease.domain);

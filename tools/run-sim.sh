@@ -17,6 +17,8 @@ learned=()
 if [ "${1:-}" = "--learned" ]; then
   shift
   # Each backend's default policy is the trained student.
-  learned=(--set perceptive_locomotion.backend=onnx --set motion_tracker.backend=flow)
+  # The bridge ramps the student's targets faster (its torque is in them: policies/locomotion_student).
+  learned=(--set perceptive_locomotion.backend=onnx --set motor_bridge.target_rate_factor=1.2
+    --set motion_tracker.backend=flow)
 fi
 exec target/release/abot launch launch_configs/sim.yaml "${learned[@]}" "$@"

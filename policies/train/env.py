@@ -37,6 +37,8 @@ from mujoco_sim.terrain import com_offset_step, friction_step, payload_step  # n
 
 import abot_msgs_py as msgs  # noqa: E402
 
+from .student import BRIDGE  # noqa: E402  (the bridge the student runs behind)
+
 LowCmd = msgs.get("abot_msgs/LowCmd")
 LowState = msgs.get("abot_msgs/LowState")
 JointTargets = msgs.get("abot_msgs/JointTargets")
@@ -74,6 +76,11 @@ class Randomization:
     # (abot eval locomotion shoves with 40 N for 0.2 s.)
     push_n: float = 60.0
     push_s: float = 0.2
+    # The probability that the lateral CoM shift sits at one end of its range (the evaluation's
+    # corners: Table 5 runs ±5 cm), else uniform.
+    com_edge: float = 0.0
+    # Shoves along ±y only, at full force (as Table 5's), instead of any direction and strength.
+    push_lateral: bool = False
 
     @staticmethod
     def none() -> Randomization:
@@ -122,6 +129,19 @@ def sample_commands(
     return out
 
 
+def straight_commands(
+    rng: np.random.Generator, seconds: float, start_s: float
+) -> list[tuple[float, np.ndarray]]:
+    """Straight walks forward, as Table 5's runs walk (0.2-0.8 m/s, a new speed every 2-5 s),
+    with a stand now and then."""
+    t, out = start_s, []
+    while t < seconds:
+        v = 0.0 if rng.random() < 0.15 else rng.uniform(0.2, 0.8)
+        out.append((t, np.array([v, 0.0, 0.0])))
+        t += rng.uniform(2.0, 5.0)
+    return out
+
+
 def label_action(
     targets, q: np.ndarray, dq: np.ndarray, contract: dict, policy_index: np.ndarray
 ) -> np.ndarray:
@@ -136,6 +156,15 @@ def label_action(
     return ((q_star - np.asarray(contract["default_pose"])) / contract["action_scale"]).astype(np.float32)
 
 
+def teacher_gains(contract: dict) -> dict:
+    """The gait teacher's parameters for training: the student's PD on stance and swing legs alike
+    (student.KD), so every command it gives is one the student's targets can give."""
+    kp, kd = contract["kp"][0], contract["kd"][0]
+    if len(set(contract["kp"])) != 1 or len(set(contract["kd"])) != 1:
+        raise ValueError("the student's gains differ by joint; the gait's are per stance and swing")
+    return {"stance_kp": kp, "stance_kd": kd, "swing_kp": kp, "swing_kd": kd}
+
+
 def behavior_state(time_in_state: float) -> bytes:
     return BehaviorState(
         state="walk", active_runner="locomotion", time_in_state=time_in_state, blend_s=0.0
@@ -146,6 +175,8 @@ def randomized_model(r: Randomization, rng: np.random.Generator) -> ModelConfig:
     """The sim's model with this rollout's payload, CoM shift and friction (the sim node's own
     model steps, as `abot eval locomotion` sets them)."""
     com = rng.uniform(-1.0, 1.0, 3) * np.asarray(r.com_offset_m)
+    if r.com_edge > 0.0 and rng.random() < r.com_edge:
+        com[1] = math.copysign(r.com_offset_m[1], com[1])
     steps = (
         payload_step(float(rng.uniform(*r.payload_kg))),
         com_offset_step(tuple(float(c) for c in com)),
@@ -182,8 +213,8 @@ def rollout(
     sim = Sim(SimConfig(model=randomized_model(randomization, rng)))
     sim.place("nominal")
     mujoco.mj_forward(sim.model, sim.data)
-    bridge = abot_py.Bridge(LAUNCH)
-    teacher = abot_py.Runner(LAUNCH)
+    bridge = abot_py.Bridge(LAUNCH, overrides=json.dumps(BRIDGE))
+    teacher = abot_py.Runner(LAUNCH, overrides=json.dumps(teacher_gains(contract)))
     student = abot_py.Runner(LAUNCH, overrides=json.dumps({"backend": "onnx", "policy": str(policy)}))
     urdf_names = bridge.joint_names
     policy_index = np.array([urdf_names.index(n) for n in contract["joint_names"]])
@@ -239,8 +270,11 @@ def rollout(
         while pending and pending[0][0] <= tick:
             bridge.command(pending.pop(0)[1], now)
         if t >= next_push:
-            angle = rng.uniform(0.0, 2.0 * math.pi)
-            force = rng.uniform(1.0 / 3.0, 1.0) * randomization.push_n
+            if randomization.push_lateral:
+                angle, force = math.copysign(math.pi / 2, rng.random() - 0.5), randomization.push_n
+            else:
+                angle = rng.uniform(0.0, 2.0 * math.pi)
+                force = rng.uniform(1.0 / 3.0, 1.0) * randomization.push_n
             sim.data.xfrc_applied[base, :2] = force * np.array([math.cos(angle), math.sin(angle)])
             push_end = t + randomization.push_s
             next_push = t + rng.uniform(*randomization.push_every_s)

@@ -8,10 +8,14 @@ Round 0 is behaviour cloning: the teacher drives (β = 1) and the student's obse
 with the teacher's action. Each later round the student drives at each decision tick with
 probability 1 − β (β halves each round, down to 1/8), the teacher labels what the student visits,
 the data are aggregated and the network is trained on all of it. Rollouts run in parallel worker
-processes (one per core by default), each a seeded, domain-randomised episode of env.rollout.
-After every round: a checkpoint (resumable), the student's own closed-loop check (β = 0, no
-randomisation), a line of metrics.csv and the curves (curves.png). The student that did best on
-that check is exported with its contract and provenance.
+processes (one per core by default), each a seeded, domain-randomised episode of env.rollout; a
+share of them walk straight under side shoves with the CoM shifted (Table 5's situation, harder).
+The teacher runs with the student's PD on every leg and the bridge as the student's graphs run it
+(student.KD, student.BRIDGE), so its commands are ones the student's targets can give. After
+every round: a checkpoint (resumable), the student's own closed-loop checks (β = 0: the nominal
+robot on any command, and shoved straight walks), a line of metrics.csv and the curves
+(curves.png). The student with the fewest falls in its checks is exported with its contract and
+provenance.
 """
 
 from __future__ import annotations
@@ -33,13 +37,14 @@ DEFAULT_OUT = env.REPO / "policies" / "locomotion_student"
 
 @dataclass(frozen=True)
 class Plan:
-    rounds: int = 8
+    rounds: int = 10
     episodes: int = 48  # per round
     seconds: float = 20.0  # per episode
     steps: int = 3000  # gradient steps per round
     batch: int = 2048
     learning_rate: float = 1e-3
     eval_episodes: int = 12
+    shoved_episodes: int = 16
     beta_decay: float = 0.5
     # β stops halving here: below it the student drove nearly all the time, the rollouts fell in
     # 42-45 of 48 and the student alone fell in 11 of 12 from then on (measured: README).
@@ -47,17 +52,49 @@ class Plan:
 
     @staticmethod
     def smoke() -> Plan:
-        return Plan(rounds=2, episodes=2, seconds=3.0, steps=60, batch=256, eval_episodes=1)
+        return Plan(
+            rounds=2, episodes=2, seconds=3.0, steps=60, batch=256, eval_episodes=1, shoved_episodes=1
+        )
 
     def beta(self, r: int) -> float:
         return 1.0 if r == 0 else max(self.beta_floor, self.beta_decay**r)
 
 
+# What a rollout drives and suffers, by its kind (`_episode`). Collection: the general draw (any
+# command, every randomisation, shoves from any side) and, for a third of the rollouts, the
+# evaluation's situation (straight walks, the lateral CoM shift often at ±5 cm, full-force shoves
+# from the side: Table 5's, harder). 60 N shoves from any side, with the CoM shifted, felled the
+# teacher itself in 11 of 24 rollouts (45 N: fewer; measured for the README).
+TRAIN = env.Randomization(push_n=45.0, com_edge=0.3)
+SHOVED = env.Randomization(push_n=45.0, com_edge=0.7, push_lateral=True)
+# The student's own checks, on seeds apart from training: the nominal robot on any command, and
+# straight walks with Table 5's shifts and shoves (40 N from the side, the CoM at ±5 cm, 0-4 kg)
+# at random instants and speeds, not its grid.
+CHECK_SHOVED = env.Randomization(
+    friction=(1.0, 1.0),
+    com_offset_m=(0.0, 0.05, 0.0),
+    motor_strength=(1.0, 1.0),
+    latency_ticks=0,
+    push_n=40.0,
+    com_edge=1.0,
+    push_lateral=True,
+)
+KINDS = {
+    "train": (TRAIN, False, True),
+    "shoved": (SHOVED, True, True),
+    "check": (env.Randomization.none(), False, False),
+    "check_shoved": (CHECK_SHOVED, True, False),
+}
+
+
 def _episode(job: tuple) -> dict:
-    policy, contract, seed, seconds, beta, randomize = job
-    r = env.Randomization() if randomize else env.Randomization.none()
-    # Collection with the teacher stepping in; the student's check without.
-    ep = env.rollout(Path(policy), contract, seed, seconds, beta, r, intervene=randomize)
+    policy, contract, seed, seconds, beta, kind = job
+    randomization, straight, collecting = KINDS[kind]
+    commands = env.straight_commands(np.random.default_rng([seed, 1]), seconds, 1.5) if straight else None
+    # Collection with the teacher stepping in; the student's checks without.
+    ep = env.rollout(
+        Path(policy), contract, seed, seconds, beta, randomization, commands, intervene=collecting
+    )
     err = np.abs(np.array(ep.commanded) - np.array(ep.measured)) if ep.commanded else np.zeros((0, 3))
     return {
         "obs": np.array(ep.obs, np.float32).reshape(-1, student.OBS),
@@ -68,10 +105,9 @@ def _episode(job: tuple) -> dict:
     }
 
 
-def collect(
-    pool, policy: Path, contract: dict, seeds: list[int], seconds: float, beta: float, randomize: bool
-):
-    jobs = [(str(policy), contract, s, seconds, beta, randomize) for s in seeds]
+def collect(pool, policy: Path, contract: dict, jobs: list[tuple[int, str]], seconds: float, beta: float):
+    """The rollouts `jobs` (seed, kind) of `policy` with the teacher's share `beta`."""
+    jobs = [(str(policy), contract, seed, seconds, beta, kind) for seed, kind in jobs]
     out = []
     for i, result in enumerate(pool.imap(_episode, jobs)):
         out.append(result)
@@ -136,6 +172,7 @@ def plot(rows: list[dict], path: Path) -> None:
     ax[0].semilogy(r, [row["loss"] for row in rows], "o-")
     ax[0].set_title("training loss (MSE, action units²)")
     ax[1].plot(r, [row["eval_fall_rate"] for row in rows], "o-", label="student alone")
+    ax[1].plot(r, [row.get("shoved_fall_rate", 0.0) for row in rows], "^-", label="alone, shoved")
     ax[1].plot(r, [row["collect_fall_rate"] for row in rows], "s--", label="DAgger mixture")
     ax[1].set_title("falls per rollout")
     ax[1].legend()
@@ -191,8 +228,11 @@ def main(argv: list[str] | None = None) -> int:
             )
             policy = work / f"round-{r}.onnx"
             student.export(params, policy)
-            seeds = [args.seed * 1_000_003 + r * 10_000 + i for i in range(plan.episodes)]
-            results = collect(pool, policy, contract, seeds, plan.seconds, beta, True)
+            jobs = [
+                (args.seed * 1_000_003 + r * 10_000 + i, "shoved" if i % 3 == 2 else "train")
+                for i in range(plan.episodes)
+            ]
+            results = collect(pool, policy, contract, jobs, plan.seconds, beta)
             x = np.concatenate([e["obs"] for e in results])
             y = np.concatenate([e["actions"] for e in results])
             xs, ys = rounds.aggregate(work, r, x, y)
@@ -202,15 +242,10 @@ def main(argv: list[str] | None = None) -> int:
             params, losses = train(params, xs, ys, plan, rng)
             loss = float(np.mean(losses[-max(1, len(losses) // 10) :]))
             student.export(params, work / "latest.onnx")
-            evals = collect(
-                pool,
-                work / "latest.onnx",
-                contract,
-                [900_000 + i for i in range(plan.eval_episodes)],
-                plan.seconds,
-                0.0,
-                False,
-            )
+            checks = [(900_000 + i, "check") for i in range(plan.eval_episodes)]
+            checks += [(950_000 + i, "check_shoved") for i in range(plan.shoved_episodes)]
+            evals = collect(pool, work / "latest.onnx", contract, checks, plan.seconds, 0.0)
+            evals, shoved = evals[: plan.eval_episodes], evals[plan.eval_episodes :]
             verr = np.mean([e["velocity_error"] for e in evals], axis=0)
             row = {
                 "round": r + 1,
@@ -219,17 +254,21 @@ def main(argv: list[str] | None = None) -> int:
                 "loss": loss,
                 "collect_fall_rate": float(np.mean([e["fell"] for e in results])),
                 "eval_fall_rate": float(np.mean([e["fell"] for e in evals])),
+                "shoved_fall_rate": float(np.mean([e["fell"] for e in shoved])) if shoved else 0.0,
                 "eval_vx_error": float(verr[0]),
                 "eval_vy_error": float(verr[1]),
                 "eval_yaw_error": float(verr[2]),
                 "wall_min": (time.monotonic() - started) / 60.0,
             }
-            # The student kept is the best on its own check: fewest falls, then the least velocity
-            # error (the check's seeds are not training seeds).
-            score = (row["eval_fall_rate"], row["eval_vx_error"] + row["eval_vy_error"])
+            # The student kept is the best on its own checks: fewest falls in both, then the least
+            # velocity error (the checks' seeds are not training seeds).
+            falls = row["eval_fall_rate"] * len(evals) + row["shoved_fall_rate"] * len(shoved)
+            score = (falls, row["eval_vx_error"] + row["eval_vy_error"])
             best = rounds.end_round(work, rows, row, score, best, params, started, plot)
     provenance = {
         "teacher": "gait backend (launch_configs/sim.yaml)",
+        "teacher_parameters": env.teacher_gains(contract),
+        "bridge_parameters": student.BRIDGE,
         "method": "DAgger",
         "seed": args.seed,
         "plan": asdict(plan),

@@ -54,9 +54,22 @@ OBS = FRAME * HISTORY
 ACTIONS = len(JOINTS)
 
 
+# The student's PD on every joint: the profile's stand stiffness and the damping of the gait
+# teacher's stance (GaitConfig's stance_kd). The teacher is run with these same gains on every leg
+# in training (env.rollout), so that what it does between two decisions is what the student's
+# targets do: with its own swing gains (30 / 0.8) even its exact commands, re-expressed as the
+# student's targets, fell in 11 of 16 shoved walks (README).
+KD = 2.0
+# The motor bridge the student runs behind: its targets carry its torque in their offset from the
+# measured pose, and the bridge's default ramp (0.8 of the joint's velocity limit a tick) delayed
+# it so that even the teacher's exact commands, re-expressed as such targets, fell in 11 of 16
+# shoved walks (3 of 16 at 1.2). Every graph that runs it sets this (README, Learned policies).
+BRIDGE = {"target_rate_factor": 1.2}
+
+
 def contract() -> dict:
-    """The student's policy contract (policies/README.md): the stand gains of the profile, its
-    nominal pose, α = 0.25 (§3.1.3)."""
+    """The student's policy contract (policies/README.md): the stand stiffness of the profile, `KD`,
+    its nominal pose, α = 0.25 (§3.1.3)."""
     c = {
         "format": CONTRACT_FORMAT,
         "kind": "locomotion",
@@ -65,7 +78,7 @@ def contract() -> dict:
         "default_pose": PROFILE.pose("nominal", JOINTS),
         "action_scale": 0.25,
         "kp": [PROFILE.stand_kp] * ACTIONS,
-        "kd": [PROFILE.stand_kd] * ACTIONS,
+        "kd": [KD] * ACTIONS,
         "observation": {"history": HISTORY, "order": "oldest_first", "terms": TERMS},
     } | io_fields({"obs": OBS}, {"action": ACTIONS})
     return c

@@ -38,6 +38,9 @@ const PUSH_AT: Nanos = 9 * SEC;
 const PUSH_FORCE_N: f64 = 40.0;
 const PUSH_DURATION_S: f64 = 0.2;
 const ROBUST_END: Nanos = 14 * SEC;
+/// The motor bridge's `target_rate_factor` in the graphs that run the locomotion student: its
+/// position targets carry its torque, which the default ramp delays (policies/locomotion_student).
+pub(crate) const STUDENT_TARGET_RATE_FACTOR: f64 = 1.2;
 /// The gait's cycle (launch config `gait_period_s`), the window of the averaged velocity.
 const GAIT_CYCLE: Nanos = 400_000_000;
 
@@ -350,6 +353,148 @@ fn grade_tracking(run: &Run, direction: Vector2<f64>, distance: f64) -> (f64, f6
     (t.deviation, t.heading_drift, t.covered)
 }
 
+/// One profile of Table 9 as run.
+struct Tracked {
+    label: String,
+    distance: f64,
+    covered: f64,
+    deviation: f64,
+    drift: f64,
+    fell: bool,
+    /// The report's (position deviation, heading drift).
+    report: (f64, f64),
+}
+
+/// Tables 5 and 9 as one backend ran them.
+struct Tables {
+    /// ((speed, payload, lateral CoM), grades) per Table 5 run.
+    robust: Vec<((f64, f64, f64), Robust)>,
+    tracking: Vec<Tracked>,
+    /// (run, time, command, body velocity) for the velocity plot.
+    velocity_rows: Vec<(String, Nanos, Vector3<f64>, Vector3<f64>)>,
+}
+
+impl Tables {
+    fn velocity_error(&self) -> f64 {
+        mean(self.robust.iter().map(|(_, r)| r.velocity_error))
+    }
+    fn fall_rate(&self) -> f64 {
+        100.0 * self.robust.iter().filter(|(_, r)| r.fell).count() as f64 / self.robust.len() as f64
+    }
+    fn recovery(&self) -> f64 {
+        mean(self.robust.iter().filter_map(|(_, r)| r.recovery_s))
+    }
+    fn fell(&self) -> bool {
+        self.robust.iter().any(|(_, r)| r.fell) || self.tracking.iter().any(|t| t.fell)
+    }
+}
+
+/// Runs Table 5's grid and Table 9's profiles on the graph `base`; `tag` prefixes the run names
+/// (and the progress lines) when two backends share a folder.
+fn tables(base: &str, tag: &str, quick: bool, configs: &Path, work: &Path) -> Result<Tables> {
+    // --- Robust baseline ---
+    let speeds: &[f64] = if quick { &[0.5] } else { &[0.3, 0.6] };
+    let payloads: &[f64] = if quick { &[0.0, 4.0] } else { &[0.0, 2.0, 4.0] };
+    let coms: &[f64] = if quick { &[-0.05, 0.05] } else { &[-0.05, 0.0, 0.05] };
+    let mut grid = Vec::new();
+    for &v in speeds {
+        for &payload in payloads {
+            for &com in coms {
+                grid.push((v, payload, com));
+            }
+        }
+    }
+    let mut robust = Vec::new();
+    let mut velocity_rows = Vec::new();
+    for (k, &(v, payload, com)) in grid.iter().enumerate() {
+        let name = format!("{tag}robust_v{v}_m{payload}_c{com}");
+        progress(k, grid.len(), &format!("{tag}robust: v {v} m/s, payload {payload} kg, CoM {:+.0} cm", com * 100.0));
+        let push = serde_yaml::from_str::<Value>(&format!(
+            "[{{t: {}, force: [0.0, {PUSH_FORCE_N}, 0.0], duration: {PUSH_DURATION_S}}}]",
+            PUSH_AT as f64 / 1e9
+        ))?;
+        let config = config_with_params(
+            base,
+            "mujoco_sim",
+            configs.join(format!("{name}.yaml")),
+            &[
+                ("payload_kg", Value::from(payload)),
+                ("com_offset", serde_yaml::from_str(&format!("[0.0, {com}, 0.0]"))?),
+                ("pushes", push),
+            ],
+        )?;
+        let command = Vector3::new(v, 0.0, 0.0);
+        let run = run_scenario(&config, &work.join(&name), command, ROBUST_END)?;
+        if k == 0 {
+            velocity_rows.extend(run.samples.iter().map(|s| (name.clone(), s.time, command, s.velocity_body)));
+        }
+        robust.push(((v, payload, com), grade_robust(&run, command)));
+    }
+    progress(grid.len(), grid.len(), &format!("{tag}robust: done"));
+
+    // --- Omnidirectional tracking ---
+    // Each profile at the report's speed, or at the robot's envelope limit where that is lower
+    // (urdf/tutu.yaml: lateral 0.5 m/s, backward 0.7 m/s, where the report uses 1.0).
+    let envelope = abot_robot::profile::RobotProfile::from_file(repo_root().join("urdf/tutu.yaml"))
+        .map_err(anyhow::Error::msg)?
+        .command_envelope;
+    let (forward, lateral, backward) =
+        (envelope.max_forward.min(1.0), envelope.max_lateral.min(1.0), envelope.max_backward.min(1.0));
+    let label = |axis: &str, v: f64, report: f64| {
+        if v == report.abs() {
+            format!("{axis} = {report:.1})")
+        } else {
+            format!("{axis} = {:.1}; report: {report:.1})", v * report.signum())
+        }
+    };
+    let profiles = [
+        (
+            format!("Forward walk ({}", label("v_x", forward, 1.0)),
+            Vector3::new(forward, 0.0, 0.0),
+            40.0,
+            forward,
+            (1.08, 0.13),
+        ),
+        (
+            format!("Pure lateral ({}", label("v_y", lateral, 1.0)),
+            Vector3::new(0.0, lateral, 0.0),
+            5.0,
+            lateral,
+            (0.31, 0.04),
+        ),
+        (
+            format!("Pure backward ({}", label("v_x", backward, -1.0)),
+            Vector3::new(-backward, 0.0, 0.0),
+            5.0,
+            backward,
+            (0.21, 0.16),
+        ),
+    ];
+    let profiles = if quick { &profiles[1..] } else { &profiles[..] };
+    let mut tracking = Vec::new();
+    for (k, (label, command, distance, speed, report)) in profiles.iter().enumerate() {
+        progress(k, profiles.len(), &format!("{tag}tracking: {label}"));
+        let name = format!("{tag}tracking_{k}");
+        let config = config_with_params(base, "mujoco_sim", configs.join(format!("{name}.yaml")), &[])?;
+        let end = SETTLED_AT + ((distance / speed + 3.0) * 1e9) as Nanos;
+        let run = run_scenario(&config, &work.join(&name), *command, end)?;
+        velocity_rows.extend(run.samples.iter().map(|s| (label.to_string(), s.time, *command, s.velocity_body)));
+        let (deviation, drift, covered) = grade_tracking(&run, command.xy().normalize(), *distance);
+        tracking.push(Tracked {
+            label: label.clone(),
+            distance: *distance,
+            covered,
+            deviation,
+            drift,
+            fell: run.fell(),
+            report: *report,
+        });
+    }
+    progress(profiles.len(), profiles.len(), &format!("{tag}tracking: done"));
+
+    Ok(Tables { robust, tracking, velocity_rows })
+}
+
 pub struct EvalOptions {
     pub quick: bool,
     pub out: Option<PathBuf>,
@@ -386,6 +531,8 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
             }
             let mut config = LaunchConfig::load(BASE_CONFIG)?;
             config.set("perceptive_locomotion", &params)?;
+            // The bridge the student was trained behind (policies/train/student.py, BRIDGE).
+            config.set("motor_bridge", &[("target_rate_factor", Value::from(STUDENT_TARGET_RATE_FACTOR))])?;
             config.write(configs.join("base.yaml"))?.to_string_lossy().into_owned()
         }
         ("gait", Some(_)) => bail!("--policy is for `--backend onnx`"),
@@ -429,148 +576,116 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
         return Ok(if held { ExitCode::SUCCESS } else { ExitCode::FAILURE });
     }
 
-    // --- Robust baseline ---
-    let speeds: &[f64] = if options.quick { &[0.5] } else { &[0.3, 0.6] };
-    let payloads: &[f64] = if options.quick { &[0.0, 4.0] } else { &[0.0, 2.0, 4.0] };
-    let coms: &[f64] = if options.quick { &[-0.05, 0.05] } else { &[-0.05, 0.0, 0.05] };
-    let mut grid = Vec::new();
-    for &v in speeds {
-        for &payload in payloads {
-            for &com in coms {
-                grid.push((v, payload, com));
-            }
-        }
-    }
-    let mut results = Vec::new();
-    let mut velocity_rows = Vec::new();
-    for (k, &(v, payload, com)) in grid.iter().enumerate() {
-        let name = format!("robust_v{v}_m{payload}_c{com}");
-        progress(k, grid.len(), &format!("robust: v {v} m/s, payload {payload} kg, CoM {:+.0} cm", com * 100.0));
-        let push = serde_yaml::from_str::<Value>(&format!(
-            "[{{t: {}, force: [0.0, {PUSH_FORCE_N}, 0.0], duration: {PUSH_DURATION_S}}}]",
-            PUSH_AT as f64 / 1e9
-        ))?;
-        let config = config_with_params(
-            base,
-            "mujoco_sim",
-            configs.join(format!("{name}.yaml")),
-            &[
-                ("payload_kg", Value::from(payload)),
-                ("com_offset", serde_yaml::from_str(&format!("[0.0, {com}, 0.0]"))?),
-                ("pushes", push),
-            ],
-        )?;
-        let command = Vector3::new(v, 0.0, 0.0);
-        let run = run_scenario(&config, &work.join(&name), command, ROBUST_END)?;
-        if k == 0 {
-            velocity_rows.extend(run.samples.iter().map(|s| (name.clone(), s.time, command, s.velocity_body)));
-        }
-        results.push(((v, payload, com), grade_robust(&run, command)));
-    }
-    progress(grid.len(), grid.len(), "robust: done");
-
-    // --- Omnidirectional tracking ---
-    // Each profile at the report's speed, or at the robot's envelope limit where that is lower
-    // (urdf/tutu.yaml: lateral 0.5 m/s, backward 0.7 m/s, where the report uses 1.0).
-    let envelope = abot_robot::profile::RobotProfile::from_file(repo_root().join("urdf/tutu.yaml"))
-        .map_err(anyhow::Error::msg)?
-        .command_envelope;
-    let (forward, lateral, backward) =
-        (envelope.max_forward.min(1.0), envelope.max_lateral.min(1.0), envelope.max_backward.min(1.0));
-    let label = |axis: &str, v: f64, report: f64| {
-        if v == report.abs() {
-            format!("{axis} = {report:.1})")
-        } else {
-            format!("{axis} = {:.1}; report: {report:.1})", v * report.signum())
-        }
-    };
-    let profiles = [
-        (
-            format!("Forward walk ({}", label("v_x", forward, 1.0)),
-            Vector3::new(forward, 0.0, 0.0),
-            40.0,
-            forward,
-            (1.08, 0.13),
-        ),
-        (
-            format!("Pure lateral ({}", label("v_y", lateral, 1.0)),
-            Vector3::new(0.0, lateral, 0.0),
-            5.0,
-            lateral,
-            (0.31, 0.04),
-        ),
-        (
-            format!("Pure backward ({}", label("v_x", backward, -1.0)),
-            Vector3::new(-backward, 0.0, 0.0),
-            5.0,
-            backward,
-            (0.21, 0.16),
-        ),
-    ];
-    let profiles = if options.quick { &profiles[1..] } else { &profiles[..] };
-    let mut tracking = Vec::new();
-    for (k, (label, command, distance, speed, report)) in profiles.iter().enumerate() {
-        progress(k, profiles.len(), &format!("tracking: {label}"));
-        let name = format!("tracking_{k}");
-        let config = config_with_params(base, "mujoco_sim", configs.join(format!("{name}.yaml")), &[])?;
-        let end = SETTLED_AT + ((distance / speed + 3.0) * 1e9) as Nanos;
-        let run = run_scenario(&config, &work.join(&name), *command, end)?;
-        velocity_rows.extend(run.samples.iter().map(|s| (label.to_string(), s.time, *command, s.velocity_body)));
-        let (deviation, drift, covered) = grade_tracking(&run, command.xy().normalize(), *distance);
-        tracking.push((label, *distance, covered, deviation, drift, run.fell(), *report));
-    }
-    progress(profiles.len(), profiles.len(), "tracking: done");
+    let ours = tables(base, "", options.quick, &configs, &work)?;
+    // A learned backend is printed beside its teacher, run on the same protocol in the same session.
+    let teacher =
+        if backend == "gait" { None } else { Some(tables(BASE_CONFIG, "teacher_", options.quick, &configs, &work)?) };
 
     // --- Report ---
+    let teacher_label = "teacher (gait)";
     println!();
-    println!("Robust baseline (report Table 5, §5.3.1): {} runs, each with a {PUSH_FORCE_N} N x {PUSH_DURATION_S} s lateral push", results.len());
     println!(
-        "  {:<8} {:>8} {:>8} | {:>12} {:>6} {:>10}",
-        "v (m/s)", "payload", "CoM y", "vel err m/s", "fall", "recovery s"
+        "Robust baseline (report Table 5, §5.3.1): {} runs, each with a {PUSH_FORCE_N} N x {PUSH_DURATION_S} s lateral push",
+        ours.robust.len()
     );
-    for ((v, payload, com), r) in &results {
+    let fall = |r: &Robust| if r.fell { "yes" } else { "no" };
+    let recovery = |r: &Robust| r.recovery_s.map_or("-".into(), |s| format!("{s:.2}"));
+    println!(
+        "  {:<8} {:>8} {:>8} | {:>12} {:>6} {:>10}{}",
+        "v (m/s)",
+        "payload",
+        "CoM y",
+        "vel err m/s",
+        "fall",
+        "recovery s",
+        if teacher.is_some() { format!(" | {teacher_label}: vel err, fall, recovery") } else { String::new() }
+    );
+    for (k, ((v, payload, com), r)) in ours.robust.iter().enumerate() {
+        let beside = teacher.as_ref().map_or(String::new(), |t| {
+            let r = &t.robust[k].1;
+            format!(" | {:>12.3} {:>6} {:>10}", r.velocity_error, fall(r), recovery(r))
+        });
         println!(
-            "  {v:<8.1} {:>6.0}kg {:>6.0}cm | {:>12.3} {:>6} {:>10}",
+            "  {v:<8.1} {:>6.0}kg {:>6.0}cm | {:>12.3} {:>6} {:>10}{beside}",
             payload,
             com * 100.0,
             r.velocity_error,
-            if r.fell { "yes" } else { "no" },
-            r.recovery_s.map_or("-".into(), |s| format!("{s:.2}"))
+            fall(r),
+            recovery(r)
         );
     }
-    let velocity_error = mean(results.iter().map(|(_, r)| r.velocity_error));
-    let fall_rate = 100.0 * results.iter().filter(|(_, r)| r.fell).count() as f64 / results.len() as f64;
-    let recovery = mean(results.iter().filter_map(|(_, r)| r.recovery_s));
-    let recovered = results.iter().filter(|(_, r)| r.recovery_s.is_some()).count();
+    let recovered = ours.robust.iter().filter(|(_, r)| r.recovery_s.is_some()).count();
+    let column = |f: &dyn Fn(&Tables) -> String| teacher.as_ref().map_or(String::new(), |t| format!(" {:>22}", f(t)));
     println!();
-    println!("  {:<22} {:>22} {:>30}", "", format!("ours ({backend} backend)"), "report (Barlow + explicit)");
-    println!("  {:<22} {:>22.3} {:>30}", "velocity error (m/s)", velocity_error, "0.14");
-    println!("  {:<22} {:>22.1} {:>30}", "fall rate (%)", fall_rate, "0");
-    println!("  {:<22} {:>22.2} {:>30}", "recovery time (s)", recovery, "0.82");
+    println!(
+        "  {:<22} {:>22}{} {:>30}",
+        "",
+        format!("ours ({backend} backend)"),
+        column(&|_| teacher_label.to_string()),
+        "report (Barlow + explicit)"
+    );
+    println!(
+        "  {:<22} {:>22.3}{} {:>30}",
+        "velocity error (m/s)",
+        ours.velocity_error(),
+        column(&|t| format!("{:.3}", t.velocity_error())),
+        "0.14"
+    );
+    println!(
+        "  {:<22} {:>22.1}{} {:>30}",
+        "fall rate (%)",
+        ours.fall_rate(),
+        column(&|t| format!("{:.1}", t.fall_rate())),
+        "0"
+    );
+    println!(
+        "  {:<22} {:>22.2}{} {:>30}",
+        "recovery time (s)",
+        ours.recovery(),
+        column(&|t| format!("{:.2}", t.recovery())),
+        "0.82"
+    );
     println!(
         "  (velocity error: mean planar |v - v_cmd| of the base, undisturbed; recovery: {recovered} of {} runs \
          back within 0.15 m/s (cycle-averaged) and 10 deg within the run)",
-        results.len()
+        ours.robust.len()
     );
     println!();
     println!("Omnidirectional tracking (report Table 9, §5.3.2): deviation from the commanded line when the distance is covered");
     println!(
-        "  {:<40} {:>9} {:>9} | {:>10} {:>11} | {:>15} {:>17}",
-        "profile", "distance", "covered", "pos dev m", "heading rad", "report pos dev", "report heading"
+        "  {:<40} {:>9} {:>9} | {:>10} {:>11} |{} {:>15} {:>17}",
+        "profile",
+        "distance",
+        "covered",
+        "pos dev m",
+        "heading rad",
+        if teacher.is_some() { format!(" {:>23} |", "teacher pos dev, heading") } else { String::new() },
+        "report pos dev",
+        "report heading"
     );
-    for (label, distance, covered, deviation, drift, fell, report) in &tracking {
+    let fell = |t: &Tracked| if t.fell { "  (FELL)" } else { "" };
+    for (k, t) in ours.tracking.iter().enumerate() {
+        let beside = teacher.as_ref().map_or(String::new(), |teacher| {
+            let b = &teacher.tracking[k];
+            format!(" {:>14.2} {:>7.2}{} |", b.deviation, b.drift, fell(b))
+        });
         println!(
-            "  {label:<40} {distance:>8.1}m {covered:>8.1}m | {deviation:>10.2} {drift:>11.2} | {:>15.2} {:>17.2}{}",
-            report.0,
-            report.1,
-            if *fell { "  (FELL)" } else { "" }
+            "  {:<40} {:>8.1}m {:>8.1}m | {:>10.2} {:>11.2} |{beside} {:>15.2} {:>17.2}{}",
+            t.label,
+            t.distance,
+            t.covered,
+            t.deviation,
+            t.drift,
+            t.report.0,
+            t.report.1,
+            fell(t)
         );
     }
 
     // Commanded vs achieved velocity: CSV, and a PNG drawn by the plotting script.
     let mut file = std::io::BufWriter::new(std::fs::File::create(abs_out.join("velocity.csv"))?);
     writeln!(file, "run,t,cmd_vx,cmd_vy,vx,vy")?;
-    for (run, t, c, v) in &velocity_rows {
+    for (run, t, c, v) in &ours.velocity_rows {
         writeln!(file, "{run},{:.3},{},{},{:.4},{:.4}", *t as f64 / 1e9, c.x, c.y, v.x, v.y)?;
     }
     drop(file);
@@ -589,11 +704,7 @@ pub fn locomotion(options: EvalOptions) -> Result<ExitCode> {
         "commanded vs achieved velocity: {}",
         if plotted { png.display().to_string() } else { format!("{} (plot failed)", csv.display()) }
     );
-    Ok(if !held || results.iter().any(|(_, r)| r.fell) || tracking.iter().any(|t| t.5) {
-        ExitCode::FAILURE
-    } else {
-        ExitCode::SUCCESS
-    })
+    Ok(if !held || ours.fell() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -711,6 +822,7 @@ fn rollout(clip: &motion_tracker::Clip, run_dir: &Path, options: &TrackingOption
 }
 
 /// What `abot eval tracking` runs: the backend, its policy, the motion library.
+#[derive(Clone)]
 pub struct TrackingOptions {
     pub backend: String,
     pub policy: Option<PathBuf>,
@@ -736,22 +848,41 @@ pub fn tracking(options: TrackingOptions, out: Option<PathBuf>) -> Result<ExitCo
         library.clips.len(),
         options.motions.display()
     );
+    // A learned backend is graded beside its teacher, on the same clips in the same session.
+    let teacher = (backend != "reference").then(|| TrackingOptions {
+        backend: "reference".into(),
+        policy: None,
+        ..options.clone()
+    });
     let mut results = Vec::new();
+    let mut taught = Vec::new();
     let total = clips.len();
     for (k, clip) in clips.into_iter().enumerate() {
         progress(k, total, &format!("tracking: {}", clip.name));
         let dir = work.join(&clip.name);
         std::fs::create_dir_all(&dir)?;
         results.push(rollout(clip, &dir, &options)?);
+        if let Some(teacher) = &teacher {
+            let dir = work.join(format!("teacher_{}", clip.name));
+            std::fs::create_dir_all(&dir)?;
+            taught.push(rollout(clip, &dir, teacher)?);
+        }
     }
     progress(total, total, "tracking: done");
     println!();
-    println!("  {:<20} {:>12} {:>9}  why not", "clip", "MPJPE (mm)", "success");
-    for r in &results {
-        println!("  {:<20} {:>12.1} {:>9}  {}", r.name, r.mpjpe_mm, if r.completed { "yes" } else { "no" }, r.why);
+    let beside = if taught.is_empty() { "" } else { "  | teacher: MPJPE, success" };
+    println!("  {:<20} {:>12} {:>9}{beside}  why not", "clip", "MPJPE (mm)", "success");
+    let yes = |r: &ClipResult| if r.completed { "yes" } else { "no" };
+    for (k, r) in results.iter().enumerate() {
+        let beside = taught.get(k).map_or(String::new(), |t| format!("  | {:>7.1} {:>5}", t.mpjpe_mm, yes(t)));
+        println!("  {:<20} {:>12.1} {:>9}{beside}  {}", r.name, r.mpjpe_mm, yes(r), r.why);
     }
-    let mpjpe = mean(results.iter().map(|r| r.mpjpe_mm).filter(|v| v.is_finite()));
-    let success = 100.0 * results.iter().filter(|r| r.completed).count() as f64 / results.len().max(1) as f64;
+    let grade = |results: &[ClipResult]| {
+        let mpjpe = mean(results.iter().map(|r| r.mpjpe_mm).filter(|v| v.is_finite()));
+        let success = 100.0 * results.iter().filter(|r| r.completed).count() as f64 / results.len().max(1) as f64;
+        (mpjpe, success)
+    };
+    let (mpjpe, success) = grade(&results);
     let set = if options.motions == Path::new("motions") {
         "starter library".to_string()
     } else {
@@ -762,6 +893,11 @@ pub fn tracking(options: TrackingOptions, out: Option<PathBuf>) -> Result<ExitCo
     println!("Tracking (report Table 2, §5.2.1; MPJPE over Cartesian body positions, §5.1.1):");
     println!("  {:<52} {:>14} {:>18}", "method", "MPJPE (mm)", "success rate");
     println!("  {label:<52} {mpjpe:>14.2} {:>17.2}%", success);
+    if !taught.is_empty() {
+        let (m, s) = grade(&taught);
+        let teacher = format!("Teacher: `reference` backend, same clips (ratio {:.2})", mpjpe / m);
+        println!("  {teacher:<52} {m:>14.2} {s:>17.2}%");
+    }
     for (method, m, s) in [
         ("Report: Specialist (seen)", 11.66, 97.34),
         ("Report: Flow policy + Residual (seen)", 11.98, 95.49),
@@ -775,9 +911,14 @@ pub fn tracking(options: TrackingOptions, out: Option<PathBuf>) -> Result<ExitCo
          the generated clips of seed 1: policies/tracking_student/README.md), so a generated set of another \
          seed is unseen by it; the report's rows are learned policies on 1,000 motions)"
     );
-    let summary: Vec<String> =
-        results.iter().map(|r| format!("{},{:.3},{},{}", r.name, r.mpjpe_mm, r.completed, r.why)).collect();
-    std::fs::write(out.join("tracking.csv"), format!("clip,mpjpe_mm,completed,why\n{}\n", summary.join("\n")))?;
+    for (file, results) in [("tracking.csv", &results), ("tracking_teacher.csv", &taught)] {
+        if results.is_empty() {
+            continue;
+        }
+        let summary: Vec<String> =
+            results.iter().map(|r| format!("{},{:.3},{},{}", r.name, r.mpjpe_mm, r.completed, r.why)).collect();
+        std::fs::write(out.join(file), format!("clip,mpjpe_mm,completed,why\n{}\n", summary.join("\n")))?;
+    }
     println!("per-clip results: {}", std::fs::canonicalize(&out)?.join("tracking.csv").display());
     Ok(if results.iter().all(|r| r.completed) { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }

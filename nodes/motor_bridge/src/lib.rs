@@ -74,7 +74,9 @@ pub struct BridgeConfig {
     /// targets are cut to it. A 50 Hz runner holds each target for a decision period, so its plan
     /// reaches a swing leg as steps, and a PD answers a step with a velocity spike: steps of
     /// 0.3-0.5 rad late in a swing drove a calf to 1.02-1.12 times its limit in the soak. Ramped,
-    /// the joint follows a target whose speed is bounded.
+    /// the joint follows a target whose speed is bounded. A position-only policy carries its torque
+    /// in the target's offset from the measured pose, so the ramp also delays its torque: the
+    /// graphs that run the locomotion student set 1.2 (policies/locomotion_student/README.md).
     pub target_rate_factor: f64,
     /// How much rate a tick may save up: one motor tick, so that a position target never jumps
     /// (a late tick moves it no further than an on-time one).

@@ -83,7 +83,8 @@ fn a_target_step_becomes_a_ramp_at_a_fraction_of_the_joints_velocity_limit() {
     let (model, mut core) = bridge();
     let calf = model.joint_index("RL_calf_joint").unwrap();
     let start = model.nominal_pose();
-    let per_tick = 0.8 * model.limits(calf).velocity * 0.005; // target_rate_factor 0.8: 63 mrad
+    let factor = BridgeConfig::for_robot(&model).target_rate_factor;
+    let per_tick = factor * model.limits(calf).velocity * 0.005; // 63 mrad at 0.8
     let s = state(&model, 1);
     core.on_command(&command(&model, &start, 30.0), 0).unwrap();
     for k in 1..=4 {
@@ -100,8 +101,9 @@ fn a_target_step_becomes_a_ramp_at_a_fraction_of_the_joints_velocity_limit() {
     for w in sent.windows(2) {
         assert!(w[0] - w[1] <= per_tick + 1e-9 && w[1] <= w[0], "{sent:?}");
     }
-    assert!((sent[4] - q[calf]).abs() < 1e-12, "there within the decision period: {sent:?}");
-    assert_eq!(core.counters().rate_clamps, 4);
+    let ticks = (0.3 / per_tick).ceil() as usize;
+    assert!((sent[ticks - 1] - q[calf]).abs() < 1e-12, "there after {ticks} ticks: {sent:?}");
+    assert_eq!(core.counters().rate_clamps, ticks as u64 - 1);
     // A late tick moves the target no further than an on-time one.
     q[calf] += 0.3;
     core.on_command(&command(&model, &q, 30.0), 60 * MS).unwrap();
@@ -121,7 +123,7 @@ fn a_velocity_target_beyond_the_rate_is_cut_and_damping_restarts_the_ramp_from_t
     core.on_command(&c, 0).unwrap();
     let mut s = state(&model, 1);
     let out = core.tick(TICK, Some(&s));
-    let rate = 0.8 * model.limits(thigh).velocity;
+    let rate = BridgeConfig::for_robot(&model).target_rate_factor * model.limits(thigh).velocity;
     assert!((out.lowcmd.motor_cmd[slot("FL_thigh_joint")].dq - rate).abs() < 1e-12);
     assert_eq!(core.counters().rate_clamps, 1);
     // E-stop, reset, and a command 1 rad away from where the leg now is: the target starts at
