@@ -63,8 +63,8 @@ class Plan:
 # What a rollout drives and suffers, by its kind (`_episode`). Collection: the general draw (any
 # command, every randomisation, shoves from any side) and, for a third of the rollouts, the
 # evaluation's situation (straight walks, the lateral CoM shift often at ±5 cm, full-force shoves
-# from the side: Table 5's, harder). 60 N shoves from any side, with the CoM shifted, felled the
-# teacher itself in 11 of 24 rollouts (45 N: fewer; measured for the README).
+# from the side: Table 5's, harder). The teacher alone falls in many of them too: in 11 of 24 of the
+# earlier draw (shoves up to 60 N), in 22 of 48 of this mix in round 1 (metrics.csv).
 TRAIN = env.Randomization(push_n=45.0, com_edge=0.3)
 SHOVED = env.Randomization(push_n=45.0, com_edge=0.7, push_lateral=True)
 # The student's own checks, on seeds apart from training: the nominal robot on any command, and
@@ -262,8 +262,7 @@ def main(argv: list[str] | None = None) -> int:
             }
             # The student kept is the best on its own checks: fewest falls in both, then the least
             # velocity error (the checks' seeds are not training seeds).
-            falls = row["eval_fall_rate"] * len(evals) + row["shoved_fall_rate"] * len(shoved)
-            score = (falls, row["eval_vx_error"] + row["eval_vy_error"])
+            score = (sum(e["fell"] for e in evals + shoved), row["eval_vx_error"] + row["eval_vy_error"])
             best = rounds.end_round(work, rows, row, score, best, params, started, plot)
     provenance = {
         "teacher": "gait backend (launch_configs/sim.yaml)",

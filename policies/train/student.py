@@ -57,13 +57,14 @@ ACTIONS = len(JOINTS)
 # The student's PD on every joint: the profile's stand stiffness and the damping of the gait
 # teacher's stance (GaitConfig's stance_kd). The teacher is run with these same gains on every leg
 # in training (env.rollout), so that what it does between two decisions is what the student's
-# targets do: with its own swing gains (30 / 0.8) even its exact commands, re-expressed as the
-# student's targets, fell in 11 of 16 shoved walks (README).
+# targets do: with its own swing gains (30 / 0.8) its exact commands, re-expressed as the student's
+# targets, fell in 12 of 16 shoved walks where it fell in 5 (docs/ARCHITECTURE.md).
 KD = 2.0
 # The motor bridge the student runs behind: its targets carry its torque in their offset from the
 # measured pose, and the bridge's default ramp (0.8 of the joint's velocity limit a tick) delayed
 # it so that even the teacher's exact commands, re-expressed as such targets, fell in 11 of 16
-# shoved walks (3 of 16 at 1.2). Every graph that runs it sets this (README, Learned policies).
+# shoved walks (2 and 3 of 16 in two runs at 1.2). Every graph that runs it sets this (README,
+# Learned policies).
 BRIDGE = {"target_rate_factor": 1.2}
 
 
