@@ -4,7 +4,7 @@
 //! graph reads.
 
 use std::sync::Mutex;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use abot_integration::graph::{start_standing, GraphRun, Observer};
 use abot_msgs::abot_msgs::msg::{HeightMap, LidarLatent, LidarMemoryStatus};
@@ -73,6 +73,7 @@ fn walk(graph: &mut GraphRun, obs: &mut Observer, vx: f64, seconds: f64) -> Walk
     let mut latent_sub = obs.subscription(topics::LIDAR_LATENT);
     let mut cloud_sub = obs.subscription(topics::LIDAR_POINTS);
     let mut terrain_sub = obs.subscription(topics::SIM_TERRAIN);
+    let (subscribed, mut arrived) = (Instant::now(), None);
     if vx != 0.0 {
         obs.command("walk", 0);
     }
@@ -96,11 +97,19 @@ fn walk(graph: &mut GraphRun, obs: &mut Observer, vx: f64, seconds: f64) -> Walk
         }
         if let Some(t) = terrain_sub.take_latest() {
             out.terrain = t;
+            arrived.get_or_insert(subscribed.elapsed());
         }
     }
     obs.poll();
     out.odom = obs.odometry.clone();
-    assert!(out.terrain.size_x > 0, "no /sim/terrain\n{}", graph.dump());
+    // The latched map (384 kB, published before tick 0) reaches a reader that joins late only after
+    // discovery and its fragments' repair; in lockstep the walk can be over sooner than that.
+    if out.terrain.size_x == 0 {
+        out.terrain = terrain_sub.next_within(Duration::from_secs(30)).unwrap_or_default();
+        arrived = Some(subscribed.elapsed());
+    }
+    println!("/sim/terrain came {:.2} s after subscribing", arrived.unwrap_or_default().as_secs_f64());
+    assert!(out.terrain.size_x > 0, "no /sim/terrain within 30 s of the walk\n{}", graph.dump());
     out
 }
 

@@ -10,7 +10,7 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use abot_metrics::{spread, Spread};
 use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, HeightMap};
@@ -20,7 +20,7 @@ use abot_msgs::topics;
 use abot_runtime::qos;
 use abot_runtime::time::{from_ros_time, Nanos};
 use abot_runtime::{Publisher, Subscription};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use nalgebra::{Isometry3, Translation3};
 
 use crate::eval::{repo_root, skill_at, LaunchConfig};
@@ -81,7 +81,11 @@ fn run(scene: &str, level: u32, ego_motion: bool, seconds: f64, dir: &std::path:
             }
             crate::eval::pace_walk(&mut cmd_vel, SPEED, now, &mut next_cmd, last_progress)?;
         }
-        let terrain = terrain.ok_or_else(|| anyhow::anyhow!("no /sim/terrain"))?;
+        // The latched map reaches this late reader after discovery and the repair of its fragments,
+        // which a short walk in lockstep can outrun.
+        let terrain = terrain
+            .or_else(|| terrain_sub.next_within(Duration::from_secs(20)))
+            .with_context(|| format!("no {} from the sim within 20 s of the walk", topics::SIM_TERRAIN.name))?;
         // Both poses at the map's stamp exactly (interpolated), as the memory placed its scan.
         let odom_series: Vec<(Nanos, Isometry3<f64>)> =
             odometry.iter().filter_map(|o| Some((from_ros_time(&o.header.stamp), abot_robot::pose_of(o)?))).collect();
