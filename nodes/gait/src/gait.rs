@@ -21,7 +21,7 @@
 use abot_estimator::BaseEstimate;
 use abot_robot::{min_jerk, RobotModel};
 
-use crate::terrain::TerrainView;
+use crate::terrain::{TerrainView, EDGE_STEP_M};
 use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 
 /// Below this planar speed (m/s) a caught robot's stance pair is the lower one, not the one ahead.
@@ -34,8 +34,10 @@ pub struct GaitConfig {
     pub period_s: f64,
     /// Fraction of the cycle a foot is on the ground.
     pub duty: f64,
-    /// Apex of a swing foot above the ground, m.
+    /// Apex of a swing foot above the ground, m, and what it adds up a step (the swing leg lags
+    /// its plan, and the rear feet met the riser's edge with the plain apex).
     pub swing_height: f64,
+    pub step_up_clearance: f64,
     pub stance_kp: f64,
     pub stance_kd: f64,
     pub swing_kp: f64,
@@ -83,6 +85,7 @@ impl Default for GaitConfig {
             period_s: 0.4,
             duty: 0.5,
             swing_height: 0.07,
+            step_up_clearance: 0.04,
             stance_kp: 40.0,
             stance_kd: 2.0,
             swing_kp: 30.0,
@@ -151,6 +154,9 @@ impl GaitConfig {
         }
         if self.envelope.is_none() {
             return Err("gait.envelope is unset (from the robot profile: GaitConfig::with_envelope)".into());
+        }
+        if !(self.step_up_clearance.is_finite() && self.step_up_clearance >= 0.0) {
+            return Err(format!("gait.step_up_clearance must be >= 0, got {}", self.step_up_clearance));
         }
         // Below 0.5 both diagonal pairs would be in the air at once.
         if !(self.duty >= 0.5 && self.duty < 0.8) {
@@ -253,6 +259,21 @@ pub struct TrotGait {
     /// Footholds moved off an edge, riser or gap (at touchdown), and whether each foot's was.
     pub footholds_moved: u64,
     moved: [bool; 4],
+    /// Perceptive stepping: where each swinging foot will land, odometry (x, y), and the ground
+    /// height there (None: not picked yet, or blind).
+    committed: [Option<(f64, f64, f64)>; 4],
+}
+
+/// Up a step, the parts of the swing (fractions) in which the foot rises to its apex, crosses
+/// to the foothold, and sets down.
+const STEP_UP_RISE: (f64, f64) = (0.0, 0.35);
+const STEP_UP_CROSS: (f64, f64) = (0.25, 0.7);
+const STEP_UP_SET_DOWN: (f64, f64) = (0.7, 1.0);
+
+/// min_jerk over the part [a, b] of the swing (0 before it, 1 after), and its rate in s.
+fn span(s: f64, (a, b): (f64, f64)) -> (f64, f64) {
+    let (m, dm) = min_jerk(((s - a) / (b - a)).clamp(0.0, 1.0));
+    (m, if s > a && s < b { dm / (b - a) } else { 0.0 })
 }
 
 /// Swing apex profile: 64 s³(1−s)³ peaks at 1 at s = ½ with zero slope at both ends, and its
@@ -299,6 +320,7 @@ impl TrotGait {
             terrain_mode: TerrainMode::Blind,
             footholds_moved: 0,
             moved: [false; 4],
+            committed: [None; 4],
             model,
         })
     }
@@ -585,51 +607,70 @@ impl TrotGait {
                 let swing = local < self.swing_fraction();
                 if swing && !self.in_swing[leg] {
                     self.liftoff[leg] = self.feet[leg];
+                    self.committed[leg] = None;
                 }
                 if !swing && self.in_swing[leg] {
                     // Touchdown: the foot is where its swing was going.
-                    self.feet[leg] = self.foothold(leg, &velocity, &measured, terrain);
+                    self.feet[leg] = self.swing_target(leg, &velocity, &measured, terrain, 0.0).0;
+                    self.committed[leg] = None;
                     self.land(leg, terrain);
                 }
                 self.in_swing[leg] = swing;
                 if swing {
                     let s = local / self.swing_fraction();
-                    let target = self.foothold(leg, &velocity, &measured, terrain);
+                    let remaining = (1.0 - s) * swing_time;
+                    let (target, now_at) = self.swing_target(leg, &velocity, &measured, terrain, remaining);
                     let start = self.liftoff[leg];
-                    let (m, dm) = min_jerk(s);
-                    let (b, db) = swing_bump(s);
                     // Lift off where the foot stood, land on the ground of the foothold, and clear
                     // the highest ground in between by the swing height.
                     let radius = self.model.legs()[leg].foot_radius;
-                    let landing =
-                        terrain.and_then(|t| t.height(target.x, target.y)).map_or(self.reference, |h| h + radius);
+                    let landing = match (terrain, self.committed[leg]) {
+                        (Some(_), Some((_, _, h))) => h + radius,
+                        _ => self.reference,
+                    };
                     let (z0, z1) = (start.z, self.foot_z(landing));
                     let top = terrain
-                        .and_then(|t| t.highest_along((start.x, start.y), (target.x, target.y), radius))
+                        .and_then(|t| t.highest_along((start.x, start.y), now_at, radius))
                         .map_or(f64::NEG_INFINITY, |h| self.foot_z(h + radius));
-                    // Up a step the foot rises to its landing height in the first half of the
-                    // swing, down one it keeps its height for the first half: it is over the
-                    // edge at its new height. The bump clears what is higher still.
-                    let (mz, dmz) = if z1 > z0 {
-                        let (m, dm) = min_jerk((2.0 * s).min(1.0));
-                        (m, if s < 0.5 { 2.0 * dm } else { 0.0 })
-                    } else {
-                        let (m, dm) = min_jerk((2.0 * s - 1.0).max(0.0));
-                        (m, if s > 0.5 { 2.0 * dm } else { 0.0 })
-                    };
                     // The apex is the swing height over the highest of the ground it lifts off
                     // from, the landing and the ground between: a foot caught already lifted
                     // (`catch`) rises only the rest of the way.
                     let ground = self.foot_z(self.ground[leg]).max(z1).max(top);
-                    let lift = (c.swing_height + ground - z0.max(z1)).max(0.0);
+                    let ((m, dm), (z, dz)) = if z1 > z0 + EDGE_STEP_M {
+                        // Up a step: rise to the apex, cross at it, then set down (a box, not a
+                        // bump). The swing leg lags its plan: with height and travel at once the
+                        // feet met the riser's face below the tread (stairs, `terrain_probe`).
+                        let apex = ground + c.swing_height + c.step_up_clearance;
+                        let z = if s < STEP_UP_RISE.1 {
+                            let (k, dk) = span(s, STEP_UP_RISE);
+                            (z0 + (apex - z0) * k, (apex - z0) * dk)
+                        } else if s < STEP_UP_SET_DOWN.0 {
+                            (apex, 0.0)
+                        } else {
+                            let (k, dk) = span(s, STEP_UP_SET_DOWN);
+                            (apex + (z1 - apex) * k, (z1 - apex) * dk)
+                        };
+                        (span(s, STEP_UP_CROSS), z)
+                    } else {
+                        // Down a step the foot keeps its height for the first half: it is over
+                        // the edge at its new height. The bump clears what is higher still.
+                        let (b, db) = swing_bump(s);
+                        let (mz, dmz) = if z1 > z0 { span(s, (0.0, 0.5)) } else { span(s, (0.5, 1.0)) };
+                        let lift = (c.swing_height + ground - z0.max(z1)).max(0.0);
+                        (min_jerk(s), (z0 + (z1 - z0) * mz + lift * b, (z1 - z0) * dmz + lift * db))
+                    };
                     let xy = start.xy() + (target.xy() - start.xy()) * m;
-                    self.feet[leg] = Vector3::new(xy.x, xy.y, z0 + (z1 - z0) * mz + lift * b);
+                    self.feet[leg] = Vector3::new(xy.x, xy.y, z);
                     let vxy = (target.xy() - start.xy()) * dm / swing_time;
-                    *leg_velocity = Vector3::new(vxy.x, vxy.y, ((z1 - z0) * dmz + lift * db) / swing_time);
+                    *leg_velocity = Vector3::new(vxy.x, vxy.y, dz / swing_time);
                 } else {
-                    // On the ground the foot moves opposite to the body: −(v + ω × p).
+                    // On the ground the foot moves opposite to the body: −(v + ω × p). A foot due
+                    // down but not yet there (a late swing, up a step) stays over its foothold: it
+                    // moves with the body as measured, not as commanded, until it touches.
                     let p = self.feet[leg];
-                    let ground = -Vector2::new(velocity.x - velocity.z * p.y, velocity.y + velocity.z * p.x);
+                    let late = terrain.is_some() && !input.estimate.contacts[leg];
+                    let v = if late { &measured } else { &velocity };
+                    let ground = -Vector2::new(v.x - v.z * p.y, v.y + v.z * p.x);
                     let xy = p.xy() + ground * dt;
                     self.feet[leg] = Vector3::new(xy.x, xy.y, self.foot_z(self.ground[leg]));
                     *leg_velocity = Vector3::new(ground.x, ground.y, 0.0);
@@ -660,6 +701,42 @@ impl TrotGait {
             None => {}
         }
         self.feet[leg].z = self.foot_z(self.ground[leg]);
+    }
+
+    /// Where a swinging foot is going, in the plan frame at its touchdown `remaining` s from now,
+    /// and the same spot in the plan frame now. With a height map the foothold is picked where the
+    /// foot will land on the ground (the body moves on under the swing: the Raibert spot ahead by
+    /// the rest of the swing's travel), moved off edges, and kept in the odometry frame: a later
+    /// pick replaces it only when safe and on the same ground. A pick that changed sides of an edge mid-swing,
+    /// from the tread below a riser to the one above, swung the foot into the riser.
+    fn swing_target(
+        &mut self,
+        leg: usize,
+        velocity: &Vector3<f64>,
+        measured: &Vector3<f64>,
+        terrain: Option<&TerrainView>,
+        remaining: f64,
+    ) -> (Vector3<f64>, (f64, f64)) {
+        let p = self.raibert(leg, velocity, measured);
+        let Some(t) = terrain else {
+            self.moved[leg] = false;
+            return (p, (p.x, p.y));
+        };
+        let travel = velocity.xy() * remaining;
+        let ahead = (p.x + travel.x, p.y + travel.y);
+        let safe = t.nearest_safe(ahead.0, ahead.1, self.config.foothold_search_m);
+        let pick = safe.unwrap_or(ahead);
+        let (ox, oy) = t.to_odom(pick.0, pick.1);
+        let ground = t.height(pick.0, pick.1).unwrap_or(self.reference - self.model.legs()[leg].foot_radius);
+        let same_ground = |(_, _, h): (f64, f64, f64)| (h - ground).abs() < EDGE_STEP_M;
+        // No safe spot within reach: keep what was picked (a raw spot only while nothing was).
+        if self.committed[leg].is_none_or(|c| safe.is_some() && same_ground(c)) {
+            self.committed[leg] = Some((ox, oy, ground));
+            self.moved[leg] = safe.is_some_and(|q| q != ahead);
+        }
+        let (cx, cy, _) = self.committed[leg].expect("picked above");
+        let (x, y) = t.from_odom(cx, cy);
+        (Vector3::new(x - travel.x, y - travel.y, p.z), (x, y))
     }
 
     fn foothold(
@@ -985,33 +1062,42 @@ mod tests {
         assert_eq!(swing_bump(1.0).0, 0.0);
     }
 
-    /// Steps the gait `seconds` at `command` over `map` (the robot held at the odometry origin,
-    /// level: the map moves under it only through the plan), and returns each touchdown's foot.
+    /// Steps the gait `seconds` at `command` over `map` and returns each touchdown's foot in the
+    /// odometry frame. The legs go where they are sent and the body where it is set: the measured
+    /// joints are the last targets, the attitude and height the set points, and the body moves
+    /// over the map at the executed velocity (level, heading +x).
     fn run_on(
         gait: &mut TrotGait,
         map: &TerrainMemory,
         command: Vector3<f64>,
         seconds: f64,
     ) -> Vec<(usize, Vector3<f64>)> {
-        // The legs go where they are sent and the body where it is set: the measured joints are
-        // the last targets, the attitude and height the set points (the map is seen from the
-        // odometry origin: the plan moves over it, the body does not).
         let mut q = RobotModel::tutu().nominal_pose();
-        let mut estimate = level_estimate(command);
+        let mut estimate = level_estimate(Vector3::zeros());
         let mut landed = Vec::new();
-        for _ in 0..(seconds / 0.02) as usize {
+        let dt = 0.02;
+        for _ in 0..(seconds / dt) as usize {
             estimate.orientation = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -gait.body_pitch());
             estimate.position.z = if gait.ground_seen.iter().any(|&s| s) { gait.reference + gait.height } else { 0.33 };
-            let view = TerrainView::new(map, &Vector3::new(0.0, 0.0, estimate.position.z), &UnitQuaternion::identity());
+            estimate.linear_velocity_body = Vector3::new(gait.smoothed.x, gait.smoothed.y, 0.0);
+            estimate.linear_velocity_world = estimate.linear_velocity_body;
+            let at = estimate.position;
+            let view = TerrainView::new(map, &at, &UnitQuaternion::identity());
             let swinging = gait.in_swing;
+            let touchdown: Vec<usize> = (0..4).filter(|&l| swinging[l] && gait.committed[l].is_some()).collect();
+            let before = gait.committed;
             q = gait
-                .step(&GaitInput { q: &q, estimate: &estimate, command, settle: false, dt: 0.02, terrain: Some(&view) })
+                .step(&GaitInput { q: &q, estimate: &estimate, command, settle: false, dt, terrain: Some(&view) })
                 .q;
-            for (leg, was) in swinging.iter().enumerate() {
-                if *was && !gait.in_swing[leg] {
-                    landed.push((leg, gait.feet[leg]));
+            for leg in touchdown {
+                if !gait.in_swing[leg] {
+                    // Where it came down: the foothold it was going to (the stance has moved the
+                    // plan's foot on since, with the body).
+                    let (x, y, h) = gait.committed[leg].or(before[leg]).expect("a swing that picked its foothold");
+                    landed.push((leg, Vector3::new(x, y, h)));
                 }
             }
+            estimate.position += Vector3::new(gait.smoothed.x, gait.smoothed.y, 0.0) * dt;
         }
         landed
     }

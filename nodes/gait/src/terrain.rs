@@ -94,6 +94,18 @@ impl<'a> TerrainView<'a> {
         TerrainView { map, heading }
     }
 
+    /// A point of the heading frame (x, y) in the odometry frame.
+    pub fn to_odom(&self, x: f64, y: f64) -> (f64, f64) {
+        let p = self.heading * Point3::new(x, y, 0.0);
+        (p.x, p.y)
+    }
+
+    /// A point of the odometry frame (x, y) in the heading frame.
+    pub fn from_odom(&self, x: f64, y: f64) -> (f64, f64) {
+        let p = self.heading.inverse_transform_point(&Point3::new(x, y, self.heading.translation.z));
+        (p.x, p.y)
+    }
+
     /// The base's height in the odometry frame.
     pub fn base_height(&self) -> f64 {
         self.heading.translation.z

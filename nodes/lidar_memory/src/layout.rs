@@ -2,8 +2,9 @@
 //! where a cell is, and the cell under a point. One source for the node, locomotion and grading.
 
 use abot_msgs::abot_msgs::msg::HeightMap;
-use abot_msgs::geometry_msgs::msg::Pose;
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use abot_msgs::geometry_msgs::msg::{self as geometry, Pose};
+use abot_msgs::time::to_ros_time;
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 pub fn isometry(p: &Pose) -> Isometry3<f64> {
     let o = &p.orientation;
@@ -11,6 +12,36 @@ pub fn isometry(p: &Pose) -> Isometry3<f64> {
         Translation3::new(p.position.x, p.position.y, p.position.z),
         UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)),
     )
+}
+
+/// The memory's height map as the message (`/lidar/height_map`): stamped with the newest scan's
+/// capture time, in the odometry frame `frame`, its pose the map's centre and heading.
+pub fn message(map: &crate::HeightMap, stamp_ns: i64, frame: &str, ego_motion: bool) -> HeightMap {
+    let mut msg = HeightMap {
+        resolution: map.resolution,
+        size_x: map.nx as u32,
+        size_y: map.ny as u32,
+        elevation: map.elevation.clone(),
+        confidence: map.confidence.clone(),
+        age: map.age.clone(),
+        frames: map.frames as u32,
+        ego_motion,
+        ..Default::default()
+    };
+    msg.header.stamp = to_ros_time(stamp_ns);
+    msg.header.frame_id = frame.to_string();
+    let half = Vector3::new(
+        map.x0 as f64 + map.nx as f64 * map.resolution as f64 / 2.0,
+        map.y0 as f64 + map.ny as f64 * map.resolution as f64 / 2.0,
+        0.0,
+    );
+    let centre = map.heading * Point3::from(half);
+    let q = map.heading.rotation;
+    msg.pose = Pose {
+        position: geometry::Point { x: centre.x, y: centre.y, z: centre.z },
+        orientation: geometry::Quaternion { x: q.i, y: q.j, z: q.k, w: q.w },
+    };
+    msg
 }
 
 /// The centre of cell (i, j) in the map's own frame (the message's layout).

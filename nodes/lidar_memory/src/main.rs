@@ -9,7 +9,6 @@ use std::path::Path;
 use std::time::Instant;
 
 use abot_msgs::abot_msgs::msg::{HeightMap, LidarLatent, LidarMemoryStatus};
-use abot_msgs::geometry_msgs::msg::{Point, Pose, Quaternion};
 use abot_msgs::nav_msgs::msg::Odometry;
 use abot_msgs::sensor_msgs::msg::{PointCloud2, PointField};
 use abot_msgs::time::{from_ros_time, to_ros_time};
@@ -21,7 +20,6 @@ use abot_runtime::{run_node, DdsNode, Nanos, Parameters, Publisher, Subscription
 use anyhow::{bail, Context, Result};
 use lidar_memory::{LidarMemory, MemoryConfig};
 use log::{error, info, warn};
-use nalgebra::Vector3;
 
 /// How long the scan service may be missing before it is reported as an error.
 const MISSING_GRACE_S: f64 = 2.0;
@@ -255,7 +253,12 @@ impl Outputs {
         self.status.scans += 1;
         self.status.points_last = stats.points as u32;
         self.status.voxels_last = stats.voxels as u32;
-        self.height_map.publish(height_map_msg(&map, stamp_ns, &self.odom_frame, self.core.config()));
+        self.height_map.publish(lidar_memory::layout::message(
+            &map,
+            stamp_ns,
+            &self.odom_frame,
+            self.core.config().ego_motion,
+        ));
         if let Some(encoder) = &mut self.encoder {
             let start = Instant::now();
             let out = encoder.model.run(&[("memory", &encoder.occupancy), ("scan_age", &encoder.ages)]);
@@ -305,35 +308,6 @@ impl Memory {
             info!("LiDAR scans from {} now", self.out.status.scan_source);
         }
     }
-}
-
-fn height_map_msg(map: &lidar_memory::HeightMap, stamp_ns: i64, frame: &str, cfg: &MemoryConfig) -> HeightMap {
-    let mut msg = HeightMap {
-        resolution: map.resolution,
-        size_x: map.nx as u32,
-        size_y: map.ny as u32,
-        elevation: map.elevation.clone(),
-        confidence: map.confidence.clone(),
-        age: map.age.clone(),
-        frames: map.frames as u32,
-        ego_motion: cfg.ego_motion,
-        ..Default::default()
-    };
-    msg.header.stamp = to_ros_time(stamp_ns);
-    msg.header.frame_id = frame.to_string();
-    // The map's centre, in the odometry frame.
-    let half = Vector3::new(
-        map.x0 as f64 + map.nx as f64 * map.resolution as f64 / 2.0,
-        map.y0 as f64 + map.ny as f64 * map.resolution as f64 / 2.0,
-        0.0,
-    );
-    let centre = map.heading * nalgebra::Point3::from(half);
-    let q = map.heading.rotation;
-    msg.pose = Pose {
-        position: Point { x: centre.x, y: centre.y, z: centre.z },
-        orientation: Quaternion { x: q.i, y: q.j, z: q.k, w: q.w },
-    };
-    msg
 }
 
 /// A `PointCloud2` of x, y, z float32 (little-endian) of at most `max` of the points (every k-th).

@@ -196,6 +196,11 @@ impl LocomotionCore {
         Ok(())
     }
 
+    /// The newest base estimate (what `/odom` carries), None before the first robot state.
+    pub fn estimate(&self) -> Option<&BaseEstimate> {
+        self.estimate.as_ref()
+    }
+
     /// Age of the newest height map at `now`, s; None without one.
     pub fn height_map_age(&self, now: Nanos) -> Option<f64> {
         self.height_map.as_ref().map(|m| (now - from_ros_time(&m.header.stamp)) as f64 / 1e9)

@@ -63,6 +63,7 @@ fn gait_config(p: &mut Parameters) -> Result<GaitConfig> {
         period_s: p.get_in_range("gait_period_s", d.period_s, 0.2, 1.0)?,
         duty: p.get_in_range("gait_duty", d.duty, 0.5, 0.75)?,
         swing_height: p.get_in_range("swing_height", d.swing_height, 0.02, 0.15)?,
+        step_up_clearance: p.get_in_range("step_up_clearance", d.step_up_clearance, 0.0, 0.15)?,
         stance_kp: p.get_in_range("stance_kp", d.stance_kp, 1.0, 100.0)?,
         stance_kd: p.get_in_range("stance_kd", d.stance_kd, 0.0, 10.0)?,
         swing_kp: p.get_in_range("swing_kp", d.swing_kp, 1.0, 100.0)?,
@@ -84,6 +85,9 @@ fn gait_config(p: &mut Parameters) -> Result<GaitConfig> {
         rough_above_m: p.get_in_range("rough_above_m", d.rough_above_m, 0.0, 1.0)?,
         terrain_speed: p.get_in_range("terrain_speed", d.terrain_speed, 0.05, 2.0)?,
         blind_speed: p.get_in_range("blind_speed", d.blind_speed, 0.05, 2.0)?,
+        max_pitch: p.get_in_range("terrain_max_pitch", d.max_pitch, 0.0, 0.8)?,
+        height_rate: p.get_in_range("terrain_height_rate", d.height_rate, 0.01, 2.0)?,
+        pitch_rate: p.get_in_range("terrain_pitch_rate", d.pitch_rate, 0.01, 5.0)?,
         ..d
     })
 }

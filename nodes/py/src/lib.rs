@@ -9,12 +9,13 @@
 
 use std::path::Path;
 
-use abot_msgs::abot_msgs::msg::{BehaviorState, JointTargets, LowState, MotionReference};
+use abot_msgs::abot_msgs::msg::{BehaviorState, HeightMap, JointTargets, LowState, MotionReference};
 use abot_msgs::geometry_msgs::msg::{Twist, Vector3};
 use abot_msgs::time::Nanos;
 use abot_msgs::{decode, encode, RosMessage};
 use abot_robot::tf::Frames;
 use abot_runtime::Parameters;
+use lidar_memory::{LidarMemory, MemoryConfig};
 use motion_tracker::tracker::TrackerCore;
 use motor_bridge::BridgeCore;
 use perceptive_locomotion::LocomotionCore;
@@ -148,10 +149,25 @@ impl Runner {
         Ok(())
     }
 
+    /// A height map (`/lidar/height_map` payload, in the odometry frame); a refused one raises
+    /// with the reason.
+    fn height_map(&mut self, map: &[u8]) -> PyResult<()> {
+        self.core.on_height_map(decoded::<HeightMap>(map)?).map_err(error)
+    }
+
     /// One runner tick at `now_ns`: the `JointTargets` payload, or None (no fresh state, or the
     /// backend failed: see `last_error`).
     fn step<'py>(&mut self, py: Python<'py>, now_ns: Nanos) -> PyResult<Option<Bound<'py, PyBytes>>> {
         self.core.step(now_ns).map(|out| encoded(py, &out.targets)).transpose()
+    }
+
+    /// The base's estimated pose in the odometry frame, as `/odom` gives it: (x, y, z, qw, qx, qy,
+    /// qz), or None before the first robot state.
+    fn odometry_pose(&self) -> Option<(f64, f64, f64, f64, f64, f64, f64)> {
+        self.core.estimate().map(|e| {
+            let (p, q) = (&e.position, e.orientation.quaternion());
+            (p.x, p.y, p.z, q.w, q.i, q.j, q.k)
+        })
     }
 
     /// What a learned backend's last step fed its network (None for the `gait` backend).
@@ -169,6 +185,60 @@ impl Runner {
     #[getter]
     fn rate_hz(&self) -> f64 {
         self.rate_hz
+    }
+}
+
+/// The LiDAR memory's core (`lidar_memory`): the base's odometry and the LiDAR's scans in, height
+/// maps out (`/lidar/height_map`), configured by the node's parameters.
+#[pyclass(unsendable)]
+struct Memory {
+    core: LidarMemory,
+    odom_frame: String,
+}
+
+#[pymethods]
+impl Memory {
+    #[new]
+    #[pyo3(signature = (launch, node = "lidar_memory", overrides = None))]
+    fn new(launch: &str, node: &str, overrides: Option<&str>) -> PyResult<Self> {
+        let mut p = parameters(launch, node, overrides)?;
+        let model = p.robot().map_err(error)?;
+        let memory: MemoryConfig = p.get("memory", MemoryConfig::default()).map_err(error)?;
+        let lidar = model.profile().lidar.clone().ok_or_else(|| error("the robot profile has no `lidar` section"))?;
+        let mount = model.link_pose(&model.nominal_pose(), &lidar.link).map_err(error)?;
+        let core = LidarMemory::new(memory, mount, &lidar.link, lidar.points_per_scan()).map_err(error)?;
+        Ok(Memory { core, odom_frame: p.frames().odom.clone() })
+    }
+
+    /// The base's pose in the odometry frame at `t_s` (what `/odom` carries): x, y, z, qw, qx, qy,
+    /// qz.
+    fn odometry(&mut self, t_s: f64, pose: (f64, f64, f64, f64, f64, f64, f64)) -> bool {
+        let (x, y, z, w, i, j, k) = pose;
+        let rotation = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, i, j, k));
+        self.core.on_odometry(t_s, nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(x, y, z), rotation))
+    }
+
+    /// A scan captured at `stamp_ns` in the LiDAR's frame `frame`, its points as little-endian
+    /// float32 x, y, z: the height map's payload; a refused scan raises with the reason.
+    fn scan<'py>(
+        &mut self,
+        py: Python<'py>,
+        stamp_ns: Nanos,
+        frame: &str,
+        points: &[u8],
+    ) -> PyResult<Bound<'py, PyBytes>> {
+        if !points.len().is_multiple_of(12) {
+            return Err(error(format!("{} bytes are not whole x, y, z float32 points", points.len())));
+        }
+        let xyz: Vec<[f32; 3]> = points
+            .chunks_exact(12)
+            .map(|c| std::array::from_fn(|k| f32::from_le_bytes(c[4 * k..4 * k + 4].try_into().expect("4 bytes"))))
+            .collect();
+        let t = stamp_ns as f64 * 1e-9;
+        self.core.on_scan(t, frame, &xyz).map_err(error)?;
+        let map = self.core.height_map(t).ok_or_else(|| error("no height map after a scan"))?;
+        let ego_motion = self.core.config().ego_motion;
+        encoded(py, &lidar_memory::layout::message(&map, stamp_ns, &self.odom_frame, ego_motion))
     }
 }
 
@@ -244,5 +314,6 @@ fn abot_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Bridge>()?;
     m.add_class::<Runner>()?;
     m.add_class::<Tracker>()?;
+    m.add_class::<Memory>()?;
     Ok(())
 }
