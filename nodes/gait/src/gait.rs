@@ -707,8 +707,8 @@ impl TrotGait {
     /// and the same spot in the plan frame now. With a height map the foothold is picked where the
     /// foot will land on the ground (the body moves on under the swing: the Raibert spot ahead by
     /// the rest of the swing's travel), moved off edges, and kept in the odometry frame: a later
-    /// pick replaces it only when safe and on the same ground. A pick that changed sides of an edge mid-swing,
-    /// from the tread below a riser to the one above, swung the foot into the riser.
+    /// pick replaces it only when safe and on the same ground. A pick that changed sides of an
+    /// edge mid-swing, from the tread below a riser to the one above, swung the foot into it.
     fn swing_target(
         &mut self,
         leg: usize,
