@@ -686,8 +686,6 @@ impl TrotGait {
         self.joint_command(input, &foot_velocity)
     }
 
-    /// Where a swinging foot lands: its nominal spot, moved ahead by half a stance of travel
-    /// (linear and turning), plus the Raibert correction for the velocity error.
     /// A foot lands: it stands on the ground of its foothold from now (what it was, where the
     /// map does not see it).
     fn land(&mut self, leg: usize, terrain: Option<&TerrainView>) {
@@ -739,6 +737,8 @@ impl TrotGait {
         (Vector3::new(x - travel.x, y - travel.y, p.z), (x, y))
     }
 
+    /// Where a foot set down by a settle lands: the Raibert spot, moved off an edge (landing now,
+    /// so with no travel to add and nothing to keep: `swing_target` is the walking swing's).
     fn foothold(
         &mut self,
         leg: usize,
@@ -758,6 +758,8 @@ impl TrotGait {
         }
     }
 
+    /// The Raibert spot: the foot's nominal spot, moved ahead by half a stance of travel (linear
+    /// and turning), plus the correction for the velocity error.
     fn raibert(&self, leg: usize, velocity: &Vector3<f64>, measured: &Vector3<f64>) -> Vector3<f64> {
         let c = &self.config;
         let p0 = self.nominal[leg];
