@@ -2,9 +2,11 @@
 //! rejects malformed samples with an error and keeps receiving good ones.
 
 use std::io::{BufRead, BufReader};
+use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
+use abot_integration::peer::{self, PeerLink};
 use abot_integration::{loopback_context, python_script, DomainLease};
 use abot_msgs::abot_msgs::msg::LowState;
 use abot_msgs::{RosMessage, Sample};
@@ -271,4 +273,28 @@ fn join_cost_against_writer_age() {
     for history in [1_000, 100_000, 400_000, 720_000] {
         println!("after {history:>7} samples: {:?}", reader_joins_after(history, Duration::from_millis(6500)));
     }
+}
+
+/// A participant stopped (SIGSTOP) for as long as the node shell lets a node live through
+/// (`abot_runtime::dds::LONGEST_PAUSE`) hears and is heard again at once when continued.
+#[test]
+fn a_participant_stopped_for_the_longest_pause_it_survives_is_heard_again_at_once() {
+    let lease = DomainLease::acquire().unwrap();
+    let link =
+        PeerLink::start(Path::new(env!("CARGO_BIN_EXE_dds_peer")), lease.domain, None, loopback_context(lease.domain));
+    peer::stopped_and_continued(link, abot_runtime::dds::LONGEST_PAUSE, 3, Duration::from_millis(500));
+}
+
+/// Why the node shell ends a node after a pause longer than `LONGEST_PAUSE`: RustDDS 0.15 does not
+/// match a participant again once it has dropped it as lost (its lease ran out while it was stopped):
+/// the rediscovered participant's endpoints are restored from its "attic" with no notice to the event
+/// loop. A reproduction for upstream, not a contract of ours (README, DDS notes).
+#[test]
+#[ignore = "RustDDS 0.15 never matches a participant again once its lease has run out (README, DDS notes)"]
+fn a_participant_stopped_longer_than_its_lease_is_matched_again_once_continued() {
+    let lease = DomainLease::acquire().unwrap();
+    let link =
+        PeerLink::start(Path::new(env!("CARGO_BIN_EXE_dds_peer")), lease.domain, None, loopback_context(lease.domain));
+    let pause = abot_runtime::dds::PARTICIPANT_LEASE + Duration::from_secs(1);
+    peer::stopped_and_continued(link, pause, 3, Duration::from_secs(5));
 }

@@ -8,6 +8,7 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 use abot_integration::graph::{abot_binary, stand_up, walk_on, GraphRun, Observer, Truth};
+use abot_integration::peer::{self, PeerLink};
 use abot_integration::{loopback_context, secure_context, DomainLease};
 use abot_metrics::mean;
 use abot_msgs::abot_msgs::msg::{BehaviorCommand, BehaviorState, JointTargets, LowState};
@@ -263,4 +264,16 @@ fn the_relayed_robot_state_arrives_encrypted_at_200_hz() {
     keep(sub.drain());
     println!("{size}-byte states: {} of {sent} arrived encrypted", got.len());
     assert_eq!(got, (1..=sent).collect(), "encrypted states lost");
+}
+
+/// An authenticated participant stopped (SIGSTOP) for as long as the node shell lets a node live
+/// through (`abot_runtime::dds::LONGEST_PAUSE`) keeps its session: its encrypted samples reach us and
+/// ours reach it at once when it is continued.
+#[test]
+fn an_authenticated_participant_stopped_for_the_longest_pause_it_survives_is_heard_again_at_once() {
+    let keys = keystore("graph");
+    let lease = DomainLease::acquire().unwrap();
+    let ours = secure_context(lease.domain, &keys, "/behavior_arbiter");
+    let link = PeerLink::start(Path::new(env!("CARGO_BIN_EXE_dds_peer")), lease.domain, Some(&keys), ours);
+    peer::stopped_and_continued(link, abot_runtime::dds::LONGEST_PAUSE, 3, Duration::from_millis(500));
 }

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 pub mod graph;
+pub mod peer;
 
 pub use abot_runtime::dds::DomainLease;
 

@@ -294,6 +294,9 @@ impl QosWatch {
                         if let Some(line) = QosWatch::global().on_event(&event) {
                             log::warn!("{line}");
                         }
+                        if let Some(line) = participant_lost(&event) {
+                            log::info!("{line}");
+                        }
                     }
                 }
                 std::thread::sleep(Duration::from_millis(10));
@@ -301,6 +304,21 @@ impl QosWatch {
         })?;
         Ok(())
     }
+}
+
+/// The line that names a peer this participant dropped, and why: a peer's lease running out is
+/// how a killed node leaves the graph, and also how one goes that was alive but unheard (a stopped
+/// process, a loaded machine), which RustDDS does not match again (README, DDS notes).
+pub fn participant_lost(event: &DomainParticipantStatusEvent) -> Option<String> {
+    let DomainParticipantStatusEvent::ParticipantLost { id, reason } = event else { return None };
+    Some(match reason {
+        rustdds::LostReason::Disposed => format!("DDS participant {id:?} left the graph"),
+        rustdds::LostReason::Timeout { lease, elapsed } => format!(
+            "DDS participant {id:?} dropped: not heard from for {:.2} s, beyond its {:.2} s lease",
+            elapsed.to_std().as_secs_f64(),
+            lease.to_std().as_secs_f64()
+        ),
+    })
 }
 
 /// The status entry of one subscription.
@@ -421,5 +439,23 @@ mod tests {
         let Some(LogLine::Summary(text)) = log.flush(t0 + SUMMARY_EVERY) else { panic!("no summary") };
         assert!(text.contains("1 more samples rejected (2 in all)"), "{text}");
         assert_eq!(log.flush(t0 + SUMMARY_EVERY * 3), None, "nothing new, nothing said");
+    }
+
+    #[test]
+    fn a_dropped_peer_is_named_with_how_long_it_was_silent() {
+        let id = GUID::new_participant_guid().prefix;
+        let lost = |reason| DomainParticipantStatusEvent::ParticipantLost { id, reason };
+        let timeout = rustdds::LostReason::Timeout {
+            lease: rustdds::Duration::from_millis(2500),
+            elapsed: rustdds::Duration::from_millis(3100),
+        };
+        let line = participant_lost(&lost(timeout)).unwrap();
+        assert!(line.contains("3.10 s, beyond its 2.50 s lease"), "{line}");
+        assert!(participant_lost(&lost(rustdds::LostReason::Disposed)).unwrap().contains("left the graph"));
+        let matched = DomainParticipantStatusEvent::ReaderLost {
+            guid: GUID::new_participant_guid(),
+            reason: rustdds::LostReason::Disposed,
+        };
+        assert_eq!(participant_lost(&matched), None);
     }
 }
