@@ -409,3 +409,43 @@ def test_dds_lockstep(tmp_path, ros_domain):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_in_real_time_a_command_answering_each_state_at_once_is_applied_within_a_tick(tmp_path, ros_domain):
+    """The control loop's latency as the robot feels it: a client answers every LowState as soon
+    as it arrives; the sim applies each answer at most a tick later (its stop line reports the
+    ages). Its executor turn had left commands queued: 2 to 5 ticks (10 to 25 ms) before."""
+    ticks = 600
+    params = {
+        "name": "mujoco_sim",
+        "namespace": "",
+        "use_sim_time": False,
+        "dds": {"networks": "loopback"},
+        "params": {"mode": "realtime", "max_ticks": ticks},
+    }
+    f = tmp_path / "sim.yaml"
+    f.write_text(yaml.safe_dump(params))
+    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain)}
+    client = LockstepClient(ros_domain)
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "nodes" / "mujoco_sim" / "run.py"), "--params", str(f)],
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        state = client.next_state(20.0)
+        assert state is not None, "no LowState from the sim"
+        while state is not None and state.seq < ticks - 1:
+            client.cmds.write(servo_cmd(state.seq, [m.q for m in state.motor_state], 20.0, 0.5))
+            state = client.next_state(1.0)
+        assert proc.wait(timeout=10) == 0
+        log = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    line = next(x for x in log.splitlines() if "after the state they answer" in x)
+    print(f"\n{line}")
+    median = int(line.split("commands applied ")[1].split(" ticks")[0])
+    assert median <= 1, line

@@ -85,6 +85,35 @@ class ScanPublisher:
         self.sent += 1
 
 
+class CommandAge:
+    """How many ticks after the state it answers each command is applied, in real time: the
+    control loop's latency as the robot feels it (the sim's take of commands included)."""
+
+    def __init__(self) -> None:
+        self.counts: dict[int, int] = {}
+
+    def add(self, ticks: int) -> None:
+        self.counts[ticks] = self.counts.get(ticks, 0) + 1
+
+    def quantile(self, q: float) -> int | None:
+        total = sum(self.counts.values())
+        seen = 0
+        for age in sorted(self.counts):
+            seen += self.counts[age]
+            if seen >= q * total:
+                return age
+        return None
+
+    def summary(self) -> str:
+        if not self.counts:
+            return "no command applied"
+        n = sum(self.counts.values())
+        return (
+            f"commands applied {self.quantile(0.5)} ticks after the state they answer (median; "
+            f"p99 {self.quantile(0.99)}, max {max(self.counts)}, {n} commands)"
+        )
+
+
 class SimNode:
     def __init__(self, params: NodeParams, sim: Sim) -> None:
         self.p = params
@@ -92,6 +121,7 @@ class SimNode:
         self.stop = False
         self.lockstep_timeouts = 0
         self.overruns = 0
+        self.command_age = CommandAge()
         self.malformed_cmds = 0
         self.refused_cmds = 0  # as a Go2: bad CRC, head, level or motor mode
         self.go2 = params.backend == "go2"
@@ -228,6 +258,10 @@ class SimNode:
             return stamp.sec * 1000 + stamp.nanosec // 1_000_000
         return state.seq
 
+    def _answered_tick(self, cmd) -> int:
+        """The tick of the state ``cmd`` answers (a Go2 command carries it in ms)."""
+        return cmd.seq // round(TICK_S * 1000) if self.go2 else cmd.seq
+
     def _wait_cmd(self, seq: int, timeout_s: float):
         """The LowCmd answering LowState `seq`, or None after timeout_s. Others are stale: dropped."""
         deadline = time.monotonic() + timeout_s
@@ -292,8 +326,10 @@ class SimNode:
                 # More than a tick behind: count it and re-anchor rather than burst to catch up.
                 self.overruns += 1
                 next_t = time.monotonic()
-            self.ros.spin(0.0)
+            self.ros.drain()
             cmds = self._take_cmds()
+            if cmds:
+                self.command_age.add(self.sim.tick - self._answered_tick(cmds[-1]))
             self.publish(self._step(cmds[-1] if cmds else None))
 
     def _grading(self, final: bool) -> None:
@@ -335,3 +371,5 @@ class SimNode:
             self.refused_cmds,
             self.malformed_cmds,
         )
+        if self.p.mode != "lockstep":
+            log.info("real time: %s", self.command_age.summary())

@@ -101,6 +101,10 @@ class Reader:
         return self.sub.get_publisher_count()
 
 
+# Turns of the executor in a row that deliver no sample before `RosNode.drain` takes the queue as
+# empty (one was not enough: another callback can take a turn while samples wait).
+QUIET_TURNS = 4
+
 REFUSED = "the sim's parameters are read once at start, from its launch config"
 
 
@@ -174,6 +178,20 @@ class RosNode:
             before = self._received()
             self.executor.spin_once(timeout_sec=0.0)
             if self._received() == before:
+                return
+
+    def drain(self) -> None:
+        """Delivers every sample already waiting, without waiting for more: spins until a few
+        turns in a row deliver none. ``spin(0.0)`` stops at the first turn that runs some other
+        callback, and in real time that left LowCmds queued: a backlog the loop never caught up
+        with, which applied each command 2 to 5 ticks after the state it answered (10 to 25 ms;
+        0 to 1 with this)."""
+        quiet = 0
+        for _ in range(256):  # bounded: a flood cannot hold the sim's tick
+            before = self._received()
+            self.executor.spin_once(timeout_sec=0.0)
+            quiet = quiet + 1 if self._received() == before else 0
+            if quiet >= QUIET_TURNS:
                 return
 
     def close(self) -> None:
