@@ -414,7 +414,8 @@ def test_dds_lockstep(tmp_path, ros_domain):
 def test_in_real_time_a_command_answering_each_state_at_once_is_applied_within_a_tick(tmp_path, ros_domain):
     """The control loop's latency as the robot feels it: a client answers every LowState as soon
     as it arrives; the sim applies each answer at most a tick later (its stop line reports the
-    ages). Its executor turn had left commands queued: 2 to 5 ticks (10 to 25 ms) before."""
+    ages). A floor, not a reproduction: the backlog that applied commands 2 to 5 ticks late in the
+    demo graph (one executor turn per tick, README, Soak) did not form with a lone client."""
     ticks = 600
     params = {
         "name": "mujoco_sim",
