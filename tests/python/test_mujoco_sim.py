@@ -355,25 +355,32 @@ def stamp_ns(state) -> int:
     return state.header.stamp.sec * 1_000_000_000 + state.header.stamp.nanosec
 
 
-def test_dds_lockstep(tmp_path, ros_domain):
-    answered, timeout_s, max_ticks = 200, 0.3, 204
+def start_sim_node(tmp_path, ros_domain: int, sim_params: dict, use_sim_time: bool) -> subprocess.Popen:
+    """The sim node as the launcher runs it, on loopback and ``ros_domain``, with these parameters
+    (its stderr piped, as text)."""
     params = {
         "name": "mujoco_sim",
         "namespace": "",
-        "use_sim_time": True,
+        "use_sim_time": use_sim_time,
         "dds": {"networks": "loopback"},
-        "params": {"mode": "lockstep", "lockstep_timeout_s": timeout_s, "max_ticks": max_ticks},
+        "params": sim_params,
     }
     f = tmp_path / "sim.yaml"
     f.write_text(yaml.safe_dump(params))
     env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain)}
-    client = LockstepClient(ros_domain)
-    proc = subprocess.Popen(
+    return subprocess.Popen(
         [sys.executable, str(ROOT / "nodes" / "mujoco_sim" / "run.py"), "--params", str(f)],
         env=env,
         stderr=subprocess.PIPE,
         text=True,
     )
+
+
+def test_dds_lockstep(tmp_path, ros_domain):
+    answered, timeout_s, max_ticks = 200, 0.3, 204
+    sim_params = {"mode": "lockstep", "lockstep_timeout_s": timeout_s, "max_ticks": max_ticks}
+    client = LockstepClient(ros_domain)
+    proc = start_sim_node(tmp_path, ros_domain, sim_params, use_sim_time=True)
     try:
         first = client.next_state(20.0)
         assert first is not None and first.seq == 0, "no LowState 0 from the sim"
@@ -417,23 +424,8 @@ def test_in_real_time_a_command_answering_each_state_at_once_is_applied_within_a
     ages). A floor, not a reproduction: the backlog that applied commands 2 to 5 ticks late in the
     demo graph (one executor turn per tick, README, Soak) did not form with a lone client."""
     ticks = 600
-    params = {
-        "name": "mujoco_sim",
-        "namespace": "",
-        "use_sim_time": False,
-        "dds": {"networks": "loopback"},
-        "params": {"mode": "realtime", "max_ticks": ticks},
-    }
-    f = tmp_path / "sim.yaml"
-    f.write_text(yaml.safe_dump(params))
-    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain)}
     client = LockstepClient(ros_domain)
-    proc = subprocess.Popen(
-        [sys.executable, str(ROOT / "nodes" / "mujoco_sim" / "run.py"), "--params", str(f)],
-        env=env,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = start_sim_node(tmp_path, ros_domain, {"mode": "realtime", "max_ticks": ticks}, use_sim_time=False)
     try:
         state = client.next_state(20.0)
         assert state is not None, "no LowState from the sim"

@@ -171,14 +171,10 @@ class RosNode:
         return sum(r.received for r in self.readers)
 
     def spin(self, timeout_s: float) -> None:
-        """Waits up to ``timeout_s`` for a sample, then delivers every one already waiting (each
-        ``spin_once`` runs one callback)."""
+        """Waits up to ``timeout_s`` for a sample, then delivers those already waiting (each
+        ``spin_once`` runs one callback) until a turn delivers none."""
         self.executor.spin_once(timeout_sec=timeout_s)
-        for _ in range(256):  # bounded: a flood cannot hold the sim's tick
-            before = self._received()
-            self.executor.spin_once(timeout_sec=0.0)
-            if self._received() == before:
-                return
+        self._deliver_waiting(quiet_turns=1)
 
     def drain(self) -> None:
         """Delivers every sample already waiting, without waiting for more: spins until a few
@@ -186,12 +182,17 @@ class RosNode:
         callback, and in real time that left LowCmds queued: a backlog the loop never caught up
         with, which applied each command 2 to 5 ticks after the state it answered (10 to 25 ms;
         0 to 1 with this)."""
+        self._deliver_waiting(quiet_turns=QUIET_TURNS)
+
+    def _deliver_waiting(self, quiet_turns: int) -> None:
+        """Turns the executor without waiting until ``quiet_turns`` turns in a row deliver no
+        sample."""
         quiet = 0
         for _ in range(256):  # bounded: a flood cannot hold the sim's tick
             before = self._received()
             self.executor.spin_once(timeout_sec=0.0)
             quiet = quiet + 1 if self._received() == before else 0
-            if quiet >= QUIET_TURNS:
+            if quiet >= quiet_turns:
                 return
 
     def close(self) -> None:
