@@ -280,9 +280,7 @@ fn join_cost_against_writer_age() {
 #[test]
 fn a_participant_stopped_for_the_longest_pause_it_survives_is_heard_again_at_once() {
     let lease = DomainLease::acquire().unwrap();
-    let link =
-        PeerLink::start(Path::new(env!("CARGO_BIN_EXE_dds_peer")), lease.domain, None, loopback_context(lease.domain));
-    peer::stopped_and_continued(link, abot_runtime::dds::LONGEST_PAUSE, 3, Duration::from_millis(500));
+    peer::stopped_and_continued(plain_link(&lease), abot_runtime::dds::LONGEST_PAUSE, 3, Duration::from_millis(500));
 }
 
 /// Why the node shell ends a node after a pause longer than `LONGEST_PAUSE`: RustDDS 0.15 does not
@@ -293,8 +291,11 @@ fn a_participant_stopped_for_the_longest_pause_it_survives_is_heard_again_at_onc
 #[ignore = "RustDDS 0.15 never matches a participant again once its lease has run out (README, DDS notes)"]
 fn a_participant_stopped_longer_than_its_lease_is_matched_again_once_continued() {
     let lease = DomainLease::acquire().unwrap();
-    let link =
-        PeerLink::start(Path::new(env!("CARGO_BIN_EXE_dds_peer")), lease.domain, None, loopback_context(lease.domain));
     let pause = abot_runtime::dds::PARTICIPANT_LEASE + Duration::from_secs(1);
-    peer::stopped_and_continued(link, pause, 3, Duration::from_secs(5));
+    peer::stopped_and_continued(plain_link(&lease), pause, 3, Duration::from_secs(5));
+}
+
+/// A link without DDS Security with a `dds_peer` on the leased domain.
+fn plain_link(lease: &DomainLease) -> PeerLink {
+    PeerLink::start(Path::new(env!("CARGO_BIN_EXE_dds_peer")), lease.domain, None, loopback_context(lease.domain))
 }

@@ -1,5 +1,6 @@
 //! A DDS link with a participant in another process (`tests/bin/dds_peer.rs`) that a test may stop
-//! and continue: whether the two still hear each other after a pause longer than a DDS lease.
+//! and continue: whether the two still hear each other after a pause, within a DDS lease or
+//! beyond it.
 
 use std::path::Path;
 use std::process::{Child, Command};

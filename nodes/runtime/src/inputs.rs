@@ -309,7 +309,7 @@ impl QosWatch {
 /// The line that names a peer this participant dropped, and why: a peer's lease running out is
 /// how a killed node leaves the graph, and also how one goes that was alive but unheard (a stopped
 /// process, a loaded machine), which RustDDS does not match again (README, DDS notes).
-pub fn participant_lost(event: &DomainParticipantStatusEvent) -> Option<String> {
+fn participant_lost(event: &DomainParticipantStatusEvent) -> Option<String> {
     let DomainParticipantStatusEvent::ParticipantLost { id, reason } = event else { return None };
     Some(match reason {
         rustdds::LostReason::Disposed => format!("DDS participant {id:?} left the graph"),
