@@ -93,6 +93,7 @@ class Episode:
     actions: list[np.ndarray] = field(default_factory=list)
     fell: bool = False
     seconds: float = 0.0
+    max_tilt_rad: float = 0.0
     # Per decision tick while a command was executed: commanded and true planar velocity (body).
     commanded: list[np.ndarray] = field(default_factory=list)
     measured: list[np.ndarray] = field(default_factory=list)
@@ -203,18 +204,26 @@ def rollout(
     randomization: Randomization = Randomization(),
     commands: list[tuple[float, np.ndarray]] | None = None,
     intervene: bool = True,
+    *,
+    sim_config: SimConfig | None = None,
+    teacher_overrides: dict | None = None,
+    bridge_overrides: dict | None = None,
 ) -> Episode:
     """One rollout from standing: for each stretch of
     `MIX_DECISIONS` decision ticks, the teacher's targets reach the
     bridge with probability `beta`, the student's (`policy`) otherwise (not tick by tick: the two
     PDs differ, and switching every tick shakes the robot). Commands from `commands`, else drawn
-    from `seed`."""
+    from `seed`. `sim_config` replaces the drawn model (its own model and scripted pushes: a fixed
+    scenario, as `table5` runs), `teacher_overrides` and `bridge_overrides` the teacher's gains and
+    the bridge's parameters for training (`teacher_gains`, `BRIDGE`)."""
     rng = np.random.default_rng(seed)
-    sim = Sim(SimConfig(model=randomized_model(randomization, rng)))
+    sim = Sim(sim_config or SimConfig(model=randomized_model(randomization, rng)))
     sim.place("nominal")
     mujoco.mj_forward(sim.model, sim.data)
-    bridge = abot_py.Bridge(LAUNCH, overrides=json.dumps(BRIDGE))
-    teacher = abot_py.Runner(LAUNCH, overrides=json.dumps(teacher_gains(contract)))
+    bridge_parameters = BRIDGE if bridge_overrides is None else bridge_overrides
+    bridge = abot_py.Bridge(LAUNCH, overrides=json.dumps(bridge_parameters))
+    gains = teacher_gains(contract) if teacher_overrides is None else teacher_overrides
+    teacher = abot_py.Runner(LAUNCH, overrides=json.dumps(gains))
     student = abot_py.Runner(LAUNCH, overrides=json.dumps({"backend": "onnx", "policy": str(policy)}))
     urdf_names = bridge.joint_names
     policy_index = np.array([urdf_names.index(n) for n in contract["joint_names"]])
@@ -282,6 +291,7 @@ def rollout(
             sim.data.xfrc_applied[base, :3] = 0.0
         state = sim.step_tick(weaken(lowcmd, strength))
         truth = sim.ground_truth()
+        ep.max_tilt_rad = max(ep.max_tilt_rad, truth.tilt_rad())
         if intervene and truth.tilt_rad() > INTERVENE_TILT_RAD:
             teacher_until = t + INTERVENE_S
         if truth.tilt_rad() > FALL_TILT_RAD or truth.pos[2] < FALL_HEIGHT_M:

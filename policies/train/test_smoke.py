@@ -71,3 +71,31 @@ def test_the_tracker_trains_end_to_end_on_tiny_data_and_its_export_runs_in_the_r
     targets = tracker.step(0)
     assert targets is not None, tracker.last_error
     assert np.isfinite(env.JointTargets.deserialize(targets).q).all()
+
+
+def test_table5s_shove_and_load_reach_the_rollout():
+    """`table5` runs the evaluation's situation in the training rollouts: with its 40 N shove the
+    teacher's robot tilts further than on the same walk without it, and the payload is on the
+    model."""
+    from . import table5
+
+    contract = student.load_contract(table5.SHIPPED_POLICY)
+    seconds = table5.WALK_S + table5.PUSH_AFTER_S + 1.0
+    tilts = []
+    for push_after in (table5.PUSH_AFTER_S, 100.0):
+        ep = env.rollout(
+            table5.SHIPPED_POLICY,
+            contract,
+            0,
+            seconds,
+            1.0,
+            env.Randomization.none(),
+            [(table5.WALK_S, np.array([0.3, 0.0, 0.0]))],
+            intervene=False,
+            sim_config=table5.scenario(4.0, 0.05, push_after),
+        )
+        assert not ep.fell
+        tilts.append(ep.max_tilt_rad)
+    assert tilts[0] > tilts[1] + np.radians(3.0), f"worst tilt {np.degrees(tilts)} deg, shoved and not"
+    loaded = env.Sim(table5.scenario(4.0, 0.0))
+    assert loaded.model.body_mass.sum() - env.Sim(env.SimConfig()).model.body_mass.sum() > 3.9
