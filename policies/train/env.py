@@ -69,7 +69,7 @@ class Randomization:
     # Per axis (x, y, z) of the base frame.
     com_offset_m: tuple[float, float, float] = (0.03, 0.05, 0.01)
     motor_strength: tuple[float, float] = (0.9, 1.1)
-    # Extra command latency in motor ticks (0 .. this).
+    # Extra command latency in motor ticks (latency_min_ticks .. this).
     latency_ticks: int = 1
     # Shoves on the base: one every push_every_s (uniform), of up to push_n for push_s.
     push_every_s: tuple[float, float] = (3.0, 6.0)
@@ -81,6 +81,8 @@ class Randomization:
     com_edge: float = 0.0
     # Shoves along ±y only, at full force (as Table 5's), instead of any direction and strength.
     push_lateral: bool = False
+    # The least extra latency drawn, in motor ticks (`table5` fixes it by setting both ends).
+    latency_min_ticks: int = 0
 
     @staticmethod
     def none() -> Randomization:
@@ -229,7 +231,7 @@ def rollout(
     policy_index = np.array([urdf_names.index(n) for n in contract["joint_names"]])
     activate_s, commands_s = 0.5, 1.5
     plan = commands if commands is not None else sample_commands(rng, seconds, commands_s)
-    latency = int(rng.integers(0, randomization.latency_ticks + 1))
+    latency = int(rng.integers(randomization.latency_min_ticks, randomization.latency_ticks + 1))
     strength = rng.uniform(*randomization.motor_strength, 12)
     next_push = rng.uniform(*randomization.push_every_s)
     push_end = -1.0
@@ -291,10 +293,11 @@ def rollout(
             sim.data.xfrc_applied[base, :3] = 0.0
         state = sim.step_tick(weaken(lowcmd, strength))
         truth = sim.ground_truth()
-        ep.max_tilt_rad = max(ep.max_tilt_rad, truth.tilt_rad())
-        if intervene and truth.tilt_rad() > INTERVENE_TILT_RAD:
+        tilt = truth.tilt_rad()
+        ep.max_tilt_rad = max(ep.max_tilt_rad, tilt)
+        if intervene and tilt > INTERVENE_TILT_RAD:
             teacher_until = t + INTERVENE_S
-        if truth.tilt_rad() > FALL_TILT_RAD or truth.pos[2] < FALL_HEIGHT_M:
+        if tilt > FALL_TILT_RAD or truth.pos[2] < FALL_HEIGHT_M:
             ep.fell = True
             break
     ep.seconds = sim.time_s

@@ -42,17 +42,15 @@ def tilt_guard_rad() -> float:
 
 
 def scenario(payload_kg: float, com_y: float, push_after_s: float = PUSH_AFTER_S) -> env.SimConfig:
-    """The sim node's model and scripted shove for one run of the grid, as the evaluation sets them
-    (`payload_kg`, `com_offset`, `pushes`)."""
-    from mujoco_sim.sim import Push  # on the path env set up
+    """The model and scripted shove of one run of the grid, built by the sim node's own
+    `model_steps` from the parameters the evaluation sets (`payload_kg`, `com_offset`, `pushes`)."""
+    from mujoco_sim.__main__ import model_steps  # on the path env set up
+    from mujoco_sim.params import NodeParams
+    from mujoco_sim.sim import Push
 
-    steps = []
-    if payload_kg > 0:
-        steps.append(env.payload_step(payload_kg))
-    if com_y:
-        steps.append(env.com_offset_step((0.0, com_y, 0.0)))
+    steps = model_steps(NodeParams(payload_kg=payload_kg, com_offset=[0.0, com_y, 0.0]))
     push = Push(WALK_S + push_after_s, (0.0, PUSH_N, 0.0), PUSH_S)
-    return env.SimConfig(model=env.ModelConfig(extra_steps=tuple(steps)), pushes=(push,))
+    return env.SimConfig(model=env.ModelConfig(extra_steps=steps), pushes=(push,))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,9 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     contract = student.load_contract(args.policy)
     bridge = student.BRIDGE if args.rate_factor is None else {"target_rate_factor": args.rate_factor}
-    # Nothing drawn but the delay (0..latency_ticks), pinned to its top by the seed.
-    randomization = dataclasses.replace(env.Randomization.none(), latency_ticks=args.latency)
-    seed = _pinned_seed(args.latency)
+    # Nothing drawn: the nominal robot, and the delay fixed at `--latency`.
+    randomization = dataclasses.replace(
+        env.Randomization.none(), latency_min_ticks=args.latency, latency_ticks=args.latency
+    )
     seconds = WALK_S + args.push_after + (GRADED_S - PUSH_AFTER_S)  # graded as long after the shove
     guard = tilt_guard_rad()
     who = "teacher" if args.teacher else f"student {args.policy}"
@@ -92,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
                 ep = env.rollout(
                     args.policy,
                     contract,
-                    seed,
+                    0,
                     seconds,
                     1.0 if args.teacher else 0.0,
                     randomization,
@@ -112,15 +111,6 @@ def main(argv: list[str] | None = None) -> int:
     n = len(SPEEDS) * len(PAYLOADS_KG) * len(COM_Y_M)
     print(f"falls {falls} of {n} ({time.monotonic() - started:.0f} s)")
     return 0
-
-
-def _pinned_seed(latency: int) -> int:
-    """A rollout seed whose first draw of 0..latency is `latency` (the rollout's first draw from
-    its seed is the delay when the model is given)."""
-    for seed in range(1000):
-        if int(np.random.default_rng(seed).integers(0, latency + 1)) == latency:
-            return seed
-    raise ValueError(f"no seed gives a latency of {latency}")
 
 
 if __name__ == "__main__":
