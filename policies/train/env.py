@@ -37,7 +37,7 @@ from mujoco_sim.terrain import com_offset_step, friction_step, payload_step  # n
 
 import abot_msgs_py as msgs  # noqa: E402
 
-from .student import BRIDGE  # noqa: E402  (the bridge the student runs behind)
+from .student import BRIDGE, TEACHER_STEPPING  # noqa: E402  (the bridge the student runs behind)
 
 LowCmd = msgs.get("abot_msgs/LowCmd")
 LowState = msgs.get("abot_msgs/LowState")
@@ -161,11 +161,12 @@ def label_action(
 
 def teacher_gains(contract: dict) -> dict:
     """The gait teacher's parameters for training: the student's PD on stance and swing legs alike
-    (student.KD), so every command it gives is one the student's targets can give."""
+    (student.KD), so every command it gives is one the student's targets can give, and its
+    foothold feedback (student.TEACHER_STEPPING)."""
     kp, kd = contract["kp"][0], contract["kd"][0]
     if len(set(contract["kp"])) != 1 or len(set(contract["kd"])) != 1:
         raise ValueError("the student's gains differ by joint; the gait's are per stance and swing")
-    return {"stance_kp": kp, "stance_kd": kd, "swing_kp": kp, "swing_kd": kd}
+    return {"stance_kp": kp, "stance_kd": kd, "swing_kp": kp, "swing_kd": kd, **TEACHER_STEPPING}
 
 
 def behavior_state(time_in_state: float) -> bytes:

@@ -66,6 +66,12 @@ KD = 2.0
 # shoved walks (2 and 3 of 16 in two runs at 1.2). Every graph that runs it sets this (README,
 # Learned policies).
 BRIDGE = {"target_rate_factor": 1.2}
+# The teacher's foothold feedback in training (GaitConfig's raibert_gain, 0.15 as deployed): a
+# side shove is caught by stepping under it, and the student learns the margin only if its teacher
+# has it. On Table 5's grid at four moments of the trot (CoM 0 and +5 cm), the teacher fell in 10
+# of 96 runs with 0-1 motor ticks of delay and 14 of 48 with 2 at 0.15; 1 and 1 at 0.2; 1 and 4
+# at 0.25; 13 of 96 at 0.3 (docs/ARCHITECTURE.md, policies/locomotion_student/README.md).
+TEACHER_STEPPING = {"raibert_gain": 0.2}
 
 
 def contract() -> dict:

@@ -5,6 +5,11 @@ locomotion student is graded in plays in the rollouts it is trained in.
     .venv/bin/python -m policies.train.table5 --latency 1         # one motor tick more delay
     .venv/bin/python -m policies.train.table5 --teacher           # the teacher, at the student's PD
     .venv/bin/python -m policies.train.table5 --teacher --own-gains --rate-factor 0.8   # the gait as deployed
+    .venv/bin/python -m policies.train.table5 --latency 0 1 2 --push-after 5.0 5.1 5.2 5.3  # 216 runs, ~3 min
+    .venv/bin/python -m policies.train.table5 --teacher --teacher-set raibert_gain=0.15  # as deployed
+
+The shove's moment in the trot (0.4 s a cycle) and a tick of delay decide at the grid's heavy
+corners, so a margin shows over several of each (`--push-after`, `--latency`), not in one grid.
 
 A development check, not the evaluation: that is `abot eval locomotion --backend onnx`, through the
 graph. The grid and the shove mirror `tables()` in nodes/abot/src/eval.rs (speeds 0.3 and 0.6 m/s,
@@ -18,6 +23,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import multiprocessing
+import os
 import sys
 import time
 from pathlib import Path
@@ -53,12 +60,74 @@ def scenario(payload_kg: float, com_y: float, push_after_s: float = PUSH_AFTER_S
     return env.SimConfig(model=env.ModelConfig(extra_steps=steps), pushes=(push,))
 
 
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One run of the grid: who drives, with what delay, and when the shove comes."""
+
+    policy: str
+    teacher: bool
+    teacher_overrides: dict | None
+    bridge: dict
+    latency: int
+    push_after_s: float
+    speed: float
+    payload_kg: float
+    com_y: float
+
+
+def play(run: Run) -> tuple[bool, float]:
+    """Whether `run` fell (as the graph grades it) and its worst tilt (rad)."""
+    contract = student.load_contract(Path(run.policy))
+    # Nothing drawn: the nominal robot, and the delay fixed at `latency`.
+    randomization = dataclasses.replace(
+        env.Randomization.none(), latency_min_ticks=run.latency, latency_ticks=run.latency
+    )
+    seconds = WALK_S + run.push_after_s + (GRADED_S - PUSH_AFTER_S)  # graded as long after the shove
+    ep = env.rollout(
+        Path(run.policy),
+        contract,
+        0,
+        seconds,
+        1.0 if run.teacher else 0.0,
+        randomization,
+        [(WALK_S, np.array([run.speed, 0.0, 0.0]))],
+        intervene=False,
+        sim_config=scenario(run.payload_kg, run.com_y, run.push_after_s),
+        teacher_overrides=run.teacher_overrides,
+        bridge_overrides=run.bridge,
+    )
+    return ep.fell or ep.max_tilt_rad > tilt_guard_rad(), ep.max_tilt_rad
+
+
+def teacher_parameters(contract: dict, own_gains: bool, settings: list[str]) -> dict | None:
+    """The teacher's overrides: training's (env.teacher_gains) or none (as deployed), then
+    `key=value` settings of the runner's parameters on top."""
+    if not settings:
+        return {} if own_gains else None
+    out = {} if own_gains else env.teacher_gains(contract)
+    for setting in settings:
+        key, _, value = setting.partition("=")
+        if not value:
+            raise SystemExit(f"--teacher-set {setting!r}: expected key=value")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", type=Path, default=SHIPPED_POLICY)
     ap.add_argument("--teacher", action="store_true", help="the teacher drives (β = 1), not the student")
     ap.add_argument("--own-gains", action="store_true", help="the teacher with its own PD (as deployed)")
-    ap.add_argument("--latency", type=int, default=0, help="motor ticks of extra command delay")
+    ap.add_argument(
+        "--teacher-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a runner parameter of the teacher's (e.g. raibert_gain=0.15), on top of the above",
+    )
+    ap.add_argument(
+        "--latency", type=int, nargs="+", default=[0], help="motor ticks of extra command delay (each)"
+    )
     ap.add_argument(
         "--rate-factor",
         type=float,
@@ -67,49 +136,44 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--push-after",
         type=float,
-        default=PUSH_AFTER_S,
-        help="seconds from the walk command to the shove (another phase of the trot)",
+        nargs="+",
+        default=[PUSH_AFTER_S],
+        help="seconds from the walk command to the shove (each: other moments of the trot)",
     )
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args(argv)
     contract = student.load_contract(args.policy)
     bridge = student.BRIDGE if args.rate_factor is None else {"target_rate_factor": args.rate_factor}
-    # Nothing drawn: the nominal robot, and the delay fixed at `--latency`.
-    randomization = dataclasses.replace(
-        env.Randomization.none(), latency_min_ticks=args.latency, latency_ticks=args.latency
-    )
-    seconds = WALK_S + args.push_after + (GRADED_S - PUSH_AFTER_S)  # graded as long after the shove
-    guard = tilt_guard_rad()
+    overrides = teacher_parameters(contract, args.own_gains, args.teacher_set)
     who = "teacher" if args.teacher else f"student {args.policy}"
     print(
         f"Table 5's grid in the training rollouts: {who}, latency {args.latency}, bridge {bridge}, "
-        f"shove {args.push_after:.2f} s into the walk"
+        f"shove {args.push_after} s into the walk"
+        + (f", teacher {overrides}" if args.teacher and overrides is not None else "")
     )
-    falls, started = 0, time.monotonic()
-    for v in SPEEDS:
-        for payload in PAYLOADS_KG:
-            for com in COM_Y_M:
-                ep = env.rollout(
-                    args.policy,
-                    contract,
-                    0,
-                    seconds,
-                    1.0 if args.teacher else 0.0,
-                    randomization,
-                    [(WALK_S, np.array([v, 0.0, 0.0]))],
-                    intervene=False,
-                    sim_config=scenario(payload, com, args.push_after),
-                    teacher_overrides={} if args.own_gains else None,
-                    bridge_overrides=bridge,
-                )
-                fell = ep.fell or ep.max_tilt_rad > guard
-                falls += fell
-                print(
-                    f"  v {v:.1f} m/s  payload {payload:.0f} kg  CoM {com * 100:+.0f} cm  "
-                    f"worst tilt {math.degrees(ep.max_tilt_rad):5.1f}°  {'FALL' if fell else 'ok'}",
-                    flush=True,
-                )
-    n = len(SPEEDS) * len(PAYLOADS_KG) * len(COM_Y_M)
-    print(f"falls {falls} of {n} ({time.monotonic() - started:.0f} s)")
+    runs = [
+        Run(str(args.policy), args.teacher, overrides, bridge, latency, push_after, v, payload, com)
+        for latency in args.latency
+        for push_after in args.push_after
+        for v in SPEEDS
+        for payload in PAYLOADS_KG
+        for com in COM_Y_M
+    ]
+    started, falls, tilts = time.monotonic(), 0, []
+    with multiprocessing.Pool(args.workers) as pool:
+        for run, (fell, tilt) in zip(runs, pool.imap(play, runs), strict=True):
+            falls += fell
+            tilts.append(math.degrees(tilt))
+            print(
+                f"  latency {run.latency}  shove {run.push_after_s:.2f} s  v {run.speed:.1f} m/s  "
+                f"payload {run.payload_kg:.0f} kg  CoM {run.com_y * 100:+.0f} cm  "
+                f"worst tilt {tilts[-1]:5.1f}°  {'FALL' if fell else 'ok'}",
+                flush=True,
+            )
+    print(
+        f"falls {falls} of {len(runs)}; worst tilt mean {np.mean(tilts):.1f}°, P90 "
+        f"{np.percentile(tilts, 90):.1f}° ({time.monotonic() - started:.0f} s)"
+    )
     return 0
 
 
