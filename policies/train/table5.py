@@ -3,10 +3,10 @@ locomotion student is graded in plays in the rollouts it is trained in.
 
     .venv/bin/python -m policies.train.table5                     # the shipped student
     .venv/bin/python -m policies.train.table5 --latency 1         # one motor tick more delay
-    .venv/bin/python -m policies.train.table5 --teacher           # the teacher, at the student's PD
+    .venv/bin/python -m policies.train.table5 --teacher           # the teacher as trained (env.teacher_gains)
     .venv/bin/python -m policies.train.table5 --teacher --own-gains --rate-factor 0.8   # the gait as deployed
     .venv/bin/python -m policies.train.table5 --latency 0 1 2 --push-after 5.0 5.1 5.2 5.3  # 216 runs, ~3 min
-    .venv/bin/python -m policies.train.table5 --teacher --teacher-set raibert_gain=0.15  # as deployed
+    .venv/bin/python -m policies.train.table5 --teacher --teacher-set raibert_gain=0.15  # deployed step
 
 The shove's moment in the trot (0.4 s a cycle) and a tick of delay decide at the grid's heavy
 corners, so a margin shows over several of each (`--push-after`, `--latency`), not in one grid.
