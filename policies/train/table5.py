@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import math
 import multiprocessing
 import os
@@ -43,6 +44,7 @@ PUSH_AFTER_S, GRADED_S = 5.0, 10.0  # eval.rs: walk at 4 s, push at 9 s, end at 
 SHIPPED_POLICY = env.REPO / "policies/locomotion_student/policy.onnx"
 
 
+@functools.cache
 def tilt_guard_rad() -> float:
     graph = yaml.safe_load((env.REPO / "launch_configs/behavior_graph.yaml").read_text())
     return math.radians(graph["states"]["locomotion"]["max_tilt_deg"])
@@ -65,6 +67,7 @@ class Run:
     """One run of the grid: who drives, with what delay, and when the shove comes."""
 
     policy: str
+    contract: dict
     teacher: bool
     teacher_overrides: dict | None
     bridge: dict
@@ -77,7 +80,6 @@ class Run:
 
 def play(run: Run) -> tuple[bool, float]:
     """Whether `run` fell (as the graph grades it) and its worst tilt (rad)."""
-    contract = student.load_contract(Path(run.policy))
     # Nothing drawn: the nominal robot, and the delay fixed at `latency`.
     randomization = dataclasses.replace(
         env.Randomization.none(), latency_min_ticks=run.latency, latency_ticks=run.latency
@@ -85,7 +87,7 @@ def play(run: Run) -> tuple[bool, float]:
     seconds = WALK_S + run.push_after_s + (GRADED_S - PUSH_AFTER_S)  # graded as long after the shove
     ep = env.rollout(
         Path(run.policy),
-        contract,
+        run.contract,
         0,
         seconds,
         1.0 if run.teacher else 0.0,
@@ -152,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         + (f", teacher {overrides}" if args.teacher and overrides is not None else "")
     )
     runs = [
-        Run(str(args.policy), args.teacher, overrides, bridge, latency, push_after, v, payload, com)
+        Run(str(args.policy), contract, args.teacher, overrides, bridge, latency, push_after, v, payload, com)
         for latency in args.latency
         for push_after in args.push_after
         for v in SPEEDS
