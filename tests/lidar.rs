@@ -242,13 +242,13 @@ fn the_memory_core_replayed_from_the_bag_makes_the_recorded_height_maps() {
     let model = abot_robot::RobotModel::tutu();
     let lidar = model.profile().lidar.clone().unwrap();
     let mount = model.link_pose(&model.nominal_pose(), &lidar.link).unwrap();
-    let mut core =
-        lidar_memory::LidarMemory::new(Default::default(), mount, &lidar.link, lidar.points_per_scan()).unwrap();
+    let mut core = lidar_memory::LidarMemory::new(Default::default(), mount, &lidar).unwrap();
     let (mut next_odom, mut compared) = (0, 0);
     for (_, cloud) in &clouds {
         let t = from_ros_time(&cloud.header.stamp);
-        // The odometry the node had when the scan came: everything up to the end of its sweep.
-        while next_odom < odom.len() && from_ros_time(&odom[next_odom].1.header.stamp) <= t + 60_000_000 {
+        // The odometry the node placed the scan by: up to the first at or after the end of its
+        // sweep (it waits for that one to deskew the scan).
+        while next_odom < odom.len() && !core.can_place(t as f64 * 1e-9) {
             let o = &odom[next_odom].1;
             core.on_odometry(from_ros_time(&o.header.stamp) as f64 * 1e-9, abot_robot::pose_of(o).unwrap());
             next_odom += 1;

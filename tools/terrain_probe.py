@@ -110,6 +110,11 @@ def main() -> int:
         help="lidar: the sim's LiDAR through the memory's core, as in the graph; truth: the scene's "
         "true heights around the robot",
     )
+    ap.add_argument(
+        "--map-error",
+        action="store_true",
+        help="with --map lidar: each height map against the true heights (placed by the current odometry)",
+    )
     ap.add_argument("--trace", default=None, help="FOOT:T0:T1: print that foot's planned and true position")
     args = ap.parse_args()
     import yaml
@@ -139,6 +144,7 @@ def main() -> int:
         foot, t0, t1 = args.trace.split(":")
         trace = (foot, float(t0), float(t1))
     state, was_down, outcome = sim.lowstate(), [True] * 4, "timeout"
+    waiting: list = []
     walk_at = 1.0
     for tick in range(round(args.seconds / TICK_S)):
         now, t = tick * TICK_NS, tick * TICK_S
@@ -147,13 +153,18 @@ def main() -> int:
             runner.lowstate(fresh, now)
         pose = runner.odometry_pose()
         if memory is not None:
-            for scan in sim.take_scans():
+            # As the node does: a scan waits for the odometry of its whole sweep (deskewing).
+            waiting += sim.take_scans()
+            while waiting and (memory.can_place(waiting[0].stamp_ns) or len(waiting) > 2):
+                scan = waiting.pop(0)
                 try:
-                    runner.height_map(
-                        memory.scan(scan.stamp_ns, PROFILE.lidar.link, scan.points.astype("<f4").tobytes())
-                    )
+                    payload = memory.scan(scan.stamp_ns, PROFILE.lidar.link, scan.points.astype("<f4").tobytes())
                 except ValueError as e:
                     print(f"{t:6.2f} s scan refused: {e}")
+                    continue
+                runner.height_map(payload)
+                if args.map_error and pose is not None:
+                    print(f"{t:6.2f} s map {map_error(sim, pose, HeightMap.deserialize(payload))}")
         elif tick % MAP_EVERY_TICKS == 0 and pose is not None:
             runner.height_map(true_height_map(sim, pose, now))
         if tick % TICKS_PER_DECISION == 0:
@@ -211,6 +222,60 @@ def main() -> int:
         f"unsafe {summary['unsafe_footholds']}, bad impulse {summary['bad_impulse_ns']:.1f} N s"
     )
     return 0 if outcome.startswith("reached") else 1
+
+
+def map_error(sim: Sim, odom: tuple, msg) -> str:
+    """A height map's cells under and ahead of the robot against the true heights: the signed mean,
+    the mean and P90 of the error's size, and the share over 3 cm; cells on a true edge (their
+    footprint spanning over 2 cm of height) apart."""
+    truth, gt = sim.truth, sim.ground_truth()
+    ex, ey, ez, qw, qx, qy, qz = odom
+    turn = yaw_of(*gt.quat_wxyz) - yaw_of(qw, qx, qy, qz)
+    c, s = math.cos(turn), math.sin(turn)
+    t = gt.pos - np.array([c * ex - s * ey, s * ex + c * ey, ez])
+    o = msg.pose.orientation
+    yaw = yaw_of(o.w, o.x, o.y, o.z)
+    cy_, sy_ = math.cos(yaw), math.sin(yaw)
+    r, nx, ny = msg.resolution, msg.size_x, msg.size_y
+    elevation = np.asarray(msg.elevation, dtype=np.float64).reshape(ny, nx)
+    plain, edge, unseen, cells = [], [], [0, 0, 0], [0, 0, 0]
+    for j in range(ny):
+        ly = (j + 0.5) * r - ny * r / 2
+        for i in range(nx):
+            lx = (i + 0.5) * r - nx * r / 2
+            hx = lx + nx * r / 2 + X_M[0]  # ahead of the base
+            if not (-0.5 <= hx <= 0.9 and abs(ly + ny * r / 2 + Y_M[0]) <= 0.3):
+                continue
+            zone = 0 if hx < -0.1 else 1 if hx < 0.3 else 2
+            cells[zone] += 1
+            if np.isnan(elevation[j, i]):
+                unseen[zone] += 1
+                continue
+            px, py = msg.pose.position.x + cy_ * lx - sy_ * ly, msg.pose.position.y + sy_ * lx + cy_ * ly
+            heights = []
+            for dx in (-0.45, 0.0, 0.45):
+                for dy in (-0.45, 0.0, 0.45):
+                    qx_, qy_ = px + dx * r, py + dy * r
+                    wx, wy = c * qx_ - s * qy_ + t[0], s * qx_ + c * qy_ + t[1]
+                    ti, tj = int((wx - truth.x0) / truth.resolution), int((wy - truth.y0) / truth.resolution)
+                    if 0 <= ti < truth.nx and 0 <= tj < truth.ny:
+                        heights.append(float(truth.elevation[tj, ti]))
+            if heights:
+                (edge if max(heights) - min(heights) > 0.02 else plain).append(
+                    elevation[j, i] - (max(heights) - t[2])
+                )
+
+    def stats(e: list) -> str:
+        if not e:
+            return "none"
+        a = np.abs(e)
+        return (
+            f"{len(e)} bias {np.mean(e) * 1e3:+5.1f} |e| {a.mean() * 1e3:4.1f} P90 {np.percentile(a, 90) * 1e3:5.1f} mm"
+            f" >3cm {np.mean(a > 0.03) * 100:3.0f}%"
+        )
+
+    seen = " ".join(f"{100 - 100 * u / max(1, n):3.0f}%" for u, n in zip(unseen, cells, strict=True))
+    return f"seen rear/mid/front {seen}; plain {stats(plain)}; edge {stats(edge)}"
 
 
 def planned_foot(sim: Sim, scratch, targets, foot_body: int) -> np.ndarray:

@@ -67,41 +67,58 @@ pub fn lidar(scans: usize) -> Result<ExitCode> {
         cfg.y_m,
         cfg.z_m
     );
-    let mut memory =
-        LidarMemory::new(cfg.clone(), mount, &lidar.link, lidar.points_per_scan()).map_err(anyhow::Error::msg)?;
+    let mut memory = LidarMemory::new(cfg.clone(), mount, &lidar).map_err(anyhow::Error::msg)?;
+    let plain_cfg = MemoryConfig { deskew: false, ..cfg.clone() };
+    let mut plain = LidarMemory::new(plain_cfg, mount, &lidar).map_err(anyhow::Error::msg)?;
     let mut naive = NaiveMemory::new(cfg.clone(), mount);
-    let (mut fast_ms, mut naive_ms) = (Vec::new(), Vec::new());
+    let (mut fast_ms, mut plain_ms, mut naive_ms) = (Vec::new(), Vec::new(), Vec::new());
     let mut voxels = 0;
+    // The base at time t: along x at STEP_M a scan, turning 0.01 rad a scan.
+    let base_at = |t: f64| {
+        let k = t * lidar.rate_hz;
+        Isometry3::new(Vector3::new(STEP_M * k, 0.0, BASE_HEIGHT_M), Vector3::new(0.0, 0.0, 0.01 * k))
+    };
+    let odometry_dt = 0.01;
+    let mut odometry_t = 0.0;
     for k in 0..scans + cfg.frames {
         let t = k as f64 / lidar.rate_hz;
-        let base = Isometry3::new(
-            Vector3::new(STEP_M * k as f64, 0.0, BASE_HEIGHT_M),
-            Vector3::new(0.0, 0.0, 0.01 * k as f64),
-        );
+        let base = base_at(t);
         let scan = room_scan(&(base * mount), &rays);
-        memory.on_odometry(t, base);
+        // The odometry to the end of the sweep (the deskewed memory waits for it).
+        while odometry_t <= memory.placed_by(t) + 1e-9 {
+            memory.on_odometry(odometry_t, base_at(odometry_t));
+            plain.on_odometry(odometry_t, base_at(odometry_t));
+            odometry_t += odometry_dt;
+        }
         let start = Instant::now();
         let stats = memory.on_scan(t, &lidar.link, &scan).map_err(|e| anyhow::anyhow!("{e}"))?;
         let map = memory.height_map(t).expect("a scan was taken");
         let fast = start.elapsed().as_secs_f64() * 1e3;
         std::hint::black_box(&map);
         let start = Instant::now();
+        plain.on_scan(t, &lidar.link, &scan).map_err(|e| anyhow::anyhow!("{e}"))?;
+        std::hint::black_box(plain.height_map(t));
+        let unswept = start.elapsed().as_secs_f64() * 1e3;
+        let start = Instant::now();
         std::hint::black_box(naive.update(&base, &scan));
         let slow = start.elapsed().as_secs_f64() * 1e3;
         // The first frames fill the memory: time the steady state only.
         if k >= cfg.frames {
             fast_ms.push(fast);
+            plain_ms.push(unswept);
             naive_ms.push(slow);
             voxels = stats.voxels;
         }
     }
     let (f50, f90, fmax) = stats(fast_ms);
+    let (p50, p90, pmax) = stats(plain_ms);
     let (n50, n90, nmax) = stats(naive_ms);
     println!("{:<58} {:>10} {:>10} {:>10}", "per scan (ms)", "median", "P90", "max");
     println!(
         "{:<58} {f50:>10.2} {f90:>10.2} {fmax:>10.2}",
-        format!("lidar_memory (voxel tops kept, {voxels} voxels/scan)")
+        format!("lidar_memory (deskewed, voxel tops kept, {voxels} voxels/scan)")
     );
+    println!("{:<58} {p50:>10.2} {p90:>10.2} {pmax:>10.2}", "lidar_memory without deskewing (`deskew: false`)");
     println!("{:<58} {n50:>10.2} {n90:>10.2} {nmax:>10.2}", "naive (every point of 8 frames re-binned, hash maps)");
     println!("goal (issue 14): <= 2 ms per 86k-point scan on one core: {}", if f50 <= 2.0 { "met" } else { "NOT met" });
     transport(&lidar, &rays, mount)?;

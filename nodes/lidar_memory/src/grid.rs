@@ -19,6 +19,19 @@ pub struct Grid {
     mark: Vec<u32>,
     top: Vec<f32>,
     touched: Vec<u32>,
+    /// Scratch: the scan's points in the heading frame.
+    moved: Vec<[f32; 3]>,
+}
+
+/// An isometry as the rows of a 3 x 4 matrix (rotation, translation), f32.
+fn affine(iso: &Isometry3<f64>) -> [f32; 12] {
+    let m = iso.to_homogeneous().cast::<f32>();
+    std::array::from_fn(|i| m[(i / 4, i % 4)])
+}
+
+#[inline]
+fn apply(m: &[f32; 12], p: &[f32; 3]) -> [f32; 3] {
+    std::array::from_fn(|r| m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3])
 }
 
 fn cells(span: [f64; 2], res: f64) -> usize {
@@ -40,6 +53,7 @@ impl Grid {
             mark: vec![0; nx * ny * nz],
             top: vec![0.0; nx * ny * nz],
             touched: Vec::new(),
+            moved: Vec::new(),
         }
     }
 
@@ -64,6 +78,46 @@ impl Grid {
     /// Bins points (of the frame `to_heading` maps into the heading frame): afterwards the
     /// occupied voxels are those of these points alone. Returns how many fell inside the box.
     pub fn voxelize(&mut self, to_heading: &Isometry3<f64>, points: &[[f32; 3]]) -> usize {
+        let m = affine(to_heading);
+        let mut moved = std::mem::take(&mut self.moved);
+        moved.clear();
+        moved.extend(points.iter().map(|p| apply(&m, p)));
+        let inside = self.bin_points(&moved);
+        self.moved = moved;
+        inside
+    }
+
+    /// As [`Grid::voxelize`] for points measured over a sweep (deskewing): `start`, `middle` and
+    /// `end` map the LiDAR's frame at those instants of the sweep into the heading frame, and each
+    /// point is moved by the transform at its own instant (`Lidar::sweep_fraction`), the quadratic
+    /// through the three (the trunk's pitching within a sweep is curved; its error at a 2.5 Hz,
+    /// 5° sway is about 0.15°).
+    pub fn voxelize_swept(
+        &mut self,
+        start: &Isometry3<f64>,
+        middle: &Isometry3<f64>,
+        end: &Isometry3<f64>,
+        points: &[[f32; 3]],
+    ) -> usize {
+        let [m0, m1, m2] = [start, middle, end].map(affine);
+        // M(f) = M0 + f B + f² C through M(0) = M0, M(½) = M1, M(1) = M2.
+        let b: [f32; 12] = std::array::from_fn(|i| -3.0 * m0[i] + 4.0 * m1[i] - m2[i]);
+        let c: [f32; 12] = std::array::from_fn(|i| 2.0 * m0[i] - 4.0 * m1[i] + 2.0 * m2[i]);
+        let mut moved = std::mem::take(&mut self.moved);
+        moved.clear();
+        // A pass without branches (vectorized), then the binning.
+        moved.extend(points.iter().map(|p| {
+            let f = abot_robot::profile::Lidar::sweep_fraction(*p);
+            let (a, bp, cp) = (apply(&m0, p), apply(&b, p), apply(&c, p));
+            std::array::from_fn(|r| a[r] + f * (bp[r] + f * cp[r]))
+        }));
+        let inside = self.bin_points(&moved);
+        self.moved = moved;
+        inside
+    }
+
+    /// Bins points already in the heading frame.
+    fn bin_points(&mut self, points: &[[f32; 3]]) -> usize {
         self.generation = self.generation.wrapping_add(1);
         if self.generation == 0 {
             // Wrapped: clear the stamps once every 2^32 scans.
@@ -71,17 +125,9 @@ impl Grid {
             self.generation = 1;
         }
         self.touched.clear();
-        let iso = to_heading.cast::<f32>();
-        let m = iso.rotation.to_rotation_matrix().into_inner();
-        let t = iso.translation.vector;
         let mut inside = 0;
-        for p in points {
-            let q = [
-                m[(0, 0)] * p[0] + m[(0, 1)] * p[1] + m[(0, 2)] * p[2] + t.x,
-                m[(1, 0)] * p[0] + m[(1, 1)] * p[1] + m[(1, 2)] * p[2] + t.y,
-                m[(2, 0)] * p[0] + m[(2, 1)] * p[1] + m[(2, 2)] * p[2] + t.z,
-            ];
-            let Some(i) = self.index(&q) else { continue };
+        for q in points {
+            let Some(i) = self.index(q) else { continue };
             inside += 1;
             if self.mark[i] != self.generation {
                 self.mark[i] = self.generation;

@@ -43,6 +43,11 @@ pub struct MemoryConfig {
     pub frames: usize,
     /// Re-express older frames by odometry; false: the ablation of Table 12.
     pub ego_motion: bool,
+    /// Deskew each scan: every point placed by the odometry at the instant of the sweep it was
+    /// measured in (the LiDAR spins through one scan period), not all by the pose at its middle.
+    /// The trunk pitches by degrees within a sweep on stairs, which moves the ground ahead by
+    /// centimetres. A scan is then placed once the odometry reaches the end of its sweep.
+    pub deskew: bool,
     /// A scan older than this (capture time, against the newest odometry) is refused, s.
     pub max_scan_age_s: f64,
     /// Odometry kept for interpolating the pose at a scan's capture time, s.
@@ -58,6 +63,7 @@ impl Default for MemoryConfig {
             z_m: [-1.2, 1.2],
             frames: 8,
             ego_motion: true,
+            deskew: true,
             max_scan_age_s: 0.5,
             odometry_window_s: 1.0,
         }
@@ -141,6 +147,8 @@ pub struct LidarMemory {
     lidar_in_base: Isometry3<f64>,
     frame_id: String,
     max_points: usize,
+    /// One sweep, s (the scan period).
+    sweep_s: f64,
     odometry: VecDeque<OdomPose>,
     frames: VecDeque<Frame>,
     scratch: Grid,
@@ -149,21 +157,22 @@ pub struct LidarMemory {
 }
 
 impl LidarMemory {
-    /// `lidar_in_base`: the LiDAR link in the base frame (the URDF); `frame_id`: its link name;
-    /// `max_points`: the most points a scan may have (a bigger one is refused).
+    /// `lidar`: the robot's LiDAR (the profile: its link names the scans' frame, a bigger scan
+    /// than it makes is refused, it sweeps once a scan period); `lidar_in_base`: its link in the
+    /// base frame (the URDF).
     pub fn new(
         cfg: MemoryConfig,
         lidar_in_base: Isometry3<f64>,
-        frame_id: &str,
-        max_points: usize,
+        lidar: &abot_robot::profile::Lidar,
     ) -> Result<Self, String> {
         cfg.validate()?;
         let scratch = Grid::new(&cfg);
         Ok(LidarMemory {
             cfg,
             lidar_in_base,
-            frame_id: frame_id.to_string(),
-            max_points,
+            frame_id: lidar.link.clone(),
+            max_points: lidar.points_per_scan(),
+            sweep_s: lidar.sweep_s(),
             odometry: VecDeque::new(),
             frames: VecDeque::new(),
             scratch,
@@ -221,7 +230,24 @@ impl LidarMemory {
         }
     }
 
-    /// Takes one scan: `points` (x, y, z) in the LiDAR link's frame, captured at time t.
+    /// The odometry a scan captured at `t` (its sweep's middle) is placed by reaches this time:
+    /// the end of its sweep when deskewing, else `t`.
+    pub fn placed_by(&self, t: f64) -> f64 {
+        if self.cfg.deskew {
+            t + self.sweep_s / 2.0
+        } else {
+            t
+        }
+    }
+
+    /// Whether the odometry has come as far as a scan captured at `t` needs (`placed_by`): a
+    /// scan taken before that is placed with the newest pose for the rest of its sweep.
+    pub fn can_place(&self, t: f64) -> bool {
+        self.odometry.back().is_some_and(|o| o.t >= self.placed_by(t))
+    }
+
+    /// Takes one scan: `points` (x, y, z) in the LiDAR link's frame, captured at time t (the
+    /// middle of its sweep).
     pub fn on_scan(&mut self, t: f64, frame_id: &str, points: &[[f32; 3]]) -> Result<ScanStats, Rejection> {
         if frame_id != self.frame_id {
             return Err(Rejection::WrongFrame { got: frame_id.to_string(), want: self.frame_id.clone() });
@@ -245,9 +271,14 @@ impl LidarMemory {
         }
         let base = self.pose_at(t).ok_or(Rejection::NoOdometry)?;
         let heading = heading_of(&base);
-        // LiDAR -> heading frame of the capture instant.
-        let to_heading = heading.inverse() * base * self.lidar_in_base;
-        let in_grid = self.scratch.voxelize(&to_heading, points);
+        // LiDAR -> heading frame of the capture instant; deskewed, of each slice of the sweep.
+        let in_grid = if self.cfg.deskew {
+            let from = heading.inverse();
+            let at = |f: f64| from * self.pose_at(t + self.sweep_s * (f - 0.5)).unwrap_or(base) * self.lidar_in_base;
+            self.scratch.voxelize_swept(&at(0.0), &at(0.5), &at(1.0), points)
+        } else {
+            self.scratch.voxelize(&(heading.inverse() * base * self.lidar_in_base), points)
+        };
         let mut voxels = self.scratch.occupied_voxels();
         if self.cfg.ego_motion {
             // Kept in the odometry frame, so any later heading frame can re-express it.

@@ -5,6 +5,7 @@
 //! downsampled copy of a shared-memory scan goes out as `/lidar/points` (for tools and the
 //! recorder) at its own rate, and `/lidar_memory/status` at 10 Hz.
 
+use std::collections::VecDeque;
 use std::path::Path;
 use std::time::Instant;
 
@@ -23,6 +24,9 @@ use log::{error, info, warn};
 
 /// How long the scan service may be missing before it is reported as an error.
 const MISSING_GRACE_S: f64 = 2.0;
+/// Scans waiting for the odometry to reach the end of their sweep (deskewing): beyond this many
+/// the oldest is placed with the odometry there is (it stopped, or lags).
+const MAX_WAITING: usize = 2;
 
 /// Where scans come from.
 enum Source {
@@ -51,6 +55,15 @@ struct Outputs {
     points_every: u64,
     points_max: usize,
     odom_frame: String,
+    /// Scans taken, waiting for the odometry of their whole sweep, oldest first.
+    waiting: VecDeque<Waiting>,
+}
+
+/// A scan copied out of its transport until it can be placed.
+struct Waiting {
+    stamp_ns: Nanos,
+    frame: String,
+    points: Vec<[f32; 3]>,
 }
 
 struct Encoder {
@@ -170,6 +183,7 @@ impl NodeMain for Memory {
                 points_every: c.points_every,
                 points_max: c.points_max,
                 odom_frame: c.odom_frame,
+                waiting: VecDeque::new(),
             },
         })
     }
@@ -193,7 +207,7 @@ impl NodeMain for Memory {
             // Each scan is read where it lies in shared memory (zero copy), then handed back.
             Source::Shm(scans) => {
                 let polled = scans.poll(|header, points| {
-                    out.on_scan(header.stamp_ns, header.frame(), LidarPoint::as_xyz(points));
+                    out.take(header.stamp_ns, header.frame(), LidarPoint::as_xyz(points));
                 });
                 if let Err(e) = polled {
                     error!("{e}");
@@ -202,12 +216,13 @@ impl NodeMain for Memory {
             Source::Points(clouds) => {
                 for cloud in clouds.drain() {
                     match lidar_memory::cloud::points_of(&cloud) {
-                        Ok(points) => out.on_scan(from_ros_time(&cloud.header.stamp), &cloud.header.frame_id, &points),
+                        Ok(points) => out.take(from_ros_time(&cloud.header.stamp), &cloud.header.frame_id, &points),
                         Err(why) => out.refuse(&why.to_string()),
                     }
                 }
             }
         }
+        out.place_waiting();
         self.check_source(tick.now, started);
         if tick.every(every_nth(self.rate_hz, &topics::LIDAR_MEMORY_STATUS)) {
             let mut status = self.out.status.clone();
@@ -225,6 +240,26 @@ impl NodeMain for Memory {
 }
 
 impl Outputs {
+    /// A scan as it came: placed now if the odometry covers its sweep and none waits before it,
+    /// else copied to wait for it.
+    fn take(&mut self, stamp_ns: Nanos, frame: &str, points: &[[f32; 3]]) {
+        if self.waiting.is_empty() && self.core.can_place(stamp_ns as f64 * 1e-9) {
+            return self.on_scan(stamp_ns, frame, points);
+        }
+        self.waiting.push_back(Waiting { stamp_ns, frame: frame.to_string(), points: points.to_vec() });
+    }
+
+    /// Places the waiting scans the odometry now covers, in order.
+    fn place_waiting(&mut self) {
+        while let Some(w) = self.waiting.front() {
+            if !(self.core.can_place(w.stamp_ns as f64 * 1e-9) || self.waiting.len() > MAX_WAITING) {
+                break;
+            }
+            let w = self.waiting.pop_front().expect("a waiting scan");
+            self.on_scan(w.stamp_ns, &w.frame, &w.points);
+        }
+    }
+
     fn refuse(&mut self, why: &str) {
         self.status.rejected += 1;
         self.status.last_rejection = why.to_string();

@@ -14,6 +14,5 @@ pub fn core(p: &mut Parameters, model: &RobotModel) -> Result<LidarMemory> {
     let lidar = model.profile().lidar.clone().context("the robot profile has no `lidar` section")?;
     let mount = model.link_pose(&model.nominal_pose(), &lidar.link)?;
     // A scan of more points than the LiDAR makes is not one of its scans.
-    LidarMemory::new(memory, mount, &lidar.link, lidar.points_per_scan())
-        .map_err(|e| anyhow::anyhow!("parameter `memory`: {e}"))
+    LidarMemory::new(memory, mount, &lidar).map_err(|e| anyhow::anyhow!("parameter `memory`: {e}"))
 }

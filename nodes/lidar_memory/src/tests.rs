@@ -28,8 +28,22 @@ fn surface(base: &Isometry3<f64>, x: [f64; 2], y: [f64; 2], h: impl Fn(f64, f64)
     out
 }
 
+/// A LiDAR of 200,000 points a scan at 10 Hz on the link `lidar`.
+fn lidar() -> abot_robot::profile::Lidar {
+    abot_robot::profile::Lidar {
+        link: "lidar".into(),
+        channels: 200,
+        horizontal_steps: 1000,
+        rate_hz: 10.0,
+        fov_deg: 90.0,
+        range_m: [0.1, 30.0],
+    }
+}
+
+/// A memory for the scans of `surface`: all points of a scan from one instant (a snapshot, so
+/// nothing to deskew).
 fn memory(cfg: MemoryConfig) -> LidarMemory {
-    LidarMemory::new(cfg, mount(), "lidar", 200_000).unwrap()
+    LidarMemory::new(MemoryConfig { deskew: false, ..cfg }, mount(), &lidar()).unwrap()
 }
 
 /// A step up of 0.15 m at x = 1.0 (world).
@@ -185,7 +199,7 @@ fn configs_are_checked() {
         MemoryConfig { max_scan_age_s: f64::NAN, ..MemoryConfig::default() },
     ];
     for cfg in bad {
-        assert!(LidarMemory::new(cfg.clone(), mount(), "lidar", 10).is_err(), "{cfg:?}");
+        assert!(LidarMemory::new(cfg.clone(), mount(), &lidar()).is_err(), "{cfg:?}");
     }
 }
 
@@ -220,4 +234,47 @@ fn the_naive_memory_agrees_with_the_memory() {
     }
     assert!(compared > 300, "{compared} cells compared");
     assert!(agree * 100 >= compared * 95, "{agree} of {compared} cells agree");
+}
+
+/// One sweep of a 32 x 360 dome over flat ground (z = 0), each column cast from the base's pose at
+/// its own instant (`base_at_time`), over the sweep [t − 0.05, t + 0.05] s: the points in the
+/// LiDAR's frame, as a spinning LiDAR reports them.
+fn swept_scan(t: f64, base_at_time: impl Fn(f64) -> Isometry3<f64>) -> Vec<[f32; 3]> {
+    let pattern = abot_robot::profile::Lidar { channels: 32, horizontal_steps: 360, ..lidar() };
+    let rays = pattern.directions();
+    let mut out = Vec::new();
+    for (i, r) in rays.iter().enumerate() {
+        let column = i / pattern.channels as usize;
+        let at = t + pattern.sweep_s() * (column as f64 / pattern.horizontal_steps as f64 - 0.5);
+        let sensor = base_at_time(at) * mount();
+        let (origin, down) = (sensor.translation.vector.z, (sensor.rotation * r).z);
+        if down < -1e-3 {
+            let range = -origin / down;
+            if range < 3.0 {
+                out.push([(r.x * range) as f32, (r.y * range) as f32, (r.z * range) as f32]);
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn a_sweep_taken_while_the_trunk_pitches_is_deskewed_onto_the_ground() {
+    // Walking at 0.5 m/s with the trunk pitching nose-down at 1 rad/s (6° over the sweep), as on
+    // a stair; the odometry at 100 Hz.
+    let base = |t: f64| Isometry3::new(Vector3::new(0.5 * t, 0.0, 0.33), Vector3::new(0.0, -0.1 + 1.0 * t, 0.0));
+    let worst = |deskew: bool| {
+        let mut m = LidarMemory::new(MemoryConfig { deskew, ..MemoryConfig::default() }, mount(), &lidar()).unwrap();
+        for k in 0..=20 {
+            m.on_odometry(k as f64 * 0.01, base(k as f64 * 0.01));
+        }
+        assert!(m.can_place(0.1) && (!deskew || !m.can_place(0.16)), "deskew {deskew}");
+        m.on_scan(0.1, "lidar", &swept_scan(0.1, base)).unwrap();
+        let map = m.height_map(0.1).unwrap();
+        assert!(map.seen_cells() > 300, "{} cells", map.seen_cells());
+        map.elevation.iter().filter(|e| !e.is_nan()).fold(0.0f32, |w, e| w.max(e.abs()))
+    };
+    let (with, without) = (worst(true), worst(false));
+    assert!(with < 0.01, "deskewed: the ground within 1 cm, worst {with} m");
+    assert!(without > 0.03, "the pitch during the sweep moves the ground by centimetres: {without} m");
 }

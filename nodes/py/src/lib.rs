@@ -215,6 +215,12 @@ impl Memory {
         self.core.on_odometry(t_s, nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(x, y, z), rotation))
     }
 
+    /// Whether the odometry given reaches as far as a scan captured at `stamp_ns` needs (the end
+    /// of its sweep, when deskewing): the node holds a scan until then.
+    fn can_place(&self, stamp_ns: Nanos) -> bool {
+        self.core.can_place(stamp_ns as f64 * 1e-9)
+    }
+
     /// A scan captured at `stamp_ns` in the LiDAR's frame `frame`, its points as little-endian
     /// float32 x, y, z: the height map's payload; a refused scan raises with the reason.
     fn scan<'py>(

@@ -78,6 +78,33 @@ impl Lidar {
         out
     }
 
+    /// The seconds one sweep takes (a scan period).
+    pub fn sweep_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// When in its sweep the LiDAR measured a point of the link's frame, as a fraction of the
+    /// sweep in [0, 1): its azimuth about the x axis from +y towards +z, over a full turn (the
+    /// order `directions` casts the columns in, one sweep a scan period). Fast: an arctangent
+    /// within 0.3° (under a thousandth of a sweep); a point on the axis is at 0.
+    #[inline]
+    pub fn sweep_fraction(p: [f32; 3]) -> f32 {
+        // Without branches, so that a scan's points go through it in vector registers.
+        let (y, z) = (p[1], p[2]);
+        let (ay, az) = (y.abs(), z.abs());
+        let r = ay.min(az) / ay.max(az).max(f32::MIN_POSITIVE);
+        // atan(r) on [0, 1] in quarter turns: (π/4 r + 0.273 r (1 − r)) / (π/2).
+        let octant = r * (0.5 + 0.173_803 * (1.0 - r));
+        let from_y = if ay < az { 1.0 - octant } else { octant }; // from the ±y axis, quarter turns
+        let upper = if y >= 0.0 { from_y } else { 2.0 - from_y }; // from +y, on the z >= 0 side
+        let turns = if z >= 0.0 { upper } else { 4.0 - upper } * 0.25;
+        if turns >= 1.0 {
+            0.0
+        } else {
+            turns
+        }
+    }
+
     fn validate(&self) -> Result<(), String> {
         if self.channels == 0 || self.horizontal_steps == 0 {
             return Err(format!("{} channels x {} steps", self.channels, self.horizontal_steps));
@@ -363,6 +390,25 @@ mod tests {
         assert!((off_axis(&rays[0]) - lidar.fov_deg).abs() < 1e-9 && rays[0].y > 0.0);
         assert!(off_axis(&rays[lidar.channels as usize - 1]) < 1e-6);
         assert!(rays.iter().all(|r| off_axis(r) <= lidar.fov_deg + 1e-9));
+    }
+
+    #[test]
+    fn a_rays_place_in_the_sweep_is_its_column_over_the_columns() {
+        let lidar = RobotProfile::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/tutu.yaml"))
+            .unwrap()
+            .lidar
+            .unwrap();
+        let (steps, channels) = (lidar.horizontal_steps as usize, lidar.channels as usize);
+        for (i, r) in lidar.directions().iter().enumerate() {
+            if r.y.hypot(r.z) < 1e-6 {
+                continue; // the ring on the axis has no azimuth
+            }
+            let f = Lidar::sweep_fraction([r.x as f32, r.y as f32, r.z as f32]) as f64;
+            let want = (i / channels) as f64 / steps as f64;
+            // Within a thousandth of a turn, around the wrap at 0 included.
+            let off = (f - want + 0.5).rem_euclid(1.0) - 0.5;
+            assert!(off.abs() < 1e-3 && (0.0..1.0).contains(&f), "ray {i}: {f} against {want}");
+        }
     }
 
     #[test]
