@@ -158,7 +158,8 @@ def main() -> int:
             while waiting and (memory.can_place(waiting[0].stamp_ns) or len(waiting) > 2):
                 scan = waiting.pop(0)
                 try:
-                    payload = memory.scan(scan.stamp_ns, PROFILE.lidar.link, scan.points.astype("<f4").tobytes())
+                    points = scan.points.astype("<f4").tobytes()
+                    payload = memory.scan(scan.stamp_ns, PROFILE.lidar.link, points)
                 except ValueError as e:
                     print(f"{t:6.2f} s scan refused: {e}")
                     continue
@@ -270,8 +271,8 @@ def map_error(sim: Sim, odom: tuple, msg) -> str:
             return "none"
         a = np.abs(e)
         return (
-            f"{len(e)} bias {np.mean(e) * 1e3:+5.1f} |e| {a.mean() * 1e3:4.1f} P90 {np.percentile(a, 90) * 1e3:5.1f} mm"
-            f" >3cm {np.mean(a > 0.03) * 100:3.0f}%"
+            f"{len(e)} bias {np.mean(e) * 1e3:+5.1f} |e| {a.mean() * 1e3:4.1f}"
+            f" P90 {np.percentile(a, 90) * 1e3:5.1f} mm >3cm {np.mean(a > 0.03) * 100:3.0f}%"
         )
 
     seen = " ".join(f"{100 - 100 * u / max(1, n):3.0f}%" for u, n in zip(unseen, cells, strict=True))
