@@ -102,6 +102,18 @@ def main() -> int:
         help="the robot's start, m along x (another phase at each riser)",
     )
     ap.add_argument("--set", action="append", default=[], help="a runner parameter, PARAM=VALUE (YAML)")
+    ap.add_argument(
+        "--memory-set",
+        action="append",
+        default=[],
+        help="a field of the LiDAR memory's `memory` parameter, KEY=VALUE (YAML), e.g. deskew=false",
+    )
+    ap.add_argument(
+        "--delay-ticks",
+        type=int,
+        default=0,
+        help="motor ticks the runner's targets take to reach the bridge (the graph's DDS hops)",
+    )
     ap.add_argument("--quiet", action="store_true", help="only the outcome")
     ap.add_argument(
         "--map",
@@ -129,7 +141,10 @@ def main() -> int:
             grading_from_s=0.0,
         )
     )
-    memory = abot_py.Memory(LAUNCH) if lidar else None
+    memory_set = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.memory_set)}
+    memory_overrides = json.dumps({"memory": memory_set}) if memory_set else None
+    memory = abot_py.Memory(LAUNCH, overrides=memory_overrides) if lidar else None
+    errors: list = []
     sim.place("nominal")
     sim.data.qpos[0] += args.start_x
     mujoco.mj_forward(sim.model, sim.data)
@@ -145,6 +160,7 @@ def main() -> int:
         trace = (foot, float(t0), float(t1))
     state, was_down, outcome = sim.lowstate(), [True] * 4, "timeout"
     waiting: list = []
+    in_flight: list = []  # (tick due, targets)
     walk_at = 1.0
     for tick in range(round(args.seconds / TICK_S)):
         now, t = tick * TICK_NS, tick * TICK_S
@@ -165,7 +181,7 @@ def main() -> int:
                     continue
                 runner.height_map(payload)
                 if args.map_error and pose is not None:
-                    print(f"{t:6.2f} s map {map_error(sim, pose, HeightMap.deserialize(payload))}")
+                    print(f"{t:6.2f} s map {map_error(sim, pose, HeightMap.deserialize(payload), errors)}")
         elif tick % MAP_EVERY_TICKS == 0 and pose is not None:
             runner.height_map(true_height_map(sim, pose, now))
         if tick % TICKS_PER_DECISION == 0:
@@ -182,7 +198,7 @@ def main() -> int:
             if targets is None:
                 print(f"{t:6.2f} s no targets: {runner.last_error}")
             else:
-                bridge.command(targets, now)
+                in_flight.append((tick + args.delay_ticks, targets))
                 if trace is not None and trace[1] <= t <= trace[2]:
                     k = names.index(trace[0])
                     planned = planned_foot(sim, scratch, JointTargets.deserialize(targets), feet[k])
@@ -192,6 +208,8 @@ def main() -> int:
                         f"   true x {p[0]:.3f} z {p[2]:.3f}"
                         f"   force {state.foot_force[k]:5.1f}"
                     )
+        while in_flight and in_flight[0][0] <= tick:
+            bridge.command(in_flight.pop(0)[1], now)
         state = sim.step_tick(LowCmd.deserialize(lowcmd))
         gt = sim.ground_truth()
         forces = [state.foot_force[k] for k in range(4)]
@@ -217,6 +235,13 @@ def main() -> int:
         if gt.pos[0] > goal:
             outcome = f"reached the goal x {goal:.2f} m in {t - walk_at:.1f} s of walking"
             break
+    if errors:
+        a = np.abs(errors)
+        print(
+            f"height maps, cells under and ahead of the robot off an edge: {len(a)},"
+            f" error mean {a.mean() * 1e3:.1f} mm, P90 {np.percentile(a, 90) * 1e3:.1f} mm,"
+            f" over 3 cm {np.mean(a > 0.03) * 100:.1f} %"
+        )
     summary = sim.grader.summary()
     print(
         f"{args.scene} L{args.level}: {outcome}; touchdowns {summary['touchdowns']}, "
@@ -225,10 +250,10 @@ def main() -> int:
     return 0 if outcome.startswith("reached") else 1
 
 
-def map_error(sim: Sim, odom: tuple, msg) -> str:
+def map_error(sim: Sim, odom: tuple, msg, errors: list) -> str:
     """A height map's cells under and ahead of the robot against the true heights: the signed mean,
     the mean and P90 of the error's size, and the share over 3 cm; cells on a true edge (their
-    footprint spanning over 2 cm of height) apart."""
+    footprint spanning over 2 cm of height) apart; the plain cells' errors are added to `errors`."""
     truth, gt = sim.truth, sim.ground_truth()
     ex, ey, ez, qw, qx, qy, qz = odom
     turn = yaw_of(*gt.quat_wxyz) - yaw_of(qw, qx, qy, qz)
@@ -275,6 +300,7 @@ def map_error(sim: Sim, odom: tuple, msg) -> str:
             f" P90 {np.percentile(a, 90) * 1e3:5.1f} mm >3cm {np.mean(a > 0.03) * 100:3.0f}%"
         )
 
+    errors += plain
     seen = " ".join(f"{100 - 100 * u / max(1, n):3.0f}%" for u, n in zip(unseen, cells, strict=True))
     return f"seen rear/mid/front {seen}; plain {stats(plain)}; edge {stats(edge)}"
 

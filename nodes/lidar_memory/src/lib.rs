@@ -10,7 +10,9 @@
 //! pitch removed): the grid and the height map are laid out in it, so they stay level while the
 //! trunk pitches on stairs. Points arrive in the LiDAR link's frame; the URDF's fixed joint puts
 //! them in the base frame, and the odometry pose at the scan's capture time (interpolated) in the
-//! odometry frame, where each frame of the memory is kept. Without ego-motion compensation (the
+//! odometry frame, where each frame of the memory is kept. Deskewed (`deskew`, the default), each
+//! point is placed by the pose at its own instant of the sweep (its azimuth says when), so a scan
+//! waits for the odometry to reach the end of its sweep (`can_place`). Without ego-motion compensation (the
 //! ablation of Table 12) a frame is kept in the heading frame it was captured in and reused as if
 //! the robot had not moved since.
 
