@@ -12,9 +12,9 @@
 //! them in the base frame, and the odometry pose at the scan's capture time (interpolated) in the
 //! odometry frame, where each frame of the memory is kept. Deskewed (`deskew`, the default), each
 //! point is placed by the pose at its own instant of the sweep (its azimuth says when), so a scan
-//! waits for the odometry to reach the end of its sweep (`can_place`). Without ego-motion compensation (the
-//! ablation of Table 12) a frame is kept in the heading frame it was captured in and reused as if
-//! the robot had not moved since.
+//! waits for the odometry to reach the end of its sweep (`can_place`). Without ego-motion
+//! compensation (the ablation of Table 12) a frame is kept in the heading frame it was captured in
+//! and reused as if the robot had not moved since.
 
 pub mod cloud;
 pub mod grid;
@@ -273,7 +273,8 @@ impl LidarMemory {
         }
         let base = self.pose_at(t).ok_or(Rejection::NoOdometry)?;
         let heading = heading_of(&base);
-        // LiDAR -> heading frame of the capture instant; deskewed, of each slice of the sweep.
+        // LiDAR -> heading frame of the capture instant; deskewed, at the sweep's start, middle
+        // and end.
         let in_grid = if self.cfg.deskew {
             let from = heading.inverse();
             let at = |f: f64| from * self.pose_at(t + self.sweep_s * (f - 0.5)).unwrap_or(base) * self.lidar_in_base;
