@@ -622,7 +622,7 @@ impl TrotGait {
                     let (target, now_at) = self.swing_target(leg, &velocity, &measured, terrain, remaining);
                     let start = self.liftoff[leg];
                     // Lift off where the foot stood, land on the ground of the foothold, and clear
-                    // the highest ground in between by the swing height.
+                    // the ground in between (the foot swept along the way) by the swing height.
                     let radius = self.model.legs()[leg].foot_radius;
                     let landing = match (terrain, self.committed[leg]) {
                         (Some(_), Some((_, _, h))) => h + radius,
@@ -630,8 +630,8 @@ impl TrotGait {
                     };
                     let (z0, z1) = (start.z, self.foot_z(landing));
                     let top = terrain
-                        .and_then(|t| t.highest_along((start.x, start.y), now_at, radius))
-                        .map_or(f64::NEG_INFINITY, |h| self.foot_z(h + radius));
+                        .and_then(|t| t.clearance_along((start.x, start.y), now_at, radius))
+                        .map_or(f64::NEG_INFINITY, |z| self.foot_z(z));
                     // The apex is the swing height over the highest of the ground it lifts off
                     // from, the landing and the ground between: a foot caught already lifted
                     // (`catch`) rises only the rest of the way.

@@ -1,7 +1,8 @@
 //! The terrain under and ahead of the robot, from the LiDAR memory's height maps
 //! (`/lidar/height_map`, in the odometry frame): heights at foot positions given in the robot's
-//! level heading frame, whether a foothold is safe (not on an edge, a riser or a gap), the highest
-//! ground a swing path crosses, and how rough the ground ahead is.
+//! level heading frame, whether a foothold is safe (not on an edge, a riser or a gap), how high a
+//! swing has to pass to clear the ground under its path (parry3d), and how rough the ground ahead
+//! is.
 //!
 //! The LiDAR never sees the ground under the body, and its 8-frame memory reaches back less than
 //! a body length at walking speed: the rear feet step where the front feet were more than a
@@ -13,6 +14,9 @@ use std::collections::HashMap;
 use abot_msgs::abot_msgs::msg::HeightMap;
 use lidar_memory::layout::{cell_centre, isometry};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use parry3d::math::{Pose, Vec3};
+use parry3d::query::{cast_shapes, ShapeCastOptions};
+use parry3d::shape::{Capsule, Cuboid};
 
 /// The ground the robot has seen, in the odometry frame: cells of `resolution` m (axis-aligned),
 /// each the newest height a map gave it.
@@ -63,6 +67,17 @@ impl TerrainMemory {
         self.cells.get(&self.key(x, y)).map(|&e| e as f64)
     }
 
+    /// The seen cells whose squares meet the box `lo`..`hi` (odometry x, y): each cell's centre
+    /// and height.
+    pub fn cells_in(&self, lo: (f64, f64), hi: (f64, f64)) -> impl Iterator<Item = ((f64, f64), f64)> + '_ {
+        let (k0, k1) = (self.key(lo.0, lo.1), self.key(hi.0, hi.1));
+        let r = self.resolution;
+        (k0.1..=k1.1).flat_map(move |j| (k0.0..=k1.0).map(move |i| (i, j))).filter_map(move |key| {
+            let h = *self.cells.get(&key)?;
+            Some((((key.0 as f64 + 0.5) * r, (key.1 as f64 + 0.5) * r), h as f64))
+        })
+    }
+
     pub fn len(&self) -> usize {
         self.cells.len()
     }
@@ -71,6 +86,10 @@ impl TerrainMemory {
         self.cells.is_empty()
     }
 }
+
+/// How deep under its height the column a seen cell stands for reaches, m: deeper than any side
+/// of it a swept foot could meet.
+const COLUMN_DEPTH_M: f32 = 1.0;
 
 /// A foothold this close to a height step is unsafe, m.
 pub const EDGE_MARGIN_M: f64 = 0.06;
@@ -156,23 +175,34 @@ impl<'a> TerrainView<'a> {
         best.map(|(_, p)| p)
     }
 
-    /// The highest ground along the straight line from `a` to `b` (heading frame x, y), sampled
-    /// every 2 cm and a foot's radius to each side; None if none of it is seen.
-    pub fn highest_along(&self, a: (f64, f64), b: (f64, f64), foot_radius: f64) -> Option<f64> {
-        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
-        let length = (dx * dx + dy * dy).sqrt();
-        let n = (length / 0.02).ceil().max(1.0) as usize;
-        let (nx, ny) = if length > 1e-9 { (-dy / length, dx / length) } else { (0.0, 1.0) };
-        let mut top: Option<f64> = None;
-        for k in 0..=n {
-            let s = k as f64 / n as f64;
-            for side in [-foot_radius, 0.0, foot_radius] {
-                if let Some(h) = self.height(a.0 + dx * s + nx * side, a.1 + dy * s + ny * side) {
-                    top = Some(top.map_or(h, |t: f64| t.max(h)));
-                }
-            }
-        }
-        top
+    /// How high the centre of a foot of `radius` must be (odometry z) to move in a straight line
+    /// from `a` to `b` (heading frame x, y) clear of the seen ground: the swept foot, a parry3d
+    /// capsule, cast straight down onto each seen cell its shadow touches, a column cuboid up to
+    /// the cell's height. The foot's round shape counts: a path that passes beside a higher cell
+    /// within the radius rides lower over its edge than over its top. None if no seen cell is
+    /// under it.
+    pub fn clearance_along(&self, a: (f64, f64), b: (f64, f64), radius: f64) -> Option<f64> {
+        let (a, b) = (self.to_odom(a.0, a.1), self.to_odom(b.0, b.1));
+        let lo = (a.0.min(b.0) - radius, a.1.min(b.1) - radius);
+        let hi = (a.0.max(b.0) + radius, a.1.max(b.1) + radius);
+        let top = self.map.cells_in(lo, hi).map(|(_, h)| h).reduce(f64::max)?;
+        // From a start above everything (no initial contact), in coordinates about `a` (f32).
+        let start = top + radius + 0.1;
+        let r = radius as f32;
+        let foot = Capsule::new(Vec3::ZERO, Vec3::new((b.0 - a.0) as f32, (b.1 - a.1) as f32, 0.0), r);
+        let half = self.map.resolution as f32 / 2.0;
+        let column = Cuboid::new(Vec3::new(half, half, COLUMN_DEPTH_M / 2.0));
+        let down = Vec3::new(0.0, 0.0, -1.0);
+        let foot_at = Pose::translation(0.0, 0.0, start as f32);
+        self.map
+            .cells_in(lo, hi)
+            .filter_map(|((x, y), h)| {
+                let at = Pose::translation((x - a.0) as f32, (y - a.1) as f32, h as f32 - COLUMN_DEPTH_M / 2.0);
+                let options = ShapeCastOptions::with_max_time_of_impact(f32::MAX);
+                let hit = cast_shapes(&foot_at, down, &foot, &at, Vec3::ZERO, &column, options).ok()??;
+                Some(start - hit.time_of_impact as f64)
+            })
+            .reduce(f64::max)
     }
 
     /// How uneven the ground ahead is: the spread (max − min) of the seen heights in the box
@@ -247,8 +277,15 @@ pub(crate) mod tests {
         assert!(!view.is_safe(0.51, 0.0), "on the edge");
         let (x, _) = view.nearest_safe(0.51, 0.0, 0.1).unwrap();
         assert!((x - 0.51).abs() >= 0.04 - 1e-9, "moved off the edge: {x}");
-        let top = view.highest_along((0.3, 0.0), (0.7, 0.0), 0.02).unwrap();
-        assert!((top - 0.15).abs() < 1e-6);
+        // Across the step the foot's centre passes a radius over the tread; over flat ground a
+        // radius over it; beside the step (2 cm out of a 2 cm foot's way) it does not meet it.
+        let over = view.clearance_along((0.3, 0.0), (0.7, 0.0), 0.02).unwrap();
+        assert!((over - 0.17).abs() < 1e-4, "{over}");
+        let flat = view.clearance_along((0.0, 0.0), (0.4, 0.0), 0.02).unwrap();
+        assert!((flat - 0.02).abs() < 1e-4, "{flat}");
+        let before = view.clearance_along((0.0, 0.0), (0.5 - 0.021, 0.0), 0.02).unwrap();
+        assert!((before - 0.02).abs() < 1e-4, "stops short of the riser: {before}");
+        assert_eq!(view.clearance_along((5.0, 0.0), (5.3, 0.0), 0.02), None, "unseen ground");
         assert!((view.roughness_ahead(1.0, 0.2) - 0.15).abs() < 1e-6);
         // Turned around, the step is behind.
         let back = TerrainView::new(
@@ -258,5 +295,28 @@ pub(crate) mod tests {
         );
         assert_eq!(back.height(0.7, 0.0), Some(0.0), "world x = -0.7: before the step");
         assert_eq!(back.height(-0.7, 0.0).map(|h| (h - 0.15).abs() < 1e-6), Some(true));
+    }
+
+    #[test]
+    fn a_round_foot_passing_an_edge_within_its_radius_rides_over_the_corner_not_the_top() {
+        // A block 0.1 m high for world y >= 0.2 (cells of 5 cm: its edge at y = 0.2); the foot,
+        // 3 cm in radius, swings along x with its centre 1 cm and then 4 cm beside the edge.
+        let map = memory_of(|_, y| if y >= 0.2 { 0.1 } else { 0.0 }, (0.5, 0.0));
+        let view = TerrainView::new(&map, &Vector3::new(0.0, 0.0, 0.33), &UnitQuaternion::identity());
+        let r = 0.03;
+        let near = view.clearance_along((0.3, 0.19), (0.6, 0.19), r).unwrap();
+        let corner = 0.1 + (r * r - 0.01f64 * 0.01).sqrt();
+        assert!((near - corner).abs() < 1e-3, "over the corner: {near} against {corner}");
+        assert!(near < 0.1 + r - 1e-3, "lower than over the top");
+        let clear = view.clearance_along((0.3, 0.16), (0.6, 0.16), r).unwrap();
+        assert!((clear - r).abs() < 1e-4, "out of its way: on the floor {clear}");
+        // Turned a quarter (heading +y): the same path in the heading frame runs across the block.
+        let turned = TerrainView::new(
+            &map,
+            &Vector3::new(0.45, 0.0, 0.33),
+            &UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+        );
+        let across = turned.clearance_along((0.0, 0.0), (0.3, 0.0), r).unwrap();
+        assert!((across - (0.1 + r)).abs() < 1e-4, "onto the block: {across}");
     }
 }
