@@ -319,4 +319,22 @@ pub(crate) mod tests {
         let across = turned.clearance_along((0.0, 0.0), (0.3, 0.0), r).unwrap();
         assert!((across - (0.1 + r)).abs() < 1e-4, "onto the block: {across}");
     }
+
+    /// The cost of one swing's clearance (docs/ARCHITECTURE.md): `cargo test --release -p
+    /// abot-gait -- --ignored swing_clearance_cost --nocapture`.
+    #[test]
+    #[ignore = "a timing, run by hand in release"]
+    fn swing_clearance_cost() {
+        let map = memory_of(step, (1.0, 0.0));
+        let view = TerrainView::new(&map, &Vector3::new(0.0, 0.0, 0.33), &UnitQuaternion::identity());
+        let calls = 10_000;
+        let started = std::time::Instant::now();
+        for k in 0..calls {
+            // A 0.3 m swing up the step (5 cm cells), its start moved a little each call.
+            let over = view.clearance_along((0.3 + k as f64 * 1e-6, 0.1), (0.6, 0.12), 0.02).unwrap();
+            assert!((over - 0.17).abs() < 1e-4, "{over}");
+        }
+        let us = started.elapsed().as_secs_f64() / calls as f64 * 1e6;
+        println!("clearance along a 0.3 m swing over 5 cm cells: {us:.1} us a call");
+    }
 }
