@@ -114,6 +114,14 @@ def main() -> int:
         default=0,
         help="motor ticks the runner's targets take to reach the bridge (the graph's DDS hops)",
     )
+    ap.add_argument(
+        "--hand-over-s",
+        type=float,
+        default=None,
+        help="the runner inactive (its zero command still driving the legs) until this sim time, then "
+        "handed the robot as the arbiter does (take-over, commands held for the 0.5 s blend); walking "
+        "starts then (default: active from the start, walking at 1 s)",
+    )
     ap.add_argument("--quiet", action="store_true", help="only the outcome")
     ap.add_argument(
         "--map",
@@ -161,7 +169,8 @@ def main() -> int:
     state, was_down, outcome = sim.lowstate(), [True] * 4, "timeout"
     waiting: list = []
     in_flight: list = []  # (tick due, targets)
-    walk_at = 1.0
+    walk_at = 1.0 if args.hand_over_s is None else args.hand_over_s
+    active_from, blend_s = (0.0, 0.0) if args.hand_over_s is None else (args.hand_over_s, 0.5)
     for tick in range(round(args.seconds / TICK_S)):
         now, t = tick * TICK_NS, tick * TICK_S
         lowcmd, fresh = bridge.tick(now, state.serialize())
@@ -187,9 +196,13 @@ def main() -> int:
         if tick % TICKS_PER_DECISION == 0:
             if memory is not None and pose is not None:
                 memory.odometry(t, pose)  # /odom, published by the runner at its rate
+            active = t >= active_from
             runner.behavior(
                 BehaviorState(
-                    state="walk", active_runner="locomotion", time_in_state=t, blend_s=0.0
+                    state="walk" if active else "stand",
+                    active_runner="locomotion" if active else "",
+                    time_in_state=t - active_from if active else t,
+                    blend_s=blend_s,
                 ).serialize()
             )
             if t >= walk_at:

@@ -795,11 +795,16 @@ impl TrotGait {
         // positive pitch): the feet are put in the pitched body's frame, and the feedback acts on
         // the error from it.
         let to_base = self.to_base(&input.estimate.orientation);
+        // On the map a swing foot goes where it was picked: its target (the level heading frame)
+        // is put in the base frame by the measured attitude, with no feedback on top (the
+        // feedback would turn it by the tilt error and land it off the pick).
+        let swing_to_base = input.terrain.map(|_| abot_robot::level(&input.estimate.orientation).inverse());
         let mut q = self.last_q.clone();
         let mut dq = vec![0.0; n];
         let (mut kp, mut kd) = (vec![c.stance_kp; n], vec![c.stance_kd; n]);
         let stance = self.stance();
         for (leg_index, leg) in self.model.legs().iter().enumerate() {
+            let to_base = swing_to_base.filter(|_| !stance[leg_index]).unwrap_or(to_base);
             let target = to_base * self.feet[leg_index];
             match self.model.leg_ik(leg_index, &target) {
                 Ok(angles) => {
@@ -1171,6 +1176,35 @@ mod tests {
         }
         assert!(lowest_over_edge.is_finite(), "no swing crossed the edge");
         assert!(lowest_over_edge > 0.03, "a swing crossed the edge {lowest_over_edge} m above the step");
+    }
+
+    #[test]
+    fn on_the_map_a_swing_foot_goes_where_it_was_planned_however_the_trunk_is_tilted() {
+        // Flat seen ground, the trunk pitched 8 degrees nose down and rolled 3 (an attitude error:
+        // the set point is level). The stance legs' targets carry the attitude feedback; a swing
+        // foot's commanded angles put it, in the level frame, where the plan has it.
+        let map = crate::terrain::tests::memory_of(|_, _| 0.0, (0.0, 0.0));
+        let tilt = UnitQuaternion::from_euler_angles(0.05, 0.14, 0.0);
+        let view = TerrainView::new(&map, &Vector3::new(0.0, 0.0, 0.33), &tilt);
+        let model = RobotModel::tutu();
+        let mut gait = TrotGait::new(model.clone(), config()).unwrap();
+        let q0 = model.nominal_pose();
+        let command = Vector3::new(0.5, 0.0, 0.0);
+        let estimate =
+            BaseEstimate { position: Vector3::new(0.0, 0.0, 0.33), orientation: tilt, ..level_estimate(command) };
+        let mut swings_checked = 0;
+        for _ in 0..100 {
+            let input =
+                GaitInput { q: &q0, estimate: &estimate, command, settle: false, dt: 0.02, terrain: Some(&view) };
+            let out = gait.step(&input);
+            for leg in (0..4).filter(|&l| gait.in_swing[l]) {
+                let in_level = tilt * model.foot_position(&out.q, leg).unwrap();
+                let off = (in_level - gait.feet[leg]).norm();
+                assert!(off < 1e-3, "leg {leg}: {off} m off the plan");
+                swings_checked += 1;
+            }
+        }
+        assert!(swings_checked > 50, "{swings_checked}");
     }
 
     #[test]
