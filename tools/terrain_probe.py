@@ -50,14 +50,21 @@ def yaw_of(w: float, x: float, y: float, z: float) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def true_height_map(sim: Sim, odom: tuple, stamp_ns: int) -> bytes:
-    """The true heights around the robot, in the runner's odometry frame (odom <- world from the
-    estimate and the truth: the frame the memory's scans are placed in)."""
-    truth, gt = sim.truth, sim.ground_truth()
+def world_from_odom(sim: Sim, odom: tuple) -> tuple[float, float, np.ndarray]:
+    """world <- the runner's odometry frame, from its estimate and the truth (the frame the
+    memory's scans are placed in): the cosine and sine of the yaw between them and the translation."""
+    gt = sim.ground_truth()
     ex, ey, ez, qw, qx, qy, qz = odom
     turn = yaw_of(*gt.quat_wxyz) - yaw_of(qw, qx, qy, qz)  # world yaw - odom yaw
     c, s = math.cos(turn), math.sin(turn)
-    t = gt.pos - np.array([c * ex - s * ey, s * ex + c * ey, ez])  # world <- odom translation
+    return c, s, gt.pos - np.array([c * ex - s * ey, s * ex + c * ey, ez])
+
+
+def true_height_map(sim: Sim, odom: tuple, stamp_ns: int) -> bytes:
+    """The true heights around the robot, in the runner's odometry frame."""
+    truth = sim.truth
+    ex, ey = odom[0], odom[1]
+    c, s, t = world_from_odom(sim, odom)
     nx, ny = round((X_M[1] - X_M[0]) / RESOLUTION_M), round((Y_M[1] - Y_M[0]) / RESOLUTION_M)
     cx, cy = ex + sum(X_M) / 2, ey + sum(Y_M) / 2
     elevation = np.full((ny, nx), np.nan, dtype=np.float32)
@@ -267,11 +274,8 @@ def map_error(sim: Sim, odom: tuple, msg, errors: list) -> str:
     """A height map's cells under and ahead of the robot against the true heights: the signed mean,
     the mean and P90 of the error's size, and the share over 3 cm; cells on a true edge (their
     footprint spanning over 2 cm of height) apart; the plain cells' errors are added to `errors`."""
-    truth, gt = sim.truth, sim.ground_truth()
-    ex, ey, ez, qw, qx, qy, qz = odom
-    turn = yaw_of(*gt.quat_wxyz) - yaw_of(qw, qx, qy, qz)
-    c, s = math.cos(turn), math.sin(turn)
-    t = gt.pos - np.array([c * ex - s * ey, s * ex + c * ey, ez])
+    truth = sim.truth
+    c, s, t = world_from_odom(sim, odom)
     o = msg.pose.orientation
     yaw = yaw_of(o.w, o.x, o.y, o.z)
     cy_, sy_ = math.cos(yaw), math.sin(yaw)
