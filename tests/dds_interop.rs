@@ -275,6 +275,35 @@ fn join_cost_against_writer_age() {
     }
 }
 
+/// The clock the node shell's pause watch reads (`abot_runtime::dds::LONGEST_SILENCE`): a
+/// running participant announces itself every period, well within what the watch allows, from its
+/// first announcement on; a node held up longer is ended and restarted.
+#[test]
+fn a_running_participant_announces_itself_every_period() {
+    let lease = DomainLease::acquire().unwrap();
+    let context = loopback_context(lease.domain);
+    let clock = context.domain_participant().announcement_clock();
+    let start = Instant::now();
+    while clock.last_announced().is_none() {
+        assert!(start.elapsed() < Duration::from_secs(2), "no announcement within 2 s of the start");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut announcements = std::collections::BTreeSet::new();
+    let mut longest = Duration::ZERO;
+    while start.elapsed() < Duration::from_secs(3) {
+        let last = clock.last_announced().unwrap();
+        announcements.insert(last);
+        longest = longest.max(last.elapsed());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(announcements.len() >= 4, "{} announcements in 3 s", announcements.len());
+    assert!(
+        abot_runtime::dds::unannounced(clock.last_announced(), Instant::now()).is_none()
+            && longest < abot_runtime::dds::LONGEST_SILENCE,
+        "unannounced for {longest:?}"
+    );
+}
+
 /// A participant stopped (SIGSTOP) for as long as the node shell lets a node live through
 /// (`abot_runtime::dds::LONGEST_PAUSE`) hears and is heard again at once when continued.
 #[test]

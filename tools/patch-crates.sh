@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 
 # name version sha256-of-the-published-.crate patches (comma-separated, applied in order)
 CRATES=(
-  "rustdds 0.15.1 42683a88b9dc025d7d45771b88d20846443b4901ec4b045ca78b8dd316ab616f tools/patches/rustdds-0.15.1-retry-interrupted-poll.patch,tools/patches/rustdds-0.15.1-short-lease.patch,tools/patches/rustdds-0.15.1-late-joiner-history.patch,tools/patches/rustdds-0.15.1-security-one-handle-per-matched-endpoint.patch,tools/patches/rustdds-0.15.1-security-unauthenticated-on-open-topics.patch,tools/patches/rustdds-0.15.1-security-payload-padding.patch,tools/patches/rustdds-0.15.1-security-plugins-lock-wait.patch,tools/patches/rustdds-0.15.1-volatile-joiner-owes-nothing.patch"
+  "rustdds 0.15.1 42683a88b9dc025d7d45771b88d20846443b4901ec4b045ca78b8dd316ab616f tools/patches/rustdds-0.15.1-retry-interrupted-poll.patch,tools/patches/rustdds-0.15.1-short-lease.patch,tools/patches/rustdds-0.15.1-late-joiner-history.patch,tools/patches/rustdds-0.15.1-security-one-handle-per-matched-endpoint.patch,tools/patches/rustdds-0.15.1-security-unauthenticated-on-open-topics.patch,tools/patches/rustdds-0.15.1-security-payload-padding.patch,tools/patches/rustdds-0.15.1-security-plugins-lock-wait.patch,tools/patches/rustdds-0.15.1-volatile-joiner-owes-nothing.patch,tools/patches/rustdds-0.15.1-announcement-clock.patch"
   "ros2-client 0.12.1 1fe08f96d441e37bffbfa487f3feebbdc5952ee6db2edc7861592913328f7031 tools/patches/ros2-client-0.12.1-clock-type.patch,tools/patches/ros2-client-0.12.1-validate-use-sim-time.patch,tools/patches/ros2-client-0.12.1-forward-dds-status.patch"
 )
 

@@ -38,9 +38,10 @@ for core in abot-msgs abot-robot abot-metrics abot-estimator abot-gait abot-poli
   fi
 done
 echo "no rustdds or ros2-client in the dependency tree of any core"
-# And the cores without ONNX build so (the ones with it share tract, whose second feature set would
-# cost minutes to build).
-cargo build --release --locked --lib --no-default-features -p motor-bridge -p behavior-arbiter -p abot-metrics -p ik-reference -p hand-fusion -p abot-motions -p lidar-memory -p abot-gait
+# And the cores without ONNX compile so (the ones with it share tract, whose second feature set would
+# cost minutes to build); checked, not built: code generation of a feature set no one runs would
+# cost two minutes of CI.
+cargo check --release --locked --lib --no-default-features -p motor-bridge -p behavior-arbiter -p abot-metrics -p ik-reference -p hand-fusion -p abot-motions -p lidar-memory -p abot-gait
 
 step "Build (the graph tests launch target/release/{abot,motor_bridge,behavior_arbiter})"
 cargo build --release --workspace --locked

@@ -33,8 +33,17 @@ pub const PARTICIPANT_LEASE: Duration = Duration::from_millis(2500);
 pub const LONGEST_PAUSE: Duration =
     PARTICIPANT_LEASE.saturating_sub(ANNOUNCE_PERIOD).saturating_sub(Duration::from_millis(200));
 
+/// The longest time this participant may go without announcing itself (a pause of
+/// [`LONGEST_PAUSE`] after an announcement a period old): beyond it a peer may have dropped it.
+/// It catches what a pause of the whole process does not: RustDDS's discovery thread or event
+/// loop held up while the process runs on (seen once in CI: the arbiter went unheard for 3.9 s
+/// at start-up under load, was dropped by every peer and stayed deaf; its pause watch saw nothing).
+pub const LONGEST_SILENCE: Duration = LONGEST_PAUSE.saturating_add(ANNOUNCE_PERIOD);
+
 /// Notices that this process did not run for longer than [`LONGEST_PAUSE`], from the monotonic
-/// clock (which runs on while a process is stopped), read by a thread that wakes often.
+/// clock (which runs on while a process is stopped), read by a thread that wakes often; and that
+/// its participant went unannounced for longer than [`LONGEST_SILENCE`], from RustDDS's
+/// [`rustdds::AnnouncementClock`] (tools/patches/rustdds-0.15.1-announcement-clock.patch).
 #[derive(Debug, Clone)]
 pub struct PauseWatch {
     last: Instant,
@@ -53,29 +62,55 @@ impl PauseWatch {
         (pause > self.limit).then_some(pause)
     }
 
-    /// Looks every 100 ms on a thread of its own until `stop`; a pause beyond the limit is
-    /// reported as DDS gone ([`crate::logging::dds_failure`]), so the node loop exits non-zero and
-    /// the launcher's restart policy brings the node back as a new participant, which its peers
-    /// match afresh.
-    pub fn follow(stop: Arc<AtomicBool>) -> std::io::Result<()> {
+    /// Looks every 100 ms on a thread of its own until `stop`; a pause beyond the limit, or a
+    /// participant unannounced for longer than [`LONGEST_SILENCE`], is reported as DDS gone
+    /// ([`crate::logging::dds_failure`]), so the node loop exits non-zero and the launcher's
+    /// restart policy brings the node back as a new participant, which its peers match afresh.
+    pub fn follow(stop: Arc<AtomicBool>, announcements: Arc<rustdds::AnnouncementClock>) -> std::io::Result<()> {
         let mut watch = PauseWatch::new(Instant::now(), LONGEST_PAUSE);
         std::thread::Builder::new().name("pause-watch".into()).spawn(move || {
             while !stop.load(Ordering::Relaxed) {
                 std::thread::sleep(Duration::from_millis(100));
-                if let Some(pause) = watch.look(Instant::now()) {
-                    crate::logging::report_dds_failure(format!(
-                        "this process did not run for {:.1} s, longer than the {:.1} s its DDS survives (peers \
-                         drop a participant silent for its {:.1} s lease and RustDDS does not match it again)",
+                let now = Instant::now();
+                let why = if let Some(pause) = watch.look(now) {
+                    format!(
+                        "this process did not run for {:.1} s, longer than the {:.1} s its DDS survives",
                         pause.as_secs_f64(),
-                        LONGEST_PAUSE.as_secs_f64(),
-                        PARTICIPANT_LEASE.as_secs_f64()
-                    ));
-                    return;
-                }
+                        LONGEST_PAUSE.as_secs_f64()
+                    )
+                } else if let Some(silence) = unannounced(announcements.last_announced(), now) {
+                    format!(
+                        "this participant has not announced itself for {:.1} s (DDS discovery held up), longer \
+                         than the {:.1} s its peers are known to wait",
+                        silence.as_secs_f64(),
+                        LONGEST_SILENCE.as_secs_f64()
+                    )
+                } else {
+                    continue;
+                };
+                crate::logging::report_dds_failure(format!(
+                    "{why} (peers drop a participant silent for its {:.1} s lease and RustDDS does not match it again)",
+                    PARTICIPANT_LEASE.as_secs_f64()
+                ));
+                // The node loop exits on it at its next tick; one held up in DDS itself (or a DDS
+                // teardown that hangs) would not, and a process still here after the grace ends.
+                std::thread::sleep(NODE_LOOP_GRACE);
+                log::error!("the node did not exit within {NODE_LOOP_GRACE:?} of losing its DDS: ending the process");
+                std::process::exit(1);
             }
         })?;
         Ok(())
     }
+}
+
+/// How long the node has to exit after its DDS was reported gone, before its process is ended.
+const NODE_LOOP_GRACE: Duration = Duration::from_secs(3);
+
+/// How long the participant has gone unannounced at `now`, when that is beyond
+/// [`LONGEST_SILENCE`] (nothing before its first announcement: no peer knows it yet).
+pub fn unannounced(last: Option<Instant>, now: Instant) -> Option<Duration> {
+    let silence = now.saturating_duration_since(last?);
+    (silence > LONGEST_SILENCE).then_some(silence)
 }
 
 /// Which networks DDS may use: from the launch config's `dds:` section.
@@ -334,6 +369,21 @@ mod tests {
         assert_eq!(watch.look(resumed + Duration::from_millis(100)), None);
         // A clock read out of order is no pause.
         assert_eq!(watch.look(resumed), None);
+    }
+
+    #[test]
+    fn a_participant_unannounced_beyond_what_its_peers_wait_is_noticed() {
+        assert_eq!(LONGEST_SILENCE, Duration::from_millis(2300));
+        let at = Instant::now();
+        // Not announced yet: no peer can have dropped it.
+        assert_eq!(unannounced(None, at + Duration::from_secs(10)), None);
+        // The chaos test's longest stop (1.5 s) after an announcement 0.5 s old: still heard.
+        assert_eq!(unannounced(Some(at), at + Duration::from_millis(2000)), None);
+        assert_eq!(unannounced(Some(at), at + Duration::from_millis(2300)), None);
+        // The arbiter unheard for 3.9 s at start-up in CI: noticed.
+        assert_eq!(unannounced(Some(at), at + Duration::from_millis(3900)), Some(Duration::from_millis(3900)));
+        // A clock read out of order is no silence.
+        assert_eq!(unannounced(Some(at + Duration::from_secs(1)), at), None);
     }
 
     #[test]

@@ -171,8 +171,10 @@ impl Shell {
             watch_stop.store(true, Ordering::Relaxed);
             return Err(RuntimeError::Config(format!("spinner thread: {e}")));
         }
-        // A pause longer than DDS survives (SIGSTOP beyond the lease) ends the node, non-zero.
-        if let Err(e) = crate::dds::PauseWatch::follow(watch_stop.clone()) {
+        // A pause longer than DDS survives (SIGSTOP beyond the lease), or its participant unheard
+        // as long by a discovery held up, ends the node, non-zero.
+        let announcements = context.domain_participant().announcement_clock();
+        if let Err(e) = crate::dds::PauseWatch::follow(watch_stop.clone(), announcements) {
             watch_stop.store(true, Ordering::Relaxed);
             return Err(RuntimeError::Config(format!("pause-watch thread: {e}")));
         }
