@@ -254,8 +254,13 @@ fn the_memory_core_replayed_from_the_bag_makes_the_recorded_height_maps() {
             next_odom += 1;
         }
         let points = lidar_memory::cloud::points_of(cloud).unwrap();
-        core.on_scan(t as f64 * 1e-9, &cloud.header.frame_id, &points).unwrap();
-        let mine = core.height_map(t as f64 * 1e-9).unwrap();
+        // Taken as the node takes it (placed now: the odometry covers its sweep).
+        let mut mine = None;
+        core.take_scan(t, &cloud.header.frame_id, &points, |core, scan, placed| {
+            placed.unwrap();
+            mine = core.height_map(scan.t);
+        });
+        let mine = mine.expect("the scan placed at once");
         let Some((_, theirs)) = maps.iter().find(|(_, m)| m.header.stamp == cloud.header.stamp) else { continue };
         let same = |a: &[f32], b: &[f32]| {
             a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x == y || (x.is_nan() && y.is_nan()))

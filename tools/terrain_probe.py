@@ -174,7 +174,6 @@ def main() -> int:
         foot, t0, t1 = args.trace.split(":")
         trace = (foot, float(t0), float(t1))
     state, was_down, outcome = sim.lowstate(), [True] * 4, "timeout"
-    waiting: list = []
     in_flight: list = []  # (tick due, targets)
     walk_at = 1.0 if args.hand_over_s is None else args.hand_over_s
     active_from, blend_s = (0.0, 0.0) if args.hand_over_s is None else (args.hand_over_s, 0.5)
@@ -185,15 +184,14 @@ def main() -> int:
             runner.lowstate(fresh, now)
         pose = runner.odometry_pose()
         if memory is not None:
-            # As the node does: a scan waits for the odometry of its whole sweep (deskewing).
-            waiting += sim.take_scans()
-            while waiting and (memory.can_place(waiting[0].stamp_ns) or len(waiting) > 2):
-                scan = waiting.pop(0)
-                try:
-                    points = scan.points.astype("<f4").tobytes()
-                    payload = memory.scan(scan.stamp_ns, PROFILE.lidar.link, points)
-                except ValueError as e:
-                    print(f"{t:6.2f} s scan refused: {e}")
+            # As the node does: the core holds a scan for the odometry of its whole sweep.
+            placed = memory.place_held()
+            for scan in sim.take_scans():
+                points = scan.points.astype("<f4").tobytes()
+                placed += memory.take_scan(scan.stamp_ns, PROFILE.lidar.link, points)
+            for _, payload, refused in placed:
+                if payload is None:
+                    print(f"{t:6.2f} s scan refused: {refused}")
                     continue
                 runner.height_map(payload)
                 if args.map_error and pose is not None:

@@ -69,3 +69,24 @@ def test_a_scan_from_another_frame_or_before_any_odometry_is_refused_by_name():
         memory.scan(scan.stamp_ns, "base", points)
     with pytest.raises(ValueError, match="float32 points"):
         memory.scan(scan.stamp_ns, PROFILE.lidar.link, points[:-1])
+
+
+def test_a_scan_taken_as_the_node_takes_it_waits_for_the_odometry_of_its_sweep():
+    sim, scan = _scan()
+    memory = abot_py.Memory(LAUNCH)
+    gt = sim.ground_truth()
+    pose = (*map(float, gt.pos), *map(float, gt.quat_wxyz))
+    points = scan.points.astype("<f4").tobytes()
+    t = scan.stamp_ns * 1e-9
+    memory.odometry(t, pose)
+    # Deskewed: held until the odometry reaches the end of its sweep (half a scan period on).
+    assert memory.take_scan(scan.stamp_ns, PROFILE.lidar.link, points) == []
+    assert memory.place_held() == []
+    memory.odometry(t + 0.5 / PROFILE.lidar.rate_hz + 0.01, pose)
+    [(stamp_ns, payload, refused)] = memory.place_held()
+    assert stamp_ns == scan.stamp_ns and refused is None
+    assert HeightMap.deserialize(payload).header.frame_id == "odom"
+    # A bad scan is refused at once, by name, and nothing is held for it.
+    [(_, payload, refused)] = memory.take_scan(scan.stamp_ns + 1, "base", points)
+    assert payload is None and "frame `base`" in refused
+    assert memory.place_held() == []

@@ -12,7 +12,8 @@
 //! them in the base frame, and the odometry pose at the scan's capture time (interpolated) in the
 //! odometry frame, where each frame of the memory is kept. Deskewed (`deskew`, the default), each
 //! point is placed by the pose at its own instant of the sweep (its azimuth says when), so a scan
-//! waits for the odometry to reach the end of its sweep (`can_place`). Without ego-motion
+//! waits for the odometry to reach the end of its sweep (`can_place`): `take_scan` holds it (a
+//! copy, at most `MAX_HELD`) until `place_held` finds the odometry there. Without ego-motion
 //! compensation (the ablation of Table 12) a frame is kept in the heading frame it was captured in
 //! and reused as if the robot had not moved since.
 
@@ -118,6 +119,18 @@ pub enum Rejection {
     OutOfOrder(f64),
 }
 
+/// Scans held for the odometry of their whole sweep (deskewing): beyond this many the oldest is
+/// placed with the odometry there is (it stopped, or lags).
+pub const MAX_HELD: usize = 2;
+
+/// A scan copied out of its transport until the odometry covers its sweep.
+#[derive(Debug, Clone)]
+struct Held {
+    stamp_ns: i64,
+    t: f64,
+    points: Vec<[f32; 3]>,
+}
+
 /// One pose of the odometry.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OdomPose {
@@ -133,6 +146,17 @@ struct Frame {
     t: f64,
     voxels: Vec<[f32; 3]>,
 }
+
+/// A scan taken: its capture time (the middle of its sweep; its stamp, ns, and in s) and points.
+#[derive(Debug, Clone, Copy)]
+pub struct Scan<'a> {
+    pub stamp_ns: i64,
+    pub t: f64,
+    pub points: &'a [[f32; 3]],
+}
+
+/// A scan placed in the memory, or why it was refused.
+pub type Placed = Result<ScanStats, Rejection>;
 
 /// What the memory made of the newest scan.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -156,6 +180,8 @@ pub struct LidarMemory {
     scratch: Grid,
     /// The heading frame of the newest scan, in the odometry frame.
     heading: Option<(f64, Isometry3<f64>)>,
+    /// Scans taken, waiting for the odometry of their whole sweep, oldest first.
+    held: VecDeque<Held>,
 }
 
 impl LidarMemory {
@@ -179,11 +205,17 @@ impl LidarMemory {
             frames: VecDeque::new(),
             scratch,
             heading: None,
+            held: VecDeque::new(),
         })
     }
 
     pub fn config(&self) -> &MemoryConfig {
         &self.cfg
+    }
+
+    /// The frame the LiDAR's scans come in (its link).
+    pub fn frame_id(&self) -> &str {
+        &self.frame_id
     }
 
     /// Frames now in the memory.
@@ -248,9 +280,57 @@ impl LidarMemory {
         self.odometry.back().is_some_and(|o| o.t >= self.placed_by(t))
     }
 
-    /// Takes one scan: `points` (x, y, z) in the LiDAR link's frame, captured at time t (the
-    /// middle of its sweep).
-    pub fn on_scan(&mut self, t: f64, frame_id: &str, points: &[[f32; 3]]) -> Result<ScanStats, Rejection> {
+    /// Takes one scan as it comes (a transport's buffer, borrowed): refused at once if it is bad
+    /// ([`LidarMemory::on_scan`]'s checks), placed now if the odometry covers its sweep and no
+    /// scan is held before it, else copied and held until [`LidarMemory::place_held`] finds the
+    /// odometry there. `done` gets each scan placed or refused, in order (its time and points),
+    /// with the memory just after it.
+    pub fn take_scan(
+        &mut self,
+        stamp_ns: i64,
+        frame_id: &str,
+        points: &[[f32; 3]],
+        mut done: impl FnMut(&Self, Scan, Placed),
+    ) {
+        let t = stamp_ns as f64 * 1e-9;
+        if let Err(why) = self.check(frame_id, points) {
+            return done(self, Scan { stamp_ns, t, points }, Err(why));
+        }
+        if self.held.is_empty() && self.can_place(t) {
+            let placed = self.place(t, points);
+            return done(self, Scan { stamp_ns, t, points }, placed);
+        }
+        self.held.push_back(Held { stamp_ns, t, points: points.to_vec() });
+        self.place_held(done);
+    }
+
+    /// Places the held scans the odometry now covers, oldest first, and beyond [`MAX_HELD`] the
+    /// oldest with the odometry there is; `done` as for [`LidarMemory::take_scan`].
+    pub fn place_held(&mut self, mut done: impl FnMut(&Self, Scan, Placed)) {
+        while let Some(held) = self.held.front() {
+            if !(self.can_place(held.t) || self.held.len() > MAX_HELD) {
+                break;
+            }
+            let held = self.held.pop_front().expect("a held scan");
+            let placed = self.place(held.t, &held.points);
+            done(self, Scan { stamp_ns: held.stamp_ns, t: held.t, points: &held.points }, placed);
+        }
+    }
+
+    /// Scans held for the odometry.
+    pub fn held(&self) -> usize {
+        self.held.len()
+    }
+
+    /// Takes one scan now: `points` (x, y, z) in the LiDAR link's frame, captured at time t (the
+    /// middle of its sweep), with the odometry there is for the rest of its sweep.
+    pub fn on_scan(&mut self, t: f64, frame_id: &str, points: &[[f32; 3]]) -> Placed {
+        self.check(frame_id, points)?;
+        self.place(t, points)
+    }
+
+    /// What can be told of a scan without the odometry.
+    fn check(&self, frame_id: &str, points: &[[f32; 3]]) -> Result<(), Rejection> {
         if frame_id != self.frame_id {
             return Err(Rejection::WrongFrame { got: frame_id.to_string(), want: self.frame_id.clone() });
         }
@@ -264,6 +344,11 @@ impl LidarMemory {
         if bad > 0 {
             return Err(Rejection::NonFinite(bad));
         }
+        Ok(())
+    }
+
+    /// Places a checked scan by the odometry.
+    fn place(&mut self, t: f64, points: &[[f32; 3]]) -> Placed {
         let newest_odom = self.odometry.back().ok_or(Rejection::NoOdometry)?.t;
         if t < newest_odom - self.cfg.max_scan_age_s {
             return Err(Rejection::Stale(newest_odom - t));

@@ -5,7 +5,6 @@
 //! downsampled copy of a shared-memory scan goes out as `/lidar/points` (for tools and the
 //! recorder) at its own rate, and `/lidar_memory/status` at 10 Hz.
 
-use std::collections::VecDeque;
 use std::path::Path;
 use std::time::Instant;
 
@@ -19,14 +18,11 @@ use abot_runtime::node_main::{every_nth, NodeMain, Schedule, Tick};
 use abot_runtime::shm::{LidarPoint, ScanSubscriber};
 use abot_runtime::{run_node, DdsNode, Nanos, Parameters, Publisher, Subscription};
 use anyhow::{bail, Context, Result};
-use lidar_memory::{LidarMemory, MemoryConfig};
+use lidar_memory::{LidarMemory, MemoryConfig, Placed, Scan};
 use log::{error, info, warn};
 
 /// How long the scan service may be missing before it is reported as an error.
 const MISSING_GRACE_S: f64 = 2.0;
-/// Scans waiting for the odometry to reach the end of their sweep (deskewing): beyond this many
-/// the oldest is placed with the odometry there is (it stopped, or lags).
-const MAX_WAITING: usize = 2;
 
 /// Where scans come from.
 enum Source {
@@ -41,12 +37,12 @@ struct Memory {
     rate_hz: f64,
     started: Option<Nanos>,
     reported_missing: bool,
+    core: LidarMemory,
     out: Outputs,
 }
 
-/// The core and what it publishes per scan.
+/// What is published per scan.
 struct Outputs {
-    core: LidarMemory,
     encoder: Option<Encoder>,
     height_map: Publisher<HeightMap>,
     latent: Publisher<LidarLatent>,
@@ -55,15 +51,8 @@ struct Outputs {
     points_every: u64,
     points_max: usize,
     odom_frame: String,
-    /// Scans taken, waiting for the odometry of their whole sweep, oldest first.
-    waiting: VecDeque<Waiting>,
-}
-
-/// A scan copied out of its transport until it can be placed.
-struct Waiting {
-    stamp_ns: Nanos,
-    frame: String,
-    points: Vec<[f32; 3]>,
+    /// When the core was handed the scans (or odometry) now being placed.
+    since: Instant,
 }
 
 struct Encoder {
@@ -173,8 +162,8 @@ impl NodeMain for Memory {
             rate_hz: c.rate_hz,
             started: None,
             reported_missing: false,
+            core: c.core,
             out: Outputs {
-                core: c.core,
                 encoder: c.encoder,
                 height_map: Publisher::on(node, topics::HEIGHT_MAP)?,
                 latent: Publisher::on(node, topics::LIDAR_LATENT)?,
@@ -183,7 +172,7 @@ impl NodeMain for Memory {
                 points_every: c.points_every,
                 points_max: c.points_max,
                 odom_frame: c.odom_frame,
-                waiting: VecDeque::new(),
+                since: Instant::now(),
             },
         })
     }
@@ -194,7 +183,7 @@ impl NodeMain for Memory {
 
     fn tick(&mut self, tick: &Tick) {
         let started = *self.started.get_or_insert(tick.now);
-        let core = &mut self.out.core;
+        let core = &mut self.core;
         self.odometry.for_each(|odom| match abot_robot::pose_of(&odom) {
             Some(pose) => {
                 core.on_odometry(from_ros_time(&odom.header.stamp) as f64 * 1e-9, pose);
@@ -203,11 +192,14 @@ impl NodeMain for Memory {
             None => Err("a non-finite pose".into()),
         });
         let out = &mut self.out;
+        out.since = Instant::now();
+        // A scan is placed once the odometry covers its sweep (the core holds a copy until then).
         match &mut self.source {
             // Each scan is read where it lies in shared memory (zero copy), then handed back.
             Source::Shm(scans) => {
                 let polled = scans.poll(|header, points| {
-                    out.take(header.stamp_ns, header.frame(), LidarPoint::as_xyz(points));
+                    let points = LidarPoint::as_xyz(points);
+                    core.take_scan(header.stamp_ns, header.frame(), points, |c, scan, r| out.publish(c, scan, r));
                 });
                 if let Err(e) = polled {
                     error!("{e}");
@@ -216,20 +208,23 @@ impl NodeMain for Memory {
             Source::Points(clouds) => {
                 for cloud in clouds.drain() {
                     match lidar_memory::cloud::points_of(&cloud) {
-                        Ok(points) => out.take(from_ros_time(&cloud.header.stamp), &cloud.header.frame_id, &points),
+                        Ok(points) => {
+                            let stamp = from_ros_time(&cloud.header.stamp);
+                            core.take_scan(stamp, &cloud.header.frame_id, &points, |c, scan, r| out.publish(c, scan, r))
+                        }
                         Err(why) => out.refuse(&why.to_string()),
                     }
                 }
             }
         }
-        out.place_waiting();
+        core.place_held(|c, scan, r| out.publish(c, scan, r));
         self.check_source(tick.now, started);
         if tick.every(every_nth(self.rate_hz, &topics::LIDAR_MEMORY_STATUS)) {
             let mut status = self.out.status.clone();
             status.header.stamp = to_ros_time(tick.now);
             status.source_connected = self.connected();
-            status.frames = self.out.core.len() as u32;
-            status.scan_age_s = self.out.core.newest_scan().map_or(-1.0, |t| tick.now as f64 * 1e-9 - t);
+            status.frames = self.core.len() as u32;
+            status.scan_age_s = self.core.newest_scan().map_or(-1.0, |t| tick.now as f64 * 1e-9 - t);
             status.inputs = vec![self.odometry.stats()];
             if let Source::Points(clouds) = &mut self.source {
                 status.inputs.push(clouds.stats());
@@ -240,47 +235,31 @@ impl NodeMain for Memory {
 }
 
 impl Outputs {
-    /// A scan as it came: placed now if the odometry covers its sweep and none waits before it,
-    /// else copied to wait for it.
-    fn take(&mut self, stamp_ns: Nanos, frame: &str, points: &[[f32; 3]]) {
-        if self.waiting.is_empty() && self.core.can_place(stamp_ns as f64 * 1e-9) {
-            return self.on_scan(stamp_ns, frame, points);
-        }
-        self.waiting.push_back(Waiting { stamp_ns, frame: frame.to_string(), points: points.to_vec() });
-    }
-
-    /// Places the waiting scans the odometry now covers, in order.
-    fn place_waiting(&mut self) {
-        while let Some(w) = self.waiting.front() {
-            if !(self.core.can_place(w.stamp_ns as f64 * 1e-9) || self.waiting.len() > MAX_WAITING) {
-                break;
-            }
-            let w = self.waiting.pop_front().expect("a waiting scan");
-            self.on_scan(w.stamp_ns, &w.frame, &w.points);
-        }
-    }
-
     fn refuse(&mut self, why: &str) {
         self.status.rejected += 1;
         self.status.last_rejection = why.to_string();
         warn!("refused a scan ({} so far): {why}", self.status.rejected);
     }
 
-    fn on_scan(&mut self, stamp_ns: i64, frame: &str, points: &[[f32; 3]]) {
-        let t = stamp_ns as f64 * 1e-9;
-        let start = Instant::now();
-        let result = self.core.on_scan(t, frame, points);
-        let stats = match result {
+    /// Publishes what the core made of a scan it placed, or counts its refusal.
+    fn publish(&mut self, core: &LidarMemory, scan: Scan, placed: Placed) {
+        let Scan { stamp_ns, t, points } = scan;
+        let stats = match placed {
             Ok(stats) => stats,
-            Err(why) => return self.refuse(&why.to_string()),
+            Err(why) => {
+                self.refuse(&why.to_string());
+                self.since = Instant::now();
+                return;
+            }
         };
         // With an encoder the kept frames are re-expressed once for both the map and its tensor.
         let map = match &mut self.encoder {
-            Some(e) => self.core.height_map_and_tensor(t, &mut e.occupancy, &mut e.ages),
-            None => self.core.height_map(t),
+            Some(e) => core.height_map_and_tensor(t, &mut e.occupancy, &mut e.ages),
+            None => core.height_map(t),
         }
         .expect("a scan was just taken");
-        self.status.update_ms_last = start.elapsed().as_secs_f64() * 1e3;
+        // From the scan's hand-over (or the previous scan's outputs): placing it and its map.
+        self.status.update_ms_last = self.since.elapsed().as_secs_f64() * 1e3;
         self.status.scans += 1;
         self.status.points_last = stats.points as u32;
         self.status.voxels_last = stats.voxels as u32;
@@ -288,7 +267,7 @@ impl Outputs {
             &map,
             stamp_ns,
             &self.odom_frame,
-            self.core.config().ego_motion,
+            core.config().ego_motion,
         ));
         if let Some(encoder) = &mut self.encoder {
             let start = Instant::now();
@@ -306,8 +285,9 @@ impl Outputs {
             }
         }
         if self.points_every > 0 && self.status.scans.is_multiple_of(self.points_every) {
-            self.points.publish(point_cloud(points, stamp_ns, frame, self.points_max));
+            self.points.publish(point_cloud(points, stamp_ns, core.frame_id(), self.points_max));
         }
+        self.since = Instant::now();
     }
 }
 

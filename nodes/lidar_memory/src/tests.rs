@@ -278,3 +278,51 @@ fn a_sweep_taken_while_the_trunk_pitches_is_deskewed_onto_the_ground() {
     assert!(with < 0.01, "deskewed: the ground within 1 cm, worst {with} m");
     assert!(without > 0.03, "the pitch during the sweep moves the ground by centimetres: {without} m");
 }
+
+#[test]
+fn a_scan_is_held_until_the_odometry_covers_its_sweep_and_placed_in_order() {
+    // Deskewed: a scan captured at t (the middle of its 0.1 s sweep) needs the odometry to t + 0.05.
+    let mut m = LidarMemory::new(MemoryConfig::default(), mount(), &lidar()).unwrap();
+    let base = base_at(0.0, 0.0, 0.33, 0.0);
+    let scan = surface(&base, [0.5, 1.0], [-0.2, 0.2], |_, _| 0.0);
+    let ms = |t: f64| (t * 1e3).round() as i64 * 1_000_000;
+    let mut log: Vec<(i64, Result<usize, Rejection>)> = Vec::new();
+    let record = |log: &mut Vec<_>, m: &LidarMemory, s: Scan, r: Placed| {
+        assert_eq!(s.points.len(), scan.len(), "the scan's own points come back");
+        if r.is_ok() {
+            assert_eq!(m.newest_scan(), Some(s.t), "the memory just after the scan");
+        }
+        log.push((s.stamp_ns, r.map(|st| st.points)));
+    };
+    m.on_odometry(0.0, base);
+    m.on_odometry(0.12, base);
+    // Covered: placed at once, nothing held.
+    m.take_scan(ms(0.05), "lidar", &scan, |m, s, r| record(&mut log, m, s, r));
+    assert_eq!((log.len(), m.held()), (1, 0));
+    // Not yet covered: held (a copy), then placed when the odometry gets there.
+    m.take_scan(ms(0.15), "lidar", &scan, |m, s, r| record(&mut log, m, s, r));
+    assert_eq!((log.len(), m.held()), (1, 1));
+    m.on_odometry(0.19, base);
+    m.place_held(|m, s, r| record(&mut log, m, s, r));
+    assert_eq!((log.len(), m.held()), (1, 1), "0.19 s is short of the sweep's end, 0.2 s");
+    m.on_odometry(0.21, base);
+    m.place_held(|m, s, r| record(&mut log, m, s, r));
+    assert_eq!((log.len(), m.held()), (2, 0));
+    // Odometry stopped: a third held scan places the oldest with the odometry there is.
+    for t in [0.25, 0.35, 0.45] {
+        m.take_scan(ms(t), "lidar", &scan, |m, s, r| record(&mut log, m, s, r));
+    }
+    assert_eq!((log.len(), m.held()), (3, 2));
+    // A bad scan is refused at once; the held ones stay held.
+    m.take_scan(ms(0.55), "lidar", &[], |m, s, r| record_any(&mut log, m, s, r));
+    assert_eq!((log.len(), m.held()), (4, 2));
+    let stamps: Vec<i64> = log.iter().map(|(s, _)| *s).collect();
+    assert_eq!(stamps, [ms(0.05), ms(0.15), ms(0.25), ms(0.55)]);
+    assert!(log[..3].iter().all(|(_, r)| r == &Ok(scan.len())), "{log:?}");
+    assert_eq!(log[3].1, Err(Rejection::Empty));
+}
+
+/// Records an outcome without looking at the points (a refused scan's may be empty).
+fn record_any(log: &mut Vec<(i64, Result<usize, Rejection>)>, _m: &LidarMemory, s: Scan, r: Placed) {
+    log.push((s.stamp_ns, r.map(|st| st.points)));
+}

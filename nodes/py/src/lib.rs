@@ -215,14 +215,8 @@ impl Memory {
         self.core.on_odometry(t_s, nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(x, y, z), rotation))
     }
 
-    /// Whether the odometry given reaches as far as a scan captured at `stamp_ns` needs (the end
-    /// of its sweep, when deskewing): the node holds a scan until then.
-    fn can_place(&self, stamp_ns: Nanos) -> bool {
-        self.core.can_place(stamp_ns as f64 * 1e-9)
-    }
-
     /// A scan captured at `stamp_ns` in the LiDAR's frame `frame`, its points as little-endian
-    /// float32 x, y, z: the height map's payload; a refused scan raises with the reason.
+    /// float32 x, y, z, placed now: the height map's payload; a refused scan raises with the reason.
     fn scan<'py>(
         &mut self,
         py: Python<'py>,
@@ -230,19 +224,80 @@ impl Memory {
         frame: &str,
         points: &[u8],
     ) -> PyResult<Bound<'py, PyBytes>> {
-        if !points.len().is_multiple_of(12) {
-            return Err(error(format!("{} bytes are not whole x, y, z float32 points", points.len())));
-        }
-        let xyz: Vec<[f32; 3]> = points
-            .chunks_exact(12)
-            .map(|c| std::array::from_fn(|k| f32::from_le_bytes(c[4 * k..4 * k + 4].try_into().expect("4 bytes"))))
-            .collect();
+        let xyz = xyz_points(points)?;
         let t = stamp_ns as f64 * 1e-9;
         self.core.on_scan(t, frame, &xyz).map_err(error)?;
         let map = self.core.height_map(t).ok_or_else(|| error("no height map after a scan"))?;
-        let ego_motion = self.core.config().ego_motion;
-        encoded(py, &lidar_memory::layout::message(&map, stamp_ns, &self.odom_frame, ego_motion))
+        encoded(py, &self.message(&map, stamp_ns))
     }
+
+    /// A scan as the node takes it (as for `scan`): placed once the odometry covers its sweep, held
+    /// until then. The scans placed or refused now, in order: (stamp_ns, the height map's payload
+    /// or None, None or why it was refused).
+    fn take_scan<'py>(
+        &mut self,
+        py: Python<'py>,
+        stamp_ns: Nanos,
+        frame: &str,
+        points: &[u8],
+    ) -> PyResult<Outcomes<'py>> {
+        let xyz = xyz_points(points)?;
+        let mut done = Vec::new();
+        self.core.take_scan(stamp_ns, frame, &xyz, |core, scan, placed| done.push(outcome(core, scan, placed)));
+        self.encode(py, done)
+    }
+
+    /// The held scans the odometry given since now covers, placed (as for `take_scan`).
+    fn place_held<'py>(&mut self, py: Python<'py>) -> PyResult<Outcomes<'py>> {
+        let mut done = Vec::new();
+        self.core.place_held(|core, scan, placed| done.push(outcome(core, scan, placed)));
+        self.encode(py, done)
+    }
+}
+
+/// What `Memory.take_scan` and `Memory.place_held` give per scan.
+type Outcomes<'py> = Vec<(Nanos, Option<Bound<'py, PyBytes>>, Option<String>)>;
+
+/// A scan placed (its height map) or refused (why), as the core handed it over.
+fn outcome(
+    core: &LidarMemory,
+    scan: lidar_memory::Scan,
+    placed: lidar_memory::Placed,
+) -> (Nanos, Result<lidar_memory::HeightMap, String>) {
+    let map = placed
+        .map_err(|why| why.to_string())
+        .and_then(|_| core.height_map(scan.t).ok_or_else(|| "no height map after a scan".to_string()));
+    (scan.stamp_ns, map)
+}
+
+impl Memory {
+    fn message(&self, map: &lidar_memory::HeightMap, stamp_ns: Nanos) -> HeightMap {
+        lidar_memory::layout::message(map, stamp_ns, &self.odom_frame, self.core.config().ego_motion)
+    }
+
+    fn encode<'py>(
+        &self,
+        py: Python<'py>,
+        done: Vec<(Nanos, Result<lidar_memory::HeightMap, String>)>,
+    ) -> PyResult<Outcomes<'py>> {
+        done.into_iter()
+            .map(|(stamp_ns, map)| match map {
+                Ok(map) => Ok((stamp_ns, Some(encoded(py, &self.message(&map, stamp_ns))?), None)),
+                Err(why) => Ok((stamp_ns, None, Some(why))),
+            })
+            .collect()
+    }
+}
+
+/// Little-endian float32 x, y, z triples.
+fn xyz_points(points: &[u8]) -> PyResult<Vec<[f32; 3]>> {
+    if !points.len().is_multiple_of(12) {
+        return Err(error(format!("{} bytes are not whole x, y, z float32 points", points.len())));
+    }
+    Ok(points
+        .chunks_exact(12)
+        .map(|c| std::array::from_fn(|k| f32::from_le_bytes(c[4 * k..4 * k + 4].try_into().expect("4 bytes"))))
+        .collect())
 }
 
 /// The motion tracker's core (`motion_tracker`): robot state, the arbiter's state and clip
