@@ -424,8 +424,8 @@ impl TrotGait {
     /// carry the body for another half-cycle and the robot fell (2 of 13). Below
     /// `CATCH_BY_HEIGHT_BELOW` m/s, the lower pair stands. Blind: the ground is taken as flat.
     pub fn catch(&mut self, q: &[f64], estimate: &BaseEstimate) -> Result<(), String> {
-        let to_plan = self.to_base(&estimate.orientation).inverse();
         let level = abot_robot::level(&estimate.orientation);
+        let to_plan = self.to_base(&level).inverse();
         let v = estimate.linear_velocity_body.xy();
         let ahead = v.try_normalize(1e-9).filter(|_| v.norm() >= CATCH_BY_HEIGHT_BELOW);
         let mut feet = [Vector3::zeros(); 4];
@@ -773,12 +773,12 @@ impl TrotGait {
         Vector3::new(p0.x + step.x, p0.y + step.y, -self.height)
     }
 
-    /// base ← plan frame: the feet are planned in a frame the attitude feedback turns towards level.
-    fn to_base(&self, orientation: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    /// base ← plan frame: the feet are planned in a frame the attitude feedback turns towards level;
+    /// `measured` is level ← base, the IMU's roll and pitch (`abot_robot::level`).
+    fn to_base(&self, measured: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
         let c = &self.config;
-        let measured = abot_robot::level(orientation);
         if self.pitch == 0.0 {
-            UnitQuaternion::identity().slerp(&measured, c.attitude_gain)
+            UnitQuaternion::identity().slerp(measured, c.attitude_gain)
         } else {
             let desired = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -self.pitch);
             UnitQuaternion::identity().slerp(&(desired.inverse() * measured), c.attitude_gain) * desired.inverse()
@@ -794,11 +794,12 @@ impl TrotGait {
         // With a terrain pitch, the body's set point is pitched (level ← base, nose up for a
         // positive pitch): the feet are put in the pitched body's frame, and the feedback acts on
         // the error from it.
-        let to_base = self.to_base(&input.estimate.orientation);
+        let measured = abot_robot::level(&input.estimate.orientation);
+        let to_base = self.to_base(&measured);
         // On the map a swing foot goes where it was picked: its target (the level heading frame)
         // is put in the base frame by the measured attitude, with no feedback on top (the
         // feedback would turn it by the tilt error and land it off the pick).
-        let swing_to_base = input.terrain.map(|_| abot_robot::level(&input.estimate.orientation).inverse());
+        let swing_to_base = input.terrain.map(|_| measured.inverse());
         let mut q = self.last_q.clone();
         let mut dq = vec![0.0; n];
         let (mut kp, mut kd) = (vec![c.stance_kp; n], vec![c.stance_kd; n]);

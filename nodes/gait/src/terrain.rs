@@ -185,20 +185,21 @@ impl<'a> TerrainView<'a> {
         let (a, b) = (self.to_odom(a.0, a.1), self.to_odom(b.0, b.1));
         let lo = (a.0.min(b.0) - radius, a.1.min(b.1) - radius);
         let hi = (a.0.max(b.0) + radius, a.1.max(b.1) + radius);
-        let top = self.map.cells_in(lo, hi).map(|(_, h)| h).reduce(f64::max)?;
-        // From a start above everything (no initial contact), in coordinates about `a` (f32).
-        let start = top + radius + 0.1;
         let r = radius as f32;
+        // In coordinates about `a` (f32).
         let foot = Capsule::new(Vec3::ZERO, Vec3::new((b.0 - a.0) as f32, (b.1 - a.1) as f32, 0.0), r);
         let half = self.map.resolution as f32 / 2.0;
         let column = Cuboid::new(Vec3::new(half, half, COLUMN_DEPTH_M / 2.0));
         let down = Vec3::new(0.0, 0.0, -1.0);
-        let foot_at = Pose::translation(0.0, 0.0, start as f32);
+        let options = ShapeCastOptions::with_max_time_of_impact(f32::MAX);
         self.map
             .cells_in(lo, hi)
             .filter_map(|((x, y), h)| {
+                // Each cast starts clear of its column (the foot 0.1 m over its top): the height
+                // the foot comes down to over this cell.
+                let start = h + radius + 0.1;
+                let foot_at = Pose::translation(0.0, 0.0, start as f32);
                 let at = Pose::translation((x - a.0) as f32, (y - a.1) as f32, h as f32 - COLUMN_DEPTH_M / 2.0);
-                let options = ShapeCastOptions::with_max_time_of_impact(f32::MAX);
                 let hit = cast_shapes(&foot_at, down, &foot, &at, Vec3::ZERO, &column, options).ok()??;
                 Some(start - hit.time_of_impact as f64)
             })
