@@ -91,26 +91,26 @@ class CommandAge:
 
     def __init__(self) -> None:
         self.counts: dict[int, int] = {}
+        self.total = 0
 
     def add(self, ticks: int) -> None:
         self.counts[ticks] = self.counts.get(ticks, 0) + 1
+        self.total += 1
 
     def quantile(self, q: float) -> int | None:
-        total = sum(self.counts.values())
         seen = 0
         for age in sorted(self.counts):
             seen += self.counts[age]
-            if seen >= q * total:
+            if seen >= q * self.total:
                 return age
         return None
 
     def summary(self) -> str:
         if not self.counts:
             return "no command applied"
-        n = sum(self.counts.values())
         return (
             f"commands applied {self.quantile(0.5)} ticks after the state they answer (median; "
-            f"p99 {self.quantile(0.99)}, max {max(self.counts)}, {n} commands)"
+            f"p99 {self.quantile(0.99)}, max {max(self.counts)}, {self.total} commands)"
         )
 
 
