@@ -148,6 +148,26 @@ def test_push_moves_base_in_push_direction_only_after_start():
     assert not np.any(pushed.data.xfrc_applied), "force removed after its duration"
 
 
+def test_the_robot_boots_where_it_is_told_and_stands_up_there():
+    def booted(at):
+        """Base position and yaw lying settled, and standing up from there."""
+        sim = sim_for(scene="stairs_up", boot_at=at)
+        gt = sim.ground_truth()
+        w, _, _, z = gt.quat_wxyz
+        lying = (gt.pos[:2].copy(), 2.0 * math.atan2(z, w))
+        for cmd in stand_up_cmds(sim, ticks=400):
+            sim.step_tick(cmd)
+        return lying, sim.ground_truth().pos
+
+    (origin, _), origin_standing = booted([0.0, 0.0, 0.0])
+    (pos, yaw), standing = booted([0.07, -0.04, 0.03])
+    # Moved by the offset, lying (the folded legs set it down the same way) and standing up.
+    assert pos - origin == pytest.approx([0.07, -0.04], abs=0.003)
+    assert yaw == pytest.approx(0.03, abs=0.003)
+    assert standing[2] > 0.25, "standing"
+    assert standing[:2] - origin_standing[:2] == pytest.approx([0.07, -0.04], abs=0.01)
+
+
 def test_deterministic_with_rough_scene_and_pushes():
     def run():
         sim = sim_for(scene="rough", scene_level=9, pushes=[{"t": 0.3, "force": [0, 80, 0], "duration": 0.1}])
@@ -170,6 +190,10 @@ def test_deterministic_with_rough_scene_and_pushes():
         ({"com_offset": [0.0, 0.0]}, "params.com_offset"),
         ({"com_offset": [0.0, float("inf"), 0.0]}, "params.com_offset"),
         ({"com_offset": [1.0, 0.0, 0.0]}, "params.com_offset"),
+        ({"boot_at": [0.1, 0.0]}, "params.boot_at"),
+        ({"boot_at": [0.1, float("nan"), 0.0]}, "params.boot_at"),
+        ({"boot_at": [2.0, 0.0, 0.0]}, "params.boot_at"),
+        ({"boot_at": [0.0, 0.0, 4.0]}, "params.boot_at"),
         ({"friction": 0.0}, "params.friction"),
         ({"friction": float("nan")}, "params.friction"),
         ({"friction": "high"}, "params.friction"),

@@ -33,6 +33,8 @@ use abot_runtime::qos;
 use abot_runtime::time::Nanos;
 use abot_runtime::{Publisher, Subscription};
 use anyhow::{bail, Context, Result};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
 use serde_yaml::Value;
 
 use crate::eval::{repo_root, skill_at, start_script, EvalDomain, LaunchConfig, SEC};
@@ -49,6 +51,11 @@ const LIMIT_SPEED: f64 = 0.2;
 const TIME_SLACK: Nanos = 5 * SEC;
 /// A level is passed when at least this share of its repeats succeed.
 const PASS_RATE: f64 = 0.5;
+/// Each seeded repeat boots this far at most from the scene's start: x and y (m), yaw (rad). Ours
+/// (the report does not say how its repeats differ): without it every repeat of a deterministic
+/// scene started at the same spot and ended alike, while the stepping onto stairs hinges on
+/// millimetres of phase at the first riser (`tools/terrain_probe.py --start-x`).
+const BOOT_SPREAD: [f64; 3] = [0.10, 0.05, 0.035];
 
 /// The terrains of report Table `tab:parkour_terrains` as the sim builds them (slope and platform
 /// scenes go up and down in one rollout); flat has level 0 only.
@@ -233,6 +240,13 @@ impl Schedule {
     }
 }
 
+/// Where a rollout's robot boots ([`BOOT_SPREAD`]): drawn from its seed, so every method meets
+/// the same starts.
+fn boot_at(seed: u64) -> [f64; 3] {
+    let mut rng = StdRng::seed_from_u64(seed);
+    BOOT_SPREAD.map(|spread| rng.random_range(-spread..=spread))
+}
+
 /// The launch config of one rollout, written into its folder.
 fn rollout_config(job: &Job, dir: &Path) -> Result<PathBuf> {
     let mut config = LaunchConfig::load(CONFIG)?;
@@ -244,6 +258,7 @@ fn rollout_config(job: &Job, dir: &Path) -> Result<PathBuf> {
             ("scene", Value::from(job.terrain)),
             ("scene_level", Value::from(job.level)),
             ("scene_seed", Value::from(job.seed)),
+            ("boot_at", serde_yaml::to_value(boot_at(job.seed))?),
             ("grading_out", Value::from(grading.to_str().context("a non-UTF-8 run folder")?)),
             ("grading_from_s", Value::from(WALK_AT as f64 / 1e9)),
             ("lidar", serde_yaml::to_value(lidar)?),
@@ -718,5 +733,17 @@ mod tests {
         assert!(s.all_finished());
         assert_eq!(s.cells[0].passed, Some(1));
         assert_eq!(s.upper_bound(), 2);
+    }
+
+    #[test]
+    fn each_repeat_boots_elsewhere_within_the_spread_and_the_same_for_every_method() {
+        let starts: Vec<[f64; 3]> = (0..10).map(|repeat| boot_at(1000 + repeat)).collect();
+        for start in &starts {
+            assert!(start.iter().zip(BOOT_SPREAD).all(|(v, spread)| v.abs() <= spread), "{start:?}");
+        }
+        let xs: Vec<f64> = starts.iter().map(|s| s[0]).collect();
+        let spread = xs.iter().cloned().fold(f64::MIN, f64::max) - xs.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(spread > BOOT_SPREAD[0], "ten repeats cover the phase at the first riser: {xs:?}");
+        assert_eq!(boot_at(1003), starts[3], "drawn from the seed alone");
     }
 }

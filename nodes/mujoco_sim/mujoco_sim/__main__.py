@@ -70,6 +70,7 @@ def make_sim(params: NodeParams) -> Sim:
         person=params.person,
         lidar=params.lidar,
         grading_from_s=params.grading_from_s if params.grading_out is not None else None,
+        boot_at=(params.boot_at[0], params.boot_at[1], params.boot_at[2]),
     )
     if params.lidar.enabled and PROFILE.lidar is None:
         raise ParamError(f"parameter params.lidar.enabled: {PROFILE.path} has no `lidar` section")

@@ -55,6 +55,9 @@ class NodeParams:
     scene: str = "flat"
     scene_level: int = 0
     scene_seed: int = 0
+    # Where the robot boots: [x m, y m, yaw rad] from the scene's start (the terrain evaluation's
+    # seeded repeats each start elsewhere).
+    boot_at: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     payload_kg: float = 0.0
     com_offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     friction: float | None = None  # None: the model's default ground friction (1.0)
@@ -94,6 +97,7 @@ _PARAM_TYPES: dict[str, tuple[type, ...]] = {
     "scene": (str,),
     "scene_level": (int,),
     "scene_seed": (int,),
+    "boot_at": (list,),
     "payload_kg": (int, float),
     "com_offset": (list,),
     "friction": (int, float),
@@ -108,6 +112,7 @@ MAX_PAYLOAD_KG = 20.0  # more than the robot's own ~15 kg is not a payload test 
 MAX_COM_OFFSET_M = 0.2  # inside the trunk
 MAX_FRICTION = 5.0
 MAX_PUSH_N = 2000.0
+MAX_BOOT_OFFSET_M = 0.5  # on the scene's start area, short of its features
 _TOP_TYPES: dict[str, tuple[type, ...]] = {
     "name": (str,),
     "namespace": (str,),
@@ -136,6 +141,8 @@ def parse(doc: Any) -> NodeParams:
     values = {k: (float(v) if float in _PARAM_TYPES[k] else v) for k, v in params.items()}
     if "com_offset" in values:
         values["com_offset"] = _vector(values["com_offset"], "params.com_offset", MAX_COM_OFFSET_M)
+    if "boot_at" in values:
+        values["boot_at"] = _boot_at(values["boot_at"])
     if "pushes" in values:
         values["pushes"] = tuple(_push(x, i) for i, x in enumerate(values["pushes"]))
     if "person" in values:
@@ -234,6 +241,17 @@ def _vector(v: Any, name: str, bound: float) -> list[float]:
     if max(abs(x) for x in out) > bound:
         raise ParamError(f"parameter {name} must be within +-{bound} per axis, got {v!r}")
     return out
+
+
+def _boot_at(v: Any) -> list[float]:
+    """``boot_at``: ``[x, y, yaw]``, m and rad, within MAX_BOOT_OFFSET_M and a half turn."""
+    name = "params.boot_at"
+    if not isinstance(v, list) or len(v) != 3:
+        raise ParamError(f"parameter {name} must be a list [x m, y m, yaw rad], got {v!r}")
+    x, y, yaw = (_number(k, name) for k in v)
+    if max(abs(x), abs(y)) > MAX_BOOT_OFFSET_M or abs(yaw) > math.pi:
+        raise ParamError(f"parameter {name} must be within +-{MAX_BOOT_OFFSET_M} m and +-pi rad, got {v!r}")
+    return [x, y, yaw]
 
 
 def _push(x: Any, i: int) -> Push:

@@ -66,6 +66,8 @@ class SimConfig:
     # Grade the rollout from this sim time (grading.py): bad impulse, footholds, energy. Ground
     # truth for evaluations; None: no grading.
     grading_from_s: float | None = None
+    # Where the robot boots: x, y (m) and yaw (rad) from the scene's start, the origin.
+    boot_at: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -165,7 +167,10 @@ class Sim:
         """Deterministic power-on state: legs folded, dropped from just above the floor, motors off,
         left to settle passively; then the clock is set to 0."""
         d = self.data
-        self.place(BOOT_POSE)
+        x, y, yaw = self.cfg.boot_at
+        d.qpos[0:2] = [x, y]
+        d.qpos[3:7] = [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)]
+        self.place(BOOT_POSE)  # keeps x, y and the heading
         self._set_passive()
         for _ in range(round(SETTLE_S / TIMESTEP_S)):
             mujoco.mj_step(self.model, d)
