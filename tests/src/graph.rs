@@ -126,7 +126,8 @@ impl GraphRun {
     pub fn signal_node(&mut self, node: &str, signal: i32) {
         let pid = self.pid_of(node);
         // SAFETY: plain kill(2) to a child of our launcher.
-        unsafe { libc::kill(pid, signal) };
+        let sent = unsafe { libc::kill(pid, signal) } == 0;
+        assert!(sent, "signal {signal} to {node} (pid {pid}): {}", std::io::Error::last_os_error());
     }
 
     /// Waits for the launcher to exit by itself.
@@ -150,9 +151,8 @@ impl GraphRun {
     }
 
     pub fn kill_node(&mut self, node: &str) {
-        let pid = self.pid_of(node);
-        // SAFETY: SIGKILL to a child of our launcher, as a crash would end it.
-        unsafe { libc::kill(pid, libc::SIGKILL) };
+        // As a crash would end it.
+        self.signal_node(node, libc::SIGKILL);
     }
 
     /// Stops the graph; returns whether it exited cleanly.

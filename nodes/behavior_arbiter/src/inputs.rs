@@ -73,7 +73,7 @@ impl ArbiterCore {
         if status.estop_latched {
             self.on_estop(true);
         }
-        let damping_already = self.graph.states[&self.state].behavior().ok() == Some(Behavior::Damping);
+        let damping_already = self.damping();
         if self.estop_latched || status.estop_latched || (after_stall && damping_already) {
             return;
         }

@@ -118,6 +118,8 @@ pub struct ArbiterCore {
     last_step: Option<Nanos>,
     /// The last stall: its last tick before the gap, and the tick that noticed it.
     stall: Option<(Nanos, Nanos)>,
+    /// The newest bridge report `bridge_let_go` has seen: its stamp, and whether it was damping.
+    bridge_seen: Option<(Nanos, bool)>,
     pending: Vec<BehaviorCommand>,
     latest: Option<LowState>,
     /// When the newest state arrived, on the arbiter's clock (the robot stamps with its own).
@@ -277,6 +279,7 @@ impl ArbiterCore {
             low_side: 1.0,
             resumed: false,
             last_step: None,
+            bridge_seen: None,
             stall: None,
             pending: Vec::new(),
             latest: None,
@@ -321,6 +324,12 @@ impl ArbiterCore {
 
     /// Joint positions of the newest robot state (URDF order).
     /// Whether the newest robot state arrived within `state_stale_after` of `now`.
+    /// Whether the current state's behaviour is plain damping (the recovery's first part, passive,
+    /// the e-stop): the arbiter itself is letting the motors go.
+    fn damping(&self) -> bool {
+        self.graph.states[&self.state].behavior().ok() == Some(Behavior::Damping)
+    }
+
     fn state_fresh(&self, now: Nanos) -> bool {
         now - self.latest_received <= self.config.state_stale_after
     }
@@ -372,6 +381,31 @@ impl ArbiterCore {
         }
         self.last_step = Some(now);
         began.is_some()
+    }
+
+    /// Whether the bridge reports that it has just begun to damp the motors for want of good
+    /// commands (not an e-stop) while this arbiter was not damping: its commands stopped reaching
+    /// the bridge without a gap in its own ticks (on sim time a stopped arbiter catches up on the
+    /// clock tick by tick once continued, so no gap need show). Fed every tick with the newest
+    /// report; each damping the bridge begins counts once. Like a stall, the report is then taken
+    /// again before any targets go out (`on_bridge_status`): a robot the bridge let go of goes
+    /// through the recovery.
+    pub fn bridge_let_go(&mut self, status: &BridgeStatus, now: Nanos) -> bool {
+        let made = from_ros_time(&status.header.stamp);
+        let damping = status.watchdog == BridgeStatus::WATCHDOG_DAMPING;
+        let began_damping = match self.bridge_seen {
+            Some((seen, _)) if made <= seen => return false,
+            Some((_, was_damping)) => damping && !was_damping,
+            None => damping,
+        };
+        self.bridge_seen = Some((made, damping));
+        let let_go =
+            began_damping && self.resumed && !status.estop_latched && status.commands_received > 0 && !self.damping();
+        if let_go {
+            self.resumed = false;
+            self.stall = Some((self.last_step.unwrap_or(made).min(made - 1), now));
+        }
+        let_go
     }
 
     /// Whether a bridge report tells what the bridge is doing now, so the arbiter may resume from

@@ -170,11 +170,15 @@ impl NodeMain for Arbiter {
         if let Some(report) = self.bridge_status.take_latest() {
             self.bridge_report = Some(report);
         }
+        let let_go = self.bridge_report.as_ref().is_some_and(|report| self.core.bridge_let_go(report, now));
         if self.core.stalled(now) {
             log::warn!(
                 "stalled (no tick for more than {} ms): asking the bridge what it did meanwhile",
                 behavior_arbiter::STALL / 1_000_000
             );
+            self.resume_deadline = None;
+        } else if let_go {
+            log::warn!("the bridge damped the motors meanwhile for want of our commands: resuming from its report");
             self.resume_deadline = None;
         }
         if !self.core.resumed() && !self.take_bridge_report(now) {

@@ -886,6 +886,54 @@ fn after_a_stall_only_a_report_of_what_the_bridge_does_now_counts() {
 }
 
 #[test]
+fn a_bridge_that_damped_for_want_of_commands_sends_the_arbiter_through_the_recovery() {
+    use abot_msgs::abot_msgs::msg::BridgeStatus;
+    // On sim time a stopped arbiter catches up tick by tick once continued: no gap shows in its
+    // ticks, but the bridge damped meanwhile.
+    let made = |watchdog: u8, at: i64, estop: bool, received: u64| BridgeStatus {
+        header: abot_msgs::std_msgs::msg::Header { stamp: to_ros_time(at), frame_id: String::new() },
+        watchdog,
+        estop_latched: estop,
+        commands_received: received,
+        ..Default::default()
+    };
+    let (mut a, t) = walking_arbiter();
+    a.stalled(t);
+    // Before the arbiter has resumed from a first report, that report decides.
+    assert!(!a.bridge_let_go(&made(BridgeStatus::WATCHDOG_DAMPING, t - 100 * MS, false, 0), t));
+    a.on_bridge_status(&made(BridgeStatus::WATCHDOG_OK, t - 50 * MS, false, 0), t);
+    assert!(a.resumed());
+    let next = t + 20 * MS;
+    // Holding, older than the newest report seen, an e-stop, a bridge never commanded: carry on.
+    for (watchdog, at, estop, received) in [
+        (BridgeStatus::WATCHDOG_OK, t, false, 900),
+        (BridgeStatus::WATCHDOG_DAMPING, t - 10 * MS, false, 900),
+        (BridgeStatus::WATCHDOG_DAMPING, t + 5 * MS, true, 900),
+        (BridgeStatus::WATCHDOG_HOLD, t + 10 * MS, false, 900),
+        (BridgeStatus::WATCHDOG_DAMPING, t + 15 * MS, false, 0),
+        (BridgeStatus::WATCHDOG_OK, t + 16 * MS, false, 900),
+    ] {
+        assert!(!a.bridge_let_go(&made(watchdog, at, estop, received), next), "{watchdog} at {at}");
+    }
+    assert!(!a.stalled(next) && a.resumed());
+    // The bridge began to damp: resume from that report, through the recovery.
+    let report = made(BridgeStatus::WATCHDOG_DAMPING, next + 5 * MS, false, 900);
+    let later = next + 20 * MS;
+    assert!(a.bridge_let_go(&report, later) && !a.resumed());
+    assert!(!a.stalled(later) && a.is_current(&report));
+    a.on_bridge_status(&report, later);
+    assert_eq!(a.state(), "recovery", "{}", a.behavior_state(later).reason);
+    // The same damping reported again, or a new one while damping already: nothing more.
+    for (watchdog, at) in [
+        (BridgeStatus::WATCHDOG_DAMPING, later + 5 * MS),
+        (BridgeStatus::WATCHDOG_OK, later + 10 * MS),
+        (BridgeStatus::WATCHDOG_DAMPING, later + 15 * MS),
+    ] {
+        assert!(!a.bridge_let_go(&made(watchdog, at, false, 900), later + 20 * MS), "{watchdog} at {at}");
+    }
+}
+
+#[test]
 fn unsafe_graphs_are_refused() {
     for (from, to, why) in [
         ("estop:    {behavior: damping}", "estop:    {behavior: hold, pose: nominal}", "must be plain damping"),
