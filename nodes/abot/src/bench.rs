@@ -12,11 +12,8 @@ use abot_runtime::rate::summarize;
 use abot_runtime::{NodeFile, NodeSetup, Shell};
 use anyhow::{Context, Result};
 
+use crate::eval::repo_root;
 use crate::keystore::{write_keystore, Grant, Policy, Protection};
-
-fn repo_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 /// A tool node on the benchmark's own domain.
 pub(crate) fn bench_shell(name: &str, domain: u16) -> Result<Shell> {
