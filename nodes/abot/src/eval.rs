@@ -67,17 +67,16 @@ impl Run {
     }
 }
 
-/// The checkout this `abot` belongs to: the nearest folder above the running binary
-/// (`target/<profile>/abot`) that holds the project's launch configs, so that a checkout moved or
-/// copied after its build uses its own configs and sources, not the ones where it was built (cargo
-/// does not rebuild a moved checkout); else, with the target folder elsewhere, the one it was built in.
+/// The checkout this `abot` belongs to: the project root above the running binary
+/// (`target/<profile>/abot`), so that a checkout moved or copied after its build uses its own
+/// configs and sources, not the ones where it was built (cargo does not rebuild a moved checkout);
+/// else, with the target folder elsewhere, the one it was built in.
 pub(crate) fn repo_root() -> PathBuf {
     static ROOT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     ROOT.get_or_init(|| {
-        let is_project = |dir: &Path| dir.join("launch_configs").is_dir() && dir.join("Cargo.toml").is_file();
         std::env::current_exe()
             .ok()
-            .and_then(|exe| exe.ancestors().skip(1).find(|dir| is_project(dir)).map(Path::to_path_buf))
+            .and_then(|exe| crate::launch::project_root_above(&exe))
             .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.."))
     })
     .clone()

@@ -196,15 +196,19 @@ impl LaunchConfig {
     }
 }
 
-/// The project root the nodes run in: the nearest folder above the launch file that holds
-/// `launch_configs/` (nodes find urdf/, motions/ and policies/ relative to it).
-fn repo_root(config_path: &Path) -> Result<PathBuf> {
-    let absolute = std::fs::canonicalize(config_path).with_context(|| format!("{}", config_path.display()))?;
-    absolute
-        .ancestors()
+/// The nearest folder above `path` that holds the project's `launch_configs/`: the project root
+/// (nodes find urdf/, motions/ and policies/ relative to it).
+pub(crate) fn project_root_above(path: &Path) -> Option<PathBuf> {
+    path.ancestors()
         .skip(1)
         .find(|dir| dir.join("launch_configs/cyclonedds-loopback.xml").is_file())
         .map(Path::to_path_buf)
+}
+
+/// The project root the nodes run in: the one above the launch file.
+fn repo_root(config_path: &Path) -> Result<PathBuf> {
+    let absolute = std::fs::canonicalize(config_path).with_context(|| format!("{}", config_path.display()))?;
+    project_root_above(&absolute)
         .with_context(|| format!("no folder above {} holds launch_configs/", absolute.display()))
 }
 

@@ -322,14 +322,13 @@ impl ArbiterCore {
         &self.state
     }
 
-    /// Joint positions of the newest robot state (URDF order).
-    /// Whether the newest robot state arrived within `state_stale_after` of `now`.
     /// Whether the current state's behaviour is plain damping (the recovery's first part, passive,
     /// the e-stop): the arbiter itself is letting the motors go.
     fn damping(&self) -> bool {
         self.graph.states[&self.state].behavior().ok() == Some(Behavior::Damping)
     }
 
+    /// Whether the newest robot state arrived within `state_stale_after` of `now`.
     fn state_fresh(&self, now: Nanos) -> bool {
         now - self.latest_received <= self.config.state_stale_after
     }
